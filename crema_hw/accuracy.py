@@ -1,0 +1,112 @@
+"""Accuracy of the quantised machine against the float64 render of the unquantised mesh.
+
+The quantisation moves every vertex and the eye by at most ``vertex_error`` (half a grid
+unit on each axis) and turns each pixel ray by at most ``direction_error`` radians (measured
+over the image). A pixel may legitimately show another triangle than the float64 render only
+when the float ray passes within that perturbation of a triangle boundary, or when two
+surfaces lie within it of each other in depth. :func:`explain` checks exactly that for
+every disagreeing pixel.
+"""
+
+import numpy as np
+
+from .model import ray_directions
+from .scene import float_ray_directions
+
+__all__ = ["direction_error", "tolerance", "explain", "compare"]
+
+
+def direction_error(fscene, qscene):
+    """Largest angle (radians) between a float pixel ray and its quantised ray."""
+    d = float_ray_directions(fscene.camera)
+    q = ray_directions(qscene.rays).astype(np.float64)
+    cos = (d * q).sum(1) / np.linalg.norm(d, axis=1) / np.linalg.norm(q, axis=1)
+    return float(np.arccos(np.clip(cos.min(), -1.0, 1.0)))
+
+
+def tolerance(fscene, qscene):
+    """``(offset, slope)``: the hardware ray and geometry lie within ``offset + slope*t`` of
+    the float ones at distance ``t`` from the eye (scene units)."""
+    ev = qscene.quant.vertex_error
+    return 2.0 * ev, direction_error(fscene, qscene)
+
+
+def _seg_line_dist(o, d, p0, p1):
+    """Distance between the line ``o + t d`` (unit ``d``) and segments ``p0-p1``, vectorised."""
+    u = p1 - p0
+    w0 = p0 - o
+    a = (u * u).sum(-1)
+    b = (u * d).sum(-1)
+    c = (w0 * u).sum(-1)
+    e = (w0 * d).sum(-1)
+    den = a - b * b
+    s = np.where(den > 1e-30, (b * e - c) / np.where(den > 1e-30, den, 1.0), 0.0)
+    s = np.clip(s, 0.0, 1.0)
+    pt = p0 + s[..., None] * u
+    v = pt - o
+    proj = (v * d).sum(-1)
+    perp = v - proj[..., None] * d
+    return np.linalg.norm(perp, axis=-1), np.maximum(proj, 0.0)
+
+
+def _boundary_distance(o, d, tri):
+    dists, ts = [], []
+    for i, j in ((0, 1), (1, 2), (2, 0)):
+        dd, tt = _seg_line_dist(o, d, tri[:, i], tri[:, j])
+        dists.append(dd)
+        ts.append(tt)
+    dists = np.stack(dists)
+    k = np.argmin(dists, axis=0)
+    return dists.min(0), np.stack(ts)[k, np.arange(len(k))]
+
+
+def explain(fscene, qscene, ids_model, ids_ref, depth_ref, depth_model):
+    """For each pixel where ``ids_model != ids_ref``, is the difference explained by the
+    quantisation bound? Returns ``(mask_of_disagreements, explained_bool_per_disagreement)``."""
+    from .reference import intersect_mt
+    off, slope = tolerance(fscene, qscene)
+    dis = (ids_model != ids_ref).reshape(-1)
+    idx = np.flatnonzero(dis)
+    if len(idx) == 0:
+        return dis, np.zeros(0, bool)
+    o = np.asarray(fscene.camera.eye, float)
+    d = float_ray_directions(fscene.camera)[idx]
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    tris = fscene.triangles
+    ok = np.ones(len(idx), bool)
+    near = np.zeros(len(idx), bool)
+    for ids in (ids_ref.reshape(-1)[idx], ids_model.reshape(-1)[idx]):
+        has = ids >= 0
+        dist, t = _boundary_distance(o, d[has], tris[ids[has]])
+        close = np.ones(len(idx), bool)
+        close[has] = dist <= (off + slope * t) * 1.01 + 1e-12
+        near |= close & has
+        # a triangle the float ray hits squarely can only be lost by a depth swap
+        ok &= close | ~has
+    # depth near-tie: both surfaces hit by the float ray within the perturbation in depth
+    r = ids_ref.reshape(-1)[idx]
+    m = ids_model.reshape(-1)[idx]
+    both = (r >= 0) & (m >= 0)
+    tie = np.zeros(len(idx), bool)
+    if both.any():
+        tr = intersect_mt(o, d[both], tris[r[both]])
+        tm = intersect_mt(o, d[both], tris[m[both]])
+        tr = tr[np.arange(len(tr)), np.arange(len(tr))]
+        tm = tm[np.arange(len(tm)), np.arange(len(tm))]
+        t = np.where(np.isfinite(tr), tr, 0)
+        n_r = np.cross(tris[r[both], 1] - tris[r[both], 0], tris[r[both], 2] - tris[r[both], 0])
+        cosr = np.abs((n_r * d[both]).sum(1)) / np.maximum(np.linalg.norm(n_r, axis=1), 1e-300)
+        tol = 2 * (off + slope * t) / np.maximum(cosr, 1e-3)
+        tie[both] = np.isfinite(tr) & np.isfinite(tm) & (np.abs(tr - tm) <= tol)
+    return dis, ok | tie
+
+
+def compare(ids_a, depth_a, ids_b, depth_b):
+    """``(share of pixels whose visible triangle differs, max and mean relative depth error
+    where both show the same triangle)``."""
+    diff = float(np.mean(ids_a != ids_b))
+    same = (ids_a == ids_b) & (ids_a >= 0)
+    if not same.any():
+        return diff, 0.0, 0.0
+    rel = np.abs(depth_a[same] - depth_b[same]) / depth_b[same]
+    return diff, float(rel.max()), float(rel.mean())

@@ -1,0 +1,108 @@
+"""Reference renderers on the unquantised mesh (not bit-exact; for accuracy and stability).
+
+* :func:`render_float64` - closest hit by Moller-Trumbore in float64 with no epsilon other
+  than ``det != 0`` and ``t > 0``: the "true" picture the quantised machine approximates.
+* :func:`render_float32` - the usual software test: Moller-Trumbore in float32 with the
+  customary ``|det| > 1e-7`` epsilon and ``t > 1e-6``.
+
+Both use the project's camera convention and write the same ``ids``/``depth`` arrays as the
+golden model. ``python -m crema_hw.reference [SCENE] --precision 64 --out ref.png``.
+"""
+
+import argparse
+
+import numpy as np
+
+from .scene import float_ray_directions
+
+__all__ = ["intersect_mt", "trace_float", "render_float64", "render_float32"]
+
+
+def intersect_mt(orig, dirs, tris, dtype=np.float64, eps_det=0.0, eps_t=0.0):
+    """Moller-Trumbore for every ray against every triangle in ``dtype``.
+
+    ``orig`` (3,) or (R, 3), ``dirs`` (R, 3), ``tris`` (T, 3, 3). Returns ``t`` (R, T) with
+    ``inf`` where there is no hit.
+    """
+    o = np.asarray(orig, dtype)
+    d = np.asarray(dirs, dtype)
+    tr = np.asarray(tris, dtype)
+    v0, e1, e2 = tr[:, 0], tr[:, 1] - tr[:, 0], tr[:, 2] - tr[:, 0]
+    if o.ndim == 1:
+        o = np.broadcast_to(o, d.shape)
+    pvec = np.cross(d[:, None, :], e2[None, :, :])
+    det = (e1[None] * pvec).sum(-1)
+    ok = np.abs(det) > dtype(eps_det)
+    inv = np.where(ok, dtype(1) / np.where(ok, det, dtype(1)), dtype(0))
+    tvec = o[:, None, :] - v0[None]
+    u = (tvec * pvec).sum(-1) * inv
+    qvec = np.cross(tvec, e1[None])
+    v = (d[:, None, :] * qvec).sum(-1) * inv
+    t = (e2[None] * qvec).sum(-1) * inv
+    hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > dtype(eps_t))
+    return np.where(hit, t.astype(np.float64), np.inf)
+
+
+def trace_float(orig, dirs, tris, *, precision=64, chunk=None):
+    """Closest hit per ray: ``(ids, t)`` with id -1 and t inf where nothing is hit."""
+    dtype = np.float64 if precision == 64 else np.float32
+    eps_det, eps_t = (0.0, 0.0) if precision == 64 else (1e-7, 1e-6)
+    chunk = chunk or max(64, (1 << 20) // max(1, len(tris)))
+    ids = np.full(len(dirs), -1, np.int64)
+    ts = np.full(len(dirs), np.inf)
+    for start in range(0, len(dirs), chunk):
+        o = orig if np.ndim(orig) == 1 else orig[start:start + chunk]
+        t = intersect_mt(o, dirs[start:start + chunk], tris, dtype, eps_det, eps_t)
+        k = np.argmin(t, axis=1)  # first minimum = lowest id on exact ties
+        tk = t[np.arange(len(k)), k]
+        hit = np.isfinite(tk)
+        ids[start:start + chunk] = np.where(hit, k, -1)
+        ts[start:start + chunk] = tk
+    return ids, ts
+
+
+def _render(fscene, precision):
+    cam = fscene.camera
+    d = float_ray_directions(cam)
+    ids, t = trace_float(np.asarray(cam.eye, float), d, fscene.triangles, precision=precision)
+    depth = t * np.linalg.norm(d, axis=1)
+    return ids.reshape(cam.height, cam.width), depth.reshape(cam.height, cam.width)
+
+
+def render_float64(fscene):
+    """``(ids, depth)`` of the float64 closest-hit render of the unquantised mesh."""
+    return _render(fscene, 64)
+
+
+def render_float32(fscene):
+    """``(ids, depth)`` of the float32 Moller-Trumbore render."""
+    return _render(fscene, 32)
+
+
+def main(argv=None):
+    from .frames import write_npz, write_png
+    from .scene import load_scene
+    p = argparse.ArgumentParser(prog="python -m crema_hw.reference",
+                                description="Float reference render (ids coloured by id).")
+    p.add_argument("scene", nargs="?")
+    p.add_argument("--precision", type=int, choices=(32, 64), default=64)
+    p.add_argument("--out", default="reference.png")
+    p.add_argument("--ids")
+    p.add_argument("--width", type=int)
+    p.add_argument("--height", type=int)
+    args = p.parse_args(argv)
+    fs = load_scene(args.scene, width=args.width, height=args.height)
+    ids, depth = _render(fs, args.precision)
+    rgb = np.empty(ids.shape + (3,), np.uint8)
+    rgb[:] = np.asarray(fs.background, np.uint8)
+    rgb[ids >= 0] = fs.face_colors[ids[ids >= 0]]
+    write_png(args.out, rgb)
+    if args.ids:
+        write_npz(args.ids, ids, depth)
+    print(f"float{args.precision}: {np.count_nonzero(ids >= 0)} pixels hit -> {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    from .errors import run_cli
+    run_cli(main)

@@ -1,0 +1,183 @@
+"""Scene ROM image: the binary the hardware's scene ROM holds (``docs/rom-format.md``).
+
+Every field is a little-endian 32-bit word, so the binary and its ``.hex`` form (one
+8-digit hex word per line, ``$readmemh`` style, the same words ecpbram replaces) are two
+spellings of one word list. Layout: header, slots, triangle table, CRC-32.
+"""
+
+import struct
+import zlib
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from .errors import CremaError, atomic_write
+from .widths import Widths
+
+__all__ = ["MAGIC", "VERSION", "HEADER_FIELDS", "SLOT_WORDS", "RomImage", "rom_from_scene",
+           "encode", "decode", "write_rom", "read_rom", "to_hex", "from_hex"]
+
+MAGIC = 0x414D5243          # b"CRMA" little-endian
+VERSION = 1
+#: Header fields in order; each is one 32-bit word ("s" signed, "u" unsigned).
+HEADER_FIELDS = (
+    ("magic", "u"), ("version", "u"), ("header_words", "u"), ("n_slots", "u"),
+    ("n_triangles", "u"), ("coord_bits", "u"), ("dir_bits", "u"), ("frac_bits", "u"),
+    ("width", "u"), ("height", "u"), ("shading", "u"), ("background", "u"),
+    ("depth_m_lo", "u"), ("depth_m_hi", "u"), ("depth_o_lo", "u"), ("depth_o_hi", "u"),
+    ("depth_g", "u"),
+    ("eye_x", "s"), ("eye_y", "s"), ("eye_z", "s"),
+    ("d0_x", "s"), ("d0_y", "s"), ("d0_z", "s"),
+    ("du_x", "s"), ("du_y", "s"), ("du_z", "s"),
+    ("dv_x", "s"), ("dv_y", "s"), ("dv_z", "s"),
+) + tuple((f"w_{f.name}", "u") for f in fields(Widths))
+HEADER_WORDS = len(HEADER_FIELDS)
+#: Words per slot: A, B, C, D as (x, y, z) signed, then the two triangle ids (-1 = none).
+SLOT_WORDS = 14
+SHADING_CODES = {"diffuse": 0, "depth": 1}
+
+
+def _rgb565(rgb):
+    r, g, b = (int(c) for c in rgb)
+    return ((r >> 3) << 11) | ((g >> 2) << 5) | (b >> 3)
+
+
+@dataclass
+class RomImage:
+    """Decoded contents of a scene ROM.
+
+    Members
+    -------
+    header : dict
+        Every header field by name (see :data:`HEADER_FIELDS`).
+    slots : (S, 4, 3) int64
+    slot_ids : (S, 2) int64
+    colors : (T, 2) int64, RGB565 words for the front (b < 0) and back (b > 0) side
+    """
+    header: dict
+    slots: np.ndarray
+    slot_ids: np.ndarray
+    colors: np.ndarray
+
+    @property
+    def widths(self):
+        return Widths(**{f.name: self.header[f"w_{f.name}"] for f in fields(Widths)})
+
+    @property
+    def depth_params(self):
+        h = self.header
+        return (h["depth_m_lo"] | (h["depth_m_hi"] << 32),
+                h["depth_o_lo"] | (h["depth_o_hi"] << 32), h["depth_g"])
+
+    def __eq__(self, other):
+        return (isinstance(other, RomImage) and self.header == other.header
+                and np.array_equal(self.slots, other.slots)
+                and np.array_equal(self.slot_ids, other.slot_ids)
+                and np.array_equal(self.colors, other.colors))
+
+
+def rom_from_scene(qscene, widths):
+    """Build the :class:`RomImage` of a quantised scene and its derived widths."""
+    m, o, g = qscene.depth_params
+    if m >= 1 << 64 or not (0 <= o < 1 << 64):
+        raise CremaError("depth shading parameters do not fit the ROM header")
+    r = qscene.rays
+    for v in (*qscene.eye, *r.d0, *r.du, *r.dv):
+        if not -(1 << 31) <= int(v) < 1 << 31:
+            raise CremaError("camera parameters do not fit 32-bit ROM words; lower dir_bits")
+    h = dict(magic=MAGIC, version=VERSION, header_words=HEADER_WORDS, n_slots=qscene.n_slots,
+             n_triangles=qscene.n_triangles, coord_bits=qscene.quant.coord_bits,
+             dir_bits=qscene.quant.dir_bits, frac_bits=r.frac_bits, width=r.width,
+             height=r.height, shading=SHADING_CODES[qscene.shading],
+             background=_rgb565(qscene.background),
+             depth_m_lo=m & 0xFFFFFFFF, depth_m_hi=m >> 32, depth_o_lo=o & 0xFFFFFFFF,
+             depth_o_hi=o >> 32, depth_g=g)
+    for axis, i in zip("xyz", range(3)):
+        h[f"eye_{axis}"] = int(qscene.eye[i])
+        h[f"d0_{axis}"], h[f"du_{axis}"], h[f"dv_{axis}"] = r.d0[i], r.du[i], r.dv[i]
+    for f in fields(Widths):
+        h[f"w_{f.name}"] = getattr(widths, f.name)
+    cols = np.array([[_rgb565(c[0]), _rgb565(c[1])] for c in qscene.colors], np.int64)
+    return RomImage(h, qscene.slots.copy(), qscene.slot_ids.copy(), cols.reshape(-1, 2))
+
+
+def encode(rom):
+    """The ROM as a list of 32-bit unsigned words (header, slots, triangles, CRC-32)."""
+    words = []
+    for name, kind in HEADER_FIELDS:
+        v = int(rom.header[name])
+        words.append(v & 0xFFFFFFFF)
+    for slot, ids in zip(rom.slots, rom.slot_ids):
+        words += [int(v) & 0xFFFFFFFF for v in slot.reshape(-1)]
+        words += [int(v) & 0xFFFFFFFF for v in ids]
+    for front, back in rom.colors:
+        words.append(int(front) | (int(back) << 16))
+    crc = zlib.crc32(struct.pack(f"<{len(words)}I", *words))
+    return words + [crc]
+
+
+def _signed(v):
+    return v - (1 << 32) if v & 0x80000000 else v
+
+
+def decode(words):
+    """Parse a word list; raises :class:`CremaError` on a malformed image."""
+    words = [int(w) for w in words]
+    if len(words) < HEADER_WORDS + 1 or words[0] != MAGIC:
+        raise CremaError("not a CREMA scene ROM (bad magic)")
+    if words[1] != VERSION:
+        raise CremaError(f"scene ROM version {words[1]} unsupported (expected {VERSION})")
+    crc = zlib.crc32(struct.pack(f"<{len(words) - 1}I", *words[:-1]))
+    if crc != words[-1]:
+        raise CremaError("scene ROM checksum mismatch (truncated or corrupt)")
+    h = {name: (_signed(words[i]) if kind == "s" else words[i])
+         for i, (name, kind) in enumerate(HEADER_FIELDS)}
+    ns, nt = h["n_slots"], h["n_triangles"]
+    expect = HEADER_WORDS + ns * SLOT_WORDS + nt + 1
+    if len(words) != expect:
+        raise CremaError(f"scene ROM has {len(words)} words, header implies {expect}")
+    body = np.array([_signed(w) for w in words[HEADER_WORDS:HEADER_WORDS + ns * SLOT_WORDS]],
+                    np.int64).reshape(ns, SLOT_WORDS)
+    tri = np.array(words[HEADER_WORDS + ns * SLOT_WORDS:-1], np.int64)
+    colors = np.stack([tri & 0xFFFF, tri >> 16], axis=-1).reshape(nt, 2)
+    return RomImage(h, body[:, :12].reshape(ns, 4, 3), body[:, 12:], colors)
+
+
+def to_hex(words):
+    """``$readmemh`` text: one 8-digit hex word per line."""
+    return "".join(f"{w:08x}\n" for w in words)
+
+
+def from_hex(text):
+    try:
+        return [int(line, 16) for line in text.split()]
+    except ValueError:
+        raise CremaError("hex ROM has a line that is not a hex word") from None
+
+
+def write_rom(path, rom):
+    """Write ``.rom`` (binary) or ``.hex`` by the file's extension (atomically)."""
+    words = encode(rom)
+    path = str(path)
+    if path.endswith(".hex"):
+        with atomic_write(path, "w") as f:
+            f.write(to_hex(words))
+    else:
+        with atomic_write(path) as f:
+            f.write(struct.pack(f"<{len(words)}I", *words))
+    return words
+
+
+def read_rom(path):
+    path = str(path)
+    try:
+        if path.endswith(".hex"):
+            with open(path) as f:
+                return decode(from_hex(f.read()))
+        with open(path, "rb") as f:
+            data = f.read()
+    except FileNotFoundError:
+        raise CremaError(f"ROM file {path!r} not found") from None
+    if len(data) % 4:
+        raise CremaError(f"{path}: length is not a whole number of 32-bit words")
+    return decode(struct.unpack(f"<{len(data) // 4}I", data))

@@ -1,0 +1,261 @@
+"""Derived bit widths: "model no more than a scene needs".
+
+Every intermediate of the nano processor is bounded by exact interval arithmetic over the
+quantised scene and the camera's domain, and sized to the smallest two's-complement width
+that holds its interval:
+
+=============  =========================================  ==========================
+name           value                                      computed
+=============  =========================================  ==========================
+``xp``         X' = X - P                                 per frame, subtract
+``e_prod``     X'_i * Y'_j, a product of the cross        per frame, MAC (eq. 1)
+``e``          E_XY = X' x Y'                             per frame, MAC (eq. 1)
+``a_acc``      partial sums of a = E_AB . C'              per frame, MAC (eq. 2)
+``a``          numerator a = det(A', B', C')              per frame
+``d``          ray direction D                            per ray, ray generator
+``s_acc``      partial sums of s = D . E                  per ray, MAC (eq. 1)
+``s``          edge volume s_XY = D . E_XY                per ray
+``b``          denominator b = N . D (and partial sums)   per ray, adds (eq. 2)
+``cmp``        a_i * b_j after sign normalisation         per ray, MAC (eq. 3)
+=============  =========================================  ==========================
+
+With a fixed camera the eye ``P`` is one point, so ``X'``, ``E`` and ``a`` are exact values,
+and over the box of directions (the component ranges of the image's rays) every linear
+form in ``D`` reaches its interval's ends at a corner of the box: each width is attained
+exactly by some input of the domain. With a declared eye box (``[camera] box``) the
+intervals of products of intervals are bounds (still safe, no longer always attained), and
+the direction domain becomes the whole ``dir_bits`` cube so the camera may turn freely.
+"""
+
+from dataclasses import dataclass, asdict
+
+import numpy as np
+
+from .errors import CremaError
+
+__all__ = ["Widths", "GridConfig", "signed_width", "derive_widths", "capacity_widths",
+           "direction_box"]
+
+#: Largest width the golden model keeps in int64 (eq. 3 products use split arithmetic).
+MODEL_INT64_BITS = 63
+
+
+def signed_width(lo, hi):
+    """Smallest two's-complement width holding every integer in ``[lo, hi]``."""
+    lo, hi = int(lo), int(hi)
+    if lo > hi:
+        raise ValueError("empty interval")
+
+    def w(v):
+        return (v.bit_length() if v >= 0 else (-v - 1).bit_length()) + 1
+    return max(w(lo), w(hi), 1)
+
+
+@dataclass(frozen=True)
+class Widths:
+    """Signed widths of the geometry datapath (see the module table)."""
+    coord: int
+    xp: int
+    e_prod: int
+    e: int
+    a_acc: int
+    a: int
+    d: int
+    s_prod: int
+    s_acc: int
+    s: int
+    b: int
+    cmp: int
+    id: int
+
+    @property
+    def mac_operand(self):
+        """Widest multiplier operand over eq. 1, 2 and 3 (the shared MAC's input width)."""
+        return max(self.xp, self.e, self.d, self.a, self.b)
+
+    @property
+    def mac_accumulator(self):
+        """Widest accumulator over eq. 1, 2 and 3."""
+        return max(self.e, self.a_acc, self.s_acc, self.b, self.cmp)
+
+    def as_dict(self):
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class GridConfig:
+    """What the gateware needs to know of a scene: slot count and widths.
+
+    Members
+    -------
+    n_slots : int
+        Nano processors in the grid (one per slot of up to two triangles).
+    widths : Widths
+        Derived signed widths of every intermediate.
+    coord_bits, dir_bits : int
+        The scene's precision.
+    """
+    n_slots: int
+    widths: Widths
+    coord_bits: int
+    dir_bits: int
+
+    def __post_init__(self):
+        if self.n_slots < 1:
+            raise ValueError(f"n_slots must be at least 1, not {self.n_slots}")
+
+    @property
+    def n_triangles(self):
+        return 2 * self.n_slots
+
+
+class _I:
+    """Integer interval arrays (int64); exact for the ranges this project allows."""
+
+    def __init__(self, lo, hi=None):
+        self.lo = np.asarray(lo, dtype=np.int64)
+        self.hi = self.lo if hi is None else np.asarray(hi, dtype=np.int64)
+
+    def __add__(self, o):
+        return _I(self.lo + o.lo, self.hi + o.hi)
+
+    def __sub__(self, o):
+        return _I(self.lo - o.hi, self.hi - o.lo)
+
+    def __neg__(self):
+        return _I(-self.hi, -self.lo)
+
+    def __mul__(self, o):
+        c = np.stack([self.lo * o.lo, self.lo * o.hi, self.hi * o.lo, self.hi * o.hi])
+        return _I(c.min(axis=0), c.max(axis=0))
+
+    def __getitem__(self, k):
+        return _I(self.lo[k], self.hi[k])
+
+    def width(self):
+        return signed_width(self.lo.min(), self.hi.max())
+
+    def absmax(self):
+        return max(abs(int(self.lo.min())), abs(int(self.hi.max())))
+
+
+def _cross(x, y):
+    """Interval cross product plus the interval of each of its six products."""
+    prods = [x[..., 1] * y[..., 2], x[..., 2] * y[..., 1], x[..., 2] * y[..., 0],
+             x[..., 0] * y[..., 2], x[..., 0] * y[..., 1], x[..., 1] * y[..., 0]]
+    e = [prods[0] - prods[1], prods[2] - prods[3], prods[4] - prods[5]]
+    return e, prods
+
+
+def _dot_partials(d, e):
+    """Partial sums d0*e0, d0*e0+d1*e1, full; plus the products."""
+    p = [d[i] * e[i] for i in range(3)]
+    return [p[0], p[0] + p[1], p[0] + p[1] + p[2]], p
+
+
+def direction_box(qscene):
+    """Per-component ``(lo, hi)`` of the direction domain, as two length-3 tuples."""
+    if qscene.eye_box is not None:
+        lim = (1 << (qscene.quant.dir_bits - 1)) - 1
+        return (-lim,) * 3, (lim,) * 3
+    corners = np.array(qscene.rays.corners())
+    return tuple(corners.min(axis=0).tolist()), tuple(corners.max(axis=0).tolist())
+
+
+EDGES = ((0, 1), (1, 2), (2, 0), (1, 3), (3, 2))  # AB, BC, CA, BD, DC
+
+
+def derive_widths(qscene):
+    """Derive :class:`Widths` for a :class:`~crema_hw.scene.QuantisedScene`.
+
+    Raises :class:`CremaError` when a width exceeds what the model keeps exact.
+    """
+    v = qscene.slots.astype(np.int64)                       # (S, 4, 3)
+    if qscene.eye_box is not None:
+        plo, phi = (np.asarray(b, np.int64) for b in qscene.eye_box)
+        plo = np.minimum(plo, qscene.eye)
+        phi = np.maximum(phi, qscene.eye)
+    else:
+        plo = phi = qscene.eye.astype(np.int64)
+    xp = _I(v - phi, v - plo)                               # X' = X - P
+    coord = signed_width(min(v.min(), plo.min()), max(v.max(), phi.max()))
+    edges, eprods = [], []
+    for i, j in EDGES:
+        e, pr = _cross(xp[:, i], xp[:, j])
+        edges.append(e)
+        eprods += pr
+    e_w = max(c.width() for e in edges for c in e)
+    e_prod_w = max(p.width() for p in eprods)
+    # numerators a1 = E_AB . C', a2 = E_BD . C'
+    a_parts = []
+    a_prod_w = 0
+    for k in (0, 3):
+        parts, prods = _dot_partials(edges[k], [xp[:, 2, c] for c in range(3)])
+        a_parts += parts
+        a_prod_w = max(a_prod_w, max(p.width() for p in prods))
+    a_final = [a_parts[2], a_parts[5]]
+    a_w = max(p.width() for p in a_final)
+    a_acc_w = max(a_prod_w, max(p.width() for p in a_parts))
+    dlo, dhi = direction_box(qscene)
+    d = [_I(np.int64(dlo[c]), np.int64(dhi[c])) for c in range(3)]
+    d_w = max(signed_width(dlo[c], dhi[c]) for c in range(3))
+    s_parts, s_prods = [], []
+    for e in edges:
+        parts, prods = _dot_partials(d, e)
+        s_parts += parts
+        s_prods += prods
+    s_w = max(p.width() for p in s_parts[2::3])
+    s_prod_w = max(p.width() for p in s_prods)
+    s_acc_w = max(s_prod_w, max(p.width() for p in s_parts))
+    # denominators: b1 = (s_AB + s_BC) + s_CA, b2 = (s_BD - s_BC) + s_DC, as N . D
+    ex = edges
+
+    def vsum(*terms):
+        out = terms[0]
+        for t in terms[1:]:
+            out = [out[c] + t[c] for c in range(3)]
+        return out
+
+    def vneg(t):
+        return [-c for c in t]
+    b_forms = [vsum(ex[0], ex[1]), vsum(ex[3], vneg(ex[1]))]
+    n1 = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])     # exact, independent of P
+    n2 = np.cross(v[:, 1] - v[:, 2], v[:, 3] - v[:, 2])
+    b_forms += [[_I(n1[:, c]) for c in range(3)], [_I(n2[:, c]) for c in range(3)]]
+    b_vals = [_dot_partials(d, f)[0][2] for f in b_forms]
+    b_w = max(p.width() for p in b_vals)
+    # eq. 3 after sign normalisation: 0 < a, b; product a_i * b_j
+    amax = max(p.absmax() for p in a_final)
+    bmax = max(p.absmax() for p in b_vals[2:])
+    cmp_w = signed_width(0, amax * bmax)
+    widths = Widths(coord=coord, xp=xp.width(), e_prod=e_prod_w, e=e_w, a_acc=a_acc_w,
+                    a=a_w, d=d_w, s_prod=s_prod_w, s_acc=s_acc_w, s=s_w,
+                    b=max(b_w, s_w), cmp=cmp_w, id=qscene.id_bits)
+    too_wide = {k: w for k, w in widths.as_dict().items()
+                if k != "cmp" and w > MODEL_INT64_BITS}
+    if too_wide:
+        raise CremaError(f"widths {too_wide} exceed {MODEL_INT64_BITS} bits; lower coord_bits "
+                         f"or dir_bits")
+    return widths
+
+
+def capacity_widths(coord_bits, dir_bits, id_bits):
+    """Worst-case widths for any scene at this precision and any eye on the grid.
+
+    Used for a capacity design into which any scene that fits can be swapped later. With
+    ``|X'| < 2^c`` (both X and P are ``c``-bit) and ``|D| < 2^(d-1)``, this is the interval
+    bound of ``shared/DESIGN.md`` evaluated at its exact extremes.
+    """
+    c, dbits = coord_bits, dir_bits
+    xpm = (1 << c) - 1             # |X - P| for two c-bit signed values (at most 2^c - 1)
+    dm = (1 << (dbits - 1)) - 1
+    e_prod = xpm * xpm
+    em = 2 * e_prod
+    am = 3 * em * xpm
+    sm = 3 * dm * em
+    bm = 3 * sm
+    return Widths(coord=c, xp=signed_width(-xpm, xpm), e_prod=signed_width(-e_prod, e_prod),
+                  e=signed_width(-em, em), a_acc=signed_width(-am, am), a=signed_width(-am, am),
+                  d=dbits, s_prod=signed_width(-dm * em, dm * em),
+                  s_acc=signed_width(-sm, sm), s=signed_width(-sm, sm),
+                  b=signed_width(-bm, bm), cmp=signed_width(0, am * bm), id=id_bits)

@@ -1,0 +1,49 @@
+"""Shared helpers: small random closed meshes and scene files written to a temp dir."""
+
+import os
+
+import numpy as np
+import pytest
+import trimesh
+
+from crema_hw.scene import load_scene, quantise
+
+
+def star_mesh(seed, subdivisions=1, bumpiness=0.35):
+    """A closed, usually non-convex mesh: an icosphere with random radial bumps."""
+    rng = np.random.default_rng(seed)
+    ico = trimesh.creation.icosphere(subdivisions=subdivisions)
+    r = 1.0 + bumpiness * rng.uniform(-1, 1, len(ico.vertices))
+    v = ico.vertices * r[:, None] * rng.uniform(0.6, 1.4, 3)
+    return trimesh.Trimesh(v, ico.faces, process=False)
+
+
+def write_scene(tmp_path, mesh, *, eye=(0.4, -3.5, 1.6), target=(0, 0, 0), width=48,
+                height=32, coord_bits=12, dir_bits=12, extra="", name="scene"):
+    mesh_path = os.path.join(tmp_path, f"{name}.obj")
+    mesh.export(mesh_path)
+    toml = os.path.join(tmp_path, f"{name}.toml")
+    with open(toml, "w") as f:
+        f.write(f"""[mesh]
+path = "{name}.obj"
+[camera]
+eye = {list(map(float, eye))}
+target = {list(map(float, target))}
+up = [0.0, 0.0, 1.0]
+fov = 50.0
+width = {width}
+height = {height}
+[light]
+direction = [0.3, -0.5, 1.0]
+[precision]
+coord_bits = {coord_bits}
+dir_bits = {dir_bits}
+{extra}
+""")
+    return toml
+
+
+@pytest.fixture(scope="session")
+def default_scene():
+    fs = load_scene()
+    return fs, quantise(fs)
