@@ -73,32 +73,34 @@ def explain(fscene, qscene, ids_model, ids_ref, depth_ref, depth_model):
     d = float_ray_directions(fscene.camera)[idx]
     d /= np.linalg.norm(d, axis=1, keepdims=True)
     tris = fscene.triangles
-    ok = np.ones(len(idx), bool)
-    near = np.zeros(len(idx), bool)
-    for ids in (ids_ref.reshape(-1)[idx], ids_model.reshape(-1)[idx]):
-        has = ids >= 0
-        dist, t = _boundary_distance(o, d[has], tris[ids[has]])
-        close = np.ones(len(idx), bool)
-        close[has] = dist <= (off + slope * t) * 1.01 + 1e-12
-        near |= close & has
-        # a triangle the float ray hits squarely can only be lost by a depth swap
-        ok &= close | ~has
-    # depth near-tie: both surfaces hit by the float ray within the perturbation in depth
     r = ids_ref.reshape(-1)[idx]
     m = ids_model.reshape(-1)[idx]
-    both = (r >= 0) & (m >= 0)
-    tie = np.zeros(len(idx), bool)
-    if both.any():
-        tr = intersect_mt(o, d[both], tris[r[both]])
-        tm = intersect_mt(o, d[both], tris[m[both]])
-        tr = tr[np.arange(len(tr)), np.arange(len(tr))]
-        tm = tm[np.arange(len(tm)), np.arange(len(tm))]
-        t = np.where(np.isfinite(tr), tr, 0)
+    closes = []
+    for ids in (r, m):
+        has = ids >= 0
+        close = np.zeros(len(idx), bool)
+        dist, t = _boundary_distance(o, d[has], tris[ids[has]])
+        close[has] = dist <= (off + slope * t) * 1.01 + 1e-12
+        closes.append(close)
+    ref_close, mod_close = closes
+    ok = np.where(r < 0, mod_close, False) | np.where(m < 0, ref_close, False)
+    both = np.flatnonzero((r >= 0) & (m >= 0))
+    if len(both):
+        tr = intersect_mt(o, d[both], tris[r[both]])[np.arange(len(both)), np.arange(len(both))]
+        tm = intersect_mt(o, d[both], tris[m[both]])[np.arange(len(both)), np.arange(len(both))]
+        tr = np.where(np.isfinite(tr), tr, depth_ref.reshape(-1)[idx][both])
         n_r = np.cross(tris[r[both], 1] - tris[r[both], 0], tris[r[both], 2] - tris[r[both], 0])
         cosr = np.abs((n_r * d[both]).sum(1)) / np.maximum(np.linalg.norm(n_r, axis=1), 1e-300)
-        tol = 2 * (off + slope * t) / np.maximum(cosr, 1e-3)
-        tie[both] = np.isfinite(tr) & np.isfinite(tm) & (np.abs(tr - tm) <= tol)
-    return dis, ok | tie
+        tol_depth = 2 * (off + slope * tr) / np.maximum(cosr, 1e-3)
+        dm = depth_model.reshape(-1)[idx][both]
+        # the float ray meets the model's triangle too: the model lost the reference one
+        # (near its boundary) or the two are a depth near-tie
+        lost = ref_close[both] | (np.abs(tm - tr) <= tol_depth)
+        # the float ray misses the model's triangle: it must be a near miss, in front of
+        # the reference surface or with the reference surface also lost
+        gained = mod_close[both] & (ref_close[both] | (dm <= tr + tol_depth))
+        ok[both] = np.where(np.isfinite(tm), lost, gained)
+    return dis, ok
 
 
 def compare(ids_a, depth_a, ids_b, depth_b):

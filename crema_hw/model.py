@@ -389,6 +389,10 @@ def main(argv=None):
     p.add_argument("--dir-bits", type=int)
     p.add_argument("--compare-bits", type=int, help="narrow eq. 3 operands (default exact)")
     args = p.parse_args(argv)
+    if args.ids and not args.ids.endswith(".npz"):
+        raise CremaError(f"--ids file {args.ids!r} must end in .npz")
+    if not args.out.lower().endswith(".png"):
+        raise CremaError(f"--out file {args.out!r} must end in .png")
     for name in ("width", "height"):
         v = getattr(args, name)
         if v is not None and v < 1:

@@ -80,6 +80,7 @@ def render_float32(fscene):
 
 
 def main(argv=None):
+    from .errors import CremaError
     from .frames import write_npz, write_png
     from .scene import load_scene
     p = argparse.ArgumentParser(prog="python -m crema_hw.reference",
@@ -91,6 +92,10 @@ def main(argv=None):
     p.add_argument("--width", type=int)
     p.add_argument("--height", type=int)
     args = p.parse_args(argv)
+    if args.ids and not args.ids.endswith(".npz"):
+        raise CremaError(f"--ids file {args.ids!r} must end in .npz")
+    if not args.out.lower().endswith(".png"):
+        raise CremaError(f"--out file {args.out!r} must end in .png")
     fs = load_scene(args.scene, width=args.width, height=args.height)
     ids, depth = _render(fs, args.precision)
     rgb = np.empty(ids.shape + (3,), np.uint8)

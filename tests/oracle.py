@@ -1,0 +1,60 @@
+"""An independent exact oracle: Moller-Trumbore in rational arithmetic (Fractions).
+
+It shares no code with the golden model's edge-volume formulation, so agreement between
+the two is evidence that the model's integer test is right.
+"""
+
+from fractions import Fraction
+
+
+def _sub(a, b):
+    return [a[i] - b[i] for i in range(3)]
+
+
+def _cross(a, b):
+    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+
+
+def _dot(a, b):
+    return sum(a[i] * b[i] for i in range(3))
+
+
+def hit_t(p, d, tri):
+    """Exact ray parameter t of the hit of ray p + t d with the closed triangle, or None."""
+    a, b, c = ([int(v) for v in x] for x in tri)
+    p = [int(v) for v in p]
+    d = [int(v) for v in d]
+    e1, e2 = _sub(b, a), _sub(c, a)
+    pv = _cross(d, e2)
+    det = _dot(e1, pv)
+    if det == 0:
+        return None
+    tv = _sub(p, a)
+    u = Fraction(_dot(tv, pv), det)
+    qv = _cross(tv, e1)
+    v = Fraction(_dot(d, qv), det)
+    t = Fraction(_dot(e2, qv), det)
+    if u >= 0 and v >= 0 and u + v <= 1 and t > 0:
+        return t
+    return None
+
+
+def nearest(p, d, triangles):
+    """``(id, t)`` of the nearest hit among ``{id: (A, B, C)}``; ties go to the lower id."""
+    best = None
+    for tid in sorted(triangles):
+        t = hit_t(p, d, triangles[tid])
+        if t is not None and (best is None or t < best[1]):
+            best = (tid, t)
+    return best
+
+
+def slot_triangles(slots, ids):
+    """``{id: (A, B, C)}`` from slot arrays, in the slot winding."""
+    out = {}
+    for (a, b, c, d), (t1, t2) in zip(slots.tolist(), ids.tolist()):
+        if t1 >= 0:
+            out[t1] = (a, b, c)
+        if t2 >= 0:
+            out[t2] = (c, b, d)
+    return out

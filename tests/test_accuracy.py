@@ -1,0 +1,56 @@
+"""The quantised golden model against the float64 render of the unquantised mesh."""
+
+import numpy as np
+import pytest
+
+from crema_hw import accuracy, model, reference
+from crema_hw.scene import load_scene, quantise
+from conftest import star_mesh, write_scene
+
+
+def check(fs, qs, min_agree=0.99):
+    frame = model.render(qs)
+    ids64, d64 = reference.render_float64(fs)
+    diff, rel_max, rel_mean = accuracy.compare(frame.ids, frame.depth, ids64, d64)
+    assert 1 - diff >= min_agree
+    dis, ok = accuracy.explain(fs, qs, frame.ids, ids64, d64, frame.depth)
+    assert ok.all(), f"{np.count_nonzero(~ok)} of {len(ok)} disagreements unexplained"
+    return diff, rel_max
+
+
+def test_default_scene_agrees_with_float64(default_scene):
+    fs, qs = default_scene
+    diff, rel = check(fs, qs)
+    assert rel < 0.02
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_random_meshes_agree_with_float64(tmp_path, seed):
+    rng = np.random.default_rng(seed)
+    eye = (rng.uniform(-2, 2), rng.uniform(-4.5, -3), rng.uniform(-2, 2))
+    fs = load_scene(write_scene(tmp_path, star_mesh(seed, subdivisions=2), eye=eye,
+                                width=96, height=64))
+    check(fs, quantise(fs))
+
+
+def test_coarse_precision_disagreements_are_still_explained(tmp_path):
+    fs = load_scene(write_scene(tmp_path, star_mesh(7, subdivisions=2), coord_bits=7,
+                                dir_bits=7, width=64, height=48))
+    qs = quantise(fs)
+    frame = model.render(qs)
+    ids64, d64 = reference.render_float64(fs)
+    dis, ok = accuracy.explain(fs, qs, frame.ids, ids64, d64, frame.depth)
+    assert dis.sum() > 0          # coarse enough to differ somewhere
+    assert ok.all()
+
+
+def test_explain_rejects_an_unjustified_difference(default_scene):
+    fs, qs = default_scene
+    frame = model.render(qs)
+    ids64, d64 = reference.render_float64(fs)
+    fake = frame.ids.copy()
+    h, w = fake.shape
+    centre = np.argwhere(ids64 >= 0)[len(np.argwhere(ids64 >= 0)) // 2]
+    fake[tuple(centre)] = -1      # a miss in the middle of a face is not quantisation
+    dis, ok = accuracy.explain(fs, qs, fake, ids64, d64, frame.depth)
+    assert not ok.all()

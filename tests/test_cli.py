@@ -1,0 +1,58 @@
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from conftest import star_mesh, write_scene
+
+
+def run(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", *args], capture_output=True, text=True,
+                          cwd=cwd)
+
+
+def test_model_cli_renders_default_scene(tmp_path):
+    png, npz = tmp_path / "f.png", tmp_path / "f.npz"
+    r = run("crema_hw.model", "--out", str(png), "--ids", str(npz), "--width", "64",
+            "--height", "32")
+    assert r.returncode == 0, r.stderr
+    assert Image.open(png).size == (64, 32)
+    with np.load(npz) as z:
+        ids, depth = z["ids"], z["depth"]
+    assert ids.shape == (32, 64) and depth.shape == (32, 64)
+    assert ((ids < 0) == np.isinf(depth)).all()
+    assert (ids >= 0).any() and (ids < 0).any()
+    assert "Mrays/s" in r.stdout
+
+
+def test_model_cli_on_bare_mesh(tmp_path):
+    mesh = tmp_path / "m.stl"
+    star_mesh(0).export(mesh)
+    r = run("crema_hw.model", str(mesh), "--out", str(tmp_path / "m.png"), "--width", "32",
+            "--height", "16")
+    assert r.returncode == 0, r.stderr
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["nope.toml"], "not found"),
+    (["--width", "0"], "--width must be positive"),
+    (["--dir-bits", "2"], "dir_bits 2 unsupported"),
+    (["--ids", "x.txt"], "must end in .npz"),
+])
+def test_model_cli_errors(tmp_path, args, needle):
+    r = run("crema_hw.model", *args, "--out", str(tmp_path / "o.png"), "--width", "16",
+            "--height", "8", cwd=tmp_path) if "--width" not in args else \
+        run("crema_hw.model", *args, "--out", str(tmp_path / "o.png"), cwd=tmp_path)
+    assert r.returncode != 0
+    assert needle in r.stderr and "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "o.png").exists()
+
+
+def test_reference_cli(tmp_path):
+    r = run("crema_hw.reference", "--precision", "32", "--out", str(tmp_path / "r.png"),
+            "--ids", str(tmp_path / "r.npz"), "--width", "32", "--height", "16")
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "r.npz").exists()

@@ -1,0 +1,72 @@
+import struct
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from crema_hw.errors import CremaError
+from crema_hw.rom import (HEADER_WORDS, SLOT_WORDS, decode, encode, from_hex, read_rom,
+                          rom_from_scene, to_hex, write_rom)
+from crema_hw.scene import load_scene, quantise
+from crema_hw.widths import derive_widths
+from conftest import star_mesh, write_scene
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_round_trip_binary_and_hex(tmp_path, seed):
+    qs = quantise(load_scene(write_scene(tmp_path, star_mesh(seed))), n_slots=50)
+    rom = rom_from_scene(qs, derive_widths(qs))
+    words = write_rom(tmp_path / "s.rom", rom)
+    write_rom(tmp_path / "s.hex", rom)
+    assert read_rom(tmp_path / "s.rom") == rom == read_rom(tmp_path / "s.hex")
+    assert decode(from_hex(to_hex(words))) == rom
+    assert len(words) == HEADER_WORDS + 50 * SLOT_WORDS + qs.n_triangles + 1
+    back = read_rom(tmp_path / "s.rom")
+    assert np.array_equal(back.slots, qs.slots) and np.array_equal(back.slot_ids, qs.slot_ids)
+    assert back.widths == derive_widths(qs) and back.depth_params == qs.depth_params
+    assert tuple(back.header[f"eye_{a}"] for a in "xyz") == tuple(qs.eye)
+
+
+def test_corruption_is_detected(tmp_path, default_scene):
+    _, qs = default_scene
+    words = encode(rom_from_scene(qs, derive_widths(qs)))
+    bad = list(words)
+    bad[HEADER_WORDS + 3] ^= 1
+    with pytest.raises(CremaError, match="checksum"):
+        decode(bad)
+    with pytest.raises(CremaError, match="magic"):
+        decode([0] * 40)
+    with pytest.raises(CremaError):
+        decode(words[:-5])
+    (tmp_path / "odd.rom").write_bytes(b"\x00" * 7)
+    with pytest.raises(CremaError, match="32-bit"):
+        read_rom(tmp_path / "odd.rom")
+
+
+def run(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", *args], capture_output=True, text=True,
+                          cwd=cwd)
+
+
+def test_rom_cli_prints_summary_and_writes(tmp_path):
+    out = tmp_path / "scene.rom"
+    r = run("tools.rom", "-o", str(out), "--hex")
+    assert r.returncode == 0, r.stderr
+    assert "32 slots" in r.stdout and "pairing ratio 1.000" in r.stdout
+    assert "widths:" in r.stdout and "bytes" in r.stdout
+    assert read_rom(out) == read_rom(tmp_path / "scene.hex")
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["missing.toml"], "not found"),
+    (["--slots", "3"], "needs 32 slots"),
+    (["--coord-bits", "99"], "coord_bits 99 unsupported"),
+])
+def test_rom_cli_errors_are_one_line_and_write_nothing(tmp_path, args, needle):
+    out = tmp_path / "x.rom"
+    r = run("tools.rom", *args, "-o", str(out), cwd=tmp_path)
+    assert r.returncode != 0
+    assert needle in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
+    assert not out.exists() and not list(tmp_path.glob(".tmp-*"))
