@@ -10,7 +10,8 @@ function                    hardware module                  paper
 :func:`edge_volumes`        NanoProcessor, per-ray phase     eq. 1 (D . E)
 :func:`denominators`        NanoProcessor                    eq. 2 (b = sum of s)
 :func:`hit_flags`           NanoProcessor                    hit rule
-:func:`closer`              Selector / NP pair choice        eq. 3
+:func:`closer`              Selector                         eq. 3
+:func:`pair_choice`         NanoProcessor pair choice        eq. 3's outcome, no product
 :func:`nano_processor`      NanoProcessor output             eqs. 1-3
 :func:`selector`            Selector                         eq. 3
 :func:`tree_reduce`         SelectorTree                     eq. 3, log2 stages
@@ -35,7 +36,7 @@ import numpy as np
 from .widths import EDGES
 
 __all__ = ["Hit", "frame_setup", "ray_directions", "edge_volumes", "denominators",
-           "hit_flags", "normalise", "wide_mul", "closer", "narrow", "nano_processor",
+           "hit_flags", "normalise", "slot_folds", "pair_choice", "wide_mul", "closer", "narrow", "nano_processor",
            "selector", "tree_reduce", "tree_shape", "nearest", "trace", "shade",
            "pack_pixel", "unpack_pixel", "render", "Frame", "depth_from_hits"]
 
@@ -197,10 +198,36 @@ def selector(x, y, compare_bits=None):
     return out._replace(valid=x.valid | y.valid)
 
 
-def nano_processor(s, a, ids, compare_bits=None):
+def slot_folds(slots):
+    """Sign of the fold of each slot, ``V(A, B, C, D) = (D - A) . ((B - A) x (C - A))``:
+    -1, 0 (coplanar pair) or +1. It does not depend on the eye, so the scene ROM carries it."""
+    v = np.asarray(slots, np.int64)
+    n1 = _cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
+    return np.sign((n1 * (v[:, 3] - v[:, 0])).sum(-1))
+
+
+def pair_choice(h1, h2, a1, s_bc, fold, id1, id2):
+    """Which triangle of a slot is nearer when both are hit: True = the second.
+
+    This is eq. 3's outcome without multiplying. Both triangles contain the shared edge BC.
+    The ray crosses plane 1 at ``t1``; points before it lie on the eye's side, whose sign is
+    that of ``-a1``. Triangle 2's hit point lies off plane 1 by ``lambda_D * fold`` with
+    ``lambda_D = -s_BC / b2 > 0``, so ``t2 < t1`` exactly when ``fold * a1 < 0``. With
+    ``s_BC = 0`` both hits are the same point of line BC, with ``fold = 0`` the pair is
+    coplanar: then ``t1 = t2`` and the lower id wins, as in eq. 3. (Tested against
+    :func:`closer` in ``tests/test_model.py``.)
+    """
+    tie = (s_bc == 0) | (fold == 0)
+    prefer2 = ((fold > 0) & (a1 < 0)) | ((fold < 0) & (a1 > 0))
+    return h2 & (~h1 | np.where(tie, id2 < id1, prefer2))
+
+
+def nano_processor(s, a, ids, fold=None, *, use_eq3=False):
     """Output of each nano processor for each ray: the nearer of its two triangles.
 
-    ``s`` (R, S, 5) edge volumes, ``a`` (S, 2) numerators, ``ids`` (S, 2) triangle ids.
+    ``s`` (R, S, 5) edge volumes, ``a`` (S, 2) numerators, ``ids`` (S, 2) triangle ids,
+    ``fold`` (S,) from :func:`slot_folds`. The pair choice is :func:`pair_choice` (what the
+    hardware does); ``use_eq3=True`` decides it by :func:`closer` instead (same result).
     Returns a :class:`Hit` of shape (R, S).
     """
     b = denominators(s)
@@ -211,7 +238,11 @@ def nano_processor(s, a, ids, compare_bits=None):
     t = [Hit(hits[..., k], np.where(hits[..., k], an[..., k], 0),
              np.where(hits[..., k], bn[..., k], 0), np.where(hits[..., k], ids[..., k], -1),
              hits[..., k] & back[..., k]) for k in (0, 1)]
-    return selector(t[0], t[1], compare_bits)
+    if use_eq3:
+        return selector(t[0], t[1])
+    second = pair_choice(hits[..., 0], hits[..., 1], a[..., 0], s[..., 1],
+                         np.broadcast_to(fold, b.shape[:-1]), ids[..., 0], ids[..., 1])
+    return _pick(~second, t[0], t[1])
 
 
 def tree_shape(n):
@@ -281,16 +312,18 @@ def nearest(hits):
     return out
 
 
-def trace(slots, ids, eye, d, *, compare_bits=None, chunk=None, mirror_tree=False):
+def trace(slots, ids, eye, d, *, compare_bits=None, chunk=None, mirror_tree=False,
+          use_eq3=False):
     """Trace rays ``d`` (R, 3) from ``eye`` against ``slots``; one :class:`Hit` per ray."""
     e, a = frame_setup(slots, eye)
+    fold = slot_folds(slots)
     d = np.asarray(d, np.int64)
     n_slots = max(1, e.shape[0])
     chunk = chunk or max(64, (1 << 21) // n_slots)
     parts = []
     for start in range(0, len(d), chunk):
         s = edge_volumes(e, d[start:start + chunk])
-        np_out = nano_processor(s, a, ids, compare_bits)
+        np_out = nano_processor(s, a, ids, fold, use_eq3=use_eq3)
         if mirror_tree or compare_bits is not None:
             parts.append(tree_reduce(np_out, compare_bits))
         else:

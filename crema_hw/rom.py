@@ -32,8 +32,9 @@ HEADER_FIELDS = (
     ("dv_x", "s"), ("dv_y", "s"), ("dv_z", "s"),
 ) + tuple((f"w_{f.name}", "u") for f in fields(Widths))
 HEADER_WORDS = len(HEADER_FIELDS)
-#: Words per slot: A, B, C, D as (x, y, z) signed, then the two triangle ids (-1 = none).
-SLOT_WORDS = 14
+#: Words per slot: A, B, C, D as (x, y, z) signed, the two triangle ids (-1 = none), and
+#: the fold sign of the pair (-1, 0, +1; see ``crema_hw.model.pair_choice``).
+SLOT_WORDS = 15
 SHADING_CODES = {"diffuse": 0, "depth": 1}
 
 
@@ -53,11 +54,13 @@ class RomImage:
     slots : (S, 4, 3) int64
     slot_ids : (S, 2) int64
     colors : (T, 2) int64, RGB565 words for the front (b < 0) and back (b > 0) side
+    folds : (S,) int64, fold sign of each slot
     """
     header: dict
     slots: np.ndarray
     slot_ids: np.ndarray
     colors: np.ndarray
+    folds: np.ndarray
 
     @property
     def widths(self):
@@ -73,7 +76,8 @@ class RomImage:
         return (isinstance(other, RomImage) and self.header == other.header
                 and np.array_equal(self.slots, other.slots)
                 and np.array_equal(self.slot_ids, other.slot_ids)
-                and np.array_equal(self.colors, other.colors))
+                and np.array_equal(self.colors, other.colors)
+                and np.array_equal(self.folds, other.folds))
 
 
 def rom_from_scene(qscene, widths):
@@ -98,7 +102,9 @@ def rom_from_scene(qscene, widths):
     for f in fields(Widths):
         h[f"w_{f.name}"] = getattr(widths, f.name)
     cols = np.array([[_rgb565(c[0]), _rgb565(c[1])] for c in qscene.colors], np.int64)
-    return RomImage(h, qscene.slots.copy(), qscene.slot_ids.copy(), cols.reshape(-1, 2))
+    from .model import slot_folds
+    return RomImage(h, qscene.slots.copy(), qscene.slot_ids.copy(), cols.reshape(-1, 2),
+                    slot_folds(qscene.slots))
 
 
 def encode(rom):
@@ -107,9 +113,10 @@ def encode(rom):
     for name, kind in HEADER_FIELDS:
         v = int(rom.header[name])
         words.append(v & 0xFFFFFFFF)
-    for slot, ids in zip(rom.slots, rom.slot_ids):
+    for slot, ids, fold in zip(rom.slots, rom.slot_ids, rom.folds):
         words += [int(v) & 0xFFFFFFFF for v in slot.reshape(-1)]
         words += [int(v) & 0xFFFFFFFF for v in ids]
+        words.append(int(fold) & 0xFFFFFFFF)
     for front, back in rom.colors:
         words.append(int(front) | (int(back) << 16))
     crc = zlib.crc32(struct.pack(f"<{len(words)}I", *words))
@@ -140,7 +147,7 @@ def decode(words):
                     np.int64).reshape(ns, SLOT_WORDS)
     tri = np.array(words[HEADER_WORDS + ns * SLOT_WORDS:-1], np.int64)
     colors = np.stack([tri & 0xFFFF, tri >> 16], axis=-1).reshape(nt, 2)
-    return RomImage(h, body[:, :12].reshape(ns, 4, 3), body[:, 12:], colors)
+    return RomImage(h, body[:, :12].reshape(ns, 4, 3), body[:, 12:14], colors, body[:, 14])
 
 
 def to_hex(words):

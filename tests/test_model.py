@@ -60,8 +60,9 @@ def test_trace_matches_rational_oracle(slot_list, eye, dirs, lone_last):
     d = np.array(dirs, np.int64)
     hit = model.trace(slots, ids, np.array(eye), d)
     tree = model.trace(slots, ids, np.array(eye), d, mirror_tree=True)
-    for f, g in zip(hit, tree):
-        assert np.array_equal(f, g)
+    eq3 = model.trace(slots, ids, np.array(eye), d, use_eq3=True)
+    for f, g, h in zip(hit, tree, eq3):
+        assert np.array_equal(f, g) and np.array_equal(f, h)
     tris = oracle.slot_triangles(slots, ids)
     for k in range(len(d)):
         want = oracle.nearest(eye, d[k], tris)
@@ -220,3 +221,39 @@ def test_shade_diffuse_picks_side_colour():
                     np.array([0, 0, -1]), np.array([False, True, False]))
     out = model.shade(hit, colors, (1, 2, 3))
     assert out.tolist() == [[10, 20, 30], [40, 50, 60], [1, 2, 3]]
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.tuples(vec, vec, vec, vec), vec,
+       st.lists(st.tuples(st.integers(-40, 40), st.integers(-40, 40), st.integers(-40, 40)),
+                min_size=1, max_size=8), st.booleans())
+def test_fold_rule_pair_choice_equals_eq3(slot, eye, dirs, swap):
+    """Folded pairs seen from anywhere: the multiplication-free choice equals eq. 3."""
+    slots = np.array([slot], np.int64)
+    ids = np.array([[1, 0]] if swap else [[0, 1]])
+    d = np.array(dirs, np.int64)
+    # aim half of the rays at the two triangles' centroids so both get hit often
+    a, b, c, dd = (np.array(v) for v in slot)
+    d[::2] = 3 * (a + b + c) - 9 * np.array(eye) if len(d) > 1 else d[::2]
+    d[1::4] = 3 * (c + b + dd) - 9 * np.array(eye) if len(d) > 2 else d[1::4]
+    e, av = model.frame_setup(slots, eye)
+    s = model.edge_volumes(e, d)
+    fold = model.slot_folds(slots)
+    h1 = model.nano_processor(s, av, ids, fold)
+    h2 = model.nano_processor(s, av, ids, fold, use_eq3=True)
+    for f, g in zip(h1, h2):
+        assert np.array_equal(f, g)
+
+
+def test_fold_rule_on_shared_edge_and_coplanar_pairs():
+    # coplanar pair (fold 0) and a ray exactly through the shared edge of a folded pair
+    flat = [[0, 0, 0], [100, 0, 0], [0, 100, 0], [100, 100, 0]]
+    roof = [[0, 0, 0], [100, 0, 0], [0, 100, 0], [100, 100, 60]]
+    for slot in (flat, roof):
+        slots = np.array([slot], np.int64)
+        eye = np.array([30, 20, 200])
+        d = np.array([[100, 100, 0]]) - 2 * eye      # through the midpoint of BC, doubled
+        for ids in ([[4, 2]], [[2, 4]]):
+            hit = model.trace(slots, np.array(ids), eye, d)
+            assert hit.valid[0] and hit.id[0] == 2
+    assert list(model.slot_folds(np.array([flat, roof]))) == [0, 1]

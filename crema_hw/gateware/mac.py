@@ -1,0 +1,122 @@
+"""The multiply-accumulate unit shared by the paper's equations 1 to 3."""
+
+from amaranth import Module, Signal, signed, unsigned, Mux
+from amaranth.lib import wiring
+from amaranth.lib.wiring import In, Out
+
+__all__ = ["MAC"]
+
+
+class MAC(wiring.Component):
+    """Signed multiply-accumulate, pipelined: ``acc <= base + (-1)^sub * (a * b << shift)``.
+
+    One instance type serves every product of the geometry datapath: the edge terms
+    ``X' x Y'`` (eq. 1) and numerators ``E . C'`` (eq. 2) per frame, the edge volumes
+    ``D . E`` (eq. 1) per ray, and the division-free compare ``a_i*b_j - a_j*b_i`` (eq. 3)
+    in the selectors, where wide operands are fed limb by limb with ``shift``.
+
+    ``base`` is 0, the accumulator itself (accumulate) or ``chain`` (another MAC's ``sum``:
+    a cascade, so several MACs form one dot product per clock). Operands up to 18 bits map
+    onto one ECP5 MULT18X18D; wider operands use several, or LUTs.
+
+    Parameters
+    ----------
+    a_width, b_width : int
+        Operand widths.
+    acc_width : int
+        Accumulator width (the caller derives it so no sum overflows).
+    signed_operands : bool
+        Operands are two's complement (True) or unsigned limbs (False).
+    pipeline : int
+        Register stages before the accumulator (1: product register; 2: operand registers
+        too). :attr:`latency` = ``pipeline + 1``.
+    shifts : tuple of int
+        Left shifts selectable by ``shift`` (limb positions).
+
+    Members
+    -------
+    a, b : In
+        Operands.
+    valid : In(1)
+        An operation enters this cycle.
+    sub : In(1)
+        Subtract the product instead of adding it.
+    base : In(2)
+        :attr:`ZERO`, :attr:`SELF` or :attr:`CHAIN`.
+    shift : In
+        Index into ``shifts``.
+    chain : In(signed(acc_width))
+        Cascade input (another MAC's ``sum``, aligned stage for stage).
+    sum : Out(signed(acc_width))
+        The next accumulator value (combinational), for cascading.
+    acc : Out(signed(acc_width))
+        The accumulator, :attr:`latency` cycles after the operation entered.
+    done : Out(1)
+        ``acc`` holds the result of an operation (``valid`` delayed by :attr:`latency`).
+    """
+
+    ZERO, SELF, CHAIN = 0, 1, 2
+
+    def __init__(self, a_width, b_width, acc_width, *, signed_operands=True, pipeline=1,
+                 shifts=(0,)):
+        for name, w in (("a_width", a_width), ("b_width", b_width), ("acc_width", acc_width)):
+            if not isinstance(w, int) or w < 1:
+                raise ValueError(f"{name} must be a positive integer, not {w!r}")
+        if pipeline not in (1, 2):
+            raise ValueError(f"pipeline must be 1 or 2, not {pipeline!r}")
+        if not shifts or any(s < 0 for s in shifts):
+            raise ValueError("shifts must be a non-empty tuple of non-negative integers")
+        self.a_width, self.b_width, self.acc_width = a_width, b_width, acc_width
+        self.signed_operands = signed_operands
+        self.pipeline = pipeline
+        self.shifts = tuple(shifts)
+        op = signed if signed_operands else unsigned
+        super().__init__({
+            "a": In(op(a_width)), "b": In(op(b_width)), "valid": In(1), "sub": In(1),
+            "base": In(2), "shift": In(range(len(self.shifts))),
+            "chain": In(signed(acc_width)),
+            "sum": Out(signed(acc_width)), "acc": Out(signed(acc_width)), "done": Out(1),
+        })
+
+    @property
+    def latency(self):
+        """Cycles from an operation entering to its result in ``acc``."""
+        return self.pipeline + 1
+
+    @property
+    def product_width(self):
+        return self.a_width + self.b_width + (0 if self.signed_operands else 1)
+
+    def elaborate(self, platform):
+        m = Module()
+        a, b = self.a, self.b
+        ctl = [self.valid, self.sub, self.base, self.shift]
+        if self.pipeline == 2:
+            a_r = Signal.like(self.a)
+            b_r = Signal.like(self.b)
+            ctl_r = [Signal.like(c) for c in ctl]
+            m.d.sync += [a_r.eq(a), b_r.eq(b)] + [r.eq(c) for r, c in zip(ctl_r, ctl)]
+            a, b, ctl = a_r, b_r, ctl_r
+        prod = Signal(signed(self.product_width))
+        p_ctl = [Signal.like(c) for c in ctl]
+        m.d.sync += prod.eq(a * b)
+        m.d.sync += [r.eq(c) for r, c in zip(p_ctl, ctl)]
+        valid, sub, base, shift = p_ctl
+        shifted = Signal(signed(self.acc_width))
+        with m.Switch(shift):
+            for i, s in enumerate(self.shifts):
+                with m.Case(i):
+                    m.d.comb += shifted.eq(prod << s)
+        start = Signal(signed(self.acc_width))
+        with m.Switch(base):
+            with m.Case(self.SELF):
+                m.d.comb += start.eq(self.acc)
+            with m.Case(self.CHAIN):
+                m.d.comb += start.eq(self.chain)
+            with m.Default():
+                m.d.comb += start.eq(0)
+        m.d.comb += self.sum.eq(Mux(sub, start - shifted, start + shifted))
+        with m.If(valid):
+            m.d.sync += self.acc.eq(self.sum)
+        m.d.sync += self.done.eq(valid)
+        return m

@@ -1,0 +1,343 @@
+"""The nano processor: one slot (two triangles sharing an edge), the whole ray test."""
+
+from amaranth import Module, Signal, signed, unsigned, Mux, Cat
+from amaranth.lib import wiring
+from amaranth.lib.memory import Memory
+from amaranth.lib.wiring import In, Out
+
+from ..widths import EDGES, Widths
+from .mac import MAC
+from .records import hit_layout, vec3
+
+__all__ = ["NanoProcessor", "LOAD_WORDS"]
+
+#: Words of one slot on the load bus (the scene ROM's slot record): 12 coordinates
+#: (A, B, C, D; x, y, z), id of triangle 1, id of triangle 2 (negative = none), fold sign.
+LOAD_WORDS = 15
+
+
+def setup_program():
+    """Per-frame micro-program on MAC 0: ``(a_operand, b_operand, base, sub, dest)``.
+
+    ``E_XY[c] = X'[c+1] Y'[c+2] - X'[c+2] Y'[c+1]`` for the five edges (eq. 1's edge terms,
+    two products each), then ``a1 = E_AB . C'`` and ``a2 = E_BD . C'`` (eq. 2's numerators).
+    Operands are ``("xp", vertex, component)`` or ``("e", edge, component)``.
+    """
+    prog = []
+    for k, (i, j) in enumerate(EDGES):
+        for c in range(3):
+            c1, c2 = (c + 1) % 3, (c + 2) % 3
+            prog.append((("xp", i, c1), ("xp", j, c2), MAC.ZERO, 0, None))
+            prog.append((("xp", i, c2), ("xp", j, c1), MAC.SELF, 1, ("e", k, c)))
+    for n, k in enumerate((0, 3)):
+        for c in range(3):
+            prog.append((("e", k, c), ("xp", 2, c), MAC.ZERO if c == 0 else MAC.SELF, 0,
+                         ("a", n) if c == 2 else None))
+    return prog
+
+
+def ray_program(macs):
+    """Per-ray micro-program: for each step, the ``(edge, component)`` each MAC multiplies.
+
+    One MAC: 15 steps, accumulating ``D[c] * E[k][c]`` over ``c``. Three MACs in a cascade:
+    5 steps, one edge volume ``s_k = D . E_k`` (eq. 1) per step.
+    """
+    if macs == 1:
+        return [[(k, c)] for k in range(5) for c in range(3)]
+    return [[(k, c) for c in range(3)] for k in range(5)]
+
+
+class NanoProcessor(wiring.Component):
+    """One nano processor (paper section II): a slot of triangles (A, B, C) and (C, B, D).
+
+    Per frame (``setup``), for the eye ``P`` on ``eye``: the five edge terms
+    ``E_XY = X' x Y'`` (``X' = X - P``) into LUT RAM and the numerators ``a1 = E_AB . C'``,
+    ``a2 = E_BD . C'`` (the paper's first enhancement: terms of P alone, once per frame).
+
+    Per ray (``start`` with ``d``): the edge volumes ``s = D . E`` (eq. 1, the shared edge
+    BC once), ``b1 = s_AB + s_BC + s_CA`` and ``b2 = -s_BC + s_BD + s_DC`` (eq. 2, adds
+    only), the hit rule, and the nearer of the two triangles by the fold rule (eq. 3's
+    outcome, see :func:`crema_hw.model.pair_choice`). The record on ``out`` is updated
+    :attr:`latency` cycles after ``start``; a new ray may start every
+    :attr:`clocks_per_ray` cycles.
+
+    Golden twin: :func:`crema_hw.model.nano_processor` with :func:`~crema_hw.model.frame_setup`
+    and :func:`~crema_hw.model.edge_volumes`.
+
+    Parameters
+    ----------
+    widths : Widths
+        Derived widths of the scene (or capacity design).
+    macs : int
+        MACs per nano processor: 1 (15 clocks per ray) or 3 (a cascade, 5 clocks per ray).
+    mac_pipeline : int
+        Register stages of each MAC before its accumulator (1 or 2).
+
+    Members
+    -------
+    load_en, load_word, load_data : In
+        Scene load: word ``load_word`` (0..14, see :data:`LOAD_WORDS`) of this slot.
+    eye : In(vec3(signed(widths.coord)))
+        The ray origin P.
+    setup : In(1)
+        Start the per-frame setup (takes :attr:`setup_cycles`).
+    busy : Out(1)
+        Setup in progress.
+    start : In(1)
+        A ray enters: ``d`` is sampled this cycle.
+    d : In(vec3(signed(widths.d)))
+        Ray direction D.
+    out : Out(hit_layout)
+        The slot's nearer hit for the last finished ray.
+    out_stb : Out(1)
+        ``out`` was updated this cycle.
+    """
+
+    def __init__(self, widths, *, macs=1, mac_pipeline=1):
+        if not isinstance(widths, Widths):
+            raise TypeError("widths must be a crema_hw.widths.Widths")
+        if macs not in (1, 3):
+            raise ValueError(f"macs per nano processor must be 1 or 3, not {macs!r}")
+        self.widths = widths
+        self.macs = macs
+        self.mac_pipeline = mac_pipeline
+        w = widths
+        super().__init__({
+            "load_en": In(1), "load_word": In(range(LOAD_WORDS)), "load_data": In(signed(32)),
+            "eye": In(vec3(signed(w.coord))), "setup": In(1), "busy": Out(1),
+            "start": In(1), "d": In(vec3(signed(w.d))),
+            "out": Out(hit_layout(w.a, w.b, w.id)), "out_stb": Out(1),
+        })
+
+    # ----------------------------------------------------------- derived facts
+    @property
+    def mac_a_width(self):
+        """MAC operand A: X' (setup) or E (setup of a, and every ray)."""
+        return max(self.widths.xp, self.widths.e)
+
+    @property
+    def mac_b_width(self):
+        """MAC operand B: X' or C' (setup) or D (every ray)."""
+        return max(self.widths.xp, self.widths.d)
+
+    @property
+    def mac_acc_width(self):
+        w = self.widths
+        return max(w.e, w.a_acc, w.s_acc, w.e_prod, w.s_prod)
+
+    @property
+    def mac_latency(self):
+        return self.mac_pipeline + 1
+
+    @property
+    def clocks_per_ray(self):
+        """K: cycles between rays (15 products over ``macs`` MACs)."""
+        return len(ray_program(self.macs))
+
+    @property
+    def latency(self):
+        """Cycles from ``start`` to ``out`` holding that ray's record."""
+        return self.clocks_per_ray + self.mac_latency + 2
+
+    @property
+    def setup_cycles(self):
+        """Cycles from ``setup`` until ``busy`` falls."""
+        return len(setup_program()) + self.mac_latency + 1
+
+    # ----------------------------------------------------------- gateware
+    def elaborate(self, platform):
+        m = Module()
+        w = self.widths
+        n_mac = self.macs
+        macs = []
+        for i in range(n_mac):
+            mac = MAC(self.mac_a_width, self.mac_b_width, self.mac_acc_width,
+                      pipeline=self.mac_pipeline)
+            m.submodules[f"mac{i}"] = mac
+            macs.append(mac)
+        for i in range(1, n_mac):
+            m.d.comb += macs[i].chain.eq(macs[i - 1].sum)
+        last = macs[-1]
+        lat = self.mac_latency
+
+        # slot storage, written by the load bus
+        vert = [[Signal(signed(w.coord), name=f"v{i}{'xyz'[c]}") for c in range(3)]
+                for i in range(4)]
+        id1 = Signal(w.id)
+        id2 = Signal(w.id)
+        has1 = Signal()
+        has2 = Signal()
+        fold_pos = Signal()
+        fold_neg = Signal()
+        with m.If(self.load_en):
+            with m.Switch(self.load_word):
+                for i in range(4):
+                    for c in range(3):
+                        with m.Case(3 * i + c):
+                            m.d.sync += vert[i][c].eq(self.load_data)
+                with m.Case(12):
+                    m.d.sync += [id1.eq(self.load_data), has1.eq(self.load_data >= 0)]
+                with m.Case(13):
+                    m.d.sync += [id2.eq(self.load_data), has2.eq(self.load_data >= 0)]
+                with m.Case(14):
+                    m.d.sync += [fold_pos.eq(self.load_data > 0),
+                                 fold_neg.eq(self.load_data < 0)]
+
+        xp = [[Signal(signed(w.xp), name=f"xp{i}{'xyz'[c]}") for c in range(3)]
+              for i in range(4)]
+        for i in range(4):
+            for c in range(3):
+                m.d.comb += xp[i][c].eq(vert[i][c] - self.eye[c])
+
+        # edge terms: one LUT-RAM per component, addressed by edge
+        e_mem, e_rd, e_wr = [], [], []
+        for c in range(3):
+            mem = Memory(shape=signed(w.e), depth=5, init=[])
+            m.submodules[f"e{'xyz'[c]}"] = mem
+            e_mem.append(mem)
+            e_rd.append(mem.read_port(domain="comb"))
+            e_wr.append(mem.write_port())
+        a1 = Signal(signed(w.a))
+        a2 = Signal(signed(w.a))
+
+        # ---------------- per-frame setup on MAC 0
+        prog = setup_program()
+        sstep = Signal(range(len(prog) + 1))
+        srun = Signal()
+        dest_codes = {None: 0}
+        for op in prog:
+            if op[4] is not None and op[4] not in dest_codes:
+                dest_codes[op[4]] = len(dest_codes)
+        sdest = [Signal(range(len(dest_codes)), name=f"sdest{i}") for i in range(lat)]
+        draining = Signal(range(lat + 2))
+        with m.If(self.setup):
+            m.d.sync += [srun.eq(1), sstep.eq(0)]
+        with m.Elif(srun):
+            m.d.sync += sstep.eq(sstep + 1)
+            with m.If(sstep == len(prog) - 1):
+                m.d.sync += [srun.eq(0), draining.eq(lat)]
+        with m.If(~srun & (draining != 0)):
+            m.d.sync += draining.eq(draining - 1)
+        m.d.comb += self.busy.eq(srun | (draining != 0) | self.setup)
+
+        # ---------------- per-ray schedule
+        rprog = ray_program(n_mac)
+        K = len(rprog)
+        rstep = Signal(range(K + 1))
+        rrun = Signal()
+        d_reg = [Signal(signed(w.d), name=f"d{'xyz'[c]}") for c in range(3)]
+        with m.If(self.start):
+            m.d.sync += [rrun.eq(1), rstep.eq(0)] + [d_reg[c].eq(self.d[c]) for c in range(3)]
+        with m.Elif(rrun):
+            m.d.sync += rstep.eq(rstep + 1)
+            with m.If(rstep == K - 1):
+                m.d.sync += rrun.eq(0)
+        # tags travelling beside the MAC pipeline: which edge volume completes
+        rtag_valid = [Signal(name=f"rtv{i}") for i in range(lat)]
+        rtag_k = [Signal(range(5), name=f"rtk{i}") for i in range(lat)]
+        issue_valid = Signal()
+        issue_k = Signal(range(5))
+        issue_dest = Signal(range(len(dest_codes)))
+
+        # operand multiplexing
+        with m.If(srun):
+            with m.Switch(sstep):
+                for n, (opa, opb, base, sub, dest) in enumerate(prog):
+                    with m.Case(n):
+                        mac = macs[0]
+                        if opa[0] == "xp":
+                            m.d.comb += mac.a.eq(xp[opa[1]][opa[2]])
+                        else:
+                            m.d.comb += [e_rd[opa[2]].addr.eq(opa[1]),
+                                         mac.a.eq(e_rd[opa[2]].data)]
+                        m.d.comb += [mac.b.eq(xp[opb[1]][opb[2]]), mac.base.eq(base),
+                                     mac.sub.eq(sub), mac.valid.eq(1),
+                                     issue_dest.eq(dest_codes[dest])]
+        with m.Elif(rrun):
+            with m.Switch(rstep):
+                for n, ops in enumerate(rprog):
+                    with m.Case(n):
+                        for i, (k, c) in enumerate(ops):
+                            mac = macs[i]
+                            m.d.comb += [e_rd[c].addr.eq(k), mac.a.eq(e_rd[c].data),
+                                         mac.b.eq(d_reg[c]), mac.valid.eq(1)]
+                            if n_mac == 1:
+                                m.d.comb += mac.base.eq(MAC.ZERO if c == 0 else MAC.SELF)
+                            else:
+                                m.d.comb += mac.base.eq(MAC.ZERO if i == 0 else MAC.CHAIN)
+                        last_c = ops[-1][1]
+                        if last_c == 2:
+                            m.d.comb += [issue_valid.eq(1), issue_k.eq(ops[-1][0])]
+        m.d.sync += [rtag_valid[0].eq(issue_valid), rtag_k[0].eq(issue_k),
+                     sdest[0].eq(issue_dest)]
+        for i in range(1, lat):
+            m.d.sync += [rtag_valid[i].eq(rtag_valid[i - 1]), rtag_k[i].eq(rtag_k[i - 1]),
+                         sdest[i].eq(sdest[i - 1])]
+
+        # setup results: write E or latch a
+        res0 = macs[0].acc
+        for dest, code in dest_codes.items():
+            if dest is None:
+                continue
+            with m.If(sdest[-1] == code):
+                if dest[0] == "e":
+                    _, k, c = dest
+                    m.d.comb += [e_wr[c].addr.eq(k), e_wr[c].data.eq(res0), e_wr[c].en.eq(1)]
+                else:
+                    m.d.sync += (a1 if dest[1] == 0 else a2).eq(res0)
+
+        # ---------------- edge volumes -> b1, b2 and sign flags
+        s = last.acc
+        s_zero = Signal()
+        s_neg = Signal()
+        m.d.comb += [s_zero.eq(s == 0), s_neg.eq(s < 0)]
+        s_ge = Signal()   # s >= 0
+        s_le = Signal()   # s <= 0
+        m.d.comb += [s_ge.eq(~s_neg), s_le.eq(s_neg | s_zero)]
+        b1 = Signal(signed(w.b))
+        b2 = Signal(signed(w.b))
+        ge1, le1, ge2, le2, sbc0 = (Signal(name=n) for n in ("ge1", "le1", "ge2", "le2", "sbc0"))
+        fin = Signal()
+        m.d.sync += fin.eq(0)
+        with m.If(rtag_valid[-1]):
+            with m.Switch(rtag_k[-1]):
+                with m.Case(0):   # AB
+                    m.d.sync += [b1.eq(s), ge1.eq(s_ge), le1.eq(s_le)]
+                with m.Case(1):   # BC, shared: +s for triangle 1, -s for triangle 2
+                    m.d.sync += [b1.eq(b1 + s), b2.eq(-s), ge1.eq(ge1 & s_ge),
+                                 le1.eq(le1 & s_le), ge2.eq(s_le), le2.eq(s_ge),
+                                 sbc0.eq(s_zero)]
+                with m.Case(2):   # CA
+                    m.d.sync += [b1.eq(b1 + s), ge1.eq(ge1 & s_ge), le1.eq(le1 & s_le)]
+                with m.Case(3):   # BD
+                    m.d.sync += [b2.eq(b2 + s), ge2.eq(ge2 & s_ge), le2.eq(le2 & s_le)]
+                with m.Case(4):   # DC
+                    m.d.sync += [b2.eq(b2 + s), ge2.eq(ge2 & s_ge), le2.eq(le2 & s_le),
+                                 fin.eq(1)]
+
+        # ---------------- hit rule, pair choice, sign normalisation
+        def tri_hit(has, a, b, ge, le):
+            return has & (b != 0) & Mux(b < 0, le & (a < 0), ge & (a > 0))
+        h1 = Signal()
+        h2 = Signal()
+        m.d.comb += [h1.eq(tri_hit(has1, a1, b1, ge1, le1)),
+                     h2.eq(tri_hit(has2, a2, b2, ge2, le2))]
+        tie = Signal()
+        prefer2 = Signal()
+        pick2 = Signal()
+        m.d.comb += [tie.eq(sbc0 | ~(fold_pos | fold_neg)),
+                     prefer2.eq((fold_pos & (a1 < 0)) | (fold_neg & (a1 > 0))),
+                     pick2.eq(h2 & (~h1 | Mux(tie, id2 < id1, prefer2)))]
+        a_sel = Signal(signed(w.a))
+        b_sel = Signal(signed(w.b))
+        m.d.comb += [a_sel.eq(Mux(pick2, a2, a1)), b_sel.eq(Mux(pick2, b2, b1))]
+        m.d.sync += self.out_stb.eq(fin)
+        with m.If(fin):
+            m.d.sync += [
+                self.out.valid.eq(h1 | h2),
+                self.out.id.eq(Mux(pick2, id2, id1)),
+                self.out.back.eq(b_sel > 0),
+                self.out.a.eq(Mux(b_sel < 0, -a_sel, a_sel)),
+                self.out.b.eq(Mux(b_sel < 0, -b_sel, b_sel)),
+            ]
+        return m

@@ -1,0 +1,238 @@
+"""Selectors (eq. 3) and the pipelined binary tree of selectors that keeps the nearest hit."""
+
+import math
+
+from amaranth import Module, Signal, signed, unsigned, Mux, Cat
+from amaranth.lib import wiring
+from amaranth.lib.wiring import In, Out
+
+from ..model import tree_shape
+from .mac import MAC
+from .records import hit_layout
+
+__all__ = ["Selector", "SelectorTree", "plan_limbs"]
+
+
+def plan_limbs(a_width, b_width, cycles, mac_latency=2):
+    """Split eq. 3's operands into limbs so both products fit in ``cycles`` clocks.
+
+    A selector latches its inputs, issues ``2 * na * nb`` limb products to one MAC, and
+    registers its decision when the last product is accumulated: ``2*na*nb + latency + 1``
+    cycles. Returns ``(na, nb, la, lb)``: limb counts and limb widths, minimising the
+    multiplier size ``la * lb``.
+    """
+    best = None
+    for na in range(1, a_width + 1):
+        for nb in range(1, b_width + 1):
+            if 2 * na * nb + mac_latency + 1 > cycles:
+                continue
+            la, lb = math.ceil(a_width / na), math.ceil(b_width / nb)
+            key = (la * lb, na * nb)
+            if best is None or key < best[0]:
+                best = (key, (na, nb, la, lb))
+    if best is None:
+        raise ValueError(f"eq. 3 needs at least {2 + mac_latency + 1} clocks per ray, "
+                         f"the design has {cycles}")
+    return best[1]
+
+
+class Selector(wiring.Component):
+    """One selector: keeps the nearer of two hit records by eq. 3.
+
+    With both inputs sign-normalised (``b > 0``), ``t_l < t_r  <=>  a_l*b_r - a_r*b_l < 0``:
+    no division. An exact tie goes to the lower triangle id, an invalid input loses. The
+    two products run limb by limb on one :class:`MAC` within one macro cycle.
+
+    Optional narrowing (``compare_bits=m``): both operands of each record are shifted right
+    together until the larger has ``m`` significant bits, for the compare only (the record
+    passed on keeps its full ``a`` and ``b``). ``None`` (default) is exact.
+
+    Golden twin: :func:`crema_hw.model.selector`.
+
+    Parameters
+    ----------
+    a_width, b_width, id_width : int
+        Record field widths.
+    cycles : int
+        Clocks per macro cycle available for the compare.
+    compare_bits : int or None
+
+    Members
+    -------
+    tick : In(1)
+        Latch ``left`` and ``right`` this cycle and start comparing.
+    left, right : In(hit_layout)
+    out : Out(hit_layout)
+        The nearer record, :attr:`latency` cycles after ``tick``.
+    """
+
+    def __init__(self, a_width, b_width, id_width, *, cycles, compare_bits=None):
+        if compare_bits is not None and not (2 <= compare_bits <= max(a_width, b_width)):
+            raise ValueError(f"compare_bits must be None or 2..{max(a_width, b_width)}, "
+                             f"not {compare_bits!r}")
+        self.a_width, self.b_width, self.id_width = a_width, b_width, id_width
+        self.cycles = cycles
+        self.compare_bits = compare_bits
+        self.op_a = compare_bits or a_width
+        self.op_b = compare_bits or b_width
+        self.na, self.nb, self.la, self.lb = plan_limbs(self.op_a, self.op_b, cycles)
+        layout = hit_layout(a_width, b_width, id_width)
+        super().__init__({"tick": In(1), "left": In(layout), "right": In(layout),
+                          "out": Out(layout)})
+
+    @property
+    def steps(self):
+        """Limb products issued per compare."""
+        return 2 * self.na * self.nb
+
+    @property
+    def latency(self):
+        """Cycles from ``tick`` until ``out`` shows the result (at most ``cycles``)."""
+        return self.steps + 2 + 1
+
+    def _narrow(self, m, rec, name):
+        """Comb narrowing of one record's (a, b) to compare_bits."""
+        mb = self.compare_bits
+        width = max(self.a_width, self.b_width)
+        both = Signal(width, name=f"{name}_or")
+        m.d.comb += both.eq(rec.a | rec.b)
+        blen = Signal(range(width + 1), name=f"{name}_len")
+        for i in range(width):        # priority encoder: the highest set bit wins
+            with m.If(both[i]):
+                m.d.comb += blen.eq(i + 1)
+        sh = Signal(range(width + 1), name=f"{name}_sh")
+        m.d.comb += sh.eq(Mux(blen > mb, blen - mb, 0))
+        na = Signal(mb, name=f"{name}_na")
+        nb = Signal(mb, name=f"{name}_nb")
+        m.d.comb += [na.eq(rec.a >> sh), nb.eq(rec.b >> sh)]
+        return na, nb
+
+    def elaborate(self, platform):
+        m = Module()
+        layout = hit_layout(self.a_width, self.b_width, self.id_width)
+        la, lb, na, nb = self.la, self.lb, self.na, self.nb
+        acc_w = self.op_a + self.op_b + 2
+        shifts = sorted({la * i + lb * j for i in range(na) for j in range(nb)})
+        mac = MAC(la, lb, acc_w, signed_operands=False, shifts=shifts)
+        m.submodules.mac = mac
+        l = Signal(layout)
+        r = Signal(layout)
+        with m.If(self.tick):
+            m.d.sync += [l.eq(self.left), r.eq(self.right)]
+        if self.compare_bits is None:
+            la_op, lb_op, ra_op, rb_op = l.a, l.b, r.a, r.b
+        else:
+            la_op, lb_op = self._narrow(m, l, "l")
+            ra_op, rb_op = self._narrow(m, r, "r")
+
+        def limb(v, width, n, i, size):
+            v = v.as_unsigned() if hasattr(v, "as_unsigned") else v
+            return v[i * size:min((i + 1) * size, width)]
+
+        program = []
+        for sub, (x, xw, y, yw) in enumerate(((la_op, self.op_a, rb_op, self.op_b),
+                                              (ra_op, self.op_a, lb_op, self.op_b))):
+            for i in range(na):
+                for j in range(nb):
+                    program.append((limb(x, xw, na, i, la), limb(y, yw, nb, j, lb), sub,
+                                    shifts.index(la * i + lb * j)))
+        step = Signal(range(len(program) + 1))
+        run = Signal()
+        with m.If(self.tick):
+            m.d.sync += [run.eq(1), step.eq(0)]
+        with m.Elif(run):
+            m.d.sync += step.eq(step + 1)
+            with m.If(step == len(program) - 1):
+                m.d.sync += run.eq(0)
+        with m.If(run):
+            with m.Switch(step):
+                for n, (x, y, sub, sh) in enumerate(program):
+                    with m.Case(n):
+                        m.d.comb += [mac.a.eq(x), mac.b.eq(y), mac.sub.eq(sub),
+                                     mac.shift.eq(sh), mac.valid.eq(1),
+                                     mac.base.eq(MAC.ZERO if n == 0 else MAC.SELF)]
+        # the last product lands in acc exactly mac.latency cycles after it issued
+        done = Signal(mac.latency + 1)
+        m.d.sync += done.eq(Cat(run & (step == len(program) - 1), done[:-1]))
+        finish = done[mac.latency - 1]
+        diff = mac.acc
+        left_wins = Signal()
+        m.d.comb += left_wins.eq(l.valid & (~r.valid | (diff < 0) |
+                                            ((diff == 0) & (l.id < r.id))))
+        with m.If(finish):
+            m.d.sync += self.out.eq(Mux(left_wins, l, r))
+            m.d.sync += self.out.valid.eq(l.valid | r.valid)
+        return m
+
+
+class SelectorTree(wiring.Component):
+    """The pipelined binary tree of selectors over ``n`` records (any ``n >= 1``).
+
+    Stage by stage, adjacent records are paired by a :class:`Selector`; an odd last record
+    passes through a register. Every stage latches on the same ``tick`` (once per macro
+    cycle), so the tree accepts one set of records and yields one result per macro cycle,
+    with ``ceil(log2 n)`` stages of latency. ``n - 1`` selectors in all.
+
+    Golden twin: :func:`crema_hw.model.tree_reduce`.
+
+    Members
+    -------
+    tick : In(1)
+    leaves : In(ArrayLayout(hit_layout, n))
+    out : Out(hit_layout)
+        The nearest record, :attr:`latency` cycles after the tick that took the leaves
+        (``out`` is the leaf itself when ``n == 1``).
+    """
+
+    def __init__(self, n, a_width, b_width, id_width, *, cycles, compare_bits=None):
+        from amaranth.lib import data
+        if not isinstance(n, int) or n < 1:
+            raise ValueError(f"a selector tree needs at least one leaf, not {n!r}")
+        self.n = n
+        self.widths = (a_width, b_width, id_width)
+        self.cycles = cycles
+        self.compare_bits = compare_bits
+        self.shape = tree_shape(n)
+        layout = hit_layout(a_width, b_width, id_width)
+        self._proto = Selector(a_width, b_width, id_width, cycles=cycles,
+                               compare_bits=compare_bits) if n > 1 else None
+        super().__init__({"tick": In(1), "leaves": In(data.ArrayLayout(layout, n)),
+                          "out": Out(layout)})
+
+    @property
+    def stages(self):
+        return len(self.shape)
+
+    @property
+    def n_selectors(self):
+        return sum(k for k, _ in self.shape)
+
+    @property
+    def latency(self):
+        """Cycles from the tick that latches the leaves to the result on ``out``."""
+        if self.n == 1:
+            return 0
+        return (self.stages - 1) * self.cycles + self._proto.latency
+
+    def elaborate(self, platform):
+        m = Module()
+        a_w, b_w, id_w = self.widths
+        layout = hit_layout(a_w, b_w, id_w)
+        level = [self.leaves[i] for i in range(self.n)]
+        for s, (pairs, odd) in enumerate(self.shape):
+            nxt = []
+            for p in range(pairs):
+                sel = Selector(a_w, b_w, id_w, cycles=self.cycles,
+                               compare_bits=self.compare_bits)
+                m.submodules[f"sel_{s}_{p}"] = sel
+                m.d.comb += [sel.tick.eq(self.tick), sel.left.eq(level[2 * p]),
+                             sel.right.eq(level[2 * p + 1])]
+                nxt.append(sel.out)
+            if odd:
+                hold = Signal(layout, name=f"pass_{s}")
+                with m.If(self.tick):
+                    m.d.sync += hold.eq(level[-1])
+                nxt.append(hold)
+            level = nxt
+        m.d.comb += self.out.eq(level[0])
+        return m

@@ -1,0 +1,44 @@
+"""Helpers for driving the geometry gateware in the Amaranth simulator."""
+
+import numpy as np
+from amaranth.sim import Simulator
+
+from crema_hw.model import Hit, slot_folds
+
+
+def run(dut, testbench, *, vcd=None):
+    sim = Simulator(dut)
+    sim.add_clock(1e-8)
+    sim.add_testbench(testbench)
+    if vcd:
+        with sim.write_vcd(vcd):
+            sim.run()
+    else:
+        sim.run()
+
+
+def slot_words(slot, ids, fold):
+    """The 15 load-bus words of one slot (as in the scene ROM)."""
+    return [int(v) for v in np.asarray(slot).reshape(-1)] + [int(ids[0]), int(ids[1]), int(fold)]
+
+
+def read_hit(ctx, port):
+    return (bool(ctx.get(port.valid)), int(ctx.get(port.a)), int(ctx.get(port.b)),
+            int(ctx.get(port.id)), bool(ctx.get(port.back)))
+
+
+def model_records(hit):
+    """Model Hit arrays -> list of (valid, a, b, id, back); fields are don't-care if invalid."""
+    out = []
+    for k in range(len(hit.valid)):
+        if hit.valid[k]:
+            out.append((True, int(hit.a[k]), int(hit.b[k]), int(hit.id[k]), bool(hit.back[k])))
+        else:
+            out.append((False,))
+    return out
+
+
+def same(rec_hw, rec_model):
+    if not rec_model[0]:
+        return not rec_hw[0]
+    return tuple(rec_hw) == tuple(rec_model)

@@ -1,0 +1,213 @@
+"""NanoProcessor and MAC in simulation, bit-exact against the golden model."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st, HealthCheck
+
+from crema_hw import model
+from crema_hw.gateware import MAC, NanoProcessor
+from crema_hw.widths import Widths, capacity_widths
+from simutil import model_records, read_hit, run, same, slot_words
+
+
+# ------------------------------------------------------------------ MAC
+
+@settings(max_examples=30, deadline=None)
+@given(st.lists(st.tuples(st.integers(-(1 << 17), (1 << 17) - 1),
+                          st.integers(-(1 << 11), (1 << 11) - 1),
+                          st.sampled_from([MAC.ZERO, MAC.SELF]), st.booleans()),
+                min_size=1, max_size=12),
+       st.sampled_from([1, 2]))
+def test_mac_accumulates_exactly(ops, pipeline):
+    dut = MAC(18, 12, 40, pipeline=pipeline)
+    want, acc = [], 0
+    for a, b, base, sub in ops:
+        start = 0 if base == MAC.ZERO else acc
+        acc = start - a * b if sub else start + a * b
+        want.append(acc)
+    got = []
+
+    async def tb(ctx):
+        for op in ops + [None] * dut.latency:
+            if op is None:
+                ctx.set(dut.valid, 0)
+            else:
+                a, b, base, sub = op
+                ctx.set(dut.a, a)
+                ctx.set(dut.b, b)
+                ctx.set(dut.base, base)
+                ctx.set(dut.sub, sub)
+                ctx.set(dut.valid, 1)
+            await ctx.tick()
+            if ctx.get(dut.done):
+                got.append(ctx.get(dut.acc))
+    run(dut, tb)
+    assert got == want
+
+
+def test_mac_cascade_and_limb_shifts():
+    macs = [MAC(8, 8, 24, signed_operands=False, shifts=(0, 8)) for _ in range(2)]
+    from amaranth import Module
+    top = Module()
+    top.submodules.m0, top.submodules.m1 = macs
+    top.d.comb += macs[1].chain.eq(macs[0].sum)
+
+    async def tb(ctx):
+        ctx.set(macs[0].a, 200); ctx.set(macs[0].b, 3); ctx.set(macs[0].valid, 1)
+        ctx.set(macs[0].shift, 1)                        # 200*3 << 8
+        ctx.set(macs[1].a, 7); ctx.set(macs[1].b, 9); ctx.set(macs[1].valid, 1)
+        ctx.set(macs[1].base, MAC.CHAIN); ctx.set(macs[1].sub, 1)
+        await ctx.tick()
+        ctx.set(macs[0].valid, 0); ctx.set(macs[1].valid, 0)
+        await ctx.tick()
+        assert ctx.get(macs[1].acc) == (600 << 8) - 63
+    run(top, tb)
+
+
+def test_mac_rejects_bad_parameters():
+    with pytest.raises(ValueError, match="pipeline"):
+        MAC(8, 8, 20, pipeline=3)
+    with pytest.raises(ValueError, match="a_width"):
+        MAC(0, 8, 20)
+
+
+# ------------------------------------------------------------------ NanoProcessor
+
+def simulate_np(widths, slots, ids, eyes_and_rays, macs=1):
+    """Run one NP through several (slot, eye, rays) frames; return records and latencies."""
+    dut = NanoProcessor(widths, macs=macs)
+    out = []
+
+    async def tb(ctx):
+        for (slot, sid), (eye, rays) in zip(zip(slots, ids), eyes_and_rays):
+            fold = model.slot_folds(np.asarray([slot]))[0]
+            for i, word in enumerate(slot_words(slot, sid, fold)):
+                ctx.set(dut.load_en, 1)
+                ctx.set(dut.load_word, i)
+                ctx.set(dut.load_data, word)
+                await ctx.tick()
+            ctx.set(dut.load_en, 0)
+            for c in range(3):
+                ctx.set(dut.eye[c], int(eye[c]))
+            ctx.set(dut.setup, 1)
+            await ctx.tick()
+            ctx.set(dut.setup, 0)
+            busy = 1
+            while ctx.get(dut.busy):
+                await ctx.tick()
+                busy += 1
+            assert busy <= dut.setup_cycles
+            K = dut.clocks_per_ray
+            got, starts = [], []
+            for cyc in range(len(rays) * K + dut.latency + 1):
+                r = cyc // K
+                start = cyc % K == 0 and r < len(rays)
+                ctx.set(dut.start, start)
+                if start:
+                    starts.append(cyc)
+                    for c in range(3):
+                        ctx.set(dut.d[c], int(rays[r][c]))
+                if ctx.get(dut.out_stb):
+                    got.append((cyc, read_hit(ctx, dut.out)))
+                await ctx.tick()
+            assert [g[0] - s for g, s in zip(got, starts)] == [dut.latency] * len(rays)
+            out.append([g[1] for g in got])
+    run(dut, tb)
+    return out
+
+
+def check_np(widths, frames, macs=1):
+    """frames: list of (slot (4,3), ids (2,), eye (3,), rays (R,3))."""
+    got = simulate_np(widths, [f[0] for f in frames], [f[1] for f in frames],
+                      [(f[2], f[3]) for f in frames], macs)
+    for (slot, sid, eye, rays), g in zip(frames, got):
+        want = model_records(model.trace(np.asarray([slot]), np.asarray([sid]),
+                                         np.asarray(eye), np.asarray(rays)))
+        assert len(g) == len(want)
+        for k, (gh, wm) in enumerate(zip(g, want)):
+            assert same(gh, wm), (k, gh, wm)
+    return got
+
+
+WIDE = capacity_widths(12, 12, 8)
+
+
+def aimed_rays(slot, eye, rng, n=12):
+    """Rays through the triangles' centroids, vertices, shared-edge points, and random."""
+    a, b, c, d = (np.asarray(v) for v in slot)
+    eye = np.asarray(eye)
+    targets = [3 * (a + b + c) - 9 * eye, 3 * (c + b + d) - 9 * eye, (b + c) - 2 * eye,
+               a - eye, b - eye, c - eye, d - eye, (a + b) - 2 * eye]
+    rays = [t for t in targets]
+    rays += list(rng.integers(-2047, 2048, (max(0, n - len(rays)), 3)))
+    rays = np.array(rays, np.int64)
+    # keep within the capacity direction range by halving (keeps the direction)
+    while np.abs(rays).max() > 2047:
+        big = np.abs(rays).max(axis=1) > 2047
+        rays[big] //= 2
+    return rays
+
+
+@pytest.mark.parametrize("macs", [1, 3])
+def test_np_matches_model_on_aimed_and_random_rays(macs):
+    rng = np.random.default_rng(macs)
+    frames = []
+    for _ in range(3):
+        slot = rng.integers(-2047, 2048, (4, 3))
+        eye = rng.integers(-2047, 2048, 3)
+        frames.append((slot, (5, 2), eye, aimed_rays(slot, eye, rng)))
+    got = check_np(WIDE, frames, macs)
+    assert sum(r[0] for g in got for r in g) > 5     # plenty of hits were tested
+
+
+coord = st.integers(-2047, 2047)
+pt = st.tuples(coord, coord, coord)
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.tuples(pt, pt, pt, pt), pt, st.sampled_from([(0, 1), (1, 0), (3, -1)]),
+       st.integers(0, 2**32 - 1), st.sampled_from([1, 3]))
+def test_np_matches_model_random(slot, eye, sid, seed, macs):
+    rng = np.random.default_rng(seed)
+    check_np(WIDE, [(np.array(slot), sid, np.array(eye),
+                     aimed_rays(np.array(slot), eye, rng, n=10))], macs)
+
+
+def test_np_directed_cases():
+    """Shared edge, shared vertex, parallel ray, degenerate slot, coplanar pair, reload."""
+    flat = np.array([[0, 0, 0], [400, 0, 0], [0, 400, 0], [400, 400, 0]])
+    roof = np.array([[0, 0, 0], [400, 0, 0], [0, 400, 0], [400, 400, 300]])
+    degenerate = np.array([[0, 0, 0], [100, 100, 100], [200, 200, 200], [300, 300, 300]])
+    eye = np.array([100, 50, 900])
+    rays = np.array([
+        np.array([400, 400, 0]) - 2 * eye,                # through the shared edge midpoint
+        [0, 400, 0] - eye,                               # through shared vertex C
+        [1, 0, 0], [3, 1, 0],                            # parallel to the flat pair's plane
+        [0, 0, -1], [150, 150, -900],                    # straight down, into the pair
+    ])
+    parallel_eye = np.array([-300, 100, 0])              # in the plane z = 0
+    frames = [(flat, (4, 2), eye, rays), (roof, (4, 2), eye, rays),
+              (roof, (2, 4), eye, rays), (flat, (1, 7), parallel_eye, rays[2:4]),
+              (degenerate, (0, 1), eye, rays), (flat, (0, -1), np.array([50, 20, -700]), rays)]
+    got = check_np(WIDE, frames)
+    assert got[0][0][0] and got[0][0][3] == 2        # shared edge: hit, lower id
+    assert not any(r[0] for r in got[3])             # parallel: no hit
+    assert not any(r[0] for r in got[4])             # degenerate: no hit
+
+
+def test_np_extreme_magnitudes_at_capacity_widths():
+    w = capacity_widths(10, 10, 4)
+    m = (1 << 9) - 1
+    slot = np.array([[-m - 1, -m - 1, -m - 1], [m, -m - 1, m], [-m - 1, m, m], [m, m, -m - 1]])
+    eye = np.array([m, m, m])
+    dm = (1 << 9) - 1
+    rays = np.array([[-dm, -dm, -dm], [-dm - 1, -dm - 1, -dm], [-dm, -1, -dm - 1],
+                     [-1, -dm - 1, -5], [-dm, -dm, -dm - 1]])
+    check_np(w, [(slot, (3, 1), eye, rays), (slot, (1, 3), -eye - 1, -rays - 1)])
+
+
+def test_np_parameters():
+    with pytest.raises(ValueError, match="1 or 3"):
+        NanoProcessor(WIDE, macs=2)
+    assert NanoProcessor(WIDE, macs=1).clocks_per_ray == 15
+    assert NanoProcessor(WIDE, macs=3).clocks_per_ray == 5
