@@ -7,7 +7,12 @@ from crema_hw.model import Hit, slot_folds
 
 
 def run(dut, testbench, *, vcd=None):
-    sim = Simulator(dut)
+    from amaranth import Module, Signal
+    top = Module()
+    top.submodules.dut = dut
+    toggle = Signal()
+    top.d.sync += toggle.eq(~toggle)   # a sync domain even for a combinational design
+    sim = Simulator(top)
     sim.add_clock(1e-8)
     sim.add_testbench(testbench)
     if vcd:

@@ -7,7 +7,8 @@ from amaranth.lib.wiring import In, Out
 from ..widths import GridConfig
 from .nano import LOAD_WORDS, NanoProcessor
 from .records import hit_layout, vec3
-from .selector import SelectorTree
+from ..model import tree_shape
+from .selector import SelectorTree, plan_limbs, selector_latency
 
 __all__ = ["Grid"]
 
@@ -65,10 +66,13 @@ class Grid(wiring.Component):
         self.compare_bits = compare_bits
         self.tag_width = tag_width
         w = config.widths
-        self._np = NanoProcessor(w, macs=macs, mac_pipeline=mac_pipeline)
+        if macs not in (1, 3):
+            raise ValueError(f"macs per nano processor must be 1 or 3, not {macs!r}")
         self.mac_pipeline = mac_pipeline
-        self._tree = SelectorTree(config.n_slots, w.a, w.b, w.id, cycles=self.clocks_per_ray,
-                                  compare_bits=compare_bits)
+        self._np_timing = NanoProcessor.timing(macs, mac_pipeline)
+        op_a, op_b = compare_bits or w.a, compare_bits or w.b
+        self._limbs = plan_limbs(op_a, op_b, self.clocks_per_ray) if config.n_slots > 1 else None
+        self._stages = len(tree_shape(config.n_slots))
         super().__init__({
             "load_en": In(1), "load_slot": In(range(max(2, config.n_slots))),
             "load_word": In(range(LOAD_WORDS)), "load_data": In(signed(32)),
@@ -86,37 +90,42 @@ class Grid(wiring.Component):
     @property
     def clocks_per_ray(self):
         """K: the macro cycle. 15 / ``macs`` for the nano processors, and at least the
-        5 clocks the selectors need for eq. 3."""
-        return max(self._np.clocks_per_ray, 5)
+        5 clocks a selector needs for eq. 3."""
+        return max(self._np_timing[0], selector_latency(1, 1))
 
     @property
     def stages(self):
-        return self._tree.stages
+        """Selector tree stages, ``ceil(log2 n_slots)``."""
+        return self._stages
 
     @property
     def n_selectors(self):
-        return self._tree.n_selectors
+        return self.n_slots - 1
 
     @property
     def setup_cycles(self):
-        return self._np.setup_cycles
+        return self._np_timing[2]
 
     @property
     def latch_phase(self):
         """Phase of the macro cycle at which the tree latches the processors' records."""
-        return self._np.latency % self.clocks_per_ray
+        return self._np_timing[1] % self.clocks_per_ray
+
+    @property
+    def tree_latency(self):
+        if self._limbs is None:
+            return 0
+        return (self.stages - 1) * self.clocks_per_ray + selector_latency(*self._limbs[:2])
 
     @property
     def latency(self):
         """Clocks from a ray's acceptance to its result on ``res``."""
-        return self._np.latency + self._tree.latency
+        return self._np_timing[1] + self.tree_latency
 
     @property
     def selector_limbs(self):
         """``(na, nb, la, lb)``: how eq. 3's products are split over the selector's MAC."""
-        return None if self._tree._proto is None else (
-            self._tree._proto.na, self._tree._proto.nb, self._tree._proto.la,
-            self._tree._proto.lb)
+        return self._limbs
 
     def elaborate(self, platform):
         m = Module()

@@ -110,6 +110,13 @@ class NanoProcessor(wiring.Component):
         })
 
     # ----------------------------------------------------------- derived facts
+    @staticmethod
+    def timing(macs=1, mac_pipeline=1):
+        """``(clocks_per_ray, latency, setup_cycles)`` without building the component."""
+        k = len(ray_program(macs))
+        lat = mac_pipeline + 1
+        return k, k + lat + 2, len(setup_program()) + lat + 1
+
     @property
     def mac_a_width(self):
         """MAC operand A: X' (setup) or E (setup of a, and every ray)."""
@@ -132,17 +139,17 @@ class NanoProcessor(wiring.Component):
     @property
     def clocks_per_ray(self):
         """K: cycles between rays (15 products over ``macs`` MACs)."""
-        return len(ray_program(self.macs))
+        return self.timing(self.macs, self.mac_pipeline)[0]
 
     @property
     def latency(self):
         """Cycles from ``start`` to ``out`` holding that ray's record."""
-        return self.clocks_per_ray + self.mac_latency + 2
+        return self.timing(self.macs, self.mac_pipeline)[1]
 
     @property
     def setup_cycles(self):
-        """Cycles from ``setup`` until ``busy`` falls."""
-        return len(setup_program()) + self.mac_latency + 1
+        """Cycles from ``setup`` until ``busy`` falls (results usable from then)."""
+        return self.timing(self.macs, self.mac_pipeline)[2]
 
     # ----------------------------------------------------------- gateware
     def elaborate(self, platform):

@@ -10,7 +10,7 @@ from ..model import tree_shape
 from .mac import MAC
 from .records import hit_layout
 
-__all__ = ["Selector", "SelectorTree", "plan_limbs"]
+__all__ = ["Selector", "SelectorTree", "plan_limbs", "selector_latency"]
 
 
 def plan_limbs(a_width, b_width, cycles, mac_latency=2):
@@ -24,7 +24,7 @@ def plan_limbs(a_width, b_width, cycles, mac_latency=2):
     best = None
     for na in range(1, a_width + 1):
         for nb in range(1, b_width + 1):
-            if 2 * na * nb + mac_latency + 1 > cycles:
+            if selector_latency(na, nb, mac_latency) > cycles:
                 continue
             la, lb = math.ceil(a_width / na), math.ceil(b_width / nb)
             key = (la * lb, na * nb)
@@ -34,6 +34,12 @@ def plan_limbs(a_width, b_width, cycles, mac_latency=2):
         raise ValueError(f"eq. 3 needs at least {2 + mac_latency + 1} clocks per ray, "
                          f"the design has {cycles}")
     return best[1]
+
+
+def selector_latency(na, nb, mac_latency=2):
+    """Cycles from a selector's tick to its decision on ``out``: latch, ``2*na*nb`` limb
+    products, the MAC's latency, and the output register."""
+    return 2 * na * nb + mac_latency + 1
 
 
 class Selector(wiring.Component):
@@ -88,7 +94,7 @@ class Selector(wiring.Component):
     @property
     def latency(self):
         """Cycles from ``tick`` until ``out`` shows the result (at most ``cycles``)."""
-        return self.steps + 2 + 1
+        return selector_latency(self.na, self.nb)
 
     def _narrow(self, m, rec, name):
         """Comb narrowing of one record's (a, b) to compare_bits."""
@@ -194,8 +200,8 @@ class SelectorTree(wiring.Component):
         self.compare_bits = compare_bits
         self.shape = tree_shape(n)
         layout = hit_layout(a_width, b_width, id_width)
-        self._proto = Selector(a_width, b_width, id_width, cycles=cycles,
-                               compare_bits=compare_bits) if n > 1 else None
+        op_a, op_b = compare_bits or a_width, compare_bits or b_width
+        self.limbs = plan_limbs(op_a, op_b, cycles) if n > 1 else None
         super().__init__({"tick": In(1), "leaves": In(data.ArrayLayout(layout, n)),
                           "out": Out(layout)})
 
@@ -212,7 +218,7 @@ class SelectorTree(wiring.Component):
         """Cycles from the tick that latches the leaves to the result on ``out``."""
         if self.n == 1:
             return 0
-        return (self.stages - 1) * self.cycles + self._proto.latency
+        return (self.stages - 1) * self.cycles + selector_latency(*self.limbs[:2])
 
     def elaborate(self, platform):
         m = Module()
