@@ -1,0 +1,272 @@
+"""Video output: VGA timing, TMDS encoding, the DVI serialiser boundary, a test pattern."""
+
+from dataclasses import dataclass
+
+from amaranth import Module, Signal, Cat, Const, Mux, signed, unsigned
+from amaranth.lib import data, io, wiring
+from amaranth.lib.wiring import In, Out
+
+from ..model import PATTERN_BARS, TMDS_CONTROL
+
+__all__ = ["VideoMode", "MODE_640x480_60", "VGATiming", "TMDSEncoder", "DVIEncoder",
+           "DVIPHY", "TestPattern", "rgb888"]
+
+#: An RGB888 pixel.
+rgb888 = data.StructLayout({"r": 8, "g": 8, "b": 8})
+
+
+@dataclass(frozen=True)
+class VideoMode:
+    """A video mode: active, front porch, sync and back porch per axis; sync polarity
+    (True = the pulse is high)."""
+    name: str
+    pixel_mhz: float
+    h_active: int
+    h_front: int
+    h_sync: int
+    h_back: int
+    v_active: int
+    v_front: int
+    v_sync: int
+    v_back: int
+    h_sync_positive: bool = False
+    v_sync_positive: bool = False
+
+    def __post_init__(self):
+        for f in ("h_active", "h_front", "h_sync", "h_back", "v_active", "v_front",
+                  "v_sync", "v_back"):
+            if getattr(self, f) < 1:
+                raise ValueError(f"video mode {self.name}: {f} must be positive")
+
+    @property
+    def h_total(self):
+        return self.h_active + self.h_front + self.h_sync + self.h_back
+
+    @property
+    def v_total(self):
+        return self.v_active + self.v_front + self.v_sync + self.v_back
+
+    @property
+    def frame_rate(self):
+        return self.pixel_mhz * 1e6 / (self.h_total * self.v_total)
+
+
+#: 640x480 at 60 Hz (VESA DMT / CEA-861 format 1): 800 x 525 total, both syncs negative.
+#: The ULX3S runs it from a 25.0 MHz pixel clock (59.5 Hz) instead of 25.175 MHz.
+MODE_640x480_60 = VideoMode("640x480@60", 25.0, 640, 16, 96, 48, 480, 10, 2, 33)
+
+
+class VGATiming(wiring.Component):
+    """Raster counters and syncs for a :class:`VideoMode` (one pixel per clock).
+
+    Members
+    -------
+    x, y : Out
+        Position of the current pixel (counting through blanking too).
+    active : Out(1)
+        Inside the visible area (DVI: data enable).
+    hsync, vsync : Out(1)
+        Sync outputs with the mode's polarity.
+    frame_start : Out(1)
+        First pixel of a frame (x = y = 0).
+    """
+
+    def __init__(self, mode=MODE_640x480_60):
+        self.mode = mode
+        super().__init__({"x": Out(range(mode.h_total)), "y": Out(range(mode.v_total)),
+                          "active": Out(1), "hsync": Out(1), "vsync": Out(1),
+                          "frame_start": Out(1)})
+
+    def elaborate(self, platform):
+        m = Module()
+        md = self.mode
+        with m.If(self.x == md.h_total - 1):
+            m.d.sync += self.x.eq(0)
+            with m.If(self.y == md.v_total - 1):
+                m.d.sync += self.y.eq(0)
+            with m.Else():
+                m.d.sync += self.y.eq(self.y + 1)
+        with m.Else():
+            m.d.sync += self.x.eq(self.x + 1)
+        hs0, hs1 = md.h_active + md.h_front, md.h_active + md.h_front + md.h_sync
+        vs0, vs1 = md.v_active + md.v_front, md.v_active + md.v_front + md.v_sync
+        h_in = (self.x >= hs0) & (self.x < hs1)
+        v_in = (self.y >= vs0) & (self.y < vs1)
+        m.d.comb += [
+            self.active.eq((self.x < md.h_active) & (self.y < md.v_active)),
+            self.hsync.eq(h_in if md.h_sync_positive else ~h_in),
+            self.vsync.eq(v_in if md.v_sync_positive else ~v_in),
+            self.frame_start.eq((self.x == 0) & (self.y == 0)),
+        ]
+        return m
+
+
+class TMDSEncoder(wiring.Component):
+    """DVI 1.0 TMDS 8b/10b encoder: transition minimising, DC balanced by running disparity;
+    the four control symbols during blanking. One symbol per clock, registered.
+
+    Golden twin: :func:`crema_hw.model.tmds_encode` (and :func:`~crema_hw.model.tmds_decode`).
+
+    Members
+    -------
+    data : In(8)
+    c : In(2)
+        Control bits (lane 0: vsync, hsync).
+    de : In(1)
+        Data enable.
+    symbol : Out(10)
+        Bit 0 is sent first.
+    disparity : Out(signed(5))
+        Running disparity after this symbol (for tests).
+    """
+
+    def __init__(self):
+        super().__init__({"data": In(8), "c": In(2), "de": In(1), "symbol": Out(10),
+                          "disparity": Out(signed(5))})
+
+    def elaborate(self, platform):
+        m = Module()
+        d = self.data
+        n1 = Signal(range(9))
+        m.d.comb += n1.eq(sum(d[i] for i in range(8)))
+        use_xnor = Signal()
+        m.d.comb += use_xnor.eq((n1 > 4) | ((n1 == 4) & ~d[0]))
+        q = Signal(8)
+        m.d.comb += q[0].eq(d[0])
+        for i in range(1, 8):
+            m.d.comb += q[i].eq(Mux(use_xnor, ~(q[i - 1] ^ d[i]), q[i - 1] ^ d[i]))
+        q8 = Signal()
+        m.d.comb += q8.eq(~use_xnor)
+        ones = Signal(range(9))
+        m.d.comb += ones.eq(sum(q[i] for i in range(8)))
+        diff = Signal(signed(5))          # ones - zeros
+        m.d.comb += diff.eq(2 * ones - 8)
+        cnt = self.disparity
+        with m.If(~self.de):
+            with m.Switch(self.c):
+                for i, sym in enumerate(TMDS_CONTROL):
+                    with m.Case(i):
+                        m.d.sync += self.symbol.eq(sym)
+            m.d.sync += cnt.eq(0)
+        with m.Elif((cnt == 0) | (diff == 0)):
+            with m.If(q8):
+                m.d.sync += [self.symbol.eq(Cat(q, Const(1, 1), Const(0, 1))),
+                             cnt.eq(cnt + diff)]
+            with m.Else():
+                m.d.sync += [self.symbol.eq(Cat(~q, Const(0, 1), Const(1, 1))),
+                             cnt.eq(cnt - diff)]
+        with m.Elif(((cnt > 0) & (diff > 0)) | ((cnt < 0) & (diff < 0))):
+            m.d.sync += [self.symbol.eq(Cat(~q, q8, Const(1, 1))),
+                         cnt.eq(cnt + Mux(q8, 2, 0) - diff)]
+        with m.Else():
+            m.d.sync += [self.symbol.eq(Cat(q, q8, Const(0, 1))),
+                         cnt.eq(cnt - Mux(q8, 0, 2) + diff)]
+        return m
+
+
+class DVIEncoder(wiring.Component):
+    """Three TMDS lanes for an RGB888 stream: blue carries the syncs (DVI lane 0).
+
+    Members
+    -------
+    pixel : In(rgb888)
+    de, hsync, vsync : In(1)
+    lanes : Out(ArrayLayout(10, 3))
+        TMDS symbols of lanes 0 (blue), 1 (green), 2 (red), one clock after the input.
+    """
+
+    #: The clock lane's word: five ones then five zeros per pixel (bit 0 first).
+    CLOCK_WORD = 0b0000011111
+
+    def __init__(self):
+        super().__init__({"pixel": In(rgb888), "de": In(1), "hsync": In(1), "vsync": In(1),
+                          "lanes": Out(data.ArrayLayout(10, 3))})
+
+    def elaborate(self, platform):
+        m = Module()
+        for i, (colour, ctl) in enumerate((("b", Cat(self.hsync, self.vsync)),
+                                           ("g", Const(0, 2)), ("r", Const(0, 2)))):
+            enc = TMDSEncoder()
+            m.submodules[f"tmds{i}"] = enc
+            m.d.comb += [enc.data.eq(getattr(self.pixel, colour)), enc.c.eq(ctl),
+                         enc.de.eq(self.de), self.lanes[i].eq(enc.symbol)]
+        return m
+
+
+class DVIPHY(wiring.Component):
+    """The 10:1 serialiser: four lanes (three data, one clock) out of ODDRX1F buffers,
+    two bits per clock of the ``fast`` domain (5x the pixel clock).
+
+    This is the only part of the video path that is not simulated (DDR buffers are not);
+    everything before it is tested through its TMDS words.
+
+    Members
+    -------
+    lanes : In(ArrayLayout(10, 3))
+        Symbols from :class:`DVIEncoder`, in the pixel domain.
+    """
+
+    def __init__(self, pins, *, fast_domain="fast"):
+        self.pins = pins
+        self.fast_domain = fast_domain
+        super().__init__({"lanes": In(data.ArrayLayout(10, 3))})
+
+    def elaborate(self, platform):
+        m = Module()
+        fast = m.d[self.fast_domain]
+        words = [self.lanes[0], self.lanes[1], self.lanes[2], Const(DVIEncoder.CLOCK_WORD, 10)]
+        phase = Signal(range(5))
+        fast += phase.eq(Mux(phase == 4, 0, phase + 1))
+        shift = [Signal(10, name=f"shift{i}") for i in range(4)]
+        for i, word in enumerate(words):
+            with m.If(phase == 0):
+                fast += shift[i].eq(word)
+            with m.Else():
+                fast += shift[i].eq(shift[i] >> 2)
+        ports = [self.pins.d[0], self.pins.d[1], self.pins.d[2], self.pins.clk]
+        for i, port in enumerate(ports):
+            buf = io.DDRBuffer("o", port, o_domain=self.fast_domain)
+            m.submodules[f"ddr{i}"] = buf
+            m.d.comb += [buf.o[0].eq(shift[i][0]), buf.o[1].eq(shift[i][1])]
+        return m
+
+
+class TestPattern(wiring.Component):
+    """Colour bars, a grey ramp and a moving square (twin: :func:`crema_hw.model.pattern_pixel`).
+
+    Members
+    -------
+    x, y : In
+        Raster position from :class:`VGATiming`.
+    pixel : Out(rgb888)
+        Combinational from ``x``, ``y`` and the frame counter, which advances after the
+        last pixel of each frame (frame 0 is the first after reset).
+    """
+
+    def __init__(self, mode=MODE_640x480_60):
+        self.mode = mode
+        super().__init__({"x": In(range(mode.h_total)), "y": In(range(mode.v_total)),
+                          "pixel": Out(rgb888)})
+
+    def elaborate(self, platform):
+        m = Module()
+        w, h = self.mode.h_active, self.mode.v_active
+        sx = Signal(range(w))
+        frame = Signal(6)
+        with m.If((self.x == self.mode.h_total - 1) & (self.y == self.mode.v_total - 1)):
+            m.d.sync += frame.eq(frame + 1)
+            m.d.sync += sx.eq(Mux(sx + 2 >= w - 32, sx + 2 - (w - 32), sx + 2))
+        bar = Signal(3)
+        m.d.comb += bar.eq(sum((self.x >= (k * w) // 8).as_unsigned() for k in range(1, 8)))
+        with m.Switch(bar):
+            for i, (r, g, b) in enumerate(PATTERN_BARS):
+                with m.Case(i):
+                    m.d.comb += [self.pixel.r.eq(r), self.pixel.g.eq(g), self.pixel.b.eq(b)]
+        ramp = Signal(8)
+        m.d.comb += ramp.eq(Mux((self.x * 205) >> 9 > 255, 255, (self.x * 205) >> 9))
+        with m.If(self.y >= h - h // 8):
+            m.d.comb += [self.pixel.r.eq(ramp), self.pixel.g.eq(ramp), self.pixel.b.eq(ramp)]
+        with m.If((self.y >= 16) & (self.y < 48) & (self.x >= sx) & (self.x < sx + 32)):
+            m.d.comb += [self.pixel.r.eq(255), self.pixel.g.eq(Mux(frame[5], 0, 255)),
+                         self.pixel.b.eq(255)]
+        return m
