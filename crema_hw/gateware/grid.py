@@ -56,7 +56,7 @@ class Grid(wiring.Component):
     res_tag : Out(tag_width)
     """
 
-    def __init__(self, config, *, macs=1, compare_bits=None, tag_width=16, mac_pipeline=1):
+    def __init__(self, config, *, macs=1, compare_bits=None, tag_width=16, mac_pipeline=2):
         if not isinstance(config, GridConfig):
             raise TypeError("config must be a crema_hw.widths.GridConfig")
         if tag_width < 1:
@@ -91,7 +91,7 @@ class Grid(wiring.Component):
     def clocks_per_ray(self):
         """K: the macro cycle. 15 / ``macs`` for the nano processors, and at least the
         5 clocks a selector needs for eq. 3."""
-        return max(self._np_timing[0], selector_latency(1, 1))
+        return max(self._np_timing[0], selector_latency(1, 1, 2))
 
     @property
     def stages(self):
@@ -115,7 +115,8 @@ class Grid(wiring.Component):
     def tree_latency(self):
         if self._limbs is None:
             return 0
-        return (self.stages - 1) * self.clocks_per_ray + selector_latency(*self._limbs[:2])
+        na, nb, _, _, lat = self._limbs
+        return (self.stages - 1) * self.clocks_per_ray + selector_latency(na, nb, lat)
 
     @property
     def latency(self):
@@ -124,7 +125,8 @@ class Grid(wiring.Component):
 
     @property
     def selector_limbs(self):
-        """``(na, nb, la, lb)``: how eq. 3's products are split over the selector's MAC."""
+        """``(na, nb, la, lb, mac_latency)``: how eq. 3's products are split over the
+        selector's MAC."""
         return self._limbs
 
     def elaborate(self, platform):

@@ -55,6 +55,10 @@ class SceneLoader(wiring.Component):
         self.n_slots = n_slots
         self.coord_width = coord_width
         self.depth = len(self.words)
+        self.rom = Memory(shape=32, depth=self.depth, init=self.words)
+        self._rd = self.rom.read_port()
+        #: A second read port of the ROM for the shader's triangle table.
+        self.aux = self.rom.read_port()
         super().__init__({
             "start": In(1), "eye_offset": In(vec3(signed(coord_width))), "done": Out(1),
             "eye": Out(vec3(signed(coord_width))),
@@ -63,6 +67,8 @@ class SceneLoader(wiring.Component):
             "load_en": Out(1), "load_slot": Out(range(max(2, n_slots))),
             "load_word": Out(range(SLOT_WORDS)), "load_data": Out(signed(32)),
             "setup": Out(1), "grid_busy": In(1),
+            "shading": Out(1), "background": Out(16), "depth_m": Out(64),
+            "depth_o": Out(64), "depth_g": Out(6),
         })
 
     @property
@@ -72,11 +78,15 @@ class SceneLoader(wiring.Component):
 
     def elaborate(self, platform):
         m = Module()
-        m.submodules.rom = rom = Memory(shape=32, depth=self.depth, init=self.words)
-        rd = rom.read_port()
+        m.submodules.rom = self.rom
+        rd = self._rd
         rom_slots = Signal(32)
         cam_fields = [(f"eye_{a}", "eye", i) for i, a in enumerate("xyz")] + \
-            [(f"{v}_{a}", v, i) for v in ("d0", "du", "dv") for i, a in enumerate("xyz")]
+            [(f"{v}_{a}", v, i) for v in ("d0", "du", "dv") for i, a in enumerate("xyz")] + \
+            [("shading", "shading", None), ("background", "background", None),
+             ("depth_m_lo", "depth_m", 0), ("depth_m_hi", "depth_m", 1),
+             ("depth_o_lo", "depth_o", 0), ("depth_o_hi", "depth_o", 1),
+             ("depth_g", "depth_g", None)]
         eye_rom = [Signal(signed(32), name=f"eye_rom{c}") for c in range(3)]
         for c in range(3):
             m.d.comb += self.eye[c].eq(eye_rom[c] + self.eye_offset[c])
@@ -102,8 +112,14 @@ class SceneLoader(wiring.Component):
                 with m.Switch(idx):
                     for i, (field, target, c) in enumerate(cam_fields):
                         with m.Case(i):
-                            dst = eye_rom[c] if target == "eye" else getattr(self, target)[c]
-                            m.d.sync += dst.eq(rd.data)
+                            if target == "eye":
+                                m.d.sync += eye_rom[c].eq(rd.data)
+                            elif c is None:
+                                m.d.sync += getattr(self, target).eq(rd.data)
+                            elif target in ("depth_m", "depth_o"):
+                                m.d.sync += getattr(self, target)[32 * c:32 * c + 32].eq(rd.data)
+                            else:
+                                m.d.sync += getattr(self, target)[c].eq(rd.data)
                             if i + 1 < len(cam_fields):
                                 m.d.comb += rd.addr.eq(header_index(cam_fields[i + 1][0]))
                 m.d.sync += idx.eq(idx + 1)

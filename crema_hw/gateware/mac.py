@@ -115,7 +115,10 @@ class MAC(wiring.Component):
                 m.d.comb += start.eq(self.chain)
             with m.Default():
                 m.d.comb += start.eq(0)
-        m.d.comb += self.sum.eq(Mux(sub, start - shifted, start + shifted))
+        # one adder: subtracting is adding the complement plus one
+        flip = Signal(signed(self.acc_width))
+        m.d.comb += flip.eq(shifted ^ sub.replicate(self.acc_width))
+        m.d.comb += self.sum.eq(start + flip + sub)
         with m.If(valid):
             m.d.sync += self.acc.eq(self.sum)
         m.d.sync += self.done.eq(valid)

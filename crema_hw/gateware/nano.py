@@ -1,6 +1,6 @@
 """The nano processor: one slot (two triangles sharing an edge), the whole ray test."""
 
-from amaranth import Module, Signal, signed, unsigned, Mux, Cat
+from amaranth import Module, Signal, signed, unsigned, Mux, Cat, Array, Const
 from amaranth.lib import wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
@@ -71,7 +71,8 @@ class NanoProcessor(wiring.Component):
     macs : int
         MACs per nano processor: 1 (15 clocks per ray) or 3 (a cascade, 5 clocks per ray).
     mac_pipeline : int
-        Register stages of each MAC before its accumulator (1 or 2).
+        Register stages of each MAC before its accumulator (1 or 2; 2 registers the
+        operands, so the operand multiplexers and the multiplier are timed apart).
 
     Members
     -------
@@ -93,7 +94,7 @@ class NanoProcessor(wiring.Component):
         ``out`` was updated this cycle.
     """
 
-    def __init__(self, widths, *, macs=1, mac_pipeline=1):
+    def __init__(self, widths, *, macs=1, mac_pipeline=2):
         if not isinstance(widths, Widths):
             raise TypeError("widths must be a crema_hw.widths.Widths")
         if macs not in (1, 3):
@@ -111,7 +112,7 @@ class NanoProcessor(wiring.Component):
 
     # ----------------------------------------------------------- derived facts
     @staticmethod
-    def timing(macs=1, mac_pipeline=1):
+    def timing(macs=1, mac_pipeline=2):
         """``(clocks_per_ray, latency, setup_cycles)`` without building the component."""
         k = len(ray_program(macs))
         lat = mac_pipeline + 1
@@ -168,8 +169,8 @@ class NanoProcessor(wiring.Component):
         lat = self.mac_latency
 
         # slot storage, written by the load bus
-        vert = [[Signal(signed(w.coord), name=f"v{i}{'xyz'[c]}") for c in range(3)]
-                for i in range(4)]
+        vert = [[Signal(signed(w.coord), name=f"v{i}{'xyz'[c]}")
+                 for c in range(3)] for i in range(4)]
         id1 = Signal(w.id)
         id2 = Signal(w.id)
         has1 = Signal()
@@ -189,12 +190,6 @@ class NanoProcessor(wiring.Component):
                 with m.Case(14):
                     m.d.sync += [fold_pos.eq(self.load_data > 0),
                                  fold_neg.eq(self.load_data < 0)]
-
-        xp = [[Signal(signed(w.xp), name=f"xp{i}{'xyz'[c]}") for c in range(3)]
-              for i in range(4)]
-        for i in range(4):
-            for c in range(3):
-                m.d.comb += xp[i][c].eq(vert[i][c] - self.eye[c])
 
         # edge terms: one LUT-RAM per component, addressed by edge
         e_mem, e_rd, e_wr = [], [], []
@@ -246,35 +241,53 @@ class NanoProcessor(wiring.Component):
         issue_k = Signal(range(5))
         issue_dest = Signal(range(len(dest_codes)))
 
-        # operand multiplexing
+        # operand multiplexing. Setup: the step indexes small constant tables that name
+        # a vertex coordinate for each operand, so one 12:1 multiplexer and one subtractor
+        # per operand form X' = X - P on the fly.
+        flat = [vert[i][c] for i in range(4) for c in range(3)]
+        def table(values, shape):
+            return Array([Const(v, shape) for v in values])[sstep]
+        a_is_e = table([int(op[0][0] == "e") for op in prog], 1)
+        a_vi = table([3 * op[0][1] + op[0][2] if op[0][0] == "xp" else 0 for op in prog], 4)
+        a_k = table([op[0][1] if op[0][0] == "e" else 0 for op in prog], 3)
+        a_c = table([op[0][2] for op in prog], 2)
+        b_vi = table([3 * op[1][1] + op[1][2] for op in prog], 4)
+        s_base = table([op[2] for op in prog], 2)
+        s_sub = table([op[3] for op in prog], 1)
+        s_dest = table([dest_codes[op[4]] for op in prog], range(len(dest_codes)))
+        eye_at = Array([self.eye[c] for c in range(3)])
+        comp_of = Array([Const(v % 3, 2) for v in range(12)])
+        vert_at = Array(flat)
+        xa = Signal(signed(w.xp))
+        xb = Signal(signed(w.xp))
+        m.d.comb += [xa.eq(vert_at[a_vi] - eye_at[comp_of[a_vi]]),
+                     xb.eq(vert_at[b_vi] - eye_at[comp_of[b_vi]])]
+        e_addr = Signal(range(5))
+        e_comp = Signal(2)
+        e_data = Signal(signed(w.e))
+        for c in range(3):
+            m.d.comb += e_rd[c].addr.eq(e_addr)
+        m.d.comb += e_data.eq(Array([e_rd[c].data for c in range(3)])[e_comp])
+        mac0 = macs[0]
         with m.If(srun):
-            with m.Switch(sstep):
-                for n, (opa, opb, base, sub, dest) in enumerate(prog):
-                    with m.Case(n):
-                        mac = macs[0]
-                        if opa[0] == "xp":
-                            m.d.comb += mac.a.eq(xp[opa[1]][opa[2]])
-                        else:
-                            m.d.comb += [e_rd[opa[2]].addr.eq(opa[1]),
-                                         mac.a.eq(e_rd[opa[2]].data)]
-                        m.d.comb += [mac.b.eq(xp[opb[1]][opb[2]]), mac.base.eq(base),
-                                     mac.sub.eq(sub), mac.valid.eq(1),
-                                     issue_dest.eq(dest_codes[dest])]
+            m.d.comb += [e_addr.eq(a_k), e_comp.eq(a_c),
+                         mac0.a.eq(Mux(a_is_e, e_data, xa)), mac0.b.eq(xb),
+                         mac0.base.eq(s_base), mac0.sub.eq(s_sub), mac0.valid.eq(1),
+                         issue_dest.eq(s_dest)]
         with m.Elif(rrun):
-            with m.Switch(rstep):
-                for n, ops in enumerate(rprog):
-                    with m.Case(n):
-                        for i, (k, c) in enumerate(ops):
-                            mac = macs[i]
-                            m.d.comb += [e_rd[c].addr.eq(k), mac.a.eq(e_rd[c].data),
-                                         mac.b.eq(d_reg[c]), mac.valid.eq(1)]
-                            if n_mac == 1:
-                                m.d.comb += mac.base.eq(MAC.ZERO if c == 0 else MAC.SELF)
-                            else:
-                                m.d.comb += mac.base.eq(MAC.ZERO if i == 0 else MAC.CHAIN)
-                        last_c = ops[-1][1]
-                        if last_c == 2:
-                            m.d.comb += [issue_valid.eq(1), issue_k.eq(ops[-1][0])]
+            if n_mac == 1:
+                r_k = Array([Const(ops[0][0], 3) for ops in rprog])[rstep]
+                r_c = Array([Const(ops[0][1], 2) for ops in rprog])[rstep]
+                m.d.comb += [e_addr.eq(r_k), e_comp.eq(r_c), mac0.a.eq(e_data),
+                             mac0.b.eq(Array(d_reg)[r_c]), mac0.valid.eq(1),
+                             mac0.base.eq(Mux(r_c == 0, MAC.ZERO, MAC.SELF)),
+                             issue_valid.eq(r_c == 2), issue_k.eq(r_k)]
+            else:
+                m.d.comb += e_addr.eq(rstep)
+                for i, mac in enumerate(macs):
+                    m.d.comb += [mac.a.eq(e_rd[i].data), mac.b.eq(d_reg[i]), mac.valid.eq(1),
+                                 mac.base.eq(MAC.ZERO if i == 0 else MAC.CHAIN)]
+                m.d.comb += [issue_valid.eq(1), issue_k.eq(rstep)]
         m.d.sync += [rtag_valid[0].eq(issue_valid), rtag_k[0].eq(issue_k),
                      sdest[0].eq(issue_dest)]
         for i in range(1, lat):
@@ -306,21 +319,23 @@ class NanoProcessor(wiring.Component):
         ge1, le1, ge2, le2, sbc0 = (Signal(name=n) for n in ("ge1", "le1", "ge2", "le2", "sbc0"))
         fin = Signal()
         m.d.sync += fin.eq(0)
+        k = rtag_k[-1]
+        # one adder each: b1 collects s_AB, s_BC, s_CA; b2 collects -s_BC, s_BD, s_DC
+        b1_next = Signal(signed(w.b))
+        b2_next = Signal(signed(w.b))
+        m.d.comb += [b1_next.eq(Mux(k == 0, 0, b1) + s),
+                     b2_next.eq(Mux(k == 1, 0, b2) + Mux(k == 1, -s, s))]
         with m.If(rtag_valid[-1]):
-            with m.Switch(rtag_k[-1]):
-                with m.Case(0):   # AB
-                    m.d.sync += [b1.eq(s), ge1.eq(s_ge), le1.eq(s_le)]
-                with m.Case(1):   # BC, shared: +s for triangle 1, -s for triangle 2
-                    m.d.sync += [b1.eq(b1 + s), b2.eq(-s), ge1.eq(ge1 & s_ge),
-                                 le1.eq(le1 & s_le), ge2.eq(s_le), le2.eq(s_ge),
-                                 sbc0.eq(s_zero)]
-                with m.Case(2):   # CA
-                    m.d.sync += [b1.eq(b1 + s), ge1.eq(ge1 & s_ge), le1.eq(le1 & s_le)]
-                with m.Case(3):   # BD
-                    m.d.sync += [b2.eq(b2 + s), ge2.eq(ge2 & s_ge), le2.eq(le2 & s_le)]
-                with m.Case(4):   # DC
-                    m.d.sync += [b2.eq(b2 + s), ge2.eq(ge2 & s_ge), le2.eq(le2 & s_le),
-                                 fin.eq(1)]
+            with m.If(k <= 2):
+                m.d.sync += [b1.eq(b1_next), ge1.eq(Mux(k == 0, 1, ge1) & s_ge),
+                             le1.eq(Mux(k == 0, 1, le1) & s_le)]
+            with m.If((k == 1) | (k >= 3)):
+                m.d.sync += [b2.eq(b2_next), ge2.eq(Mux(k == 1, s_le, ge2 & s_ge)),
+                             le2.eq(Mux(k == 1, s_ge, le2 & s_le))]
+            with m.If(k == 1):
+                m.d.sync += sbc0.eq(s_zero)
+            with m.If(k == 4):
+                m.d.sync += fin.eq(1)
 
         # ---------------- hit rule, pair choice, sign normalisation
         def tri_hit(has, a, b, ge, le):

@@ -13,30 +13,37 @@ from .records import hit_layout
 __all__ = ["Selector", "SelectorTree", "plan_limbs", "selector_latency"]
 
 
-def plan_limbs(a_width, b_width, cycles, mac_latency=2):
+#: Latency of the selector's MAC (operand and product registers, then the accumulator).
+SELECTOR_MAC_LATENCY = 3
+
+
+def plan_limbs(a_width, b_width, cycles):
     """Split eq. 3's operands into limbs so both products fit in ``cycles`` clocks.
 
     A selector latches its inputs, issues ``2 * na * nb`` limb products to one MAC, and
-    registers its decision when the last product is accumulated: ``2*na*nb + latency + 1``
-    cycles. Returns ``(na, nb, la, lb)``: limb counts and limb widths, minimising the
-    multiplier size ``la * lb``.
+    registers its decision when the last product is accumulated (:func:`selector_latency`).
+    Returns ``(na, nb, la, lb, mac_latency)``: limb counts, limb widths and the MAC's
+    latency (3 with operand registers, 2 without when the macro cycle is tight), minimising
+    the multiplier size ``la * lb``.
     """
     best = None
     for na in range(1, a_width + 1):
         for nb in range(1, b_width + 1):
-            if selector_latency(na, nb, mac_latency) > cycles:
-                continue
-            la, lb = math.ceil(a_width / na), math.ceil(b_width / nb)
-            key = (la * lb, na * nb)
-            if best is None or key < best[0]:
-                best = (key, (na, nb, la, lb))
+            for lat in (SELECTOR_MAC_LATENCY, SELECTOR_MAC_LATENCY - 1):
+                if selector_latency(na, nb, lat) > cycles:
+                    continue
+                la, lb = math.ceil(a_width / na), math.ceil(b_width / nb)
+                key = (la * lb, na * nb, -lat)
+                if best is None or key < best[0]:
+                    best = (key, (na, nb, la, lb, lat))
+                break
     if best is None:
-        raise ValueError(f"eq. 3 needs at least {2 + mac_latency + 1} clocks per ray, "
+        raise ValueError(f"eq. 3 needs at least {selector_latency(1, 1, 2)} clocks per ray, "
                          f"the design has {cycles}")
     return best[1]
 
 
-def selector_latency(na, nb, mac_latency=2):
+def selector_latency(na, nb, mac_latency=SELECTOR_MAC_LATENCY):
     """Cycles from a selector's tick to its decision on ``out``: latch, ``2*na*nb`` limb
     products, the MAC's latency, and the output register."""
     return 2 * na * nb + mac_latency + 1
@@ -81,7 +88,8 @@ class Selector(wiring.Component):
         self.compare_bits = compare_bits
         self.op_a = compare_bits or a_width
         self.op_b = compare_bits or b_width
-        self.na, self.nb, self.la, self.lb = plan_limbs(self.op_a, self.op_b, cycles)
+        self.na, self.nb, self.la, self.lb, self.mac_latency = plan_limbs(self.op_a, self.op_b,
+                                                                          cycles)
         layout = hit_layout(a_width, b_width, id_width)
         super().__init__({"tick": In(1), "left": In(layout), "right": In(layout),
                           "out": Out(layout)})
@@ -94,7 +102,7 @@ class Selector(wiring.Component):
     @property
     def latency(self):
         """Cycles from ``tick`` until ``out`` shows the result (at most ``cycles``)."""
-        return selector_latency(self.na, self.nb)
+        return selector_latency(self.na, self.nb, self.mac_latency)
 
     def _narrow(self, m, rec, name):
         """Comb narrowing of one record's (a, b) to compare_bits."""
@@ -119,7 +127,8 @@ class Selector(wiring.Component):
         la, lb, na, nb = self.la, self.lb, self.na, self.nb
         acc_w = self.op_a + self.op_b + 2
         shifts = sorted({la * i + lb * j for i in range(na) for j in range(nb)})
-        mac = MAC(la, lb, acc_w, signed_operands=False, shifts=shifts)
+        mac = MAC(la, lb, acc_w, signed_operands=False, shifts=shifts,
+                  pipeline=self.mac_latency - 1)
         m.submodules.mac = mac
         l = Signal(layout)
         r = Signal(layout)
@@ -218,7 +227,8 @@ class SelectorTree(wiring.Component):
         """Cycles from the tick that latches the leaves to the result on ``out``."""
         if self.n == 1:
             return 0
-        return (self.stages - 1) * self.cycles + selector_latency(*self.limbs[:2])
+        na, nb, _, _, lat = self.limbs
+        return (self.stages - 1) * self.cycles + selector_latency(na, nb, lat)
 
     def elaborate(self, platform):
         m = Module()
