@@ -96,6 +96,9 @@ class ULX3STop(Elaboratable):
         m.d.comb += leds[1].eq(frames[4])
         if self.engine is not None:
             m.submodules.engine = self.engine
+            if hasattr(picture, "fb_addr"):
+                m.d.comb += [self.engine.fb_read.addr.eq(picture.fb_addr),
+                             picture.fb_data.eq(self.engine.fb_read.data)]
             toggle = Signal()
             with m.If(self.engine.frame_done):
                 m.d.sync += toggle.eq(~toggle)

@@ -19,13 +19,17 @@ __all__ = ["main", "build"]
 
 
 def _report(result, top, variant, extra):
+    """Assemble ``report.json``: clocks are matched to nextpnr's nets by their constraint."""
     from .flow import DEVICE_RESOURCES
     clocks = {}
+    wanted = top.clocks_mhz
     for net, (achieved, constraint) in result["fmax"].items():
-        for name in ("fast", "pixel", "sync"):
-            if net.endswith(f"pll_{name}") or f"pll_{name}" in net:
-                clocks[name] = {"target_mhz": round(constraint, 3),
-                                "fmax_mhz": round(achieved, 2)}
+        name = min(wanted, key=lambda n: abs(wanted[n] - constraint))
+        if abs(wanted[name] - constraint) > 0.01 * wanted[name]:
+            continue
+        clocks[name] = {"target_mhz": round(constraint, 3), "fmax_mhz": round(achieved, 2)}
+    if not clocks:
+        raise CremaError("nextpnr reported no clock of the design (was it optimised away?)")
     main_clock = "sync" if extra.get("slots") else "fast"
     main = clocks.get(main_clock) or next(iter(clocks.values()))
     met = all(c["fmax_mhz"] >= c["target_mhz"] for c in clocks.values())
@@ -35,6 +39,14 @@ def _report(result, top, variant, extra):
            "timing_met": met, "clocks": clocks, "utilisation": result["utilisation"],
            "times_s": {k: round(v, 1) for k, v in result["times"].items()}}
     rep.update(extra)
+    if "clocks_per_ray" in rep:
+        rays = main["fmax_mhz"] * 1e6 / rep["clocks_per_ray"] if met else \
+            main["target_mhz"] * 1e6 / rep["clocks_per_ray"]
+        # modeled speed: the clock the design runs at (the target, when timing is met)
+        rays = min(main["target_mhz"], main["fmax_mhz"]) * 1e6 / rep["clocks_per_ray"]
+        rep["rays_per_s"] = round(rays)
+        rep["fps"] = round(rays / (rep["width"] * rep["height"]), 2)
+        rep["rays_per_s_at_fmax"] = round(main["fmax_mhz"] * 1e6 / rep["clocks_per_ray"])
     return rep
 
 
@@ -108,6 +120,7 @@ def main(argv=None):
     p.add_argument("--out", default=os.path.join("build", "ulx3s"), help="output directory")
     p.add_argument("--seed", type=int, default=1, help="nextpnr placement seed")
     p.add_argument("--program", action="store_true", help="program the board (openFPGALoader)")
+    p.add_argument("--no-fit-check", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.ray_mhz <= 0 or args.ray_mhz > 200:
         raise CremaError("--ray-mhz must be in (0, 200]")

@@ -222,3 +222,31 @@ class RayTracer(wiring.Component):
                 m.d.comb += ld.start.eq(1)
                 m.next = "LOAD"
         return m
+
+
+def build_engine(args):
+    """For ``crema_hw.build``: the board top with the ray tracer, and its report facts."""
+    from boards.ulx3s import ULX3STop
+    from .flow import DEVICE_RESOURCES
+    from .gateware.shader import FrameBufferReader
+    from .gateware.video import MODE_640x480_60
+    from .resources import check_fits
+    from .scene import load_scene
+    capacity = None
+    if any(v is not None for v in (args.slots, args.coord_bits, args.dir_bits)):
+        if None in (args.slots, args.coord_bits, args.dir_bits):
+            raise CremaError("a capacity design needs all of --slots, --coord-bits, --dir-bits")
+        capacity = (args.slots, args.coord_bits, args.dir_bits)
+    fs = load_scene(args.scene)
+    design = design_for_scene(fs, capacity=capacity, macs=args.macs)
+    if not getattr(args, "no_fit_check", False):
+        check_fits(design, args.variant)
+    engine = RayTracer(design)
+    reader = FrameBufferReader(design.width, design.height, MODE_640x480_60)
+    top = ULX3STop(ray_mhz=args.ray_mhz, picture=reader, engine=engine)
+    ray_mhz = top.clocks_mhz["sync"]
+    facts = design.facts()
+    facts["design"] = "ray tracer" + (" (capacity)" if capacity else "")
+    facts["scene"] = fs.source
+    facts["rom_words"] = len(design.words)
+    return top, facts

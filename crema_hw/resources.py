@@ -1,0 +1,62 @@
+"""Refuse designs that cannot fit before synthesis, from measured per-slot costs.
+
+The coefficients are upper bounds fitted to place-and-route results of this project
+(``docs/results/grid-ecp5.json``): LUTs and DSPs grow linearly with the slot count; the
+frame buffer and the scene ROM take block RAM.
+"""
+
+import math
+
+from .errors import CremaError
+from .flow import DEVICE_RESOURCES
+
+__all__ = ["estimate", "check_fits", "largest_fit"]
+
+#: Measured on LFE5U-85F (16-slot grid, 8-bit precision: 1,666 LUTs per slot including
+#: its selector); scaled by the datapath width relative to that design (22-bit ``b``).
+LUT_PER_SLOT_AT_22 = 1700
+#: Fixed logic: loader, ray generator, shader, video, control.
+LUT_FIXED = 4000
+#: 18 Kbit block RAMs (DP16KD) for ``words`` 32-bit words / ``pixels`` 16-bit pixels.
+
+
+def _ebr(words, pixels):
+    rom = math.ceil(words / 512)            # 512 x 36 mode
+    fb = math.ceil(pixels / 1024)           # 1K x 18 mode
+    return rom + fb
+
+
+def estimate(design):
+    w = design.config.widths
+    n = design.config.n_slots
+    lut = LUT_FIXED + n * LUT_PER_SLOT_AT_22 * max(w.b, w.e) / 22
+    np_mult = math.ceil(max(w.xp, w.e) / 18) * math.ceil(max(w.xp, w.d) / 18)
+    dsp = n * np_mult + (n - 1) + 4
+    ebr = _ebr(len(design.words), design.width * design.height)
+    return {"lut": int(lut), "dsp": dsp, "ebr": ebr}
+
+
+def largest_fit(design, variant):
+    res = DEVICE_RESOURCES[variant]
+    per = estimate(design)
+    n = design.config.n_slots
+    per_slot_lut = (per["lut"] - LUT_FIXED) / n
+    fit = int((res["lut"] * 0.9 - LUT_FIXED) / per_slot_lut)
+    return max(0, fit)
+
+
+def check_fits(design, variant):
+    """Raise :class:`CremaError` naming what fits when the design is too big."""
+    res = DEVICE_RESOURCES[variant]
+    est = estimate(design)
+    over = [k for k in ("lut", "ebr") if est[k] > res[k] * (0.9 if k == "lut" else 1.0)]
+    if over:
+        bigger = [v for v, r in DEVICE_RESOURCES.items()
+                  if est["lut"] <= r["lut"] * 0.9 and est["ebr"] <= r["ebr"]]
+        hint = (f"; it fits the {', '.join(bigger)}" if bigger else "")
+        raise CremaError(
+            f"design does not fit ULX3S-{variant} ({res['device']}): needs about "
+            f"{est['lut']} LUTs and {est['ebr']} block RAMs, the device has {res['lut']} and "
+            f"{res['ebr']}; at most {largest_fit(design, variant)} slots fit at these "
+            f"widths{hint}")
+    return est
