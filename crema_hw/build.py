@@ -73,6 +73,12 @@ def build(args):
     os.replace(bit + ".tmp", bit)
     with atomic_write(os.path.join(out, "report.json"), "w") as f:
         json.dump(rep, f, indent=2)
+    if hasattr(top, "engine") and top.engine is not None:
+        from .swap import write_sidecars
+        write_sidecars(bit, top.engine.design, {k: rep[k] for k in (
+            "slots", "triangles", "coord_bits", "dir_bits", "clocks_per_ray", "macs_per_np",
+            "width", "height", "widths", "rom_words", "triangle_ids", "frac_bits",
+            "shader_widths", "eye_range")})
     u = rep["utilisation"]
     print(f"{rep['design']} on {rep['device']}: "
           + ", ".join(f"{n} {c['fmax_mhz']:.1f}/{c['target_mhz']:.1f} MHz"

@@ -69,9 +69,14 @@ class Design:
     def height(self):
         return self.qscene.height
 
+    @property
+    def triangle_capacity(self):
+        return len(self.words) - HEADER_WORDS - self.config.n_slots * SLOT_WORDS - 1
+
     def facts(self):
         """The report fields that describe the design."""
-        return dict(slots=self.config.n_slots, triangles=2 * self.config.n_slots,
+        return dict(rom_words=len(self.words), triangle_ids=self.triangle_capacity,
+                    frac_bits=self.qscene.rays.frac_bits,slots=self.config.n_slots, triangles=2 * self.config.n_slots,
                     scene_triangles=self.qscene.n_used, coord_bits=self.config.coord_bits,
                     dir_bits=self.config.dir_bits, clocks_per_ray=self.clocks_per_ray,
                     macs_per_np=self.macs, width=self.width, height=self.height,
@@ -113,8 +118,16 @@ def design_for_scene(fscene, *, n_slots=None, capacity=None, macs=1, compare_bit
         raise CremaError(f"depth shading needs g = {g} > {Shader.G_MAX}")
     config = GridConfig(qs.n_slots, widths, fscene.coord_bits, fscene.dir_bits)
     words = encode(rom_from_scene(qs, widths))
+    capacity_words = rom_capacity(qs.n_slots, max(qs.n_triangles, 2 * qs.n_slots))
+    words = words + [0] * (capacity_words - len(words))
     return Design(qs, config, macs, compare_bits, max(16, m.bit_length() + 1),
                   max(24, o.bit_length() + 1), rng, words)
+
+
+def rom_capacity(n_slots, n_triangles):
+    """Words of the scene ROM in a design: header, slots, triangle table, CRC. Images of
+    smaller scenes are padded with zeros, so any scene that fits can be swapped in."""
+    return HEADER_WORDS + n_slots * SLOT_WORDS + n_triangles + 1
 
 
 class RayTracer(wiring.Component):
@@ -177,7 +190,9 @@ class RayTracer(wiring.Component):
                      sh.depth_mode.eq(ld.shading), sh.depth_m.eq(ld.depth_m),
                      sh.depth_o.eq(ld.depth_o), sh.depth_g.eq(ld.depth_g),
                      sh.background.eq(ld.background),
-                     ld.aux.addr.eq(table + sh.colour_addr), sh.colour_data.eq(ld.aux.data)]
+                     ld.aux.addr.eq(table + Mux(sh.colour_addr < d.triangle_capacity,
+                                                sh.colour_addr, 0)),
+                     sh.colour_data.eq(ld.aux.data)]
         wp = self._fb_write
         m.d.comb += [wp.addr.eq(sh.out_tag), wp.data.eq(sh.pixel), wp.en.eq(sh.out_valid)]
         last_pixel = d.width * d.height - 1

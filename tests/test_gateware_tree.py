@@ -100,9 +100,10 @@ def test_tree_any_slot_count_full_throughput(n):
 
 
 def test_plan_limbs_fits_the_macro_cycle():
-    assert plan_limbs(33, 35, 5) == (1, 1, 33, 35, 2)
-    assert plan_limbs(33, 35, 6) == (1, 1, 33, 35, 3)
+    assert plan_limbs(33, 35, 5) == (1, 1, 35, 35, 2)
+    assert plan_limbs(33, 35, 6) == (1, 1, 35, 35, 3)
     na, nb, la, lb, lat = plan_limbs(33, 35, 15)
+    assert (na, nb, la, lat) == (2, 2, 18, 3)          # one MULT18X18D, Horner's order
     assert 2 * na * nb + lat + 1 <= 15 and la * na >= 33 and lb * nb >= 35
     with pytest.raises(ValueError, match="clocks per ray"):
         plan_limbs(33, 35, 4)

@@ -21,7 +21,19 @@ def main(argv=None):
     p.add_argument("--slots", type=int, help="pad to this many slots (capacity design)")
     p.add_argument("--coord-bits", type=int)
     p.add_argument("--dir-bits", type=int)
+    p.add_argument("--swap", metavar="IN.bit",
+                   help="replace the scene ROM of a built bitstream; -o names the new .bit")
     args = p.parse_args(argv)
+    if args.swap:
+        from crema_hw.swap import swap
+        if args.scene is None:
+            raise CremaError("--swap needs a SCENE")
+        if not args.out.endswith(".bit"):
+            raise CremaError("with --swap, -o must name the output .bit")
+        design, words = swap(args.swap, args.scene, args.out)
+        print(design.qscene.summary())
+        print(f"swapped {len(words)} ROM words into {args.out} (verified by unpacking)")
+        return 0
     if args.slots is not None and args.slots < 1:
         raise CremaError("--slots must be positive")
     fs = load_scene(args.scene, coord_bits=args.coord_bits, dir_bits=args.dir_bits)

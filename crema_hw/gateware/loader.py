@@ -1,6 +1,6 @@
 """Scene ROM in block RAM and the loader that feeds the nano-processor grid."""
 
-from amaranth import Module, Signal, signed, unsigned
+from amaranth import Module, Signal, signed, unsigned, Mux
 from amaranth.lib import wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
@@ -127,7 +127,8 @@ class SceneLoader(wiring.Component):
                     m.d.sync += [slot.eq(0), word.eq(0), pend.eq(0)]
                     m.next = "SLOTS"
             with m.State("SLOTS"):
-                m.d.comb += rd.addr.eq(HEADER_WORDS + slot * SLOT_WORDS + word)
+                addr = HEADER_WORDS + slot * SLOT_WORDS + word
+                m.d.comb += rd.addr.eq(Mux(addr < self.depth, addr, 0))
                 m.d.sync += [pend.eq(slot < self.n_slots), pend_slot.eq(slot),
                              pend_word.eq(word), pend_real.eq(slot < rom_slots)]
                 with m.If(slot < self.n_slots):

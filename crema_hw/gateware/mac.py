@@ -31,7 +31,13 @@ class MAC(wiring.Component):
         Register stages before the accumulator (1: product register; 2: operand registers
         too). :attr:`latency` = ``pipeline + 1``.
     shifts : tuple of int
-        Left shifts selectable by ``shift`` (limb positions).
+        Left shifts of the product selectable by ``shift``.
+    acc_shift : int
+        Left shift of the accumulator for ``base = SHIFT``.
+    sub_at : str
+        ``"operand"``: ``sub`` negates operand a in front of the multiplier (one more bit
+        on a, a plain adder after it); ``"acc"``: the accumulator adds the complement
+        (keeps an unsigned 18-bit limb within one MULT18X18D).
 
     Members
     -------
@@ -42,7 +48,8 @@ class MAC(wiring.Component):
     sub : In(1)
         Subtract the product instead of adding it.
     base : In(2)
-        :attr:`ZERO`, :attr:`SELF` or :attr:`CHAIN`.
+        :attr:`ZERO`, :attr:`SELF`, :attr:`CHAIN`, or :attr:`SHIFT`: the accumulator shifted
+        left by ``acc_shift`` (Horner's scheme for products of limbs).
     shift : In
         Index into ``shifts``.
     chain : In(signed(acc_width))
@@ -55,10 +62,10 @@ class MAC(wiring.Component):
         ``acc`` holds the result of an operation (``valid`` delayed by :attr:`latency`).
     """
 
-    ZERO, SELF, CHAIN = 0, 1, 2
+    ZERO, SELF, CHAIN, SHIFT = 0, 1, 2, 3
 
     def __init__(self, a_width, b_width, acc_width, *, signed_operands=True, pipeline=1,
-                 shifts=(0,)):
+                 shifts=(0,), acc_shift=0, sub_at="operand"):
         for name, w in (("a_width", a_width), ("b_width", b_width), ("acc_width", acc_width)):
             if not isinstance(w, int) or w < 1:
                 raise ValueError(f"{name} must be a positive integer, not {w!r}")
@@ -70,6 +77,10 @@ class MAC(wiring.Component):
         self.signed_operands = signed_operands
         self.pipeline = pipeline
         self.shifts = tuple(shifts)
+        self.acc_shift = acc_shift
+        if sub_at not in ("operand", "acc"):
+            raise ValueError("sub_at must be 'operand' or 'acc'")
+        self.sub_at = sub_at
         op = signed if signed_operands else unsigned
         super().__init__({
             "a": In(op(a_width)), "b": In(op(b_width)), "valid": In(1), "sub": In(1),
@@ -87,38 +98,55 @@ class MAC(wiring.Component):
     def product_width(self):
         return self.a_width + self.b_width + (0 if self.signed_operands else 1)
 
+    # Implementation note: ``sub`` negates operand a (one extra bit) in front of the
+    # multiplier, so the accumulator is a plain adder.
+
     def elaborate(self, platform):
         m = Module()
-        a, b = self.a, self.b
-        ctl = [self.valid, self.sub, self.base, self.shift]
+        # subtracting negates operand a before the multiplier, so the accumulator is a
+        # plain adder: -(a*b) = (-a)*b
+        if self.sub_at == "operand":
+            neg_a = Signal(signed(self.a_width + 1))
+            m.d.comb += neg_a.eq(Mux(self.sub, -self.a, self.a))
+        else:
+            neg_a = self.a
+        a, b = neg_a, self.b
+        ctl = [self.valid, self.base, self.shift, self.sub]
         if self.pipeline == 2:
-            a_r = Signal.like(self.a)
+            a_r = Signal.like(neg_a)
             b_r = Signal.like(self.b)
             ctl_r = [Signal.like(c) for c in ctl]
             m.d.sync += [a_r.eq(a), b_r.eq(b)] + [r.eq(c) for r, c in zip(ctl_r, ctl)]
             a, b, ctl = a_r, b_r, ctl_r
-        prod = Signal(signed(self.product_width))
+        prod = Signal(signed(self.product_width + 1))
         p_ctl = [Signal.like(c) for c in ctl]
         m.d.sync += prod.eq(a * b)
         m.d.sync += [r.eq(c) for r, c in zip(p_ctl, ctl)]
-        valid, sub, base, shift = p_ctl
+        valid, base, shift, sub = p_ctl
         shifted = Signal(signed(self.acc_width))
-        with m.Switch(shift):
-            for i, s in enumerate(self.shifts):
-                with m.Case(i):
-                    m.d.comb += shifted.eq(prod << s)
+        if len(self.shifts) == 1:
+            m.d.comb += shifted.eq(prod << self.shifts[0])
+        else:
+            with m.Switch(shift):
+                for i, s in enumerate(self.shifts):
+                    with m.Case(i):
+                        m.d.comb += shifted.eq(prod << s)
         start = Signal(signed(self.acc_width))
         with m.Switch(base):
             with m.Case(self.SELF):
                 m.d.comb += start.eq(self.acc)
             with m.Case(self.CHAIN):
                 m.d.comb += start.eq(self.chain)
+            with m.Case(self.SHIFT):
+                m.d.comb += start.eq(self.acc << self.acc_shift)
             with m.Default():
                 m.d.comb += start.eq(0)
-        # one adder: subtracting is adding the complement plus one
-        flip = Signal(signed(self.acc_width))
-        m.d.comb += flip.eq(shifted ^ sub.replicate(self.acc_width))
-        m.d.comb += self.sum.eq(start + flip + sub)
+        if self.sub_at == "operand":
+            m.d.comb += self.sum.eq(start + shifted)
+        else:
+            flip = Signal(signed(self.acc_width))
+            m.d.comb += flip.eq(shifted ^ sub.replicate(self.acc_width))
+            m.d.comb += self.sum.eq(start + flip + sub)
         with m.If(valid):
             m.d.sync += self.acc.eq(self.sum)
         m.d.sync += self.done.eq(valid)

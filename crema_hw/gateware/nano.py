@@ -245,29 +245,47 @@ class NanoProcessor(wiring.Component):
         # a vertex coordinate for each operand, so one 12:1 multiplexer and one subtractor
         # per operand form X' = X - P on the fly.
         flat = [vert[i][c] for i in range(4) for c in range(3)]
-        def table(values, shape):
-            return Array([Const(v, shape) for v in values])[sstep]
-        a_is_e = table([int(op[0][0] == "e") for op in prog], 1)
-        a_vi = table([3 * op[0][1] + op[0][2] if op[0][0] == "xp" else 0 for op in prog], 4)
-        a_k = table([op[0][1] if op[0][0] == "e" else 0 for op in prog], 3)
-        a_c = table([op[0][2] for op in prog], 2)
-        b_vi = table([3 * op[1][1] + op[1][2] for op in prog], 4)
-        s_base = table([op[2] for op in prog], 2)
-        s_sub = table([op[3] for op in prog], 1)
-        s_dest = table([dest_codes[op[4]] for op in prog], range(len(dest_codes)))
-        eye_at = Array([self.eye[c] for c in range(3)])
-        comp_of = Array([Const(v % 3, 2) for v in range(12)])
-        vert_at = Array(flat)
-        xa = Signal(signed(w.xp))
-        xb = Signal(signed(w.xp))
-        m.d.comb += [xa.eq(vert_at[a_vi] - eye_at[comp_of[a_vi]]),
-                     xb.eq(vert_at[b_vi] - eye_at[comp_of[b_vi]])]
+
+        def table(values, shape, name):
+            """A constant per setup step: a small ROM indexed by the step counter."""
+            sig = Signal(shape, name=name)
+            with m.Switch(sstep):
+                for n, v in enumerate(values):
+                    with m.Case(n):
+                        m.d.comb += sig.eq(v)
+            return sig
+        a_is_e = table([int(op[0][0] == "e") for op in prog], 1, "a_is_e")
+        a_vi = table([3 * op[0][1] + op[0][2] if op[0][0] == "xp" else 0 for op in prog], 4,
+                     "a_vi")
+        a_k = table([op[0][1] if op[0][0] == "e" else 0 for op in prog], 3, "a_k")
+        a_c = table([op[0][2] for op in prog], 2, "a_c")
+        b_vi = table([3 * op[1][1] + op[1][2] for op in prog], 4, "b_vi")
+        s_base = table([op[2] for op in prog], 2, "s_base")
+        s_sub = table([op[3] for op in prog], 1, "s_sub")
+        s_dest = table([dest_codes[op[4]] for op in prog], range(len(dest_codes)), "s_dest")
+
+        def pick(index, name):
+            """X' = X - P for the vertex coordinate ``index`` (vertex * 3 + component)."""
+            v = Signal(signed(w.coord), name=f"{name}_v")
+            p = Signal(signed(w.coord), name=f"{name}_p")
+            with m.Switch(index):
+                for n in range(12):
+                    with m.Case(n):
+                        m.d.comb += [v.eq(flat[n]), p.eq(self.eye[n % 3])]
+            x = Signal(signed(w.xp), name=name)
+            m.d.comb += x.eq(v - p)
+            return x
+        xa = pick(a_vi, "xa")
+        xb = pick(b_vi, "xb")
         e_addr = Signal(range(5))
         e_comp = Signal(2)
         e_data = Signal(signed(w.e))
         for c in range(3):
             m.d.comb += e_rd[c].addr.eq(e_addr)
-        m.d.comb += e_data.eq(Array([e_rd[c].data for c in range(3)])[e_comp])
+        with m.Switch(e_comp):
+            for c in range(3):
+                with m.Case(c):
+                    m.d.comb += e_data.eq(e_rd[c].data)
         mac0 = macs[0]
         with m.If(srun):
             m.d.comb += [e_addr.eq(a_k), e_comp.eq(a_c),
@@ -276,10 +294,19 @@ class NanoProcessor(wiring.Component):
                          issue_dest.eq(s_dest)]
         with m.Elif(rrun):
             if n_mac == 1:
-                r_k = Array([Const(ops[0][0], 3) for ops in rprog])[rstep]
-                r_c = Array([Const(ops[0][1], 2) for ops in rprog])[rstep]
+                r_k = Signal(3)
+                r_c = Signal(2)
+                with m.Switch(rstep):
+                    for n, ops in enumerate(rprog):
+                        with m.Case(n):
+                            m.d.comb += [r_k.eq(ops[0][0]), r_c.eq(ops[0][1])]
+                d_sel = Signal(signed(w.d))
+                with m.Switch(r_c):
+                    for c in range(3):
+                        with m.Case(c):
+                            m.d.comb += d_sel.eq(d_reg[c])
                 m.d.comb += [e_addr.eq(r_k), e_comp.eq(r_c), mac0.a.eq(e_data),
-                             mac0.b.eq(Array(d_reg)[r_c]), mac0.valid.eq(1),
+                             mac0.b.eq(d_sel), mac0.valid.eq(1),
                              mac0.base.eq(Mux(r_c == 0, MAC.ZERO, MAC.SELF)),
                              issue_valid.eq(r_c == 2), issue_k.eq(r_k)]
             else:
@@ -296,15 +323,18 @@ class NanoProcessor(wiring.Component):
 
         # setup results: write E or latch a
         res0 = macs[0].acc
-        for dest, code in dest_codes.items():
-            if dest is None:
-                continue
-            with m.If(sdest[-1] == code):
-                if dest[0] == "e":
-                    _, k, c = dest
-                    m.d.comb += [e_wr[c].addr.eq(k), e_wr[c].data.eq(res0), e_wr[c].en.eq(1)]
-                else:
-                    m.d.sync += (a1 if dest[1] == 0 else a2).eq(res0)
+        for c in range(3):      # data unconditional: only address and enable depend on dest
+            m.d.comb += e_wr[c].data.eq(res0)
+        with m.Switch(sdest[-1]):
+            for dest, code in dest_codes.items():
+                if dest is None:
+                    continue
+                with m.Case(code):
+                    if dest[0] == "e":
+                        _, k, c = dest
+                        m.d.comb += [e_wr[c].addr.eq(k), e_wr[c].en.eq(1)]
+                    else:
+                        m.d.sync += (a1 if dest[1] == 0 else a2).eq(res0)
 
         # ---------------- edge volumes -> b1, b2 and sign flags
         s = last.acc

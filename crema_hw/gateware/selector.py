@@ -18,29 +18,22 @@ SELECTOR_MAC_LATENCY = 3
 
 
 def plan_limbs(a_width, b_width, cycles):
-    """Split eq. 3's operands into limbs so both products fit in ``cycles`` clocks.
+    """Split eq. 3's operands into limbs of one width so both products fit in ``cycles``.
 
-    A selector latches its inputs, issues ``2 * na * nb`` limb products to one MAC, and
+    A selector latches its inputs, issues ``2 * na * nb`` limb products to one MAC (in
+    Horner's order, the accumulator shifting by one limb between limb levels), and
     registers its decision when the last product is accumulated (:func:`selector_latency`).
-    Returns ``(na, nb, la, lb, mac_latency)``: limb counts, limb widths and the MAC's
-    latency (3 with operand registers, 2 without when the macro cycle is tight), minimising
-    the multiplier size ``la * lb``.
+    Returns ``(na, nb, limb, limb, mac_latency)``: limb counts, the limb width, and the
+    MAC's latency (3 with operand registers, preferred; 2 without when the macro cycle is
+    too short), choosing the narrowest limb (18 unsigned bits or fewer fit one MULT18X18D).
     """
-    best = None
-    for na in range(1, a_width + 1):
-        for nb in range(1, b_width + 1):
-            for lat in (SELECTOR_MAC_LATENCY, SELECTOR_MAC_LATENCY - 1):
-                if selector_latency(na, nb, lat) > cycles:
-                    continue
-                la, lb = math.ceil(a_width / na), math.ceil(b_width / nb)
-                key = (la * lb, na * nb, -lat)
-                if best is None or key < best[0]:
-                    best = (key, (na, nb, la, lb, lat))
-                break
-    if best is None:
-        raise ValueError(f"eq. 3 needs at least {selector_latency(1, 1, 2)} clocks per ray, "
-                         f"the design has {cycles}")
-    return best[1]
+    for lat in (SELECTOR_MAC_LATENCY, SELECTOR_MAC_LATENCY - 1):
+        for limb in range(1, max(a_width, b_width) + 1):
+            na, nb = math.ceil(a_width / limb), math.ceil(b_width / limb)
+            if selector_latency(na, nb, lat) <= cycles:
+                return na, nb, limb, limb, lat
+    raise ValueError(f"eq. 3 needs at least {selector_latency(1, 1, 2)} clocks per ray, "
+                     f"the design has {cycles}")
 
 
 def selector_latency(na, nb, mac_latency=SELECTOR_MAC_LATENCY):
@@ -125,9 +118,9 @@ class Selector(wiring.Component):
         m = Module()
         layout = hit_layout(self.a_width, self.b_width, self.id_width)
         la, lb, na, nb = self.la, self.lb, self.na, self.nb
-        acc_w = self.op_a + self.op_b + 2
-        shifts = sorted({la * i + lb * j for i in range(na) for j in range(nb)})
-        mac = MAC(la, lb, acc_w, signed_operands=False, shifts=shifts,
+        acc_w = self.op_a + self.op_b + 3
+        limb = la
+        mac = MAC(la, lb, acc_w, signed_operands=False, acc_shift=limb, sub_at="acc",
                   pipeline=self.mac_latency - 1)
         m.submodules.mac = mac
         l = Signal(layout)
@@ -140,17 +133,28 @@ class Selector(wiring.Component):
             la_op, lb_op = self._narrow(m, l, "l")
             ra_op, rb_op = self._narrow(m, r, "r")
 
-        def limb(v, width, n, i, size):
-            v = v.as_unsigned() if hasattr(v, "as_unsigned") else v
-            return v[i * size:min((i + 1) * size, width)]
+        def limb_of(v, width, i):
+            return v[i * limb:min((i + 1) * limb, width)]
 
+        # Horner's order: limb level k = i + j from the top; the accumulator shifts left
+        # by one limb when the level drops. diff = a_l*b_r - a_r*b_l.
         program = []
-        for sub, (x, xw, y, yw) in enumerate(((la_op, self.op_a, rb_op, self.op_b),
-                                              (ra_op, self.op_a, lb_op, self.op_b))):
-            for i in range(na):
-                for j in range(nb):
-                    program.append((limb(x, xw, na, i, la), limb(y, yw, nb, j, lb), sub,
-                                    shifts.index(la * i + lb * j)))
+        prev_k = None
+        for k in range(na + nb - 2, -1, -1):
+            for sub, (x, xw, y, yw) in enumerate(((la_op, self.op_a, rb_op, self.op_b),
+                                                  (ra_op, self.op_a, lb_op, self.op_b))):
+                for i in range(na):
+                    j = k - i
+                    if not 0 <= j < nb:
+                        continue
+                    if prev_k is None:
+                        base = MAC.ZERO
+                    elif k != prev_k:
+                        base = MAC.SHIFT
+                    else:
+                        base = MAC.SELF
+                    prev_k = k
+                    program.append((limb_of(x, xw, i), limb_of(y, yw, j), sub, base))
         step = Signal(range(len(program) + 1))
         run = Signal()
         with m.If(self.tick):
@@ -161,11 +165,10 @@ class Selector(wiring.Component):
                 m.d.sync += run.eq(0)
         with m.If(run):
             with m.Switch(step):
-                for n, (x, y, sub, sh) in enumerate(program):
+                for n, (x, y, sub, base) in enumerate(program):
                     with m.Case(n):
                         m.d.comb += [mac.a.eq(x), mac.b.eq(y), mac.sub.eq(sub),
-                                     mac.shift.eq(sh), mac.valid.eq(1),
-                                     mac.base.eq(MAC.ZERO if n == 0 else MAC.SELF)]
+                                     mac.valid.eq(1), mac.base.eq(base)]
         # the last product lands in acc exactly mac.latency cycles after it issued
         done = Signal(mac.latency + 1)
         m.d.sync += done.eq(Cat(run & (step == len(program) - 1), done[:-1]))

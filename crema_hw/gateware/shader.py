@@ -72,7 +72,7 @@ class Shader(wiring.Component):
         m.submodules.mac_am, m.submodules.mac_ob = mac_a, mac_b
         m.d.comb += [mac_a.a.eq(self.hit.a), mac_a.b.eq(self.depth_m), mac_a.valid.eq(1),
                      mac_b.a.eq(self.depth_o), mac_b.b.eq(self.hit.b), mac_b.valid.eq(1),
-                     self.colour_addr.eq(self.hit.id)]
+                     self.colour_addr.eq(Mux(self.hit.valid, self.hit.id, 0))]
         n_stages = self.latency
         valid = [Signal(name=f"v{i}") for i in range(n_stages)]
         tags = [Signal(self.tag_width, name=f"t{i}") for i in range(n_stages)]
@@ -169,7 +169,7 @@ class FrameBufferReader(wiring.Component):
                      inside.eq((self.x >= self.x0) & (self.x < self.x0 + self.width * self.scale)
                                & (self.y >= self.y0)
                                & (self.y < self.y0 + self.height * self.scale))]
-        m.d.comb += self.fb_addr.eq(fy * self.width + fx)
+        m.d.comb += self.fb_addr.eq(Mux(inside, fy * self.width + fx, 0))
         inside_r = Signal()
         m.d.sync += inside_r.eq(inside)
         w = self.fb_data

@@ -1,0 +1,120 @@
+"""Swap the scene ROM of a finished bitstream (no re-synthesis), with ecpbram.
+
+A ray-tracer build writes two files beside ``top.bit``: ``top.design.json`` (slots, widths,
+image size, ROM size) and ``top.rom.hex`` (the ROM words in the bitstream). A scene that
+fits the design - no more slots or triangle ids, no wider intermediate, same image size -
+is quantised for it, padded to the design's slots and ROM size, and written over the old
+words: ``ecpunpack`` -> ``ecpbram`` -> ``ecppack``. The result is unpacked again and the
+new ROM words are looked up in it to verify the swap.
+"""
+
+import json
+import os
+import shutil
+import subprocess
+import tempfile
+
+from .errors import CremaError, atomic_write, progress
+from .rom import to_hex
+
+__all__ = ["sidecars", "write_sidecars", "fit_scene", "swap"]
+
+
+def sidecars(bit):
+    base = bit[:-4] if bit.endswith(".bit") else bit
+    return base + ".design.json", base + ".rom.hex"
+
+
+def write_sidecars(bit, design, facts):
+    meta, hexp = sidecars(bit)
+    with atomic_write(meta, "w") as f:
+        json.dump(facts, f, indent=1)
+    with atomic_write(hexp, "w") as f:
+        f.write(to_hex(design.words))
+
+
+def fit_scene(meta, scene_path):
+    """The padded ROM words of ``scene_path`` for the design ``meta``; raises CremaError
+    saying what does not fit."""
+    from .scene import load_scene
+    from .system import design_for_scene
+    fs = load_scene(scene_path, width=meta["width"], height=meta["height"],
+                    coord_bits=meta["coord_bits"], dir_bits=meta["dir_bits"])
+    try:
+        d = design_for_scene(fs, n_slots=meta["slots"], macs=meta["macs_per_np"])
+    except CremaError as exc:
+        raise CremaError(f"scene does not fit the built design: {exc}") from None
+    wider = {k: (v, meta["widths"][k]) for k, v in d.config.widths.as_dict().items()
+             if v > meta["widths"][k]}
+    if wider:
+        detail = ", ".join(f"{k} {a} > {b}" for k, (a, b) in wider.items())
+        raise CremaError(f"scene needs wider datapath than the built design ({detail}); "
+                         f"rebuild with --slots {meta['slots']} --coord-bits "
+                         f"{meta['coord_bits']} --dir-bits {meta['dir_bits']} for a capacity "
+                         f"design")
+    if d.qscene.n_triangles > meta["triangle_ids"]:
+        raise CremaError(f"scene has {d.qscene.n_triangles} triangle ids, the design holds "
+                         f"{meta['triangle_ids']}")
+    for k in ("m", "o"):
+        need = d.m_width if k == "m" else d.o_width
+        if need > meta["shader_widths"][k]:
+            raise CremaError(f"scene's depth shading constant {k} needs {need} bits, the "
+                             f"design has {meta['shader_widths'][k]}")
+    if d.qscene.rays.frac_bits != meta["frac_bits"]:
+        raise CremaError("scene's ray generator differs from the design's")
+    words = list(d.words)
+    if len(words) > meta["rom_words"]:
+        raise CremaError(f"scene ROM needs {len(words)} words, the design has {meta['rom_words']}")
+    return words + [0] * (meta["rom_words"] - len(words)), d
+
+
+def _tool(name, args, cwd):
+    from .flow import tool_path
+    r = subprocess.run([tool_path(name), *args], cwd=cwd, capture_output=True, text=True)
+    return r
+
+
+def swap(in_bit, scene_path, out_bit):
+    meta_path, hex_path = sidecars(in_bit)
+    if not os.path.exists(in_bit):
+        raise CremaError(f"bitstream {in_bit!r} not found")
+    if not (os.path.exists(meta_path) and os.path.exists(hex_path)):
+        raise CremaError(f"{in_bit}: no {os.path.basename(meta_path)} / "
+                         f"{os.path.basename(hex_path)} beside it (build it with "
+                         f"python -m crema_hw.build)")
+    with open(meta_path) as f:
+        meta = json.load(f)
+    words, design = fit_scene(meta, scene_path)
+    with tempfile.TemporaryDirectory() as tmp:
+        shutil.copyfile(in_bit, os.path.join(tmp, "in.bit"))
+        shutil.copyfile(hex_path, os.path.join(tmp, "old.hex"))
+        with open(os.path.join(tmp, "new.hex"), "w") as f:
+            f.write(to_hex(words))
+        steps = [("ecpunpack", ["in.bit", "in.config"]),
+                 ("ecpbram", ["-i", "in.config", "-o", "out.config", "-f", "old.hex",
+                              "-t", "new.hex"]),
+                 ("ecppack", ["--compress", "--input", "out.config", "--bit", "out.bit"]),
+                 ("ecpunpack", ["out.bit", "check.config"])]
+        for name, args in steps:
+            progress(f"[swap] {name}")
+            r = _tool(name, args, tmp)
+            if r.returncode != 0:
+                msg = (r.stderr or r.stdout).strip().splitlines()[-1:] or ["failed"]
+                raise CremaError(f"{name} failed: {msg[0]}")
+        # verify: the new words are in the packed result (ecpbram finds them) and the old
+        # ones are not
+        found_new = _tool("ecpbram", ["-i", "check.config", "-o", "v.config", "-f", "new.hex",
+                                      "-t", "new.hex"], tmp).returncode == 0
+        found_old = words != [int(x, 16) for x in open(hex_path).read().split()] and \
+            _tool("ecpbram", ["-i", "check.config", "-o", "v2.config", "-f", "old.hex",
+                              "-t", "old.hex"], tmp).returncode == 0
+        if not found_new or found_old:
+            raise CremaError("swap verification failed: the new ROM is not in the output")
+        with open(os.path.join(tmp, "out.bit"), "rb") as f:
+            data = f.read()
+    with atomic_write(out_bit) as f:
+        f.write(data)
+    facts = dict(meta)
+    facts.update(scene=os.path.basename(scene_path), scene_triangles=design.qscene.n_used)
+    write_sidecars(out_bit, type("D", (), {"words": words})(), facts)
+    return design, words

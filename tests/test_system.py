@@ -1,0 +1,84 @@
+"""The whole machine in simulation against the golden model: frame buffer, DVI output,
+camera moves; both simulation engines."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+from amaranth.sim import Simulator
+
+from crema_hw import model
+from crema_hw.scene import load_scene, quantise
+from crema_hw.system import RayTracer, design_for_scene
+from conftest import star_mesh, write_scene
+from sim.frame import capture_mode, simulate
+
+
+def small_random_scene(tmp_path, seed, width=10, height=6):
+    return load_scene(write_scene(tmp_path, star_mesh(seed, subdivisions=0), width=width,
+                                  height=height, name=f"r{seed}"))
+
+
+def check_frame(design, engine, mode=None):
+    res = simulate(design, engine=engine, mode=mode)
+    want = model.render(design.qscene)
+    assert np.array_equal(res["pixels"], want.pixels)
+    assert np.array_equal(res["dvi"], model.unpack_pixel(res["pixels"]))
+    return res, want
+
+
+def test_pysim_default_scene_frame_and_dvi():
+    design = design_for_scene(load_scene(width=12, height=6))
+    res, want = check_frame(design, "pysim")
+    assert (want.ids >= 0).any() and (want.ids < 0).any()
+
+
+def test_pysim_random_small_scene_depth_shading(tmp_path):
+    fs = small_random_scene(tmp_path, 3)
+    fs.shading = "depth"
+    design = design_for_scene(fs)
+    res, want = check_frame(design, "pysim")
+    assert len(np.unique(res["pixels"])) > 3          # a depth ramp, not flat colours
+
+
+def test_camera_move_reruns_setup_and_matches_model():
+    design = design_for_scene(load_scene(width=8, height=4))
+    rt = RayTracer(design, fb_domain="sync")
+    frames = []
+
+    async def tb(ctx):
+        n = 0
+        ctx.set(rt.buttons, 0b01000)        # "right": move the eye along +x
+        for frame in range(2):
+            while not ctx.get(rt.frame_done):
+                await ctx.tick()
+                n += 1
+                assert n < 200_000
+            await ctx.tick()
+            frames.append(([ctx.get(rt.fb.data[i]) for i in range(32)],
+                           [ctx.get(rt.eye_offset[c]) for c in range(3)]))
+            if frame == 0:
+                await ctx.tick()
+                ctx.set(rt.buttons, 0)
+    sim = Simulator(rt)
+    sim.add_clock(1e-8)
+    sim.add_testbench(tb)
+    sim.run()
+    (fb0, off0), (fb1, off1) = frames
+    qs = design.qscene
+    assert np.array_equal(np.reshape(fb0, (4, 8)), model.render(qs).pixels)
+    assert off1[0] > 0 and off1[1] == 0 and off1[2] == 0
+    moved = dataclasses.replace(qs, eye=qs.eye + np.array(off1))
+    assert np.array_equal(np.reshape(fb1, (4, 8)), model.render(moved).pixels)
+    assert not np.array_equal(fb0, fb1)
+
+
+def test_cxxrtl_default_scene_frame_and_dvi():
+    design = design_for_scene(load_scene(width=64, height=32))
+    res, _ = check_frame(design, "cxxrtl", mode=capture_mode(64, 32))
+    assert res["stats"]["frame_cycles"] < 64 * 32 * 15 + 2000
+
+
+def test_cxxrtl_random_small_scene_full_640x480_dvi(tmp_path):
+    res, _ = check_frame(design_for_scene(small_random_scene(tmp_path, 5, 24, 16)), "cxxrtl")
+    assert res["mode"].name == "640x480@60"
