@@ -20,8 +20,22 @@ def check(fs, qs, min_agree=0.99):
 
 def test_default_scene_agrees_with_float64(default_scene):
     fs, qs = default_scene
-    diff, rel = check(fs, qs)
-    assert rel < 0.02
+    check(fs, qs)
+    # every depth difference on an agreeing pixel is within the quantisation bound,
+    # stretched by the obliquity of the surface
+    from crema_hw.scene import float_ray_directions
+    frame = model.render(qs)
+    ids64, d64 = reference.render_float64(fs)
+    same = (frame.ids == ids64) & (ids64 >= 0)
+    off, slope = accuracy.tolerance(fs, qs)
+    d = float_ray_directions(fs.camera)[same.reshape(-1)]
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    tri = fs.triangles[ids64[same]]
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    cos = np.abs((n * d).sum(1)) / np.linalg.norm(n, axis=1)
+    err = np.abs(frame.depth[same] - d64[same])
+    bound = 2 * (off + slope * d64[same]) / np.maximum(cos, 1e-3)
+    assert (err <= bound).all()
 
 
 @pytest.mark.parametrize("seed", range(4))

@@ -42,7 +42,7 @@ def test_pysim_random_small_scene_depth_shading(tmp_path):
 
 
 def test_camera_move_reruns_setup_and_matches_model():
-    design = design_for_scene(load_scene(width=8, height=4))
+    design = design_for_scene(load_scene(width=16, height=8), eye_range=0.5)
     rt = RayTracer(design, fb_domain="sync")
     frames = []
 
@@ -55,7 +55,7 @@ def test_camera_move_reruns_setup_and_matches_model():
                 n += 1
                 assert n < 200_000
             await ctx.tick()
-            frames.append(([ctx.get(rt.fb.data[i]) for i in range(32)],
+            frames.append(([ctx.get(rt.fb.data[i]) for i in range(128)],
                            [ctx.get(rt.eye_offset[c]) for c in range(3)]))
             if frame == 0:
                 await ctx.tick()
@@ -66,10 +66,10 @@ def test_camera_move_reruns_setup_and_matches_model():
     sim.run()
     (fb0, off0), (fb1, off1) = frames
     qs = design.qscene
-    assert np.array_equal(np.reshape(fb0, (4, 8)), model.render(qs).pixels)
+    assert np.array_equal(np.reshape(fb0, (8, 16)), model.render(qs).pixels)
     assert off1[0] > 0 and off1[1] == 0 and off1[2] == 0
     moved = dataclasses.replace(qs, eye=qs.eye + np.array(off1))
-    assert np.array_equal(np.reshape(fb1, (4, 8)), model.render(moved).pixels)
+    assert np.array_equal(np.reshape(fb1, (8, 16)), model.render(moved).pixels)
     assert not np.array_equal(fb0, fb1)
 
 
