@@ -112,7 +112,7 @@ def run_flow(top, platform, build_dir, *, name="top", pack=True, seed=1, extra_n
         report = json.load(f)
     bit = None
     if pack:
-        times["pack"] = _run("pack (ecppack)", [tool_path("ecppack"), "--input",
+        times["pack"] = _run("pack (ecppack)", [tool_path("ecppack"), "--compress", "--input",
                                                f"{name}.config", "--bit", f"{name}.bit"],
                              build_dir, f"{name}.pack.log")
         bit = os.path.join(build_dir, f"{name}.bit")
