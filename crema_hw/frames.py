@@ -9,7 +9,27 @@ import numpy as np
 
 from .errors import CremaError, atomic_write
 
-__all__ = ["write_png", "write_npz", "read_npz"]
+__all__ = ["write_png", "write_npz", "read_npz", "add_frame_args", "check_frame_args"]
+
+
+def add_frame_args(parser, default_out="frame.png"):
+    """The options every renderer shares: ``--out``, ``--ids``, ``--width``, ``--height``."""
+    parser.add_argument("--out", default=default_out, help=f"PNG to write (default {default_out})")
+    parser.add_argument("--ids", help="also write ids and depth to this .npz")
+    parser.add_argument("--width", type=int)
+    parser.add_argument("--height", type=int)
+
+
+def check_frame_args(args):
+    """Refuse bad output names and sizes before any work is done (nothing half-written)."""
+    if args.ids and not args.ids.endswith(".npz"):
+        raise CremaError(f"--ids file {args.ids!r} must end in .npz")
+    if not args.out.lower().endswith(".png"):
+        raise CremaError(f"--out file {args.out!r} must end in .png")
+    for name in ("width", "height"):
+        v = getattr(args, name)
+        if v is not None and v < 1:
+            raise CremaError(f"--{name} must be positive")
 
 
 def write_png(path, rgb):

@@ -407,7 +407,7 @@ def render(qscene, *, compare_bits=None, mirror_tree=False):
 
 def main(argv=None):
     from .errors import CremaError
-    from .frames import write_png, write_npz
+    from .frames import check_frame_args, write_png, write_npz
     from .scene import load_scene, quantise
     from .widths import derive_widths
     import time
@@ -422,14 +422,7 @@ def main(argv=None):
     p.add_argument("--dir-bits", type=int)
     p.add_argument("--compare-bits", type=int, help="narrow eq. 3 operands (default exact)")
     args = p.parse_args(argv)
-    if args.ids and not args.ids.endswith(".npz"):
-        raise CremaError(f"--ids file {args.ids!r} must end in .npz")
-    if not args.out.lower().endswith(".png"):
-        raise CremaError(f"--out file {args.out!r} must end in .png")
-    for name in ("width", "height"):
-        v = getattr(args, name)
-        if v is not None and v < 1:
-            raise CremaError(f"--{name} must be positive")
+    check_frame_args(args)
     fs = load_scene(args.scene, width=args.width, height=args.height,
                     coord_bits=args.coord_bits, dir_bits=args.dir_bits)
     qs = quantise(fs)

@@ -81,7 +81,7 @@ def render_float32(fscene):
 
 def main(argv=None):
     from .errors import CremaError
-    from .frames import write_npz, write_png
+    from .frames import check_frame_args, write_npz, write_png
     from .scene import load_scene
     p = argparse.ArgumentParser(prog="python -m crema_hw.reference",
                                 description="Float reference render (ids coloured by id).")
@@ -92,10 +92,7 @@ def main(argv=None):
     p.add_argument("--width", type=int)
     p.add_argument("--height", type=int)
     args = p.parse_args(argv)
-    if args.ids and not args.ids.endswith(".npz"):
-        raise CremaError(f"--ids file {args.ids!r} must end in .npz")
-    if not args.out.lower().endswith(".png"):
-        raise CremaError(f"--out file {args.out!r} must end in .png")
+    check_frame_args(args)
     fs = load_scene(args.scene, width=args.width, height=args.height)
     ids, depth = _render(fs, args.precision)
     rgb = np.empty(ids.shape + (3,), np.uint8)

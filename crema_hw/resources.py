@@ -12,9 +12,9 @@ from .flow import DEVICE_RESOURCES
 
 __all__ = ["estimate", "check_fits", "largest_fit"]
 
-#: Measured on LFE5U-85F (16-slot grid, 8-bit precision: 1,666 LUTs per slot including
-#: its selector); scaled by the datapath width relative to that design (22-bit ``b``).
-LUT_PER_SLOT_AT_22 = 1700
+#: LUTs per slot (nano processor and its selector) per bit of the ``b`` width: measured
+#: 58,350 LUTs for the 32-slot default design at b = 30 on LFE5U-85F (1,700 per slot).
+LUT_PER_SLOT_PER_BIT = 57
 #: Fixed logic: loader, ray generator, shader, video, control.
 LUT_FIXED = 4000
 #: 18 Kbit block RAMs (DP16KD) for ``words`` 32-bit words / ``pixels`` 16-bit pixels.
@@ -29,19 +29,23 @@ def _ebr(words, pixels):
 def estimate(design):
     w = design.config.widths
     n = design.config.n_slots
-    lut = LUT_FIXED + n * LUT_PER_SLOT_AT_22 * max(w.b, w.e) / 22
-    np_mult = math.ceil(max(w.xp, w.e) / 18) * math.ceil(max(w.xp, w.d) / 18)
-    dsp = n * np_mult + (n - 1) + 4
+    lut = LUT_FIXED + n * LUT_PER_SLOT_PER_BIT * w.b
+    # the nano processor's MAC: (max(xp, e) + 1) x max(xp, d) signed; a selector: one 18x18
+    np_mult = math.ceil((max(w.xp, w.e) + 1) / 18) * math.ceil(max(w.xp, w.d) / 18)
+    dsp = n * np_mult + (n - 1) + 6
     ebr = _ebr(len(design.words), design.width * design.height)
     return {"lut": int(lut), "dsp": dsp, "ebr": ebr}
 
 
 def largest_fit(design, variant):
+    """Largest slot count at this design's widths within the variant's LUTs and DSPs."""
     res = DEVICE_RESOURCES[variant]
     per = estimate(design)
     n = design.config.n_slots
     per_slot_lut = (per["lut"] - LUT_FIXED) / n
-    fit = int((res["lut"] * 0.9 - LUT_FIXED) / per_slot_lut)
+    per_slot_dsp = (per["dsp"] - 5) / n
+    fit = min(int((res["lut"] * 0.9 - LUT_FIXED) / per_slot_lut),
+              int((res["dsp"] - 5) / per_slot_dsp))
     return max(0, fit)
 
 
@@ -49,14 +53,15 @@ def check_fits(design, variant):
     """Raise :class:`CremaError` naming what fits when the design is too big."""
     res = DEVICE_RESOURCES[variant]
     est = estimate(design)
-    over = [k for k in ("lut", "ebr") if est[k] > res[k] * (0.9 if k == "lut" else 1.0)]
+    over = [k for k in ("lut", "dsp", "ebr") if est[k] > res[k] * (0.9 if k == "lut" else 1.0)]
     if over:
         bigger = [v for v, r in DEVICE_RESOURCES.items()
-                  if est["lut"] <= r["lut"] * 0.9 and est["ebr"] <= r["ebr"]]
+                  if est["lut"] <= r["lut"] * 0.9 and est["ebr"] <= r["ebr"]
+                  and est["dsp"] <= r["dsp"]]
         hint = (f"; it fits the {', '.join(bigger)}" if bigger else "")
         raise CremaError(
             f"design does not fit ULX3S-{variant} ({res['device']}): needs about "
-            f"{est['lut']} LUTs and {est['ebr']} block RAMs, the device has {res['lut']} and "
-            f"{res['ebr']}; at most {largest_fit(design, variant)} slots fit at these "
-            f"widths{hint}")
+            f"{est['lut']} LUTs, {est['dsp']} multipliers and {est['ebr']} block RAMs, the "
+            f"device has {res['lut']}, {res['dsp']} and {res['ebr']}; at most "
+            f"{largest_fit(design, variant)} slots fit at these widths{hint}")
     return est

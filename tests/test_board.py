@@ -103,3 +103,21 @@ def test_rom_swap_round_trip_and_refusals(raytracer_build, tmp_path):
     r3 = run("--swap", str(bit), other, "-o", str(tmp_path / "no.bit"))
     assert r3.returncode != 0 and "slots" in r3.stderr and "Traceback" not in r3.stderr
     assert not (tmp_path / "no.bit").exists()
+
+
+def test_design_too_big_for_variant_is_refused_before_synthesis(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "crema_hw.build", "--board", "ulx3s",
+                        "--variant", "12F", "--out", str(tmp_path / "b")],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode != 0
+    assert "does not fit ULX3S-12F" in r.stderr and "slots fit" in r.stderr
+    assert "it fits the" in r.stderr
+    assert "[synth" not in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "b" / "top.bit").exists()
+
+
+def test_capacity_design_needs_all_three_options(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "crema_hw.build", "--board", "ulx3s",
+                        "--slots", "40", "--out", str(tmp_path / "b")],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode != 0 and "--slots, --coord-bits, --dir-bits" in r.stderr

@@ -223,22 +223,29 @@ def stability(quick):
                 eye = qs.eye
                 d = targets - 2 * eye
                 hit = model.trace(qs.slots, qs.slot_ids, eye, d)
-                # integer: the aimed point is on the surface: a miss is a leak
-                res = {"integer (this design)": (~hit.valid)}
-                # floats on the same (dequantised) geometry and rays
+                # the aimed point is at t = 1/2 (targets are doubled). A leak: no hit, or a
+                # nearest hit behind the aimed point (the ray passed through the surface).
+                # Nearer hits (the point is occluded) are correct.
+                leak_int = ~hit.valid | (2 * hit.a > hit.b)
+                res = {"integer (this design)": leak_int}
                 fv = qs.quant.to_scene(qv)
                 ftri = fv[faces]
                 fo = qs.quant.to_scene(eye)
-                fd = d.astype(np.float64)
+                fd = d.astype(np.float64) / qs.quant.scale
                 for label, dtype, eps in (("float64 Moller-Trumbore", np.float64, (0.0, 0.0)),
                                           ("float32 Moller-Trumbore", np.float32, (1e-7, 1e-6))):
                     t = intersect_mt(fo.astype(dtype), fd.astype(dtype), ftri, dtype, *eps)
-                    res[label] = ~np.isfinite(t).any(axis=1)
-                    res[label + " hits"] = np.isfinite(t).sum(axis=1)
+                    near = t.min(axis=1)
+                    res[label] = ~np.isfinite(near) | (near > 0.5 * (1 + 1e-6))
                 if RayMeshIntersector is not None:
                     inter = RayMeshIntersector(trimesh.Trimesh(fv, faces, process=False))
-                    first = inter.intersects_first(np.tile(fo, (len(fd), 1)), fd)
-                    res["Embree (embreex)"] = first < 0
+                    locs, ray_idx, _ = inter.intersects_location(np.tile(fo, (len(fd), 1)), fd,
+                                                                 multiple_hits=False)
+                    tnear = np.full(len(fd), np.inf)
+                    if len(ray_idx):
+                        dist = np.linalg.norm(locs - fo, axis=1) / np.linalg.norm(fd[ray_idx], axis=1)
+                        tnear[ray_idx] = dist
+                    res["Embree (embreex)"] = ~np.isfinite(tnear) | (tnear > 0.5 * (1 + 1e-6))
                 for kind in ("shared edge", "shared vertex"):
                     sel = np.array([k == kind for k in kinds])
                     for method in ("integer (this design)", "float64 Moller-Trumbore",
@@ -246,13 +253,9 @@ def stability(quick):
                         if method not in res:
                             continue
                         leaks = int(res[method][sel].sum())
-                        multi = None
-                        if method + " hits" in res:
-                            multi = int((res[method + " hits"][sel] > 2).sum())
                         rows.append(dict(offset=offset, scale=scale, target=kind, method=method,
                                          rays=int(sel.sum()), leaks=leaks,
-                                         leak_share=round(leaks / max(1, sel.sum()), 5),
-                                         over_two_hits=multi))
+                                         leak_share=round(leaks / max(1, sel.sum()), 5)))
                 progress(f"[bench] stability offset {offset:g} scale {scale:g}")
     return rows
 
@@ -428,13 +431,13 @@ def main(argv=None):
           "## 3. Stability where methods fail", "",
           "Rays aimed exactly at shared edges (through edge midpoints) and shared vertices of a "
           "closed icosphere (320 triangles), for several offsets of the mesh from the origin. "
-          "A leak is a ray that meets no triangle although it is aimed at a point of the "
-          "closed surface. `over_two_hits` counts rays reported hitting more than two "
-          "triangles. The integer test quantises relative to the scene's own bounds, so an "
+          "A leak is a ray whose nearest hit is missing or lies behind the aimed point: it "
+          "passed through the closed surface (a nearer hit, when the point is occluded, is "
+          "correct). The integer test quantises relative to the scene's own bounds, so an "
           "offset does not change its input; the float tests see the offset.", "",
           "![stability](results/stability.png)", "",
-          table(st, ["offset", "scale", "target", "method", "rays", "leaks", "leak_share",
-                     "over_two_hits"]), ""]
+          table(st, ["offset", "scale", "target", "method", "rays", "leaks", "leak_share"]),
+          ""]
     with atomic_write(os.path.join(args.out, "results.md"), "w") as f:
         f.write("\n".join(md))
     print(f"wrote {os.path.join(args.out, 'results.md')} and {out}/*.csv, *.png "

@@ -1,0 +1,34 @@
+"""Smoke test of the measurement script: quickest form, files and columns (no wall time)."""
+
+import csv
+import subprocess
+import sys
+
+
+def test_bench_quick_writes_results_and_charts(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "tools.bench", "--quick", "--out", str(tmp_path)],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr[-2000:]
+    md = (tmp_path / "results.md").read_text()
+    for section in ("Speed against accuracy", "Cost against scene size", "Stability"):
+        assert section in md
+    res = tmp_path / "results"
+    cols = {
+        "speed_accuracy": {"scene", "coord_bits", "dir_bits", "compare_bits", "macs_per_np",
+                           "clocks_per_ray", "fmax_mhz", "rays_per_s", "mismatch",
+                           "depth_err_max", "default"},
+        "scaling": {"kind", "triangles", "model_rays_per_s"},
+        "stability": {"offset", "scale", "target", "method", "rays", "leaks", "leak_share"},
+    }
+    for name, want in cols.items():
+        assert (res / f"{name}.png").stat().st_size > 1000
+        with open(res / f"{name}.csv") as f:
+            rows = list(csv.DictReader(f))
+        assert rows and want <= set(rows[0])
+    with open(res / "speed_accuracy.csv") as f:
+        sa = list(csv.DictReader(f))
+    assert len(sa) >= 8 and len({r["scene"] for r in sa}) >= 3
+    with open(res / "stability.csv") as f:
+        st = list(csv.DictReader(f))
+    integer = [r for r in st if r["method"].startswith("integer")]
+    assert integer and all(r["leaks"] == "0" for r in integer)
