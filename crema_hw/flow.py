@@ -106,7 +106,7 @@ def run_flow(top, platform, build_dir, *, name="top", pack=True, seed=1, extra_n
             "--package", pkg, "--speed", str(platform.speed), "--json", f"{name}.json",
             "--lpf", f"{name}.lpf", "--textcfg", f"{name}.config",
             "--report", f"{name}.report.json", "--seed", str(seed),
-            "--timing-allow-fail", *extra_nextpnr]
+            "--timing-allow-fail", "--router", "router2", *extra_nextpnr]
     times["pnr"] = _run("place and route (nextpnr-ecp5)", argv, build_dir, f"{name}.pnr.log")
     with open(os.path.join(build_dir, f"{name}.report.json")) as f:
         report = json.load(f)

@@ -43,7 +43,7 @@ MAX_DIR_BITS = 18
 
 
 def default_scene_path():
-    """Path of the embedded default scene (a 64-triangle torus)."""
+    """Path of the embedded default scene (a 48-triangle torus)."""
     return str(resources.files("crema_hw").joinpath("scenes", "default.toml"))
 
 

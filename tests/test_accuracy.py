@@ -63,8 +63,13 @@ def test_explain_rejects_an_unjustified_difference(default_scene):
     frame = model.render(qs)
     ids64, d64 = reference.render_float64(fs)
     fake = frame.ids.copy()
-    h, w = fake.shape
-    centre = np.argwhere(ids64 >= 0)[len(np.argwhere(ids64 >= 0)) // 2]
-    fake[tuple(centre)] = -1      # a miss in the middle of a face is not quantisation
+    from crema_hw.scene import float_ray_directions
+    hits = np.flatnonzero(ids64.reshape(-1) >= 0)
+    d = float_ray_directions(fs.camera)[hits]
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    dist, _ = accuracy._boundary_distance(np.asarray(fs.camera.eye), d,
+                                          fs.triangles[ids64.reshape(-1)[hits]])
+    centre = hits[np.argmax(dist)]             # the pixel farthest inside its face
+    fake.reshape(-1)[centre] = -1   # a miss in the middle of a face is not quantisation
     dis, ok = accuracy.explain(fs, qs, fake, ids64, d64, frame.depth)
     assert not ok.all()

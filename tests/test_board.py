@@ -72,7 +72,7 @@ def test_raytracer_bitstream_end_to_end(raytracer_build):
         assert key in rep, key
     for k in ("lut", "ff", "dsp", "ebr"):
         assert 0 < rep["utilisation"][k]["used"] <= rep["utilisation"][k]["available"]
-    assert rep["slots"] == 32 and rep["clocks_per_ray"] == 15
+    assert rep["slots"] == 24 and rep["clocks_per_ray"] == 15
     assert rep["rays_per_s"] == round(min(rep["fmax_mhz"], rep["target_mhz"]) * 1e6 / 15)
     assert len((out / "top.bit").read_bytes()) > 100_000
     assert "[place and route" in r.stderr       # progress was shown

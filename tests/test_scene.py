@@ -19,7 +19,7 @@ def test_default_scene_is_small_closed_and_non_convex(default_scene):
     t = intersect_mt(np.asarray(fs.camera.eye), float_ray_directions(fs.camera), fs.triangles)
     crossings = [len(np.unique(np.round(row[np.isfinite(row)], 9))) for row in t]
     assert max(crossings) >= 4
-    assert qs.n_slots == 32 and qs.pairing_ratio == 1.0
+    assert qs.n_slots == 24 and qs.pairing_ratio == 1.0
 
 
 def test_camera_convention_centre_and_corners():
