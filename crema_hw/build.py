@@ -122,7 +122,8 @@ def main(argv=None):
     p.add_argument("--coord-bits", type=int, help="capacity design: coordinate bits")
     p.add_argument("--dir-bits", type=int, help="capacity design: direction bits")
     p.add_argument("--macs", type=int, default=1, choices=[1, 3], help="MACs per nano processor")
-    p.add_argument("--ray-mhz", type=float, default=75.0, help="ray tracer clock (default 75)")
+    p.add_argument("--ray-mhz", type=float, default=50.0, help="ray tracer clock in MHz "
+                   "(default 50: the default design meets it, see docs/results.md)")
     p.add_argument("--out", default=os.path.join("build", "ulx3s"), help="output directory")
     p.add_argument("--seed", type=int, default=1, help="nextpnr placement seed")
     p.add_argument("--program", action="store_true", help="program the board (openFPGALoader)")

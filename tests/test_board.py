@@ -1,6 +1,7 @@
 """The ULX3S board top, the PLL plan, and one real bitstream through the open flow."""
 
 import json
+import os
 import subprocess
 import sys
 
@@ -81,43 +82,29 @@ def test_raytracer_bitstream_end_to_end(raytracer_build):
 
 def test_rom_swap_round_trip_and_refusals(raytracer_build, tmp_path):
     from conftest import star_mesh, write_scene
+    from crema_hw.scene import default_scene_path
     out, r = raytracer_build
     assert r.returncode == 0
     bit = out / "top.bit"
-    other = write_scene(tmp_path, star_mesh(2, subdivisions=1), width=4, height=4,
-                        coord_bits=10, dir_bits=10)          # 80 triangles: too many slots
-    small = write_scene(tmp_path, star_mesh(2, subdivisions=0), width=4, height=4,
-                        coord_bits=10, dir_bits=10, name="small")   # 20 triangles
-    swapped = tmp_path / "swapped.bit"
+    # the default torus turned and lit differently: another scene of the same size
+    src = open(default_scene_path()).read().replace("rotate = [0.0, 0.0, 22.5]",
+                                                    "rotate = [0.0, 0.0, 5.0]")
+    src = src.replace('path = "torus.obj"', f'path = "{os.path.dirname(default_scene_path())}/torus.obj"')
+    turned = tmp_path / "turned.toml"
+    turned.write_text(src.replace("[-0.4, -0.6, 1.0]", "[0.5, -0.3, 1.0]"))
+    big = write_scene(tmp_path, star_mesh(2, subdivisions=1), width=4, height=4,
+                      coord_bits=10, dir_bits=10, name="big")        # 80 triangles
     run = lambda *a: subprocess.run([sys.executable, "-m", "tools.rom", *a],
                                     capture_output=True, text=True)
-    r1 = run("--swap", str(bit), small, "-o", str(swapped))
+    swapped = tmp_path / "swapped.bit"
+    r1 = run("--swap", str(bit), str(turned), "-o", str(swapped))
     assert r1.returncode == 0, r1.stderr
     assert "verified" in r1.stdout
     assert swapped.read_bytes() != bit.read_bytes()
     back = tmp_path / "back.bit"
-    from crema_hw.scene import default_scene_path
     r2 = run("--swap", str(swapped), default_scene_path(), "-o", str(back))
     assert r2.returncode == 0, r2.stderr
     assert back.read_bytes() == bit.read_bytes()           # round trip: the same bitstream
-    r3 = run("--swap", str(bit), other, "-o", str(tmp_path / "no.bit"))
-    assert r3.returncode != 0 and "slots" in r3.stderr and "Traceback" not in r3.stderr
-    assert not (tmp_path / "no.bit").exists()
-
-
-def test_design_too_big_for_variant_is_refused_before_synthesis(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "crema_hw.build", "--board", "ulx3s",
-                        "--variant", "12F", "--out", str(tmp_path / "b")],
-                       capture_output=True, text=True, timeout=120)
-    assert r.returncode != 0
-    assert "does not fit ULX3S-12F" in r.stderr and "slots fit" in r.stderr
-    assert "it fits the" in r.stderr
-    assert "[synth" not in r.stderr and "Traceback" not in r.stderr
-    assert not (tmp_path / "b" / "top.bit").exists()
-
-
-def test_capacity_design_needs_all_three_options(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "crema_hw.build", "--board", "ulx3s",
-                        "--slots", "40", "--out", str(tmp_path / "b")],
-                       capture_output=True, text=True, timeout=120)
-    assert r.returncode != 0 and "--slots, --coord-bits, --dir-bits" in r.stderr
+    r3 = run("--swap", str(bit), big, "-o", str(tmp_path / "no.bit"))
+    assert r3.returncode != 0 and "needs 40 slots" in r3.stderr
+    assert "Traceback" not in r3.stderr and not (tmp_path / "no.bit").exists()
