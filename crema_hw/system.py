@@ -263,5 +263,4 @@ def build_engine(args):
     facts = design.facts()
     facts["design"] = "ray tracer" + (" (capacity)" if capacity else "")
     facts["scene"] = fs.source
-    facts["rom_words"] = len(design.words)
     return top, facts

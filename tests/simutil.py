@@ -27,6 +27,27 @@ def slot_words(slot, ids, fold):
     return [int(v) for v in np.asarray(slot).reshape(-1)] + [int(ids[0]), int(ids[1]), int(fold)]
 
 
+async def load_slot(ctx, dut, words, slot=None):
+    """Drive one slot record onto a load bus (a NanoProcessor's, or a Grid's with ``slot``)."""
+    for i, word in enumerate(words):
+        ctx.set(dut.load_en, 1)
+        if slot is not None:
+            ctx.set(dut.load_slot, slot)
+        ctx.set(dut.load_word, i)
+        ctx.set(dut.load_data, word)
+        await ctx.tick()
+    ctx.set(dut.load_en, 0)
+
+
+async def start_setup(ctx, dut, eye):
+    """Present the eye and pulse ``setup`` for one clock."""
+    for c in range(3):
+        ctx.set(dut.eye[c], int(eye[c]))
+    ctx.set(dut.setup, 1)
+    await ctx.tick()
+    ctx.set(dut.setup, 0)
+
+
 def read_hit(ctx, port):
     return (bool(ctx.get(port.valid)), int(ctx.get(port.a)), int(ctx.get(port.b)),
             int(ctx.get(port.id)), bool(ctx.get(port.back)))

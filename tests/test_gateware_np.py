@@ -7,7 +7,7 @@ from hypothesis import given, settings, strategies as st, HealthCheck
 from crema_hw import model
 from crema_hw.gateware import MAC, NanoProcessor
 from crema_hw.widths import Widths, capacity_widths
-from simutil import model_records, read_hit, run, same, slot_words
+from simutil import load_slot, model_records, read_hit, run, same, slot_words, start_setup
 
 
 # ------------------------------------------------------------------ MAC
@@ -81,17 +81,8 @@ def simulate_np(widths, slots, ids, eyes_and_rays, macs=1):
     async def tb(ctx):
         for (slot, sid), (eye, rays) in zip(zip(slots, ids), eyes_and_rays):
             fold = model.slot_folds(np.asarray([slot]))[0]
-            for i, word in enumerate(slot_words(slot, sid, fold)):
-                ctx.set(dut.load_en, 1)
-                ctx.set(dut.load_word, i)
-                ctx.set(dut.load_data, word)
-                await ctx.tick()
-            ctx.set(dut.load_en, 0)
-            for c in range(3):
-                ctx.set(dut.eye[c], int(eye[c]))
-            ctx.set(dut.setup, 1)
-            await ctx.tick()
-            ctx.set(dut.setup, 0)
+            await load_slot(ctx, dut, slot_words(slot, sid, fold))
+            await start_setup(ctx, dut, eye)
             busy = 1
             while ctx.get(dut.busy):
                 await ctx.tick()

@@ -9,7 +9,7 @@ from crema_hw.gateware import Grid, Selector, SelectorTree
 from crema_hw.gateware.selector import plan_limbs
 from crema_hw.scene import load_scene, quantise
 from crema_hw.widths import GridConfig, derive_widths
-from simutil import model_records, read_hit, run, same, slot_words
+from simutil import load_slot, model_records, read_hit, run, same, slot_words, start_setup
 from conftest import star_mesh, write_scene
 
 AW, BW, IW = 33, 35, 7
@@ -122,18 +122,8 @@ def run_grid(qs, widths, frames, *, macs=1, compare_bits=None, gaps=0):
         for slots, ids, eye, rays in frames:
             folds = model.slot_folds(slots)
             for si in range(len(slots)):
-                for wi, word in enumerate(slot_words(slots[si], ids[si], folds[si])):
-                    ctx.set(dut.load_en, 1)
-                    ctx.set(dut.load_slot, si)
-                    ctx.set(dut.load_word, wi)
-                    ctx.set(dut.load_data, word)
-                    await ctx.tick()
-            ctx.set(dut.load_en, 0)
-            for c in range(3):
-                ctx.set(dut.eye[c], int(eye[c]))
-            ctx.set(dut.setup, 1)
-            await ctx.tick()
-            ctx.set(dut.setup, 0)
+                await load_slot(ctx, dut, slot_words(slots[si], ids[si], folds[si]), slot=si)
+            await start_setup(ctx, dut, eye)
             got, k, cyc, accepted = [], 0, 0, {}
             wait = 0
             while len(got) < len(rays):

@@ -11,6 +11,15 @@ from .records import vec3
 __all__ = ["SceneLoader", "header_index"]
 
 
+#: Header fields the loader copies to its outputs: (ROM field, output, component or word).
+CAMERA_FIELDS = ([(f"eye_{a}", "eye", i) for i, a in enumerate("xyz")]
+                 + [(f"{v}_{a}", v, i) for v in ("d0", "du", "dv") for i, a in enumerate("xyz")]
+                 + [("shading", "shading", None), ("background", "background", None),
+                    ("depth_m_lo", "depth_m", 0), ("depth_m_hi", "depth_m", 1),
+                    ("depth_o_lo", "depth_o", 0), ("depth_o_hi", "depth_o", 1),
+                    ("depth_g", "depth_g", None)])
+
+
 def header_index(name):
     """Word index of a header field in the scene ROM."""
     for i, (n, _) in enumerate(HEADER_FIELDS):
@@ -73,20 +82,16 @@ class SceneLoader(wiring.Component):
 
     @property
     def load_cycles(self):
-        """Cycles from ``start`` to the grid's ``setup`` pulse."""
-        return 12 + self.n_slots * SLOT_WORDS + 2
+        """Cycles from ``start`` to the grid's ``setup`` pulse: the slot count, the camera
+        and shading fields, one cycle per slot word, and two to finish the last read."""
+        return 2 + len(CAMERA_FIELDS) + self.n_slots * SLOT_WORDS + 2
 
     def elaborate(self, platform):
         m = Module()
         m.submodules.rom = self.rom
         rd = self._rd
         rom_slots = Signal(32)
-        cam_fields = [(f"eye_{a}", "eye", i) for i, a in enumerate("xyz")] + \
-            [(f"{v}_{a}", v, i) for v in ("d0", "du", "dv") for i, a in enumerate("xyz")] + \
-            [("shading", "shading", None), ("background", "background", None),
-             ("depth_m_lo", "depth_m", 0), ("depth_m_hi", "depth_m", 1),
-             ("depth_o_lo", "depth_o", 0), ("depth_o_hi", "depth_o", 1),
-             ("depth_g", "depth_g", None)]
+        cam_fields = CAMERA_FIELDS
         eye_rom = [Signal(signed(32), name=f"eye_rom{c}") for c in range(3)]
         for c in range(3):
             m.d.comb += self.eye[c].eq(eye_rom[c] + self.eye_offset[c])
