@@ -82,3 +82,26 @@ def test_cxxrtl_default_scene_frame_and_dvi():
 def test_cxxrtl_random_small_scene_full_640x480_dvi(tmp_path):
     res, _ = check_frame(design_for_scene(small_random_scene(tmp_path, 5, 24, 16)), "cxxrtl")
     assert res["mode"].name == "640x480@60"
+
+
+def test_loader_reaches_setup_after_load_cycles():
+    from crema_hw.gateware.loader import SceneLoader
+    d = design_for_scene(load_scene(width=8, height=4))
+    ld = SceneLoader(d.words, d.config.n_slots, d.config.widths.coord)
+    seen = {}
+
+    async def tb(ctx):
+        ctx.set(ld.start, 1)
+        await ctx.tick()
+        ctx.set(ld.start, 0)
+        n = 1
+        while not ctx.get(ld.setup):
+            await ctx.tick()
+            n += 1
+            assert n < 10_000
+        seen["n"] = n
+    sim = Simulator(ld)
+    sim.add_clock(1e-8)
+    sim.add_testbench(tb)
+    sim.run()
+    assert seen["n"] == ld.load_cycles
