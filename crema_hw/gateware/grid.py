@@ -104,7 +104,9 @@ class Grid(wiring.Component):
 
     @property
     def setup_cycles(self):
-        return self._np_timing[2]
+        """Cycles from ``setup`` until ``busy`` falls: the load-bus register, then the
+        nano processors' setup."""
+        return 1 + self._np_timing[2]
 
     @property
     def latch_phase(self):
@@ -142,20 +144,29 @@ class Grid(wiring.Component):
 
         m.submodules.tree = tree = SelectorTree(n, w.a, w.b, w.id, cycles=K,
                                                 compare_bits=self.compare_bits)
+        # the load bus and the setup pulse are registered here (one stage, so a ROM
+        # read port may drive the bus directly); the slot decode happens before it
+        ld_en = Signal(n, name="ld_en")
+        ld_word = Signal.like(self.load_word, name="ld_word")
+        ld_data = Signal.like(self.load_data, name="ld_data")
+        setup_r = Signal(name="setup_r")
+        m.d.sync += [ld_en.eq(Cat(self.load_en & (self.load_slot == i) for i in range(n))),
+                     ld_word.eq(self.load_word), ld_data.eq(self.load_data),
+                     setup_r.eq(self.setup)]
         busy_any = []
         for i in range(n):
             np_ = NanoProcessor(w, macs=self.macs, mac_pipeline=self.mac_pipeline)
             m.submodules[f"np{i}"] = np_
             m.d.comb += [
-                np_.load_en.eq(self.load_en & (self.load_slot == i)),
-                np_.load_word.eq(self.load_word), np_.load_data.eq(self.load_data),
-                np_.eye.eq(self.eye), np_.setup.eq(self.setup),
+                np_.load_en.eq(ld_en[i]),
+                np_.load_word.eq(ld_word), np_.load_data.eq(ld_data),
+                np_.eye.eq(self.eye), np_.setup.eq(setup_r),
                 np_.start.eq((phase == 0) & ~self.busy), np_.d.eq(self.ray_d),
                 tree.leaves[i].eq(np_.out),
             ]
             busy_any.append(np_.busy)
         # all processors run the same schedule: one busy flag stands for all
-        m.d.comb += self.busy.eq(busy_any[0])
+        m.d.comb += self.busy.eq(busy_any[0] | self.setup)
         m.d.comb += tree.tick.eq(phase == self.latch_phase)
         m.d.comb += self.ray_ready.eq((phase == 0) & ~self.busy)
 

@@ -98,6 +98,7 @@ class SceneLoader(wiring.Component):
         idx = Signal(range(len(cam_fields) + 2))
         slot = Signal(range(self.n_slots + 1))
         word = Signal(range(SLOT_WORDS))
+        addr = Signal(range(HEADER_WORDS + (self.n_slots + 1) * SLOT_WORDS))
         pend = Signal()         # a read issued last cycle: its data is on rd.data now
         pend_slot = Signal.like(slot)
         pend_word = Signal.like(word)
@@ -129,14 +130,15 @@ class SceneLoader(wiring.Component):
                                 m.d.comb += rd.addr.eq(header_index(cam_fields[i + 1][0]))
                 m.d.sync += idx.eq(idx + 1)
                 with m.If(idx == len(cam_fields) - 1):
-                    m.d.sync += [slot.eq(0), word.eq(0), pend.eq(0)]
+                    m.d.sync += [slot.eq(0), word.eq(0), pend.eq(0), addr.eq(HEADER_WORDS)]
                     m.next = "SLOTS"
             with m.State("SLOTS"):
-                addr = HEADER_WORDS + slot * SLOT_WORDS + word
+                # addr = HEADER_WORDS + slot * SLOT_WORDS + word, as a counter (no multiplier)
                 m.d.comb += rd.addr.eq(Mux(addr < self.depth, addr, 0))
                 m.d.sync += [pend.eq(slot < self.n_slots), pend_slot.eq(slot),
                              pend_word.eq(word), pend_real.eq(slot < rom_slots)]
                 with m.If(slot < self.n_slots):
+                    m.d.sync += addr.eq(addr + 1)
                     with m.If(word == SLOT_WORDS - 1):
                         m.d.sync += [word.eq(0), slot.eq(slot + 1)]
                     with m.Else():

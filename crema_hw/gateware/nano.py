@@ -1,6 +1,6 @@
 """The nano processor: one slot (two triangles sharing an edge), the whole ray test."""
 
-from amaranth import Module, Signal, signed, unsigned, Mux, Cat, Array, Const
+from amaranth import Module, Signal, signed, Mux
 from amaranth.lib import wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
@@ -14,6 +14,14 @@ __all__ = ["NanoProcessor", "LOAD_WORDS"]
 #: Words of one slot on the load bus (the scene ROM's slot record): 12 coordinates
 #: (A, B, C, D; x, y, z), id of triangle 1, id of triangle 2 (negative = none), fold sign.
 LOAD_WORDS = 15
+
+#: Register stages between the setup step counter and the MAC's operand multiplexers (the
+#: micro-program's tables are registered, so the counter never drives the vertex
+#: multiplexers directly).
+SETUP_DECODE = 1
+
+#: Steps of the setup's first phase: ``X' = X - P`` for the 12 coordinates, one a clock.
+XP_STEPS = 12
 
 
 def setup_program():
@@ -50,9 +58,11 @@ def ray_program(macs):
 class NanoProcessor(wiring.Component):
     """One nano processor (paper section II): a slot of triangles (A, B, C) and (C, B, D).
 
-    Per frame (``setup``), for the eye ``P`` on ``eye``: the five edge terms
-    ``E_XY = X' x Y'`` (``X' = X - P``) into LUT RAM and the numerators ``a1 = E_AB . C'``,
-    ``a2 = E_BD . C'`` (the paper's first enhancement: terms of P alone, once per frame).
+    Per frame (``setup``), for the eye ``P`` on ``eye``: ``X' = X - P`` for the 12
+    coordinates, the five edge terms ``E_XY = X' x Y'`` and the numerators
+    ``a1 = E_AB . C'``, ``a2 = E_BD . C'`` (the paper's first enhancement: terms of P
+    alone, once per frame). Vertices, X' and E live in LUT RAM, so the RAMs' read ports
+    are the operand multiplexers.
 
     Per ray (``start`` with ``d``): the edge volumes ``s = D . E`` (eq. 1, the shared edge
     BC once), ``b1 = s_AB + s_BC + s_CA`` and ``b2 = -s_BC + s_BD + s_DC`` (eq. 2, adds
@@ -73,6 +83,7 @@ class NanoProcessor(wiring.Component):
     mac_pipeline : int
         Register stages of each MAC before its accumulator (1 or 2; 2 registers the
         operands, so the operand multiplexers and the multiplier are timed apart).
+
 
     Members
     -------
@@ -116,7 +127,9 @@ class NanoProcessor(wiring.Component):
         """``(clocks_per_ray, latency, setup_cycles)`` without building the component."""
         k = len(ray_program(macs))
         lat = mac_pipeline + 1
-        return k, k + lat + 2, len(setup_program()) + lat + 1
+        # rays: K issues, the MAC, the edge-volume sums, the output register; setup: one
+        # decode register in front of the MAC, then the MAC
+        return k, k + lat + 2, XP_STEPS + len(setup_program()) + SETUP_DECODE + lat + 1
 
     @property
     def mac_a_width(self):
@@ -168,9 +181,13 @@ class NanoProcessor(wiring.Component):
         last = macs[-1]
         lat = self.mac_latency
 
-        # slot storage, written by the load bus
-        vert = [[Signal(signed(w.coord), name=f"v{i}{'xyz'[c]}")
-                 for c in range(3)] for i in range(4)]
+        # slot storage, written by the load bus. The 12 coordinates live in LUT RAM: the
+        # setup reads them one by one, so the RAM is the vertex multiplexer.
+        m.submodules.vert = v_mem = Memory(shape=signed(w.coord), depth=12, init=[])
+        v_wr = v_mem.write_port()
+        v_rd = v_mem.read_port(domain="comb")
+        m.d.comb += [v_wr.addr.eq(self.load_word), v_wr.data.eq(self.load_data),
+                     v_wr.en.eq(self.load_en & (self.load_word < 12))]
         id1 = Signal(w.id)
         id2 = Signal(w.id)
         has1 = Signal()
@@ -179,10 +196,6 @@ class NanoProcessor(wiring.Component):
         fold_neg = Signal()
         with m.If(self.load_en):
             with m.Switch(self.load_word):
-                for i in range(4):
-                    for c in range(3):
-                        with m.Case(3 * i + c):
-                            m.d.sync += vert[i][c].eq(self.load_data)
                 with m.Case(12):
                     m.d.sync += [id1.eq(self.load_data), has1.eq(self.load_data >= 0)]
                 with m.Case(13):
@@ -191,36 +204,58 @@ class NanoProcessor(wiring.Component):
                     m.d.sync += [fold_pos.eq(self.load_data > 0),
                                  fold_neg.eq(self.load_data < 0)]
 
-        # edge terms: one LUT-RAM per component, addressed by edge
-        e_mem, e_rd, e_wr = [], [], []
-        for c in range(3):
-            mem = Memory(shape=signed(w.e), depth=5, init=[])
-            m.submodules[f"e{'xyz'[c]}"] = mem
-            e_mem.append(mem)
+        # X' = X - P per coordinate, written by the setup's first phase; two read ports
+        # (one per MAC operand)
+        m.submodules.xp = xp_mem = Memory(shape=signed(w.xp), depth=12, init=[])
+        xp_wr = xp_mem.write_port()
+        xa_rd = xp_mem.read_port(domain="comb")
+        xb_rd = xp_mem.read_port(domain="comb")
+
+        # edge terms in LUT RAM: one MAC reads them one component a clock (one RAM,
+        # address 3 k + c); three MACs read a whole edge a clock (a RAM per component)
+        e_rd, e_wr = [], []
+        for c in range(1 if n_mac == 1 else 3):
+            mem = Memory(shape=signed(w.e), depth=15 if n_mac == 1 else 5, init=[])
+            m.submodules[f"e{c}"] = mem
             e_rd.append(mem.read_port(domain="comb"))
             e_wr.append(mem.write_port())
+
+        def e_store(k, c):
+            """``(write port, address)`` of edge term ``E[k][c]``."""
+            return (e_wr[0], 3 * k + c) if n_mac == 1 else (e_wr[c], k)
         a1 = Signal(signed(w.a))
         a2 = Signal(signed(w.a))
 
-        # ---------------- per-frame setup on MAC 0
+        # ---------------- per-frame setup on MAC 0: phase 1 forms X' (12 steps, a
+        # subtractor), phase 2 runs the micro-program of products
         prog = setup_program()
-        sstep = Signal(range(len(prog) + 1))
+        n_steps = XP_STEPS + len(prog)
+        sstep = Signal(range(n_steps + 1))
         srun = Signal()
         dest_codes = {None: 0}
         for op in prog:
             if op[4] is not None and op[4] not in dest_codes:
                 dest_codes[op[4]] = len(dest_codes)
         sdest = [Signal(range(len(dest_codes)), name=f"sdest{i}") for i in range(lat)]
-        draining = Signal(range(lat + 2))
+        draining = Signal(range(lat + SETUP_DECODE + 2))
         with m.If(self.setup):
             m.d.sync += [srun.eq(1), sstep.eq(0)]
         with m.Elif(srun):
             m.d.sync += sstep.eq(sstep + 1)
-            with m.If(sstep == len(prog) - 1):
-                m.d.sync += [srun.eq(0), draining.eq(lat)]
+            with m.If(sstep == n_steps - 1):
+                m.d.sync += [srun.eq(0), draining.eq(lat + SETUP_DECODE)]
         with m.If(~srun & (draining != 0)):
             m.d.sync += draining.eq(draining - 1)
         m.d.comb += self.busy.eq(srun | (draining != 0) | self.setup)
+
+        eye_c = Signal(signed(w.coord))
+        with m.Switch(sstep):
+            for n in range(XP_STEPS):
+                with m.Case(n):
+                    m.d.comb += eye_c.eq(self.eye[n % 3])
+        m.d.comb += [v_rd.addr.eq(sstep), xp_wr.addr.eq(sstep),
+                     xp_wr.data.eq(v_rd.data - eye_c),
+                     xp_wr.en.eq(srun & (sstep < XP_STEPS))]
 
         # ---------------- per-ray schedule
         rprog = ray_program(n_mac)
@@ -228,10 +263,20 @@ class NanoProcessor(wiring.Component):
         rstep = Signal(range(K + 1))
         rrun = Signal()
         d_reg = [Signal(signed(w.d), name=f"d{'xyz'[c]}") for c in range(3)]
+        # one MAC: rstep is the edge-term address 3 k + c (the order of ray_program(1));
+        # k and c also run as counters, for the tags and the operand D[c]
+        r_k = Signal(3)
+        r_c = Signal(2)
+        assert n_mac != 1 or rprog == [[(k, c)] for k in range(5) for c in range(3)]
         with m.If(self.start):
-            m.d.sync += [rrun.eq(1), rstep.eq(0)] + [d_reg[c].eq(self.d[c]) for c in range(3)]
+            m.d.sync += [rrun.eq(1), rstep.eq(0), r_k.eq(0), r_c.eq(0)]
+            m.d.sync += [d_reg[c].eq(self.d[c]) for c in range(3)]
         with m.Elif(rrun):
             m.d.sync += rstep.eq(rstep + 1)
+            with m.If(r_c == 2):
+                m.d.sync += [r_c.eq(0), r_k.eq(r_k + 1)]
+            with m.Else():
+                m.d.sync += r_c.eq(r_c + 1)
             with m.If(rstep == K - 1):
                 m.d.sync += rrun.eq(0)
         # tags travelling beside the MAC pipeline: which edge volume completes
@@ -241,76 +286,63 @@ class NanoProcessor(wiring.Component):
         issue_k = Signal(range(5))
         issue_dest = Signal(range(len(dest_codes)))
 
-        # operand multiplexing. Setup: the step indexes small constant tables that name
-        # a vertex coordinate for each operand, so one 12:1 multiplexer and one subtractor
-        # per operand form X' = X - P on the fly.
-        flat = [vert[i][c] for i in range(4) for c in range(3)]
+        # operand multiplexing in phase 2: the step indexes small constant tables that
+        # name the RAM address of each operand. The tables are registered (decode stage):
+        # ``sd_valid`` marks a decoded step, one cycle after ``sstep`` named it.
+        assert SETUP_DECODE == 1
+        sd_valid = Signal()
+        m.d.sync += sd_valid.eq(srun & (sstep >= XP_STEPS))
 
         def table(values, shape, name):
-            """A constant per setup step: a small ROM indexed by the step counter."""
+            """A constant per phase-2 step: a small registered ROM indexed by the step."""
             sig = Signal(shape, name=name)
             with m.Switch(sstep):
                 for n, v in enumerate(values):
-                    with m.Case(n):
-                        m.d.comb += sig.eq(v)
+                    with m.Case(XP_STEPS + n):
+                        m.d.sync += sig.eq(v)
             return sig
+
+        def xp_index(op):
+            return 3 * op[1] + op[2]
         a_is_e = table([int(op[0][0] == "e") for op in prog], 1, "a_is_e")
-        a_vi = table([3 * op[0][1] + op[0][2] if op[0][0] == "xp" else 0 for op in prog], 4,
-                     "a_vi")
-        a_k = table([op[0][1] if op[0][0] == "e" else 0 for op in prog], 3, "a_k")
-        a_c = table([op[0][2] for op in prog], 2, "a_c")
-        b_vi = table([3 * op[1][1] + op[1][2] for op in prog], 4, "b_vi")
+        a_vi = table([xp_index(op[0]) if op[0][0] == "xp" else 0 for op in prog], 4, "a_vi")
+        a_ea = table([e_store(op[0][1], op[0][2])[1] if op[0][0] == "e" else 0 for op in prog],
+                     4, "a_ea")
+        b_vi = table([xp_index(op[1]) for op in prog], 4, "b_vi")
         s_base = table([op[2] for op in prog], 2, "s_base")
         s_sub = table([op[3] for op in prog], 1, "s_sub")
         s_dest = table([dest_codes[op[4]] for op in prog], range(len(dest_codes)), "s_dest")
-
-        def pick(index, name):
-            """X' = X - P for the vertex coordinate ``index`` (vertex * 3 + component)."""
-            v = Signal(signed(w.coord), name=f"{name}_v")
-            p = Signal(signed(w.coord), name=f"{name}_p")
-            with m.Switch(index):
-                for n in range(12):
-                    with m.Case(n):
-                        m.d.comb += [v.eq(flat[n]), p.eq(self.eye[n % 3])]
-            x = Signal(signed(w.xp), name=name)
-            m.d.comb += x.eq(v - p)
-            return x
-        xa = pick(a_vi, "xa")
-        xb = pick(b_vi, "xb")
-        e_addr = Signal(range(5))
-        e_comp = Signal(2)
-        e_data = Signal(signed(w.e))
-        for c in range(3):
-            m.d.comb += e_rd[c].addr.eq(e_addr)
-        with m.Switch(e_comp):
-            for c in range(3):
-                with m.Case(c):
-                    m.d.comb += e_data.eq(e_rd[c].data)
+        m.d.comb += [xa_rd.addr.eq(a_vi), xb_rd.addr.eq(b_vi)]
+        e_addr = Signal(range(15))
+        for rd in e_rd:
+            m.d.comb += rd.addr.eq(e_addr)
+        if n_mac == 1:
+            e_data = e_rd[0].data
+        else:       # setup reads E[k][c] from the RAM of component c
+            a_c = table([op[0][2] for op in prog], 2, "a_c")
+            e_data = Signal(signed(w.e))
+            with m.Switch(a_c):
+                for c in range(3):
+                    with m.Case(c):
+                        m.d.comb += e_data.eq(e_rd[c].data)
         mac0 = macs[0]
-        with m.If(srun):
-            m.d.comb += [e_addr.eq(a_k), e_comp.eq(a_c),
-                         mac0.a.eq(Mux(a_is_e, e_data, xa)), mac0.b.eq(xb),
+        with m.If(sd_valid):
+            m.d.comb += [e_addr.eq(a_ea),
+                         mac0.a.eq(Mux(a_is_e, e_data, xa_rd.data)), mac0.b.eq(xb_rd.data),
                          mac0.base.eq(s_base), mac0.sub.eq(s_sub), mac0.valid.eq(1),
                          issue_dest.eq(s_dest)]
         with m.Elif(rrun):
+            m.d.comb += e_addr.eq(rstep)
             if n_mac == 1:
-                r_k = Signal(3)
-                r_c = Signal(2)
-                with m.Switch(rstep):
-                    for n, ops in enumerate(rprog):
-                        with m.Case(n):
-                            m.d.comb += [r_k.eq(ops[0][0]), r_c.eq(ops[0][1])]
                 d_sel = Signal(signed(w.d))
                 with m.Switch(r_c):
                     for c in range(3):
                         with m.Case(c):
                             m.d.comb += d_sel.eq(d_reg[c])
-                m.d.comb += [e_addr.eq(r_k), e_comp.eq(r_c), mac0.a.eq(e_data),
-                             mac0.b.eq(d_sel), mac0.valid.eq(1),
+                m.d.comb += [mac0.a.eq(e_data), mac0.b.eq(d_sel), mac0.valid.eq(1),
                              mac0.base.eq(Mux(r_c == 0, MAC.ZERO, MAC.SELF)),
                              issue_valid.eq(r_c == 2), issue_k.eq(r_k)]
             else:
-                m.d.comb += e_addr.eq(rstep)
                 for i, mac in enumerate(macs):
                     m.d.comb += [mac.a.eq(e_rd[i].data), mac.b.eq(d_reg[i]), mac.valid.eq(1),
                                  mac.base.eq(MAC.ZERO if i == 0 else MAC.CHAIN)]
@@ -323,16 +355,16 @@ class NanoProcessor(wiring.Component):
 
         # setup results: write E or latch a
         res0 = macs[0].acc
-        for c in range(3):      # data unconditional: only address and enable depend on dest
-            m.d.comb += e_wr[c].data.eq(res0)
+        for wr in e_wr:         # data unconditional: only address and enable depend on dest
+            m.d.comb += wr.data.eq(res0)
         with m.Switch(sdest[-1]):
             for dest, code in dest_codes.items():
                 if dest is None:
                     continue
                 with m.Case(code):
                     if dest[0] == "e":
-                        _, k, c = dest
-                        m.d.comb += [e_wr[c].addr.eq(k), e_wr[c].en.eq(1)]
+                        wr, addr = e_store(dest[1], dest[2])
+                        m.d.comb += [wr.addr.eq(addr), wr.en.eq(1)]
                     else:
                         m.d.sync += (a1 if dest[1] == 0 else a2).eq(res0)
 
