@@ -87,7 +87,7 @@ def simulate_np(widths, slots, ids, eyes_and_rays, macs=1):
             while ctx.get(dut.busy):
                 await ctx.tick()
                 busy += 1
-            assert busy <= dut.setup_cycles
+            assert busy == dut.setup_cycles
             K = dut.clocks_per_ray
             got, starts = [], []
             for cyc in range(len(rays) * K + dut.latency + 1):

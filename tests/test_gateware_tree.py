@@ -124,6 +124,11 @@ def run_grid(qs, widths, frames, *, macs=1, compare_bits=None, gaps=0):
             for si in range(len(slots)):
                 await load_slot(ctx, dut, slot_words(slots[si], ids[si], folds[si]), slot=si)
             await start_setup(ctx, dut, eye)
+            busy = 1
+            while ctx.get(dut.busy):
+                await ctx.tick()
+                busy += 1
+            assert busy == dut.setup_cycles
             got, k, cyc, accepted = [], 0, 0, {}
             wait = 0
             while len(got) < len(rays):
