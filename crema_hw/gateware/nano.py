@@ -1,6 +1,6 @@
 """The nano processor: one slot (two triangles sharing an edge), the whole ray test."""
 
-from amaranth import Module, Signal, signed, Mux
+from amaranth import Module, Signal, signed, unsigned, Mux
 from amaranth.lib import wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
@@ -223,8 +223,6 @@ class NanoProcessor(wiring.Component):
         def e_store(k, c):
             """``(write port, address)`` of edge term ``E[k][c]``."""
             return (e_wr[0], 3 * k + c) if n_mac == 1 else (e_wr[c], k)
-        a1 = Signal(signed(w.a))
-        a2 = Signal(signed(w.a))
 
         # ---------------- per-frame setup on MAC 0: phase 1 forms X' (12 steps, a
         # subtractor), phase 2 runs the micro-program of products
@@ -353,8 +351,12 @@ class NanoProcessor(wiring.Component):
             m.d.sync += [rtag_valid[i].eq(rtag_valid[i - 1]), rtag_k[i].eq(rtag_k[i - 1]),
                          sdest[i].eq(sdest[i - 1])]
 
-        # setup results: write E or latch a
+        # setup results: write E, or latch a with its magnitude and sign flags (a hit's
+        # a and b share one strict sign, so its normalised record holds |a| and |b|)
         res0 = macs[0].acc
+        a_abs = [Signal(unsigned(w.a), name=f"a{n + 1}_abs") for n in range(2)]
+        a_pos = [Signal(name=f"a{n + 1}_pos") for n in range(2)]
+        a_neg = [Signal(name=f"a{n + 1}_neg") for n in range(2)]
         for wr in e_wr:         # data unconditional: only address and enable depend on dest
             m.d.comb += wr.data.eq(res0)
         with m.Switch(sdest[-1]):
@@ -366,7 +368,9 @@ class NanoProcessor(wiring.Component):
                         wr, addr = e_store(dest[1], dest[2])
                         m.d.comb += [wr.addr.eq(addr), wr.en.eq(1)]
                     else:
-                        m.d.sync += (a1 if dest[1] == 0 else a2).eq(res0)
+                        n = dest[1]
+                        m.d.sync += [a_abs[n].eq(Mux(res0 < 0, -res0, res0)),
+                                     a_pos[n].eq(res0 > 0), a_neg[n].eq(res0 < 0)]
 
         # ---------------- edge volumes -> b1, b2 and sign flags
         s = last.acc
@@ -387,6 +391,15 @@ class NanoProcessor(wiring.Component):
         b2_next = Signal(signed(w.b))
         m.d.comb += [b1_next.eq(Mux(k == 0, 0, b1) + s),
                      b2_next.eq(Mux(k == 1, 0, b2) + Mux(k == 1, -s, s))]
+        # when a b is complete (b1 after s_CA, b2 after s_DC), its magnitude and sign
+        # flags are registered: the hit rule then reads flags only
+        b_abs = [Signal(unsigned(w.b), name=f"b{n + 1}_abs") for n in range(2)]
+        b_neg = [Signal(name=f"b{n + 1}_neg") for n in range(2)]
+        b_zero = [Signal(name=f"b{n + 1}_zero") for n in range(2)]
+
+        def complete(n, value):
+            return [b_abs[n].eq(Mux(value < 0, -value, value)), b_neg[n].eq(value < 0),
+                    b_zero[n].eq(value == 0)]
         with m.If(rtag_valid[-1]):
             with m.If(k <= 2):
                 m.d.sync += [b1.eq(b1_next), ge1.eq(Mux(k == 0, 1, ge1) & s_ge),
@@ -396,32 +409,34 @@ class NanoProcessor(wiring.Component):
                              le2.eq(Mux(k == 1, s_ge, le2 & s_le))]
             with m.If(k == 1):
                 m.d.sync += sbc0.eq(s_zero)
+            with m.If(k == 2):
+                m.d.sync += complete(0, b1_next)
             with m.If(k == 4):
+                m.d.sync += complete(1, b2_next)
                 m.d.sync += fin.eq(1)
 
-        # ---------------- hit rule, pair choice, sign normalisation
-        def tri_hit(has, a, b, ge, le):
-            return has & (b != 0) & Mux(b < 0, le & (a < 0), ge & (a > 0))
+        # ---------------- hit rule, pair choice, the normalised record
+        id2_lt = Signal()       # static between loads
+        m.d.sync += id2_lt.eq(id2 < id1)
+
+        def tri_hit(n, has, ge, le):
+            return has & ~b_zero[n] & Mux(b_neg[n], le & a_neg[n], ge & a_pos[n])
         h1 = Signal()
         h2 = Signal()
-        m.d.comb += [h1.eq(tri_hit(has1, a1, b1, ge1, le1)),
-                     h2.eq(tri_hit(has2, a2, b2, ge2, le2))]
+        m.d.comb += [h1.eq(tri_hit(0, has1, ge1, le1)), h2.eq(tri_hit(1, has2, ge2, le2))]
         tie = Signal()
         prefer2 = Signal()
         pick2 = Signal()
         m.d.comb += [tie.eq(sbc0 | ~(fold_pos | fold_neg)),
-                     prefer2.eq((fold_pos & (a1 < 0)) | (fold_neg & (a1 > 0))),
-                     pick2.eq(h2 & (~h1 | Mux(tie, id2 < id1, prefer2)))]
-        a_sel = Signal(signed(w.a))
-        b_sel = Signal(signed(w.b))
-        m.d.comb += [a_sel.eq(Mux(pick2, a2, a1)), b_sel.eq(Mux(pick2, b2, b1))]
+                     prefer2.eq((fold_pos & a_neg[0]) | (fold_neg & a_pos[0])),
+                     pick2.eq(h2 & (~h1 | Mux(tie, id2_lt, prefer2)))]
         m.d.sync += self.out_stb.eq(fin)
         with m.If(fin):
             m.d.sync += [
                 self.out.valid.eq(h1 | h2),
                 self.out.id.eq(Mux(pick2, id2, id1)),
-                self.out.back.eq(b_sel > 0),
-                self.out.a.eq(Mux(b_sel < 0, -a_sel, a_sel)),
-                self.out.b.eq(Mux(b_sel < 0, -b_sel, b_sel)),
+                self.out.back.eq(~Mux(pick2, b_neg[1], b_neg[0])),
+                self.out.a.eq(Mux(pick2, a_abs[1], a_abs[0])),
+                self.out.b.eq(Mux(pick2, b_abs[1], b_abs[0])),
             ]
         return m
