@@ -7,6 +7,7 @@ itself, one step at a time with progress on stderr, and reads nextpnr's JSON rep
 """
 
 import json
+import re
 import os
 import shutil
 import subprocess
@@ -16,7 +17,8 @@ import time
 
 from .errors import CremaError, progress
 
-__all__ = ["tool_path", "run_flow", "utilisation", "DEVICE_RESOURCES"]
+__all__ = ["tool_path", "run_flow", "utilisation", "synth_cells", "synth_estimate",
+           "DEVICE_RESOURCES"]
 
 #: ECP5 resources of the ULX3S variants (shared/DESIGN.md; Lattice DS1044).
 DEVICE_RESOURCES = {
@@ -85,12 +87,35 @@ def fmax(report, clock_hint=None):
             for k, v in report.get("fmax", {}).items()}
 
 
+def synth_cells(rpt_path):
+    """Cell counts of yosys's last ``stat`` in a synthesis log: ``{"LUT4": n, ...}``."""
+    with open(rpt_path, errors="replace") as f:
+        text = f.read()
+    last = text.rfind("Printing statistics.")
+    cells = {}
+    for line in text[last:].splitlines():
+        mt = re.match(r"^\s+(\d+)\s+(\$?[A-Za-z_][\w$]*)\s*$", line)
+        if mt:
+            cells[mt.group(2)] = int(mt.group(1))
+    return cells
+
+
+def synth_estimate(cells):
+    """LUT / FF / DSP / EBR use from synthesis cell counts, before placement (a CCU2C is
+    two LUTs; a distributed RAM DPR16X4 is counted as its four LUT-sized parts)."""
+    return {"lut": cells.get("LUT4", 0) + 2 * cells.get("CCU2C", 0)
+            + 4 * cells.get("TRELLIS_DPR16X4", 0),
+            "ff": cells.get("TRELLIS_FF", 0), "dsp": cells.get("MULT18X18D", 0),
+            "ebr": cells.get("DP16KD", 0)}
+
+
 def run_flow(top, platform, build_dir, *, name="top", pack=True, seed=1, extra_nextpnr=(),
-             synth_opts=()):
+             synth_opts=(), synth_only=False):
     """Synthesise, place and route (and pack) ``top`` for ``platform``.
 
     Returns a dict with ``report`` (nextpnr's JSON), ``utilisation``, ``fmax``,
-    ``bitstream`` (path or None) and ``times`` (seconds per step).
+    ``bitstream`` (path or None), ``cells`` (synthesis cell counts) and ``times``
+    (seconds per step). With ``synth_only``, only ``cells`` and ``times``.
     """
     os.makedirs(build_dir, exist_ok=True)
     progress(f"[elaborate] {name}")
@@ -100,6 +125,9 @@ def run_flow(top, platform, build_dir, *, name="top", pack=True, seed=1, extra_n
     times = {}
     times["synth"] = _run("synth (yosys)", [tool_path("yosys"), "-q", "-l", f"{name}.rpt",
                                             f"{name}.ys"], build_dir, f"{name}.yosys.log")
+    cells = synth_cells(os.path.join(build_dir, f"{name}.rpt"))
+    if synth_only:
+        return dict(cells=cells, times=times)
     dev = platform._nextpnr_device_options[platform.device]
     pkg = platform._nextpnr_package_options[platform.package].upper()
     argv = [tool_path("nextpnr-ecp5"), "--quiet", "--log", f"{name}.tim", dev,
@@ -117,4 +145,4 @@ def run_flow(top, platform, build_dir, *, name="top", pack=True, seed=1, extra_n
                              build_dir, f"{name}.pack.log")
         bit = os.path.join(build_dir, f"{name}.bit")
     return dict(report=report, utilisation=utilisation(report), fmax=fmax(report),
-                bitstream=bit, times=times)
+                bitstream=bit, cells=cells, times=times)

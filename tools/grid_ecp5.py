@@ -120,6 +120,20 @@ def ulx3s_platform(variant):
     return cls()
 
 
+def _commit():
+    """The checkout's commit (``+dirty`` with uncommitted changes), or None."""
+    import subprocess
+    here = os.path.dirname(os.path.abspath(__file__))
+    try:
+        head = subprocess.run(["git", "rev-parse", "--short=12", "HEAD"], cwd=here,
+                              capture_output=True, text=True, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                               cwd=here, capture_output=True, text=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    return head + ("+dirty" if dirty else "")
+
+
 def measure(slots, macs, *, variant="85F", coord_bits=8, dir_bits=8, target=75.0,
             build_root=None, seed=1):
     from crema_hw.flow import run_flow, DEVICE_RESOURCES
@@ -143,7 +157,8 @@ def measure(slots, macs, *, variant="85F", coord_bits=8, dir_bits=8, target=75.0
                 target_mhz=target, lut=u["lut"]["used"], ff=u["ff"]["used"],
                 dsp=u["dsp"]["used"], ebr=u["ebr"]["used"],
                 available={k: v["available"] for k, v in u.items()},
-                widths=w.as_dict(), pnr_seconds=round(res["times"]["pnr"], 1),
+                widths=w.as_dict(), commit=_commit(), fits=True,
+                pnr_seconds=round(res["times"]["pnr"], 1),
                 synth_seconds=round(res["times"]["synth"], 1))
 
 

@@ -56,6 +56,10 @@ class Grid(wiring.Component):
     res_tag : Out(tag_width)
     """
 
+    #: Register stages between the grid's inputs and every nano processor (the ray, its
+    #: start, the load bus and setup leave flip-flops, so their fanout is one net each).
+    BROADCAST = 1
+
     def __init__(self, config, *, macs=1, compare_bits=None, tag_width=16, mac_pipeline=2):
         if not isinstance(config, GridConfig):
             raise TypeError("config must be a crema_hw.widths.GridConfig")
@@ -104,14 +108,14 @@ class Grid(wiring.Component):
 
     @property
     def setup_cycles(self):
-        """Cycles from ``setup`` until ``busy`` falls: the load-bus register, then the
+        """Cycles from ``setup`` until ``busy`` falls: the broadcast register, then the
         nano processors' setup."""
-        return 1 + self._np_timing[2]
+        return self.BROADCAST + self._np_timing[2]
 
     @property
     def latch_phase(self):
         """Phase of the macro cycle at which the tree latches the processors' records."""
-        return self._np_timing[1] % self.clocks_per_ray
+        return (self.BROADCAST + self._np_timing[1]) % self.clocks_per_ray
 
     @property
     def tree_latency(self):
@@ -122,8 +126,9 @@ class Grid(wiring.Component):
 
     @property
     def latency(self):
-        """Clocks from a ray's acceptance to its result on ``res``."""
-        return self._np_timing[1] + self.tree_latency
+        """Clocks from a ray's acceptance to its result on ``res``: the broadcast
+        register, a nano processor, the selector tree."""
+        return self.BROADCAST + self._np_timing[1] + self.tree_latency
 
     @property
     def selector_limbs(self):
@@ -153,6 +158,12 @@ class Grid(wiring.Component):
         m.d.sync += [ld_en.eq(Cat(self.load_en & (self.load_slot == i) for i in range(n))),
                      ld_word.eq(self.load_word), ld_data.eq(self.load_data),
                      setup_r.eq(self.setup)]
+        assert self.BROADCAST == 1
+        start_r = Signal()
+        d_r = Signal.like(self.ray_d)
+        m.d.sync += start_r.eq((phase == 0) & ~self.busy)
+        with m.If((phase == 0) & ~self.busy):
+            m.d.sync += d_r.eq(self.ray_d)
         busy_any = []
         for i in range(n):
             np_ = NanoProcessor(w, macs=self.macs, mac_pipeline=self.mac_pipeline)
@@ -161,13 +172,15 @@ class Grid(wiring.Component):
                 np_.load_en.eq(ld_en[i]),
                 np_.load_word.eq(ld_word), np_.load_data.eq(ld_data),
                 np_.eye.eq(self.eye), np_.setup.eq(setup_r),
-                np_.start.eq((phase == 0) & ~self.busy), np_.d.eq(self.ray_d),
+                np_.start.eq(start_r), np_.d.eq(d_r),
                 tree.leaves[i].eq(np_.out),
             ]
             busy_any.append(np_.busy)
         # all processors run the same schedule: one busy flag stands for all
         m.d.comb += self.busy.eq(busy_any[0] | self.setup)
-        m.d.comb += tree.tick.eq(phase == self.latch_phase)
+        tick_r = Signal()       # registered: the tick leaves one flip-flop for all selectors
+        m.d.sync += tick_r.eq(phase == (self.latch_phase - 1) % K)
+        m.d.comb += tree.tick.eq(tick_r)
         m.d.comb += self.ray_ready.eq((phase == 0) & ~self.busy)
 
         # ray tags and validity travel beside the datapath, one entry per macro cycle
