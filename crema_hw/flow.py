@@ -110,12 +110,13 @@ def synth_estimate(cells):
 
 
 def run_flow(top, platform, build_dir, *, name="top", pack=True, seed=1, extra_nextpnr=(),
-             synth_opts=(), synth_only=False):
+             synth_opts=(), synth_only=False, after_synth=None):
     """Synthesise, place and route (and pack) ``top`` for ``platform``.
 
     Returns a dict with ``report`` (nextpnr's JSON), ``utilisation``, ``fmax``,
     ``bitstream`` (path or None), ``cells`` (synthesis cell counts) and ``times``
-    (seconds per step). With ``synth_only``, only ``cells`` and ``times``.
+    (seconds per step). With ``synth_only``, or when ``after_synth(cells)`` returns
+    False, only ``cells`` and ``times``.
     """
     os.makedirs(build_dir, exist_ok=True)
     progress(f"[elaborate] {name}")
@@ -126,7 +127,7 @@ def run_flow(top, platform, build_dir, *, name="top", pack=True, seed=1, extra_n
     times["synth"] = _run("synth (yosys)", [tool_path("yosys"), "-q", "-l", f"{name}.rpt",
                                             f"{name}.ys"], build_dir, f"{name}.yosys.log")
     cells = synth_cells(os.path.join(build_dir, f"{name}.rpt"))
-    if synth_only:
+    if synth_only or (after_synth is not None and not after_synth(cells)):
         return dict(cells=cells, times=times)
     dev = platform._nextpnr_device_options[platform.device]
     pkg = platform._nextpnr_package_options[platform.package].upper()

@@ -134,9 +134,38 @@ def _commit():
     return head + ("+dirty" if dirty else "")
 
 
+def gateware_hash():
+    """A digest of the gateware sources: records with the same digest measured the same
+    logic (documentation-only commits do not change it)."""
+    import hashlib
+    import crema_hw.gateware as gw
+    root = os.path.dirname(gw.__file__)
+    h = hashlib.sha256()
+    for name in sorted(os.listdir(root)):
+        if name.endswith(".py"):
+            with open(os.path.join(root, name), "rb") as f:
+                h.update(name.encode() + b"\0" + f.read())
+    return h.hexdigest()[:12]
+
+
+def _record_base(slots, macs, variant, coord_bits, dir_bits, grid, widths, target):
+    from crema_hw.flow import DEVICE_RESOURCES
+    res = DEVICE_RESOURCES[variant]
+    return dict(device=res["device"], slots=slots, triangles=2 * slots, macs_per_np=macs,
+                coord_bits=coord_bits, dir_bits=dir_bits, clocks_per_ray=grid.clocks_per_ray,
+                latency_clocks=grid.latency, target_mhz=target, widths=widths.as_dict(),
+                gateware=gateware_hash(), commit=_commit())
+
+
 def measure(slots, macs, *, variant="85F", coord_bits=8, dir_bits=8, target=75.0,
-            build_root=None, seed=1):
-    from crema_hw.flow import run_flow, DEVICE_RESOURCES
+            build_root=None, seed=1, synth_only=False):
+    """Synthesise (and, unless ``synth_only``, place and route) one grid; one record.
+
+    A grid that does not fit - more multipliers than the device has after synthesis, or
+    nextpnr refusing to place it - gives a record with ``fits: false``, the synthesis
+    estimate of its use and no ``fmax_mhz``.
+    """
+    from crema_hw.flow import run_flow, synth_estimate, DEVICE_RESOURCES
     from crema_hw.widths import derive_widths
     with tempfile.TemporaryDirectory() as tmp:
         qs = bench_scene(slots, coord_bits, dir_bits, tmp)
@@ -145,50 +174,125 @@ def measure(slots, macs, *, variant="85F", coord_bits=8, dir_bits=8, target=75.0
     grid = harness.grid
     build_dir = os.path.join(build_root or "build", f"grid-{variant}-{slots}-{macs}")
     progress(f"grid {slots} slots, {macs} MAC(s)/NP on LFE5U-{variant}: K={grid.clocks_per_ray}")
-    res = run_flow(Top(harness, target), ulx3s_platform(variant), build_dir, pack=False,
-                   seed=seed)
+    rec = _record_base(slots, macs, variant, coord_bits, dir_bits, grid, w, target)
+    avail = DEVICE_RESOURCES[variant]
+    verdict = {}
+
+    def fits(cells):
+        est = synth_estimate(cells)
+        verdict["est"] = est
+        verdict["over"] = [k for k in ("lut", "dsp", "ebr") if est[k] > avail[k]]
+        return not (synth_only or verdict["over"])
+    try:
+        res = run_flow(Top(harness, target), ulx3s_platform(variant), build_dir, pack=False,
+                       seed=seed, after_synth=fits)
+        failure = None
+    except CremaError as e:
+        if "est" not in verdict:
+            raise
+        res, failure = None, f"nextpnr: {e}"
+    est, over = verdict["est"], verdict["over"]
+    rec["synth"] = est
+    if res is None or "report" not in res:
+        if over:
+            reason = (f"synthesis needs {', '.join(f'{est[k]} {k}' for k in over)}; the "
+                      f"device has {', '.join(str(avail[k]) for k in over)}")
+        else:
+            reason = failure or "synthesis only"
+        progress(f"grid {slots} slots on LFE5U-{variant}: {reason}")
+        rec.update(fits=None if reason == "synthesis only" else False, reason=reason,
+                   lut=est["lut"], ff=est["ff"], dsp=est["dsp"], ebr=est["ebr"],
+                   available={k: avail[k] for k in ("lut", "dsp", "ebr")}, fmax_mhz=None)
+        return rec
     sync = [v for k, v in res["fmax"].items() if "sync" in k.lower()]
     fmax = min(a for a, _ in sync) if sync else min(a for a, _ in res["fmax"].values())
     u = res["utilisation"]
-    return dict(device=DEVICE_RESOURCES[variant]["device"], slots=slots,
-                triangles=2 * slots, macs_per_np=macs, coord_bits=coord_bits,
-                dir_bits=dir_bits, clocks_per_ray=grid.clocks_per_ray,
-                latency_clocks=grid.latency, fmax_mhz=round(fmax, 2),
-                target_mhz=target, lut=u["lut"]["used"], ff=u["ff"]["used"],
-                dsp=u["dsp"]["used"], ebr=u["ebr"]["used"],
-                available={k: v["available"] for k, v in u.items()},
-                widths=w.as_dict(), commit=_commit(), fits=True,
-                pnr_seconds=round(res["times"]["pnr"], 1),
-                synth_seconds=round(res["times"]["synth"], 1))
+    # nextpnr models the 12F on the 25F's die: the datasheet's counts decide what fits
+    avail_used = {k: min(v["available"], avail.get(k, v["available"])) for k, v in u.items()}
+    over = [k for k in ("lut", "dsp", "ebr") if u[k]["used"] > avail_used[k]]
+    if over:
+        rec["reason"] = f"placed, but over the datasheet's {', '.join(over)}"
+    rec.update(fits=not over, fmax_mhz=round(fmax, 2), lut=u["lut"]["used"],
+               ff=u["ff"]["used"], dsp=u["dsp"]["used"], ebr=u["ebr"]["used"],
+               available=avail_used,
+               pnr_seconds=round(res["times"]["pnr"], 1),
+               synth_seconds=round(res["times"]["synth"], 1))
+    return rec
+
+
+def plan_largest(records, macs, variant, coord_bits=8, dir_bits=8, lut_share=0.9):
+    """The largest slot count predicted to fit ``variant``: straight lines through the
+    placed records of the current gateware (LUTs and multipliers against slots, the
+    paper's linear area), within ``lut_share`` of the LUTs and all multipliers."""
+    from crema_hw.flow import DEVICE_RESOURCES
+    import numpy as np
+    gw = gateware_hash()
+    pts = [r for r in records if r.get("fits") and r.get("gateware") == gw
+           and r["macs_per_np"] == macs and r["coord_bits"] == coord_bits
+           and r["dir_bits"] == dir_bits]
+    slots = sorted({r["slots"] for r in pts})
+    if len(slots) < 2:
+        raise CremaError(f"'largest' needs placed records at two slot counts first for "
+                         f"{macs} MAC(s)/NP (have {slots or 'none'}); list them before it")
+    n = np.array([r["slots"] for r in pts], float)
+    res = DEVICE_RESOURCES[variant]
+    best = None
+    for key, limit in (("lut", res["lut"] * lut_share), ("dsp", res["dsp"])):
+        slope, icpt = np.polyfit(n, np.array([r[key] for r in pts], float), 1)
+        cap = int((limit - icpt) // slope) if slope > 0 else 10 ** 6
+        best = cap if best is None else min(best, cap)
+    return max(1, best)
+
+
+def _save(records, rec, out):
+    """Replace the record of the same configuration, print it, rewrite the file."""
+    records = [r for r in records
+               if not (r["slots"] == rec["slots"] and r["macs_per_np"] == rec["macs_per_np"]
+                       and r["device"] == rec["device"]
+                       and r["coord_bits"] == rec["coord_bits"])]
+    records.append(rec)
+    print(json.dumps({k: v for k, v in rec.items() if k not in ("widths", "available", "synth")}),
+          flush=True)
+    os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
+    with atomic_write(out, "w") as f:
+        json.dump(sorted(records, key=lambda r: (r["device"], r["macs_per_np"], r["slots"])),
+                  f, indent=1)
+    return records
 
 
 def main(argv=None):
     p = argparse.ArgumentParser(prog="python -m tools.grid_ecp5", description=__doc__.splitlines()[0])
-    p.add_argument("--slots", type=int, nargs="+", default=[16, 64])
+    p.add_argument("--slots", nargs="+", default=["16", "64", "largest"],
+                   help="slot counts, or 'largest' (planned from the records before it)")
     p.add_argument("--macs", type=int, nargs="+", default=[1, 3])
-    p.add_argument("--variant", default="85F")
+    p.add_argument("--variant", nargs="+", default=["85F"], choices=["12F", "25F", "45F", "85F"])
     p.add_argument("--coord-bits", type=int, default=8)
     p.add_argument("--dir-bits", type=int, default=8)
     p.add_argument("--target", type=float, default=75.0, help="sync clock target, MHz")
     p.add_argument("--out", default=os.path.join("docs", "results", "grid-ecp5.json"))
     p.add_argument("--append", action="store_true", help="add to existing records")
     args = p.parse_args(argv)
+    for s_ in args.slots:
+        if s_ != "largest" and not (s_.isdigit() and int(s_) >= 1):
+            raise CremaError(f"--slots takes positive integers or 'largest', not {s_!r}")
     records = []
     if args.append and os.path.exists(args.out):
         with open(args.out) as f:
             records = json.load(f)
-    for slots in args.slots:
+    for variant in args.variant:
         for macs in args.macs:
-            rec = measure(slots, macs, variant=args.variant, coord_bits=args.coord_bits,
-                          dir_bits=args.dir_bits, target=args.target)
-            records = [r for r in records if not (r["slots"] == slots and r["macs_per_np"] == macs
-                                                  and r["device"] == rec["device"])]
-            records.append(rec)
-            print(json.dumps({k: v for k, v in rec.items() if k not in ("widths", "available")}))
-            os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-            with atomic_write(args.out, "w") as f:
-                json.dump(sorted(records, key=lambda r: (r["device"], r["macs_per_np"], r["slots"])),
-                          f, indent=1)
+            for s_ in args.slots:
+                slots = (plan_largest(records, macs, variant, args.coord_bits, args.dir_bits)
+                         if s_ == "largest" else int(s_))
+                for attempt in range(3 if s_ == "largest" else 1):
+                    rec = measure(slots, macs, variant=variant, coord_bits=args.coord_bits,
+                                  dir_bits=args.dir_bits, target=args.target)
+                    if s_ == "largest":
+                        rec["largest_fit"] = bool(rec["fits"])
+                    records = _save(records, rec, args.out)
+                    if rec["fits"] or s_ != "largest":
+                        break
+                    slots = max(1, int(slots * 0.93))       # planned too big: step down
     return 0
 
 

@@ -1,0 +1,57 @@
+"""tools/grid_ecp5.py: the fit plan, synthesis cell counts, records of grids that do not fit."""
+
+import subprocess
+
+import pytest
+
+from amaranth.back import rtlil
+
+from crema_hw.errors import CremaError
+from crema_hw.flow import synth_cells, synth_estimate, tool_path
+from crema_hw.gateware.mac import MAC
+from tools import grid_ecp5
+
+
+def _records(points, gateware=None, macs=1):
+    gw = gateware or grid_ecp5.gateware_hash()
+    return [dict(slots=n, macs_per_np=macs, coord_bits=8, dir_bits=8, fits=True,
+                 gateware=gw, lut=lut, dsp=dsp) for n, lut, dsp in points]
+
+
+def test_plan_largest_follows_the_binding_resource():
+    recs = _records([(8, 1000 + 900 * 8, 2 * 8 - 1), (16, 1000 + 900 * 16, 2 * 16 - 1)])
+    # 85F: LUTs allow (0.9 * 84000 - 1000) / 900 = 82 slots, multipliers (156 + 1) / 2 = 78
+    assert grid_ecp5.plan_largest(recs, 1, "85F") == 78
+    # 12F: LUTs allow (0.9 * 12000 - 1000) / 900 = 10 slots, multipliers 14
+    assert grid_ecp5.plan_largest(recs, 1, "12F") == 10
+
+
+def test_plan_largest_uses_only_this_gateware_and_needs_two_points():
+    stale = _records([(8, 100, 1), (16, 200, 2)], gateware="0" * 12)
+    fresh = _records([(8, 1000 + 900 * 8, 15)])
+    with pytest.raises(CremaError, match="two slot counts"):
+        grid_ecp5.plan_largest(stale + fresh, 1, "85F")
+    with pytest.raises(CremaError, match="3 MAC"):
+        grid_ecp5.plan_largest(_records([(8, 1, 1), (16, 2, 2)]), 3, "85F")
+
+
+def test_synth_cells_reads_yosys_stat(tmp_path):
+    (tmp_path / "mac.il").write_text(rtlil.convert(MAC(15, 10, 23, pipeline=2)))
+    subprocess.run([tool_path("yosys"), "-q", "-l", "mac.rpt", "-p",
+                    "read_rtlil mac.il; synth_ecp5 -top top; stat"], cwd=tmp_path, check=True)
+    cells = synth_cells(tmp_path / "mac.rpt")
+    assert cells["MULT18X18D"] == 1                 # 15 x 10 signed: one multiplier
+    est = synth_estimate(cells)
+    assert est["dsp"] == 1
+    assert est["lut"] == cells["LUT4"] + 2 * cells["CCU2C"] + 4 * cells.get("TRELLIS_DPR16X4", 0)
+    assert est["ff"] == cells["TRELLIS_FF"] > 0
+
+
+def test_grid_that_does_not_fit_gives_a_record(tmp_path):
+    # 16 slots need 16 + 15 multipliers; the 12F has 28: refused after synthesis, no PnR
+    rec = grid_ecp5.measure(16, 1, variant="12F", build_root=str(tmp_path))
+    assert rec["fits"] is False and rec["fmax_mhz"] is None
+    assert rec["dsp"] == 31 > rec["available"]["dsp"] == 28
+    assert "dsp" in rec["reason"]
+    assert rec["gateware"] == grid_ecp5.gateware_hash()
+    assert not list(tmp_path.rglob("*.report.json"))     # nextpnr never ran
