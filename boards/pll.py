@@ -79,8 +79,9 @@ class ECP5PLL(Elaboratable):
     """An EHXPLLL instance driving up to four clock domains.
 
     ``domains`` lists clock domain names, primary first; ``plan`` their dividers. The
-    domains are created here (with ``local=False`` so the whole design sees them); each
-    domain's reset is held until the PLL reports lock. ``locked`` is exposed for LEDs.
+    parent defines the domains (:meth:`clock_domains` makes them) and this module drives
+    their clocks; each domain's reset is held until the PLL reports lock. ``locked`` is
+    exposed for LEDs.
     """
 
     _OUTS = ("CLKOP", "CLKOS", "CLKOS2", "CLKOS3")
@@ -93,8 +94,13 @@ class ECP5PLL(Elaboratable):
         self.domain_names = tuple(domains)
         self.locked = Signal()
 
+    def clock_domains(self):
+        """The clock domains this PLL drives, for the parent to add to its module."""
+        from amaranth import ClockDomain
+        return [ClockDomain(name) for name in self.domain_names]
+
     def elaborate(self, platform):
-        from amaranth import ClockDomain, ResetSignal
+        from amaranth import ClockSignal
         from amaranth.lib.cdc import ResetSynchronizer
         m = Module()
         p = self.plan
@@ -124,9 +130,7 @@ class ECP5PLL(Elaboratable):
             params[f"a_FREQUENCY_PIN_{name}"] = f"{freqs[i + 1]:.4f}".rstrip("0").rstrip(".")
         m.submodules.pll = Instance("EHXPLLL", **params)
         for name, clk, f in zip(self.domain_names, outs, freqs):
-            cd = ClockDomain(name, local=False)
-            m.domains += cd
-            m.d.comb += cd.clk.eq(clk)
+            m.d.comb += ClockSignal(name).eq(clk)
             if platform is not None:
                 platform.add_clock_constraint(clk, f * 1e6)
             m.submodules[f"rst_{name}"] = ResetSynchronizer(~self.locked, domain=name)

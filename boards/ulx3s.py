@@ -64,6 +64,7 @@ class ULX3STop(Elaboratable):
         clk = platform.request("clk25", dir="-")
         m.submodules.clk25 = clk_buf = io.Buffer("i", clk)
         m.submodules.pll = pll = ECP5PLL(clk_buf.i, self.plan, ("fast", "pixel", "sync"))
+        m.domains += pll.clock_domains()
 
         pixel = DomainRenamer("pixel")
         m.submodules.timing = timing = pixel(VGATiming(self.mode))

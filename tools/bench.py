@@ -76,24 +76,61 @@ def load_records():
         return json.load(f)
 
 
-def fmax_for(records, macs, widths_b, device="LFE5U-85F"):
-    """The measured fmax of the closest grid configuration: same MACs per processor,
-    nearest datapath width. Returns (fmax, record) or (None, None)."""
-    cands = [r for r in records if r["macs_per_np"] == macs and r["device"] == device]
+def placed(records):
+    """Records of grids that were placed and routed and fit their device."""
+    return [r for r in records if r.get("fits", True) and r.get("fmax_mhz")]
+
+
+def fmax_for(records, macs, widths_b, device="LFE5U-85F", config=None):
+    """The measured fmax for a configuration ``config = (coord_bits, dir_bits,
+    compare_bits)``: a grid placed at exactly that configuration when there is one (the
+    most slots), else the closest (same MACs per processor, nearest datapath width).
+    Returns ``(fmax, record, exact)`` or ``(None, None, False)``."""
+    cands = [r for r in placed(records) if r["macs_per_np"] == macs and r["device"] == device]
     if not cands:
-        return None, None
+        return None, None, False
+    if config is not None:
+        cb, db, cmp_bits = config
+        same = [r for r in cands if (r["coord_bits"], r["dir_bits"],
+                                     r.get("compare_bits", "exact")) == (cb, db, cmp_bits or "exact")]
+        if same:
+            r = max(same, key=lambda r: r["slots"])
+            return r["fmax_mhz"], r, True
     r = min(cands, key=lambda r: (abs(r["widths"]["b"] - widths_b), -r["slots"]))
-    return r["fmax_mhz"], r
+    return r["fmax_mhz"], r, False
 
 
 # --------------------------------------------------------------------------- 1. speed/accuracy
 
+#: The speed/accuracy sweep: (coord_bits, dir_bits, compare_bits, MACs per processor).
+SA_CONFIGS = [(8, 8, None, 1), (10, 10, None, 1), (12, 12, None, 1), (10, 10, None, 3),
+              (10, 10, 16, 1), (10, 10, 10, 1), (8, 10, None, 1), (12, 10, None, 3),
+              (14, 14, None, 1)]
+
+#: Slots of the grid placed for each speed/accuracy configuration's fmax.
+SA_SLOTS = 16
+
+
+def pnr_sweep(out):
+    """Place and route what the results need (hours on two cores): on every ULX3S
+    variant 8..64 slots and the largest that fits (1 MAC, 8 bits); on the 85F the same
+    for 3 MACs; and a 16-slot grid for every speed/accuracy configuration."""
+    from tools import grid_ecp5
+    common = ["--out", out, "--append"]
+    grid_ecp5.main(["--variant", "12F", "25F", "45F", "85F", "--macs", "1",
+                    "--slots", "8", "16", "32", "64", "largest"] + common)
+    grid_ecp5.main(["--variant", "85F", "--macs", "3", "--slots", "8", "16", "64",
+                    "largest"] + common)
+    for cb, db, cmp_bits, macs in SA_CONFIGS:
+        if (cb, db, cmp_bits) != (8, 8, None):
+            grid_ecp5.main(["--variant", "85F", "--macs", str(macs), "--slots", str(SA_SLOTS),
+                            "--coord-bits", str(cb), "--dir-bits", str(db)]
+                           + (["--compare-bits", str(cmp_bits)] if cmp_bits else []) + common)
+
 def speed_accuracy(scenes, records, quick):
     from crema_hw import accuracy, model, reference
     from crema_hw.system import design_for_scene
-    configs = [(8, 8, None, 1), (10, 10, None, 1), (12, 12, None, 1), (10, 10, None, 3),
-               (10, 10, 16, 1), (10, 10, 10, 1), (8, 10, None, 1), (12, 10, None, 3),
-               (14, 14, None, 1)]
+    configs = SA_CONFIGS
     if quick:
         configs = configs[:3] + configs[3:5]
     rows = []
@@ -104,12 +141,16 @@ def speed_accuracy(scenes, records, quick):
             d = design_for_scene(fsc, macs=macs, compare_bits=cmp_bits)
             fr = model.render(d.qscene, compare_bits=cmp_bits)
             diff, rmax, rmean = accuracy.compare(fr.ids, fr.depth, ids64, d64)
-            fmax, rec = fmax_for(records, macs, d.config.widths.b)
+            fmax, rec, exact = fmax_for(records, macs, d.config.widths.b,
+                                        config=(cb, db, cmp_bits))
             k = d.clocks_per_ray
             rows.append(dict(scene=name, coord_bits=cb, dir_bits=db,
                              compare_bits=cmp_bits or "exact", macs_per_np=macs,
                              clocks_per_ray=k, fmax_mhz=fmax,
-                             fmax_source=(f"grid {rec['slots']} slots b={rec['widths']['b']}"
+                             fmax_source=(("placed at this configuration, "
+                                           if exact else "nearest placed: ")
+                                          + f"grid {rec['slots']} slots c={rec['coord_bits']} "
+                                          f"d={rec['dir_bits']} b={rec['widths']['b']}"
                                           if rec else "none measured"),
                              rays_per_s=round(fmax * 1e6 / k) if fmax else None,
                              mismatch=round(diff, 6), depth_err_max=round(rmax, 6),
@@ -310,13 +351,18 @@ def charts(sa, sw, hw, st, out):
         if rs:
             ax.plot([r["triangles"] for r in rs], [r["lut"] for r in rs], "o-", label=f"{dev} LUT")
     ax2 = ax.twinx()
-    rs = sorted((r for r in hw if r["macs_per_np"] == 1), key=lambda r: r["slots"])
-    if rs:
-        ax2.plot([r["triangles"] for r in rs], [r["fmax_mhz"] * 1e6 / r["clocks_per_ray"] / 1e6
-                                               for r in rs], "s--", color="C3",
-                 label="modeled Mrays/s")
-        ax2.set_ylabel("modeled Mrays/s (flat: time per ray independent of n)")
-        ax2.set_ylim(bottom=0)
+    for i, dev in enumerate(sorted({r["device"] for r in hw})):
+        rd = sorted((r for r in hw if r["device"] == dev and r["macs_per_np"] == 1),
+                    key=lambda r: r["slots"])
+        if rd:
+            ax2.plot([r["triangles"] for r in rd],
+                     [r["fmax_mhz"] / r["clocks_per_ray"] for r in rd], "s--",
+                     color=f"C{i}", alpha=0.6, label=f"{dev} Mrays/s")
+    ax2.set_ylabel("modeled Mrays/s, dashed (flat: time per ray independent of n)")
+    ax2.set_ylim(bottom=0)
+    ax2.legend(loc="lower right", fontsize=7)
+    rs = sorted((r for r in hw if r["macs_per_np"] == 1 and r["device"] == "LFE5U-85F"),
+                key=lambda r: r["slots"])
     ax.set_xlabel("triangles")
     ax.set_ylabel("LUTs")
     ax.legend(loc="upper left", fontsize=8)
@@ -329,7 +375,8 @@ def charts(sa, sw, hw, st, out):
                 label="Embree via embreex (this machine)")
     if rs:
         ax.plot([r["triangles"] for r in rs], [r["fmax_mhz"] * 1e6 / r["clocks_per_ray"]
-                                               for r in rs], "s-", label="CREMA-HW modeled")
+                                               for r in rs], "s-",
+                label="CREMA-HW modeled (LFE5U-85F, 1 MAC)")
     ax.axhline(PROTOTYPE_RAYS, color="k", ls=":", label="paper's prototype 0.44 Mrays/s")
     ax.set_xscale("log")
     ax.set_yscale("log")
@@ -369,31 +416,39 @@ def main(argv=None):
     p.add_argument("--quick", action="store_true", help="small sweep, a few minutes")
     p.add_argument("--out", default="docs", help="directory for results.md and results/")
     p.add_argument("--pnr", action="store_true",
-                   help="also place and route grid sizes missing from grid-ecp5.json (hours)")
+                   help="first place and route the whole grid sweep into grid-ecp5.json "
+                        "(hours)")
     args = p.parse_args(argv)
     t0 = time.perf_counter()
     out = os.path.join(args.out, "results")
     os.makedirs(out, exist_ok=True)
     records = load_records()
     if args.pnr:
-        from tools.grid_ecp5 import measure
-        for slots in (8, 16, 32, 64):
-            for macs in (1, 3):
-                if not any(r["slots"] == slots and r["macs_per_np"] == macs for r in records):
-                    records.append(measure(slots, macs))
+        pnr_sweep(os.path.join(RESULTS, "grid-ecp5.json"))
+        records = load_records()
     with tempfile.TemporaryDirectory() as tmp:
         scenes = bench_scenes(tmp, args.quick)
         sa = speed_accuracy(scenes, records, args.quick)
     sw = software_scaling(args.quick)
+    # the scaling sweep: 8-bit grids, exact compare (other configurations are the
+    # speed/accuracy sweep's fmax records); grids that do not fit stay in the table
+    sweep = sorted((r for r in records if (r["coord_bits"], r["dir_bits"],
+                                           r.get("compare_bits", "exact")) == (8, 8, "exact")),
+                   key=lambda r: (r["device"], r["macs_per_np"], r["slots"]))
     hw = [dict(r, rays_per_s=round(r["fmax_mhz"] * 1e6 / r["clocks_per_ray"]),
                fps=round(r["fmax_mhz"] * 1e6 / r["clocks_per_ray"] / (256 * 128), 2))
-          for r in records]
+          for r in placed(sweep)]
     scaling_rows = [dict(kind="hardware (nextpnr)", device=r["device"], slots=r["slots"],
                          triangles=r["triangles"], macs_per_np=r["macs_per_np"],
+                         fits="yes" if r.get("fits", True) else "no",
                          lut=r["lut"], ff=r["ff"], dsp=r["dsp"], ebr=r["ebr"],
-                         fmax_mhz=r["fmax_mhz"], clocks_per_ray=r["clocks_per_ray"],
-                         latency_clocks=r.get("latency_clocks"), rays_per_s=r["rays_per_s"],
-                         fps_256x128=r["fps"]) for r in hw]
+                         fmax_mhz=r.get("fmax_mhz"), clocks_per_ray=r["clocks_per_ray"],
+                         latency_clocks=r.get("latency_clocks"),
+                         rays_per_s=(round(r["fmax_mhz"] * 1e6 / r["clocks_per_ray"])
+                                     if r.get("fmax_mhz") else None),
+                         fps_256x128=(round(r["fmax_mhz"] * 1e6 / r["clocks_per_ray"]
+                                            / (256 * 128), 2) if r.get("fmax_mhz") else None),
+                         note=r.get("reason", "")) for r in sweep]
     scaling_rows += [dict(kind="software (this machine)", triangles=r["triangles"],
                           model_rays_per_s=r["model_rays_per_s"],
                           embree_rays_per_s=r["embree_rays_per_s"]) for r in sw]
@@ -422,8 +477,9 @@ def main(argv=None):
           "## 2. Cost against scene size", "",
           "![scaling](results/scaling.png)", "",
           table([r for r in scaling_rows if r["kind"].startswith("hardware")],
-                ["device", "slots", "triangles", "macs_per_np", "lut", "ff", "dsp", "ebr",
-                 "fmax_mhz", "clocks_per_ray", "latency_clocks", "rays_per_s", "fps_256x128"]),
+                ["device", "slots", "triangles", "macs_per_np", "fits", "lut", "ff", "dsp",
+                 "ebr", "fmax_mhz", "clocks_per_ray", "latency_clocks", "rays_per_s",
+                 "fps_256x128", "note"]),
           "",
           table([r for r in scaling_rows if r["kind"].startswith("software")],
                 ["triangles", "model_rays_per_s", "embree_rays_per_s"]), "",

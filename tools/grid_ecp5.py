@@ -104,7 +104,8 @@ class Top(wiring.Component):
         clk = platform.request("clk25", dir="-")
         m.submodules.clk_buf = buf = io.Buffer("i", clk)
         plan = plan_pll(25.0, (125.0, self.target), tolerance=0.04)
-        m.submodules.pll = ECP5PLL(buf.i, plan, ("fast", "sync"))
+        m.submodules.pll = pll = ECP5PLL(buf.i, plan, ("fast", "sync"))
+        m.domains += pll.clock_domains()
         m.submodules.harness = self.harness
         for i in range(8):
             led = platform.request("led", i, dir="-")
@@ -152,13 +153,14 @@ def _record_base(slots, macs, variant, coord_bits, dir_bits, grid, widths, targe
     from crema_hw.flow import DEVICE_RESOURCES
     res = DEVICE_RESOURCES[variant]
     return dict(device=res["device"], slots=slots, triangles=2 * slots, macs_per_np=macs,
-                coord_bits=coord_bits, dir_bits=dir_bits, clocks_per_ray=grid.clocks_per_ray,
+                coord_bits=coord_bits, dir_bits=dir_bits,
+                compare_bits=grid.compare_bits or "exact", clocks_per_ray=grid.clocks_per_ray,
                 latency_clocks=grid.latency, target_mhz=target, widths=widths.as_dict(),
                 gateware=gateware_hash(), commit=_commit())
 
 
 def measure(slots, macs, *, variant="85F", coord_bits=8, dir_bits=8, target=75.0,
-            build_root=None, seed=1, synth_only=False):
+            build_root=None, seed=1, synth_only=False, compare_bits=None):
     """Synthesise (and, unless ``synth_only``, place and route) one grid; one record.
 
     A grid that does not fit - more multipliers than the device has after synthesis, or
@@ -170,9 +172,11 @@ def measure(slots, macs, *, variant="85F", coord_bits=8, dir_bits=8, target=75.0
     with tempfile.TemporaryDirectory() as tmp:
         qs = bench_scene(slots, coord_bits, dir_bits, tmp)
     w = derive_widths(qs)
-    harness = GridHarness(qs, w, macs=macs)
+    harness = GridHarness(qs, w, macs=macs, compare_bits=compare_bits)
     grid = harness.grid
-    build_dir = os.path.join(build_root or "build", f"grid-{variant}-{slots}-{macs}")
+    build_dir = os.path.join(build_root or "build",
+                             f"grid-{variant}-{slots}-{macs}-c{coord_bits}d{dir_bits}"
+                             f"{'' if compare_bits is None else f'm{compare_bits}'}")
     progress(f"grid {slots} slots, {macs} MAC(s)/NP on LFE5U-{variant}: K={grid.clocks_per_ray}")
     rec = _record_base(slots, macs, variant, coord_bits, dir_bits, grid, w, target)
     avail = DEVICE_RESOURCES[variant]
@@ -229,7 +233,7 @@ def plan_largest(records, macs, variant, coord_bits=8, dir_bits=8, lut_share=0.9
     gw = gateware_hash()
     pts = [r for r in records if r.get("fits") and r.get("gateware") == gw
            and r["macs_per_np"] == macs and r["coord_bits"] == coord_bits
-           and r["dir_bits"] == dir_bits]
+           and r["dir_bits"] == dir_bits and r.get("compare_bits", "exact") == "exact"]
     slots = sorted({r["slots"] for r in pts})
     if len(slots) < 2:
         raise CremaError(f"'largest' needs placed records at two slot counts first for "
@@ -249,7 +253,8 @@ def _save(records, rec, out):
     records = [r for r in records
                if not (r["slots"] == rec["slots"] and r["macs_per_np"] == rec["macs_per_np"]
                        and r["device"] == rec["device"]
-                       and r["coord_bits"] == rec["coord_bits"])]
+                       and (r["coord_bits"], r["dir_bits"], r.get("compare_bits", "exact"))
+                       == (rec["coord_bits"], rec["dir_bits"], rec["compare_bits"]))]
     records.append(rec)
     print(json.dumps({k: v for k, v in rec.items() if k not in ("widths", "available", "synth")}),
           flush=True)
@@ -268,6 +273,8 @@ def main(argv=None):
     p.add_argument("--variant", nargs="+", default=["85F"], choices=["12F", "25F", "45F", "85F"])
     p.add_argument("--coord-bits", type=int, default=8)
     p.add_argument("--dir-bits", type=int, default=8)
+    p.add_argument("--compare-bits", type=int, default=None,
+                   help="selector operand narrowing (default: exact)")
     p.add_argument("--target", type=float, default=75.0, help="sync clock target, MHz")
     p.add_argument("--out", default=os.path.join("docs", "results", "grid-ecp5.json"))
     p.add_argument("--append", action="store_true", help="add to existing records")
@@ -286,7 +293,8 @@ def main(argv=None):
                          if s_ == "largest" else int(s_))
                 for attempt in range(3 if s_ == "largest" else 1):
                     rec = measure(slots, macs, variant=variant, coord_bits=args.coord_bits,
-                                  dir_bits=args.dir_bits, target=args.target)
+                                  dir_bits=args.dir_bits, target=args.target,
+                                  compare_bits=args.compare_bits)
                     if s_ == "largest":
                         rec["largest_fit"] = bool(rec["fits"])
                     records = _save(records, rec, args.out)
