@@ -32,3 +32,20 @@ def test_bench_quick_writes_results_and_charts(tmp_path):
         st = list(csv.DictReader(f))
     integer = [r for r in st if r["method"].startswith("integer")]
     assert integer and all(r["leaks"] == "0" for r in integer)
+
+
+def test_fmax_for_prefers_the_configuration_placed_and_skips_unfit():
+    from tools.bench import fmax_for
+
+    def rec(slots, cb, fmax, b, fits=True, cmp="exact"):
+        return dict(device="LFE5U-85F", macs_per_np=1, slots=slots, coord_bits=cb,
+                    dir_bits=cb, compare_bits=cmp, fmax_mhz=fmax, fits=fits, widths={"b": b})
+    recs = [rec(8, 8, 80.0, 22), rec(16, 10, 70.0, 30), rec(32, 10, 65.0, 30),
+            rec(64, 10, None, 30, fits=False), rec(16, 10, 72.0, 30, cmp=16)]
+    fmax, r, exact = fmax_for(recs, 1, 30, config=(10, 10, None))
+    assert (fmax, r["slots"], exact) == (65.0, 32, True)       # most slots that fit
+    fmax, r, exact = fmax_for(recs, 1, 30, config=(10, 10, 16))
+    assert (fmax, exact) == (72.0, True)
+    fmax, r, exact = fmax_for(recs, 1, 23, config=(9, 9, None))  # none placed: nearest b
+    assert (fmax, r["slots"], exact) == (80.0, 8, False)
+    assert fmax_for(recs, 3, 30) == (None, None, False)

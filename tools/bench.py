@@ -117,7 +117,9 @@ def pnr_sweep(out):
     for 3 MACs; and a 16-slot grid for every speed/accuracy configuration."""
     from tools import grid_ecp5
     common = ["--out", out, "--append"]
-    grid_ecp5.main(["--variant", "12F", "25F", "45F", "85F", "--macs", "1",
+    grid_ecp5.main(["--variant", "85F", "--macs", "1", "--slots", "8", "16", "32", "64",
+                    "largest"] + common)
+    grid_ecp5.main(["--variant", "12F", "25F", "45F", "--macs", "1", "--skip-unfit",
                     "--slots", "8", "16", "32", "64", "largest"] + common)
     grid_ecp5.main(["--variant", "85F", "--macs", "3", "--slots", "8", "16", "64",
                     "largest"] + common)

@@ -278,6 +278,8 @@ def main(argv=None):
     p.add_argument("--target", type=float, default=75.0, help="sync clock target, MHz")
     p.add_argument("--out", default=os.path.join("docs", "results", "grid-ecp5.json"))
     p.add_argument("--append", action="store_true", help="add to existing records")
+    p.add_argument("--skip-unfit", action="store_true",
+                   help="skip slot counts above the planned largest fit (no record)")
     args = p.parse_args(argv)
     for s_ in args.slots:
         if s_ != "largest" and not (s_.isdigit() and int(s_) >= 1):
@@ -291,6 +293,10 @@ def main(argv=None):
             for s_ in args.slots:
                 slots = (plan_largest(records, macs, variant, args.coord_bits, args.dir_bits)
                          if s_ == "largest" else int(s_))
+                if args.skip_unfit and s_ != "largest" and slots > plan_largest(
+                        records, macs, variant, args.coord_bits, args.dir_bits):
+                    progress(f"grid {slots} slots: skipped, more than fits LFE5U-{variant}")
+                    continue
                 for attempt in range(3 if s_ == "largest" else 1):
                     rec = measure(slots, macs, variant=variant, coord_bits=args.coord_bits,
                                   dir_bits=args.dir_bits, target=args.target,
