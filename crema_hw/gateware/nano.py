@@ -127,9 +127,9 @@ class NanoProcessor(wiring.Component):
         """``(clocks_per_ray, latency, setup_cycles)`` without building the component."""
         k = len(ray_program(macs))
         lat = mac_pipeline + 1
-        # rays: K issues, the MAC, the edge-volume sums, the output register; setup: one
-        # decode register in front of the MAC, then the MAC
-        return k, k + lat + 2, XP_STEPS + len(setup_program()) + SETUP_DECODE + lat + 1
+        # rays: K issues, the MAC, the edge-volume register, the sums, the output
+        # register; setup: one decode register in front of the MAC, then the MAC
+        return k, k + lat + 3, XP_STEPS + len(setup_program()) + SETUP_DECODE + lat + 1
 
     @property
     def mac_a_width(self):
@@ -373,7 +373,14 @@ class NanoProcessor(wiring.Component):
                                      a_pos[n].eq(res0 > 0), a_neg[n].eq(res0 < 0)]
 
         # ---------------- edge volumes -> b1, b2 and sign flags
-        s = last.acc
+        # the edge volume and its negation are registered beside the sums (the MAC may
+        # sit far away)
+        s = Signal(signed(w.s))
+        minus_s = Signal(signed(w.s + 1))
+        s_valid = Signal()
+        k = Signal(range(5))
+        m.d.sync += [s.eq(last.acc), minus_s.eq(-last.acc), s_valid.eq(rtag_valid[-1]),
+                     k.eq(rtag_k[-1])]
         s_zero = Signal()
         s_neg = Signal()
         m.d.comb += [s_zero.eq(s == 0), s_neg.eq(s < 0)]
@@ -385,22 +392,23 @@ class NanoProcessor(wiring.Component):
         ge1, le1, ge2, le2, sbc0 = (Signal(name=n) for n in ("ge1", "le1", "ge2", "le2", "sbc0"))
         fin = Signal()
         m.d.sync += fin.eq(0)
-        k = rtag_k[-1]
         # one adder each: b1 collects s_AB, s_BC, s_CA; b2 collects -s_BC, s_BD, s_DC
         b1_next = Signal(signed(w.b))
         b2_next = Signal(signed(w.b))
         m.d.comb += [b1_next.eq(Mux(k == 0, 0, b1) + s),
-                     b2_next.eq(Mux(k == 1, 0, b2) + Mux(k == 1, -s, s))]
-        # when a b is complete (b1 after s_CA, b2 after s_DC), its magnitude and sign
-        # flags are registered: the hit rule then reads flags only
-        b_abs = [Signal(unsigned(w.b), name=f"b{n + 1}_abs") for n in range(2)]
+                     b2_next.eq(Mux(k == 1, 0, b2) + Mux(k == 1, minus_s, s))]
+        # when a b is complete (b1 after s_CA, b2 after s_DC) its sign flags are
+        # registered: the hit rule then reads flags only. b1 and b2 still hold the ray's
+        # values in the cycle after the last edge volume, when the record is registered.
         b_neg = [Signal(name=f"b{n + 1}_neg") for n in range(2)]
         b_zero = [Signal(name=f"b{n + 1}_zero") for n in range(2)]
+        b_abs = [Signal(unsigned(w.b), name=f"b{n + 1}_abs") for n in range(2)]
+        for n, b in enumerate((b1, b2)):
+            m.d.comb += b_abs[n].eq(Mux(b_neg[n], -b, b))
 
         def complete(n, value):
-            return [b_abs[n].eq(Mux(value < 0, -value, value)), b_neg[n].eq(value < 0),
-                    b_zero[n].eq(value == 0)]
-        with m.If(rtag_valid[-1]):
+            return [b_neg[n].eq(value < 0), b_zero[n].eq(value == 0)]
+        with m.If(s_valid):
             with m.If(k <= 2):
                 m.d.sync += [b1.eq(b1_next), ge1.eq(Mux(k == 0, 1, ge1) & s_ge),
                              le1.eq(Mux(k == 0, 1, le1) & s_le)]
