@@ -107,21 +107,23 @@ SA_CONFIGS = [(8, 8, None, 1), (10, 10, None, 1), (12, 12, None, 1), (10, 10, No
               (10, 10, 16, 1), (10, 10, 10, 1), (8, 10, None, 1), (12, 10, None, 3),
               (14, 14, None, 1)]
 
-#: Slots of the grid placed for each speed/accuracy configuration's fmax.
-SA_SLOTS = 16
+#: Slots of the grid placed for each speed/accuracy configuration's fmax (the logic of
+#: one configuration; larger grids add routing, see the scaling sweep).
+SA_SLOTS = 8
 
 
 def pnr_sweep(out):
-    """Place and route what the results need (hours on two cores): on every ULX3S
-    variant 8..64 slots and the largest that fits (1 MAC, 8 bits); on the 85F the same
-    for 3 MACs; and a 16-slot grid for every speed/accuracy configuration."""
+    """Place and route what the results need (hours on two cores): on the 85F 8..64
+    slots and the largest that fits, for 1 and 3 MACs (8 bits); on the smaller ULX3S
+    variants 8, 16 and the largest that fits (1 MAC); and an 8-slot grid for every
+    speed/accuracy configuration."""
     from tools import grid_ecp5
     common = ["--out", out, "--append"]
     grid_ecp5.main(["--variant", "85F", "--macs", "1", "--slots", "8", "16", "32", "64",
                     "largest"] + common)
     grid_ecp5.main(["--variant", "12F", "25F", "45F", "--macs", "1", "--skip-unfit",
-                    "--slots", "8", "16", "32", "64", "largest"] + common)
-    grid_ecp5.main(["--variant", "85F", "--macs", "3", "--slots", "8", "16", "64",
+                    "--slots", "8", "16", "largest"] + common)
+    grid_ecp5.main(["--variant", "85F", "--macs", "3", "--slots", "16", "8", "64",
                     "largest"] + common)
     for cb, db, cmp_bits, macs in SA_CONFIGS:
         if (cb, db, cmp_bits) != (8, 8, None):
