@@ -12,16 +12,19 @@ from .flow import DEVICE_RESOURCES
 
 __all__ = ["estimate", "check_fits", "largest_fit"]
 
-#: LUTs per slot (nano processor and its selector) per bit of the ``b`` width: measured
-#: 58,350 LUTs for the 32-slot default design at b = 30 on LFE5U-85F (1,700 per slot).
-LUT_PER_SLOT_PER_BIT = 57
+#: LUTs per slot (nano processor and its selector): ``LUT_PER_SLOT + LUT_PER_SLOT_PER_BIT
+#: * b``. Fitted (rounded up) to nextpnr on LFE5U-85F: the 8-bit grid takes 1,013 LUTs per
+#: slot at b = 22 (8 and 16 slots, ``docs/results/grid-ecp5.json``), the default ray
+#: tracer about 1,280 per slot at b = 30 (34,235 LUTs for 24 slots).
+LUT_PER_SLOT = 290
+LUT_PER_SLOT_PER_BIT = 34
 #: Fixed logic: loader, ray generator, shader, video, control.
-LUT_FIXED = 4000
+LUT_FIXED = 3500
 #: 18 Kbit block RAMs (DP16KD) for ``words`` 32-bit words / ``pixels`` 16-bit pixels.
 
 
 def _ebr(words, pixels):
-    rom = math.ceil(words / 512)            # 512 x 36 mode
+    rom = 2 * math.ceil(words / 512)        # 512 x 36 mode; two read ports (loader, shader)
     fb = math.ceil(pixels / 1024)           # 1K x 18 mode
     return rom + fb
 
@@ -29,7 +32,7 @@ def _ebr(words, pixels):
 def estimate(design):
     w = design.config.widths
     n = design.config.n_slots
-    lut = LUT_FIXED + n * LUT_PER_SLOT_PER_BIT * w.b
+    lut = LUT_FIXED + n * (LUT_PER_SLOT + LUT_PER_SLOT_PER_BIT * w.b)
     # the nano processor's MAC: (max(xp, e) + 1) x max(xp, d) signed; a selector: one 18x18
     np_mult = math.ceil((max(w.xp, w.e) + 1) / 18) * math.ceil(max(w.xp, w.d) / 18)
     dsp = n * np_mult + (n - 1) + 6

@@ -108,3 +108,24 @@ def test_rom_swap_round_trip_and_refusals(raytracer_build, tmp_path):
     r3 = run("--swap", str(bit), big, "-o", str(tmp_path / "no.bit"))
     assert r3.returncode != 0 and "needs 40 slots" in r3.stderr
     assert "Traceback" not in r3.stderr and not (tmp_path / "no.bit").exists()
+
+
+def test_design_too_big_is_refused_before_synthesis(tmp_path):
+    out = tmp_path / "b"
+    r = subprocess.run([sys.executable, "-m", "crema_hw.build", "--board", "ulx3s",
+                        "--variant", "12F", "--slots", "24", "--coord-bits", "10",
+                        "--dir-bits", "10", "--out", str(out)], capture_output=True, text=True)
+    assert r.returncode != 0 and "Traceback" not in r.stderr
+    err = r.stderr.strip().splitlines()[-1]
+    assert "does not fit ULX3S-12F" in err and "slots fit" in err and "85F" in err
+    assert not out.exists() or not any(out.iterdir())       # nothing half-written
+
+
+def test_fit_estimate_bounds_the_measured_default_build():
+    from crema_hw.resources import estimate
+    from crema_hw.scene import load_scene
+    from crema_hw.system import design_for_scene
+    est = estimate(design_for_scene(load_scene(None)))
+    # measured by nextpnr for this design: 34,235 LUTs, 77 multipliers, 34 block RAMs
+    assert 34_235 <= est["lut"] <= 1.15 * 34_235
+    assert est["dsp"] >= 77 and est["ebr"] == 34
