@@ -469,8 +469,10 @@ def main(argv=None):
           f"{wall:.0f} s on {platform.machine()} ({os.cpu_count()} cores). Modeled hardware "
           "speed = fmax reported by nextpnr-ecp5 for the grid on LFE5U-85F divided by the "
           "clocks per ray K; no board was in the loop. fmax comes from "
-          "`docs/results/grid-ecp5.json` (the nearest measured grid configuration, named "
-          "in `fmax_source`).",
+          "`docs/results/grid-ecp5.json`: for each speed/accuracy configuration a "
+          f"{SA_SLOTS}-slot grid placed at exactly that configuration where one was measured "
+          "(else the nearest placed configuration; `fmax_source` in the CSV names which). "
+          "Grid records list the gateware digest and commit they measured.",
           "",
           "## 1. Speed against accuracy", "",
           "![speed against accuracy](results/speed_accuracy.png)", "",
