@@ -444,7 +444,7 @@ def main(argv=None):
           for r in placed(sweep)]
     scaling_rows = [dict(kind="hardware (nextpnr)", device=r["device"], slots=r["slots"],
                          triangles=r["triangles"], macs_per_np=r["macs_per_np"],
-                         fits="yes" if r.get("fits", True) else "no",
+                         fits={True: "yes", False: "no"}.get(r.get("fits", True), "not routed"),
                          lut=r["lut"], ff=r["ff"], dsp=r["dsp"], ebr=r["ebr"],
                          fmax_mhz=r.get("fmax_mhz"), clocks_per_ray=r["clocks_per_ray"],
                          latency_clocks=r.get("latency_clocks"),
