@@ -452,7 +452,10 @@ def main(argv=None):
                                      if r.get("fmax_mhz") else None),
                          fps_256x128=(round(r["fmax_mhz"] * 1e6 / r["clocks_per_ray"]
                                             / (256 * 128), 2) if r.get("fmax_mhz") else None),
-                         note=r.get("reason", "")) for r in sweep]
+                         note=r.get("reason") or ("largest that fits (planned from the "
+                                                  "LUT and multiplier lines)"
+                                                  if r.get("largest_fit") else ""))
+                    for r in sweep]
     scaling_rows += [dict(kind="software (this machine)", triangles=r["triangles"],
                           model_rays_per_s=r["model_rays_per_s"],
                           embree_rays_per_s=r["embree_rays_per_s"]) for r in sw]
