@@ -20,6 +20,11 @@ LOAD_WORDS = 15
 #: multiplexers directly).
 SETUP_DECODE = 1
 
+#: Words of every LUT RAM of a nano processor: an ECP5 TRELLIS_DPR16X4 holds 16, so the
+#: RAMs are that deep and every value of their 4-bit address ports is in range (even on
+#: cycles that do not write; simulators check write addresses).
+LUT_RAM_DEPTH = 16
+
 #: Steps of the setup's first phase: ``X' = X - P`` for the 12 coordinates, one a clock.
 XP_STEPS = 12
 
@@ -183,7 +188,7 @@ class NanoProcessor(wiring.Component):
 
         # slot storage, written by the load bus. The 12 coordinates live in LUT RAM: the
         # setup reads them one by one, so the RAM is the vertex multiplexer.
-        m.submodules.vert = v_mem = Memory(shape=signed(w.coord), depth=12, init=[])
+        m.submodules.vert = v_mem = Memory(shape=signed(w.coord), depth=LUT_RAM_DEPTH, init=[])
         v_wr = v_mem.write_port()
         v_rd = v_mem.read_port(domain="comb")
         m.d.comb += [v_wr.addr.eq(self.load_word), v_wr.data.eq(self.load_data),
@@ -206,7 +211,7 @@ class NanoProcessor(wiring.Component):
 
         # X' = X - P per coordinate, written by the setup's first phase; two read ports
         # (one per MAC operand)
-        m.submodules.xp = xp_mem = Memory(shape=signed(w.xp), depth=12, init=[])
+        m.submodules.xp = xp_mem = Memory(shape=signed(w.xp), depth=LUT_RAM_DEPTH, init=[])
         xp_wr = xp_mem.write_port()
         xa_rd = xp_mem.read_port(domain="comb")
         xb_rd = xp_mem.read_port(domain="comb")
@@ -215,7 +220,7 @@ class NanoProcessor(wiring.Component):
         # address 3 k + c); three MACs read a whole edge a clock (a RAM per component)
         e_rd, e_wr = [], []
         for c in range(1 if n_mac == 1 else 3):
-            mem = Memory(shape=signed(w.e), depth=15 if n_mac == 1 else 5, init=[])
+            mem = Memory(shape=signed(w.e), depth=LUT_RAM_DEPTH, init=[])
             m.submodules[f"e{c}"] = mem
             e_rd.append(mem.read_port(domain="comb"))
             e_wr.append(mem.write_port())
