@@ -44,6 +44,10 @@ def test_fmax_for_prefers_the_configuration_placed_and_skips_unfit():
             rec(64, 10, None, 30, fits=False), rec(16, 10, 72.0, 30, cmp=16)]
     fmax, r, exact = fmax_for(recs, 1, 30, config=(10, 10, None))
     assert (fmax, r["slots"], exact) == (65.0, 32, True)       # most slots that fit
+    fmax, r, exact = fmax_for(recs, 1, 30, config=(10, 10, None), slots=16)
+    assert (fmax, r["slots"], exact) == (70.0, 16, True)       # the sweep's slot count
+    fmax, r, exact = fmax_for(recs, 1, 30, config=(11, 11, None))
+    assert r.get("compare_bits") == "exact" and not exact       # nearest: exact compare
     fmax, r, exact = fmax_for(recs, 1, 30, config=(10, 10, 16))
     assert (fmax, exact) == (72.0, True)
     fmax, r, exact = fmax_for(recs, 1, 23, config=(9, 9, None))  # none placed: nearest b

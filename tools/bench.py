@@ -81,10 +81,11 @@ def placed(records):
     return [r for r in records if r.get("fits", True) and r.get("fmax_mhz")]
 
 
-def fmax_for(records, macs, widths_b, device="LFE5U-85F", config=None):
+def fmax_for(records, macs, widths_b, device="LFE5U-85F", config=None, slots=None):
     """The measured fmax for a configuration ``config = (coord_bits, dir_bits,
-    compare_bits)``: a grid placed at exactly that configuration when there is one (the
-    most slots), else the closest (same MACs per processor, nearest datapath width).
+    compare_bits)``: a grid placed at exactly that configuration when there is one (with
+    ``slots`` slots if measured, else the most), else the closest (same MACs per
+    processor, nearest datapath width, exact compare preferred).
     Returns ``(fmax, record, exact)`` or ``(None, None, False)``."""
     cands = [r for r in placed(records) if r["macs_per_np"] == macs and r["device"] == device]
     if not cands:
@@ -94,9 +95,10 @@ def fmax_for(records, macs, widths_b, device="LFE5U-85F", config=None):
         same = [r for r in cands if (r["coord_bits"], r["dir_bits"],
                                      r.get("compare_bits", "exact")) == (cb, db, cmp_bits or "exact")]
         if same:
-            r = max(same, key=lambda r: r["slots"])
+            r = max(same, key=lambda r: (r["slots"] == slots, r["slots"]))
             return r["fmax_mhz"], r, True
-    r = min(cands, key=lambda r: (abs(r["widths"]["b"] - widths_b), -r["slots"]))
+    r = min(cands, key=lambda r: (abs(r["widths"]["b"] - widths_b),
+                                  r.get("compare_bits", "exact") != "exact", -r["slots"]))
     return r["fmax_mhz"], r, False
 
 
@@ -146,7 +148,7 @@ def speed_accuracy(scenes, records, quick):
             fr = model.render(d.qscene, compare_bits=cmp_bits)
             diff, rmax, rmean = accuracy.compare(fr.ids, fr.depth, ids64, d64)
             fmax, rec, exact = fmax_for(records, macs, d.config.widths.b,
-                                        config=(cb, db, cmp_bits))
+                                        config=(cb, db, cmp_bits), slots=SA_SLOTS)
             k = d.clocks_per_ray
             rows.append(dict(scene=name, coord_bits=cb, dir_bits=db,
                              compare_bits=cmp_bits or "exact", macs_per_np=macs,
@@ -156,6 +158,8 @@ def speed_accuracy(scenes, records, quick):
                                           + f"grid {rec['slots']} slots c={rec['coord_bits']} "
                                           f"d={rec['dir_bits']} b={rec['widths']['b']}"
                                           if rec else "none measured"),
+                             fmax_from=("this configuration" if exact else "nearest")
+                             if rec else "",
                              rays_per_s=round(fmax * 1e6 / k) if fmax else None,
                              mismatch=round(diff, 6), depth_err_max=round(rmax, 6),
                              depth_err_mean=round(rmean, 7),
@@ -481,7 +485,8 @@ def main(argv=None):
           "![speed against accuracy](results/speed_accuracy.png)", "",
           table([dict(r, pareto="yes" if i in front else "") for i, r in enumerate(sa)],
                 ["scene", "coord_bits", "dir_bits", "compare_bits", "macs_per_np",
-                 "clocks_per_ray", "fmax_mhz", "rays_per_s", "mismatch", "depth_err_max",
+                 "clocks_per_ray", "fmax_mhz", "fmax_from", "rays_per_s", "mismatch",
+                 "depth_err_max",
                  "pareto", "default"]), "",
           "## 2. Cost against scene size", "",
           "![scaling](results/scaling.png)", "",
