@@ -48,6 +48,17 @@ async def start_setup(ctx, dut, eye):
     ctx.set(dut.setup, 0)
 
 
+async def setup_and_wait(ctx, dut, eye):
+    """Pulse ``setup`` with the eye; wait until ``busy`` falls. Returns the cycles taken
+    (counting the pulse), to compare with the design's ``setup_cycles``."""
+    await start_setup(ctx, dut, eye)
+    cycles = 1
+    while ctx.get(dut.busy):
+        await ctx.tick()
+        cycles += 1
+    return cycles
+
+
 def read_hit(ctx, port):
     return (bool(ctx.get(port.valid)), int(ctx.get(port.a)), int(ctx.get(port.b)),
             int(ctx.get(port.id)), bool(ctx.get(port.back)))

@@ -7,7 +7,7 @@ from hypothesis import given, settings, strategies as st, HealthCheck
 from crema_hw import model
 from crema_hw.gateware import MAC, NanoProcessor
 from crema_hw.widths import Widths, capacity_widths
-from simutil import load_slot, model_records, read_hit, run, same, slot_words, start_setup
+from simutil import load_slot, model_records, read_hit, run, same, slot_words, setup_and_wait
 
 
 # ------------------------------------------------------------------ MAC
@@ -82,12 +82,7 @@ def simulate_np(widths, slots, ids, eyes_and_rays, macs=1):
         for (slot, sid), (eye, rays) in zip(zip(slots, ids), eyes_and_rays):
             fold = model.slot_folds(np.asarray([slot]))[0]
             await load_slot(ctx, dut, slot_words(slot, sid, fold))
-            await start_setup(ctx, dut, eye)
-            busy = 1
-            while ctx.get(dut.busy):
-                await ctx.tick()
-                busy += 1
-            assert busy == dut.setup_cycles
+            assert await setup_and_wait(ctx, dut, eye) == dut.setup_cycles
             K = dut.clocks_per_ray
             got, starts = [], []
             for cyc in range(len(rays) * K + dut.latency + 1):
