@@ -1,5 +1,6 @@
 """tools/grid_ecp5.py: the fit plan, synthesis cell counts, records of grids that do not fit."""
 
+import json
 import subprocess
 
 import pytest
@@ -55,3 +56,20 @@ def test_grid_that_does_not_fit_gives_a_record(tmp_path):
     assert "dsp" in rec["reason"]
     assert rec["gateware"] == grid_ecp5.gateware_hash()
     assert not list(tmp_path.rglob("*.report.json"))     # nextpnr never ran
+
+
+def test_merge_replaces_the_records_it_remeasures(tmp_path):
+    def rec(slots, fmax, cb=8):
+        return dict(device="LFE5U-85F", slots=slots, macs_per_np=1, coord_bits=cb, dir_bits=8,
+                    compare_bits="exact", fmax_mhz=fmax)
+    out, lane = tmp_path / "all.json", tmp_path / "lane.json"
+    out.write_text(json.dumps([rec(8, 90.0), rec(16, 78.0)]))
+    lane.write_text(json.dumps([rec(8, 91.0), rec(8, 85.0, cb=10)]))
+    assert grid_ecp5.main(["--out", str(out), "--merge", str(lane)]) == 0
+    merged = json.loads(out.read_text())
+    assert sorted((r["slots"], r["coord_bits"], r["fmax_mhz"]) for r in merged) == \
+        [(8, 8, 91.0), (8, 10, 85.0), (16, 8, 78.0)]
+    lane.write_text(json.dumps([{"slots": 8}]))
+    with pytest.raises(CremaError, match="no 'device' key"):
+        grid_ecp5.main(["--out", str(out), "--merge", str(lane)])
+    assert json.loads(out.read_text()) == merged          # nothing half-written

@@ -248,20 +248,40 @@ def plan_largest(records, macs, variant, coord_bits=8, dir_bits=8, lut_share=0.9
     return max(1, best)
 
 
-def _save(records, rec, out):
+def record_key(rec):
+    """What one record measures: a record with the same key replaces it."""
+    return (rec["device"], rec["slots"], rec["macs_per_np"], rec["coord_bits"],
+            rec["dir_bits"], rec.get("compare_bits", "exact"))
+
+
+def _save(records, rec, out, echo=True):
     """Replace the record of the same configuration, print it, rewrite the file."""
-    records = [r for r in records
-               if not (r["slots"] == rec["slots"] and r["macs_per_np"] == rec["macs_per_np"]
-                       and r["device"] == rec["device"]
-                       and (r["coord_bits"], r["dir_bits"], r.get("compare_bits", "exact"))
-                       == (rec["coord_bits"], rec["dir_bits"], rec["compare_bits"]))]
+    records = [r for r in records if record_key(r) != record_key(rec)]
     records.append(rec)
-    print(json.dumps({k: v for k, v in rec.items() if k not in ("widths", "available", "synth")}),
-          flush=True)
+    if echo:
+        print(json.dumps({k: v for k, v in rec.items()
+                          if k not in ("widths", "available", "synth")}), flush=True)
     os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
     with atomic_write(out, "w") as f:
         json.dump(sorted(records, key=lambda r: (r["device"], r["macs_per_np"], r["slots"])),
                   f, indent=1)
+    return records
+
+
+def _load(path):
+    try:
+        with open(path) as f:
+            records = json.load(f)
+        if not isinstance(records, list) or not all(isinstance(r, dict) for r in records):
+            raise ValueError("not a list of records")
+        for r in records:
+            record_key(r)
+    except FileNotFoundError:
+        raise CremaError(f"{path}: no such file") from None
+    except KeyError as e:
+        raise CremaError(f"{path}: not a grid record file (a record has no {e} key)") from None
+    except ValueError as e:
+        raise CremaError(f"{path}: not a grid record file ({e})") from None
     return records
 
 
@@ -280,14 +300,23 @@ def main(argv=None):
     p.add_argument("--append", action="store_true", help="add to existing records")
     p.add_argument("--skip-unfit", action="store_true",
                    help="skip slot counts above the planned largest fit (no record)")
+    p.add_argument("--merge", nargs="+", metavar="JSON",
+                   help="only fold these record files (runs made in parallel with their "
+                        "own --out) into --out, each replacing the record it re-measures")
     args = p.parse_args(argv)
+    if args.merge:
+        records = _load(args.out) if os.path.exists(args.out) else []
+        new = [rec for path in args.merge for rec in _load(path)]
+        for rec in new:
+            records = _save(records, rec, args.out, echo=False)
+        progress(f"{len(new)} record(s) merged into {args.out} ({len(records)} in all)")
+        return 0
     for s_ in args.slots:
         if s_ != "largest" and not (s_.isdigit() and int(s_) >= 1):
             raise CremaError(f"--slots takes positive integers or 'largest', not {s_!r}")
     records = []
     if args.append and os.path.exists(args.out):
-        with open(args.out) as f:
-            records = json.load(f)
+        records = _load(args.out)
     for variant in args.variant:
         for macs in args.macs:
             for s_ in args.slots:
