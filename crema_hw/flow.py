@@ -109,15 +109,21 @@ def synth_estimate(cells):
             "ebr": cells.get("DP16KD", 0)}
 
 
+#: nextpnr routers ``run_flow`` offers; router2 is ours by default (nextpnr's is router1).
+ROUTERS = ("router2", "router1")
+
+
 def run_flow(top, platform, build_dir, *, name="top", pack=True, seed=1, extra_nextpnr=(),
-             synth_opts=(), synth_only=False, after_synth=None):
+             synth_opts=(), synth_only=False, after_synth=None, router="router2"):
     """Synthesise, place and route (and pack) ``top`` for ``platform``.
 
     Returns a dict with ``report`` (nextpnr's JSON), ``utilisation``, ``fmax``,
     ``bitstream`` (path or None), ``cells`` (synthesis cell counts) and ``times``
     (seconds per step). With ``synth_only``, or when ``after_synth(cells)`` returns
-    False, only ``cells`` and ``times``.
+    False, only ``cells`` and ``times``. ``router`` is one of :data:`ROUTERS`.
     """
+    if router not in ROUTERS:
+        raise CremaError(f"router {router!r}: choose one of {', '.join(ROUTERS)}")
     os.makedirs(build_dir, exist_ok=True)
     progress(f"[elaborate] {name}")
     plan = platform.prepare(top, name, synth_opts=list(synth_opts)) if synth_opts else \
@@ -135,7 +141,7 @@ def run_flow(top, platform, build_dir, *, name="top", pack=True, seed=1, extra_n
             "--package", pkg, "--speed", str(platform.speed), "--json", f"{name}.json",
             "--lpf", f"{name}.lpf", "--textcfg", f"{name}.config",
             "--report", f"{name}.report.json", "--seed", str(seed),
-            "--timing-allow-fail", "--router", "router2", *extra_nextpnr]
+            "--timing-allow-fail", "--router", router, *extra_nextpnr]
     times["pnr"] = _run("place and route (nextpnr-ecp5)", argv, build_dir, f"{name}.pnr.log")
     with open(os.path.join(build_dir, f"{name}.report.json")) as f:
         report = json.load(f)

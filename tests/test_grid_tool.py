@@ -73,3 +73,10 @@ def test_merge_replaces_the_records_it_remeasures(tmp_path):
     with pytest.raises(CremaError, match="no 'device' key"):
         grid_ecp5.main(["--out", str(out), "--merge", str(lane)])
     assert json.loads(out.read_text()) == merged          # nothing half-written
+
+
+def test_flow_names_its_routers(tmp_path):
+    from crema_hw.flow import run_flow
+    with pytest.raises(CremaError, match="router1"):
+        run_flow(None, None, str(tmp_path / "b"), router="router3")
+    assert not (tmp_path / "b").exists()                  # refused before anything ran

@@ -19,6 +19,7 @@ from amaranth import Module, Signal, Cat
 from amaranth.lib import wiring
 
 from crema_hw.errors import CremaError, atomic_write, progress, run_cli
+from crema_hw.flow import ROUTERS
 
 
 def bench_scene(n_slots, coord_bits, dir_bits, tmp, width=256, height=128):
@@ -160,7 +161,7 @@ def _record_base(slots, macs, variant, coord_bits, dir_bits, grid, widths, targe
 
 
 def measure(slots, macs, *, variant="85F", coord_bits=8, dir_bits=8, target=75.0,
-            build_root=None, seed=1, synth_only=False, compare_bits=None):
+            build_root=None, seed=1, synth_only=False, compare_bits=None, router="router2"):
     """Synthesise (and, unless ``synth_only``, place and route) one grid; one record.
 
     A grid that does not fit - more multipliers than the device has after synthesis, or
@@ -176,9 +177,11 @@ def measure(slots, macs, *, variant="85F", coord_bits=8, dir_bits=8, target=75.0
     grid = harness.grid
     build_dir = os.path.join(build_root or "build",
                              f"grid-{variant}-{slots}-{macs}-c{coord_bits}d{dir_bits}"
-                             f"{'' if compare_bits is None else f'm{compare_bits}'}")
+                             f"{'' if compare_bits is None else f'm{compare_bits}'}"
+                             f"{'' if router == 'router2' else f'-{router}'}")
     progress(f"grid {slots} slots, {macs} MAC(s)/NP on LFE5U-{variant}: K={grid.clocks_per_ray}")
     rec = _record_base(slots, macs, variant, coord_bits, dir_bits, grid, w, target)
+    rec["router"] = router
     avail = DEVICE_RESOURCES[variant]
     verdict = {}
 
@@ -189,7 +192,7 @@ def measure(slots, macs, *, variant="85F", coord_bits=8, dir_bits=8, target=75.0
         return not (synth_only or verdict["over"])
     try:
         res = run_flow(Top(harness, target), ulx3s_platform(variant), build_dir, pack=False,
-                       seed=seed, after_synth=fits)
+                       seed=seed, after_synth=fits, router=router)
         failure = None
     except CremaError as e:
         if "est" not in verdict:
@@ -296,6 +299,8 @@ def main(argv=None):
     p.add_argument("--compare-bits", type=int, default=None,
                    help="selector operand narrowing (default: exact)")
     p.add_argument("--target", type=float, default=75.0, help="sync clock target, MHz")
+    p.add_argument("--router", default="router2", choices=ROUTERS,
+                   help="nextpnr router (router1 may converge where router2 stalls)")
     p.add_argument("--out", default=os.path.join("docs", "results", "grid-ecp5.json"))
     p.add_argument("--append", action="store_true", help="add to existing records")
     p.add_argument("--skip-unfit", action="store_true",
@@ -329,7 +334,7 @@ def main(argv=None):
                 for attempt in range(3 if s_ == "largest" else 1):
                     rec = measure(slots, macs, variant=variant, coord_bits=args.coord_bits,
                                   dir_bits=args.dir_bits, target=args.target,
-                                  compare_bits=args.compare_bits)
+                                  compare_bits=args.compare_bits, router=args.router)
                     if s_ == "largest":
                         rec["largest_fit"] = bool(rec["fits"])
                     records = _save(records, rec, args.out)
