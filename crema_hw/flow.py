@@ -44,8 +44,13 @@ def tool_path(name):
     return found
 
 
-def _run(step, argv, cwd, log_name):
-    """Run one tool with a heartbeat on stderr; raise CremaError with the log tail on failure."""
+class FlowTimeout(CremaError):
+    """A tool step ran past its time limit and was stopped."""
+
+
+def _run(step, argv, cwd, log_name, timeout=None):
+    """Run one tool with a heartbeat on stderr; raise CremaError with the log tail on failure
+    (:class:`FlowTimeout` when it is stopped at ``timeout`` seconds)."""
     t0 = time.monotonic()
     progress(f"[{step}] started")
     stop = threading.Event()
@@ -58,7 +63,11 @@ def _run(step, argv, cwd, log_name):
     log_path = os.path.join(cwd, log_name)
     try:
         with open(log_path, "w") as log:
-            proc = subprocess.run(argv, cwd=cwd, stdout=log, stderr=subprocess.STDOUT)
+            proc = subprocess.run(argv, cwd=cwd, stdout=log, stderr=subprocess.STDOUT,
+                                  timeout=timeout)
+    except subprocess.TimeoutExpired:
+        raise FlowTimeout(f"{step} stopped at its limit of {timeout:.0f} s "
+                          f"(log: {log_path})") from None
     finally:
         stop.set()
     dt = time.monotonic() - t0
@@ -69,6 +78,66 @@ def _run(step, argv, cwd, log_name):
                          f"(log: {log_path})")
     progress(f"[{step}] done in {dt:.0f} s")
     return dt
+
+
+_PACKED = {"lut": "TRELLIS_COMB", "ff": "TRELLIS_FF", "dsp": "MULT18X18D", "ebr": "DP16KD"}
+
+
+def pnr_progress(log_text):
+    """How far nextpnr-ecp5 got, read from its log (``--log``): for a run that was stopped.
+
+    Returns a dict with ``stage`` (``"packing"``, ``"placing"`` or ``"routing"``), the
+    packed ``utilisation`` (``{"lut": (used, available), ...}``) once known, the
+    post-placement ``placed_fmax_mhz`` estimate, and for routing the ``router`` with its
+    last state: router2 ``iterations`` and ``overused`` wires, router1 ``arcs`` and
+    ``remaining`` arcs after ``iterations`` reroutes.
+    """
+    prog = {"stage": "packing"}
+    util = {}
+    for key, cell in _PACKED.items():
+        m = re.search(rf"^Info:\s+{cell}:\s+(\d+)/\s*(\d+)", log_text, re.M)
+        if m:
+            util[key] = (int(m.group(1)), int(m.group(2)))
+    if util:
+        prog["utilisation"] = util
+        prog["stage"] = "placing"          # nextpnr lists the packed cells, then places
+    head, sep, routing = log_text.partition("Routing globals...")
+    fm = re.findall(r"Max frequency for clock '[^']*': ([\d.]+) MHz", head)
+    if not sep:
+        return prog
+    prog["stage"] = "routing"
+    if fm:
+        prog["placed_fmax_mhz"] = min(float(f) for f in fm)
+    it2 = re.findall(r"iter=(\d+) wires=\d+ overused=(\d+)", routing)
+    it1 = re.findall(r"^Info:\s+(\d+) \|\s+\d+\s+\d+ \|\s+\d+\s+\d+ \|\s+(\d+)\|", routing, re.M)
+    arcs = re.search(r"Routing (\d+) arcs", routing)
+    if it2 or "router2" in routing:
+        prog["router"] = "router2"
+        if it2:
+            prog.update(iterations=int(it2[-1][0]), overused=int(it2[-1][1]))
+    elif arcs:
+        prog.update(router="router1", arcs=int(arcs.group(1)))
+        if it1:
+            prog.update(iterations=int(it1[-1][0]), remaining=int(it1[-1][1]))
+    return prog
+
+
+def describe_progress(prog, seconds):
+    """One line for a record: what a stopped nextpnr run had done in ``seconds``."""
+    t = f"{seconds:.0f} s" if seconds < 120 else f"{seconds / 60:.0f} min"
+    if prog["stage"] != "routing":
+        return f"{prog['stage']} not finished in {t}: not routed"
+    placed = f"placed (post-placement estimate {prog['placed_fmax_mhz']} MHz); " \
+        if "placed_fmax_mhz" in prog else "placed; "
+    if prog.get("router") == "router2" and "overused" in prog:
+        state = (f"router2 still had {prog['overused']:,} wires overused after "
+                 f"{prog['iterations']} iterations")
+    elif prog.get("router") == "router1" and "remaining" in prog:
+        state = (f"router1 still had {prog['remaining']:,} of {prog['arcs']:,} arcs to "
+                 f"route after {prog['iterations']:,} reroutes")
+    else:
+        state = "routing had only begun"
+    return f"{placed}{state}, stopped at {t}: not routed"
 
 
 def utilisation(report):
@@ -114,13 +183,15 @@ ROUTERS = ("router2", "router1")
 
 
 def run_flow(top, platform, build_dir, *, name="top", pack=True, seed=1, extra_nextpnr=(),
-             synth_opts=(), synth_only=False, after_synth=None, router="router2"):
+             synth_opts=(), synth_only=False, after_synth=None, router="router2",
+             pnr_timeout=None):
     """Synthesise, place and route (and pack) ``top`` for ``platform``.
 
     Returns a dict with ``report`` (nextpnr's JSON), ``utilisation``, ``fmax``,
     ``bitstream`` (path or None), ``cells`` (synthesis cell counts) and ``times``
     (seconds per step). With ``synth_only``, or when ``after_synth(cells)`` returns
-    False, only ``cells`` and ``times``. ``router`` is one of :data:`ROUTERS`.
+    False, only ``cells`` and ``times``. ``router`` is one of :data:`ROUTERS`; nextpnr is
+    stopped (:class:`FlowTimeout`) after ``pnr_timeout`` seconds if one is given.
     """
     if router not in ROUTERS:
         raise CremaError(f"router {router!r}: choose one of {', '.join(ROUTERS)}")
@@ -142,7 +213,8 @@ def run_flow(top, platform, build_dir, *, name="top", pack=True, seed=1, extra_n
             "--lpf", f"{name}.lpf", "--textcfg", f"{name}.config",
             "--report", f"{name}.report.json", "--seed", str(seed),
             "--timing-allow-fail", "--router", router, *extra_nextpnr]
-    times["pnr"] = _run("place and route (nextpnr-ecp5)", argv, build_dir, f"{name}.pnr.log")
+    times["pnr"] = _run("place and route (nextpnr-ecp5)", argv, build_dir, f"{name}.pnr.log",
+                         timeout=pnr_timeout)
     with open(os.path.join(build_dir, f"{name}.report.json")) as f:
         report = json.load(f)
     bit = None

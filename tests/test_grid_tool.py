@@ -80,3 +80,55 @@ def test_flow_names_its_routers(tmp_path):
     with pytest.raises(CremaError, match="router1"):
         run_flow(None, None, str(tmp_path / "b"), router="router3")
     assert not (tmp_path / "b").exists()                  # refused before anything ran
+
+
+ROUTER2_LOG = """Info: Device utilisation:
+Info: \t          MULT18X18D:     127/    156    81%
+Info: \t          TRELLIS_FF:   38830/  83640    46%
+Info: \t        TRELLIS_COMB:   68144/  83640    81%
+Info: Max frequency for clock '$glbnet$harness.clk': 40.79 MHz (FAIL at 75.00 MHz)
+Info: Routing globals...
+Info: Running router2...
+Info:     iter=1 wires=1231352 overused=92684 overuse=113684 archfail=NA
+Info:     iter=2 wires=1270977 overused=60534 overuse=65778 archfail=NA
+"""
+
+ROUTER1_LOG = """Info: \t        TRELLIS_COMB:   39530/  43848    90%
+Info: Max frequency for clock '$glbnet$harness.clk': 58.23 MHz (FAIL at 75.00 MHz)
+Info: Routing globals...
+Info: Routing 179705 arcs.
+Info:       1000 |      777        222 |  777   222 |    179628|       9.02       9.02|
+Info:       2000 |     1047        952 |  270   730 |    178972|       1.89      10.90|
+"""
+
+
+def test_pnr_progress_reads_how_far_nextpnr_got():
+    from crema_hw.flow import describe_progress, pnr_progress
+    p2 = pnr_progress(ROUTER2_LOG)
+    assert p2["stage"] == "routing" and p2["router"] == "router2"
+    assert (p2["iterations"], p2["overused"], p2["placed_fmax_mhz"]) == (2, 60534, 40.79)
+    assert p2["utilisation"] == {"dsp": (127, 156), "ff": (38830, 83640),
+                                 "lut": (68144, 83640)}
+    assert "60,534 wires overused after 2 iterations" in describe_progress(p2, 3000)
+    p1 = pnr_progress(ROUTER1_LOG)
+    assert (p1["router"], p1["arcs"], p1["iterations"], p1["remaining"]) == \
+        ("router1", 179705, 2000, 178972)
+    placing = pnr_progress(ROUTER2_LOG.partition("Info: Max")[0])
+    assert placing["stage"] == "placing" and "router" not in placing
+    assert describe_progress(placing, 90) == "placing not finished in 90 s: not routed"
+    assert pnr_progress("")["stage"] == "packing"
+
+
+def test_a_stopped_tool_raises_flow_timeout(tmp_path):
+    import sys
+    from crema_hw.flow import FlowTimeout, _run
+    with pytest.raises(FlowTimeout, match="limit of 1 s"):
+        _run("sleeper", [sys.executable, "-c", "import time; time.sleep(60)"],
+             str(tmp_path), "sleep.log", timeout=1)
+
+
+def test_grid_stopped_in_pnr_gives_a_record_without_fmax(tmp_path):
+    rec = grid_ecp5.measure(2, 1, variant="12F", build_root=str(tmp_path), pnr_minutes=0.02)
+    assert rec["fits"] is None and rec["fmax_mhz"] is None
+    assert rec["reason"].endswith("not finished in 1 s: not routed")
+    assert rec["lut"] > 0 and rec["dsp"] == rec["synth"]["dsp"] == 3

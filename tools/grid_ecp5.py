@@ -10,6 +10,7 @@ coord_bits, dir_bits, clocks_per_ray, fmax_mhz, lut, ff, dsp, ebr`` (used) plus
 """
 
 import argparse
+import io
 import json
 import os
 import tempfile
@@ -161,14 +162,18 @@ def _record_base(slots, macs, variant, coord_bits, dir_bits, grid, widths, targe
 
 
 def measure(slots, macs, *, variant="85F", coord_bits=8, dir_bits=8, target=75.0,
-            build_root=None, seed=1, synth_only=False, compare_bits=None, router="router2"):
+            build_root=None, seed=1, synth_only=False, compare_bits=None, router="router2",
+            pnr_minutes=None):
     """Synthesise (and, unless ``synth_only``, place and route) one grid; one record.
 
     A grid that does not fit - more multipliers than the device has after synthesis, or
     nextpnr refusing to place it - gives a record with ``fits: false``, the synthesis
-    estimate of its use and no ``fmax_mhz``.
+    estimate of its use and no ``fmax_mhz``. A run stopped at ``pnr_minutes`` gives
+    ``fits: null`` (not known), nextpnr's packed counts and how far it got
+    (``pnr_progress``, ``reason``).
     """
-    from crema_hw.flow import run_flow, synth_estimate, DEVICE_RESOURCES
+    from crema_hw.flow import (run_flow, synth_estimate, DEVICE_RESOURCES, FlowTimeout,
+                               describe_progress, pnr_progress)
     from crema_hw.widths import derive_widths
     with tempfile.TemporaryDirectory() as tmp:
         qs = bench_scene(slots, coord_bits, dir_bits, tmp)
@@ -190,10 +195,22 @@ def measure(slots, macs, *, variant="85F", coord_bits=8, dir_bits=8, target=75.0
         verdict["est"] = est
         verdict["over"] = [k for k in ("lut", "dsp", "ebr") if est[k] > avail[k]]
         return not (synth_only or verdict["over"])
+    limit = None if pnr_minutes is None else 60 * pnr_minutes
     try:
         res = run_flow(Top(harness, target), ulx3s_platform(variant), build_dir, pack=False,
-                       seed=seed, after_synth=fits, router=router)
+                       seed=seed, after_synth=fits, router=router, pnr_timeout=limit)
         failure = None
+    except FlowTimeout:
+        log = os.path.join(build_dir, "top.tim")
+        with open(log, errors="replace") if os.path.exists(log) else io.StringIO() as f:
+            prog = pnr_progress(f.read())
+        est = verdict["est"]
+        used = {k: prog.get("utilisation", {}).get(k, (est[k],))[0] for k in est}
+        reason = describe_progress(prog, limit)
+        progress(f"grid {slots} slots on LFE5U-{variant}: {reason}")
+        rec.update(synth=est, fits=None, reason=reason, pnr_progress=prog, fmax_mhz=None,
+                   available={k: avail[k] for k in ("lut", "dsp", "ebr")}, **used)
+        return rec
     except CremaError as e:
         if "est" not in verdict:
             raise
@@ -301,6 +318,8 @@ def main(argv=None):
     p.add_argument("--target", type=float, default=75.0, help="sync clock target, MHz")
     p.add_argument("--router", default="router2", choices=ROUTERS,
                    help="nextpnr router (router1 may converge where router2 stalls)")
+    p.add_argument("--pnr-minutes", type=float, default=None,
+                   help="stop nextpnr after this long; the record says how far it got")
     p.add_argument("--out", default=os.path.join("docs", "results", "grid-ecp5.json"))
     p.add_argument("--append", action="store_true", help="add to existing records")
     p.add_argument("--skip-unfit", action="store_true",
@@ -334,7 +353,8 @@ def main(argv=None):
                 for attempt in range(3 if s_ == "largest" else 1):
                     rec = measure(slots, macs, variant=variant, coord_bits=args.coord_bits,
                                   dir_bits=args.dir_bits, target=args.target,
-                                  compare_bits=args.compare_bits, router=args.router)
+                                  compare_bits=args.compare_bits, router=args.router,
+                                  pnr_minutes=args.pnr_minutes)
                     if s_ == "largest":
                         rec["largest_fit"] = bool(rec["fits"])
                     records = _save(records, rec, args.out)
