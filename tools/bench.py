@@ -114,13 +114,18 @@ SA_CONFIGS = [(8, 8, None, 1), (10, 10, None, 1), (12, 12, None, 1), (10, 10, No
 SA_SLOTS = 8
 
 
+#: Each place-and-route run of the sweep is stopped after this long; its record then says
+#: how far nextpnr got (the largest grids' routing stalls, see docs/results.md).
+PNR_MINUTES = 60
+
+
 def pnr_sweep(out):
     """Place and route what the results need (hours on two cores): on the 85F 8..64
     slots and the largest that fits, for 1 and 3 MACs (8 bits); on the smaller ULX3S
     variants 8, 16 and the largest that fits (1 MAC); and an 8-slot grid for every
     speed/accuracy configuration."""
     from tools import grid_ecp5
-    common = ["--out", out, "--append"]
+    common = ["--out", out, "--append", "--pnr-minutes", str(PNR_MINUTES)]
     grid_ecp5.main(["--variant", "85F", "--macs", "1", "--slots", "8", "16", "32", "64",
                     "largest"] + common)
     grid_ecp5.main(["--variant", "12F", "25F", "45F", "--macs", "1", "--skip-unfit",
