@@ -18,7 +18,7 @@ import time
 from .errors import CremaError, progress
 
 __all__ = ["tool_path", "run_flow", "utilisation", "synth_cells", "synth_estimate",
-           "DEVICE_RESOURCES"]
+           "DEVICE_RESOURCES", "DIE_LUTS", "ROUTABLE_LUT_SHARE", "lut_budget"]
 
 #: ECP5 resources of the ULX3S variants (shared/DESIGN.md; Lattice DS1044).
 DEVICE_RESOURCES = {
@@ -27,6 +27,23 @@ DEVICE_RESOURCES = {
     "45F": dict(device="LFE5U-45F", lut=44_000, dsp=72, ebr=108),
     "85F": dict(device="LFE5U-85F", lut=84_000, dsp=156, ebr=208),
 }
+
+#: LUTs (TRELLIS_COMB) of the die nextpnr-ecp5 places each variant on: the 12F is modeled
+#: on the 25F's die (nextpnr's utilisation report).
+DIE_LUTS = {"12F": 24_288, "25F": 24_288, "45F": 43_848, "85F": 83_640}
+
+#: Share of the die's LUTs up to which nextpnr-ecp5 (router2) still routes these grids,
+#: measured here (``docs/results/grid-ecp5.json``): the 45F's 28-slot grid at 70% routed
+#: in 8 minutes (41 iterations); the 85F's 64 slots at 81% and the 45F's 36 at 90% placed,
+#: but router2's overuse stalled near 6,000-8,000 wires and router1 did no better.
+ROUTABLE_LUT_SHARE = 0.70
+
+
+def lut_budget(variant):
+    """LUTs a design may use on ``variant``: no more than the datasheet's count and no
+    more than :data:`ROUTABLE_LUT_SHARE` of the die nextpnr routes on."""
+    return int(min(DEVICE_RESOURCES[variant]["lut"], ROUTABLE_LUT_SHARE * DIE_LUTS[variant]))
+
 
 _CELLS = {"lut": "TRELLIS_COMB", "ff": "TRELLIS_FF", "dsp": "MULT18X18D", "ebr": "DP16KD"}
 

@@ -8,7 +8,7 @@ frame buffer and the scene ROM take block RAM.
 import math
 
 from .errors import CremaError
-from .flow import DEVICE_RESOURCES
+from .flow import DEVICE_RESOURCES, lut_budget
 
 __all__ = ["estimate", "check_fits", "largest_fit"]
 
@@ -41,13 +41,14 @@ def estimate(design):
 
 
 def largest_fit(design, variant):
-    """Largest slot count at this design's widths within the variant's LUTs and DSPs."""
+    """Largest slot count at this design's widths within the variant's LUT budget
+    (:func:`~crema_hw.flow.lut_budget`: what nextpnr still routes) and its DSPs."""
     res = DEVICE_RESOURCES[variant]
     per = estimate(design)
     n = design.config.n_slots
     per_slot_lut = (per["lut"] - LUT_FIXED) / n
     per_slot_dsp = (per["dsp"] - 5) / n
-    fit = min(int((res["lut"] * 0.9 - LUT_FIXED) / per_slot_lut),
+    fit = min(int((lut_budget(variant) - LUT_FIXED) / per_slot_lut),
               int((res["dsp"] - 5) / per_slot_dsp))
     return max(0, fit)
 
@@ -56,15 +57,17 @@ def check_fits(design, variant):
     """Raise :class:`CremaError` naming what fits when the design is too big."""
     res = DEVICE_RESOURCES[variant]
     est = estimate(design)
-    over = [k for k in ("lut", "dsp", "ebr") if est[k] > res[k] * (0.9 if k == "lut" else 1.0)]
+    over = [k for k in ("lut", "dsp", "ebr")
+            if est[k] > (lut_budget(variant) if k == "lut" else res[k])]
     if over:
         bigger = [v for v, r in DEVICE_RESOURCES.items()
-                  if est["lut"] <= r["lut"] * 0.9 and est["ebr"] <= r["ebr"]
+                  if est["lut"] <= lut_budget(v) and est["ebr"] <= r["ebr"]
                   and est["dsp"] <= r["dsp"]]
         hint = (f"; it fits the {', '.join(bigger)}" if bigger else "")
         raise CremaError(
             f"design does not fit ULX3S-{variant} ({res['device']}): needs about "
             f"{est['lut']} LUTs, {est['dsp']} multipliers and {est['ebr']} block RAMs, the "
-            f"device has {res['lut']}, {res['dsp']} and {res['ebr']}; at most "
+            f"device routes {lut_budget(variant)} LUTs and has {res['dsp']} multipliers and "
+            f"{res['ebr']} block RAMs; at most "
             f"{largest_fit(design, variant)} slots fit at these widths{hint}")
     return est

@@ -21,10 +21,19 @@ def _records(points, gateware=None, macs=1):
 
 def test_plan_largest_follows_the_binding_resource():
     recs = _records([(8, 1000 + 900 * 8, 2 * 8 - 1), (16, 1000 + 900 * 16, 2 * 16 - 1)])
-    # 85F: LUTs allow (0.9 * 84000 - 1000) / 900 = 82 slots, multipliers (156 + 1) / 2 = 78
-    assert grid_ecp5.plan_largest(recs, 1, "85F") == 78
-    # 12F: LUTs allow (0.9 * 12000 - 1000) / 900 = 10 slots, multipliers 14
-    assert grid_ecp5.plan_largest(recs, 1, "12F") == 10
+    # 85F: the routable LUTs (0.7 * 83640 - 1000) / 900 = 63 slots, multipliers (156 + 1) / 2 = 78
+    assert grid_ecp5.plan_largest(recs, 1, "85F") == 63
+    # 25F: LUTs (0.7 * 24288 - 1000) / 900 = 17, multipliers (28 + 1) / 2 = 14
+    assert grid_ecp5.plan_largest(recs, 1, "25F") == 14
+    # 12F: on the 25F's die, so the datasheet's 12000 bind: (12000 - 1000) / 900 = 12 slots
+    assert grid_ecp5.plan_largest(recs, 1, "12F") == 12
+
+
+def test_lut_budget_is_the_datasheet_within_the_routable_share_of_the_die():
+    from crema_hw.flow import DEVICE_RESOURCES, DIE_LUTS, ROUTABLE_LUT_SHARE, lut_budget
+    assert lut_budget("12F") == DEVICE_RESOURCES["12F"]["lut"] == 12_000
+    for v in ("25F", "45F", "85F"):
+        assert lut_budget(v) == int(ROUTABLE_LUT_SHARE * DIE_LUTS[v]) < DEVICE_RESOURCES[v]["lut"]
 
 
 def test_plan_largest_uses_only_this_gateware_and_needs_two_points():

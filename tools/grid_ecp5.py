@@ -244,11 +244,13 @@ def measure(slots, macs, *, variant="85F", coord_bits=8, dir_bits=8, target=75.0
     return rec
 
 
-def plan_largest(records, macs, variant, coord_bits=8, dir_bits=8, lut_share=0.9):
+def plan_largest(records, macs, variant, coord_bits=8, dir_bits=8):
     """The largest slot count predicted to fit ``variant``: straight lines through the
     placed records of the current gateware (LUTs and multipliers against slots, the
-    paper's linear area), within ``lut_share`` of the LUTs and all multipliers."""
-    from crema_hw.flow import DEVICE_RESOURCES
+    paper's linear area), within the LUT budget (:func:`~crema_hw.flow.lut_budget`: the
+    datasheet's LUTs and the share of the die that nextpnr still routes) and all
+    multipliers."""
+    from crema_hw.flow import DEVICE_RESOURCES, lut_budget
     import numpy as np
     gw = gateware_hash()
     pts = [r for r in records if r.get("fits") and r.get("gateware") == gw
@@ -261,7 +263,7 @@ def plan_largest(records, macs, variant, coord_bits=8, dir_bits=8, lut_share=0.9
     n = np.array([r["slots"] for r in pts], float)
     res = DEVICE_RESOURCES[variant]
     best = None
-    for key, limit in (("lut", res["lut"] * lut_share), ("dsp", res["dsp"])):
+    for key, limit in (("lut", lut_budget(variant)), ("dsp", res["dsp"])):
         slope, icpt = np.polyfit(n, np.array([r[key] for r in pts], float), 1)
         cap = int((limit - icpt) // slope) if slope > 0 else 10 ** 6
         best = cap if best is None else min(best, cap)
