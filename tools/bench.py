@@ -120,13 +120,13 @@ PNR_MINUTES = 60
 
 
 def pnr_sweep(out):
-    """Place and route what the results need (hours on two cores): on the 85F 8..64
-    slots and the largest that fits, for 1 and 3 MACs (8 bits); on the smaller ULX3S
+    """Place and route what the results need (hours on two cores): on the 85F 8, 16, 48
+    and 64 slots and the largest that fits, for 1 and 3 MACs (8 bits); on the smaller ULX3S
     variants 8, 16 and the largest that fits (1 MAC); and an 8-slot grid for every
     speed/accuracy configuration."""
     from tools import grid_ecp5
     common = ["--out", out, "--append", "--pnr-minutes", str(PNR_MINUTES)]
-    grid_ecp5.main(["--variant", "85F", "--macs", "1", "--slots", "8", "16", "32", "64",
+    grid_ecp5.main(["--variant", "85F", "--macs", "1", "--slots", "8", "16", "48", "64",
                     "largest"] + common)
     grid_ecp5.main(["--variant", "12F", "25F", "45F", "--macs", "1", "--skip-unfit",
                     "--slots", "8", "16", "largest"] + common)
