@@ -20,6 +20,7 @@ import time
 import numpy as np
 
 from crema_hw.errors import CremaError, atomic_write, progress, run_cli
+from crema_hw.flow import ROUTABLE_LUT_SHARE
 
 RESULTS = os.path.join("docs", "results")
 PROTOTYPE_RAYS = 0.44e6          # Virtex-E prototype: 28 MHz / 64 clocks per ray
@@ -495,6 +496,13 @@ def main(argv=None):
                  "pareto", "default"]), "",
           "## 2. Cost against scene size", "",
           "![scaling](results/scaling.png)", "",
+          "What fits is what nextpnr-ecp5 routes: the datasheet's LUTs, and no more than "
+          f"{ROUTABLE_LUT_SHARE:.0%} of the die nextpnr places the variant on (the 12F is "
+          "modeled on the 25F's die). Grids past that share placed, but router2's overuse "
+          "stalled and router1 did no better ('not routed' below, with how far each got; "
+          "the fmax of a placed grid is only nextpnr's post-placement estimate). The "
+          "largest fit is planned from straight lines through the placed records (LUTs and "
+          "multipliers against slots) within that budget.", "",
           table([r for r in scaling_rows if r["kind"].startswith("hardware")],
                 ["device", "slots", "triangles", "macs_per_np", "fits", "lut", "ff", "dsp",
                  "ebr", "fmax_mhz", "clocks_per_ray", "latency_clocks", "rays_per_s",
