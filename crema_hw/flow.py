@@ -34,8 +34,9 @@ DIE_LUTS = {"12F": 24_288, "25F": 24_288, "45F": 43_848, "85F": 83_640}
 
 #: Share of the die's LUTs up to which nextpnr-ecp5 (router2) still routes these grids,
 #: measured here (``docs/results/grid-ecp5.json``): the 45F's 28-slot grid at 70% routed
-#: in 8 minutes (41 iterations); the 85F's 64 slots at 81% and the 45F's 36 at 90% placed,
-#: but router2's overuse stalled near 6,000-8,000 wires and router1 did no better.
+#: in 8 minutes (41 iterations) and the 85F's 56 slots at 72% in 29 (56 iterations); the
+#: 85F's 64 slots at 81% and the 45F's 36 at 90% placed, but router2's overuse stalled
+#: near 6,000-8,000 wires and router1 did no better.
 ROUTABLE_LUT_SHARE = 0.70
 
 
