@@ -6,7 +6,8 @@ import pytest
 from amaranth import Module
 
 from crema_hw import model
-from crema_hw.gateware.video import (DVIEncoder, MODE_640x480_60, TMDSEncoder, TestPattern,
+from crema_hw.gateware import video
+from crema_hw.gateware.video import (DVIEncoder, MODE_640x480_60, TMDSEncoder,
                                      VGATiming, VideoMode)
 from simutil import run
 
@@ -109,7 +110,7 @@ SMALL = VideoMode("64x24", 25.0, 64, 4, 8, 4, 24, 2, 2, 3)
 def test_pattern_through_dvi_decodes_to_pattern_pixels(mode, frames):
     m = Module()
     m.submodules.timing = timing = VGATiming(mode)
-    m.submodules.pattern = pattern = TestPattern(mode)
+    m.submodules.pattern = pattern = video.TestPattern(mode)   # (not a pytest class)
     m.submodules.dvi = dvi = DVIEncoder()
     m.d.comb += [pattern.x.eq(timing.x), pattern.y.eq(timing.y), dvi.pixel.eq(pattern.pixel),
                  dvi.de.eq(timing.active), dvi.hsync.eq(timing.hsync),
