@@ -372,7 +372,7 @@ def charts(sa, sw, hw, st, out):
             ax2.plot([r["triangles"] for r in rd],
                      [r["fmax_mhz"] / r["clocks_per_ray"] for r in rd], "s--",
                      color=f"C{i}", alpha=0.6, label=f"{dev} Mrays/s")
-    ax2.set_ylabel("modeled Mrays/s, dashed (flat: time per ray independent of n)")
+    ax2.set_ylabel("modeled Mrays/s (dashed)")
     ax2.set_ylim(bottom=0)
     ax2.legend(loc="lower right", fontsize=7)
     rs = sorted((r for r in hw if r["macs_per_np"] == 1 and r["device"] == "LFE5U-85F"),
@@ -380,7 +380,7 @@ def charts(sa, sw, hw, st, out):
     ax.set_xlabel("triangles")
     ax.set_ylabel("LUTs")
     ax.legend(loc="upper left", fontsize=8)
-    ax.set_title("Area grows, time per ray does not")
+    ax.set_title("Area grows linearly; K stays, fmax falls with size")
     ax = axes[1]
     ax.plot([r["triangles"] for r in sw], [r["model_rays_per_s"] for r in sw], "o-",
             label="golden model (numpy, this machine)")
