@@ -62,13 +62,23 @@ def tool_path(name):
     return found
 
 
-class FlowTimeout(CremaError):
+class FlowStopped(CremaError):
+    """A tool step was stopped from outside (a signal) after ``seconds``: it did not fail
+    on its own, so nothing is known about the result."""
+
+    def __init__(self, message, seconds):
+        super().__init__(message)
+        self.seconds = seconds
+
+
+class FlowTimeout(FlowStopped):
     """A tool step ran past its time limit and was stopped."""
 
 
 def _run(step, argv, cwd, log_name, timeout=None):
     """Run one tool with a heartbeat on stderr; raise CremaError with the log tail on failure
-    (:class:`FlowTimeout` when it is stopped at ``timeout`` seconds)."""
+    (:class:`FlowTimeout` when it is stopped at ``timeout`` seconds, :class:`FlowStopped`
+    when a signal ends it)."""
     t0 = time.monotonic()
     progress(f"[{step}] started")
     stop = threading.Event()
@@ -85,10 +95,13 @@ def _run(step, argv, cwd, log_name, timeout=None):
                                   timeout=timeout)
     except subprocess.TimeoutExpired:
         raise FlowTimeout(f"{step} stopped at its limit of {timeout:.0f} s "
-                          f"(log: {log_path})") from None
+                          f"(log: {log_path})", timeout) from None
     finally:
         stop.set()
     dt = time.monotonic() - t0
+    if proc.returncode < 0:
+        raise FlowStopped(f"{step} stopped by signal {-proc.returncode} after {dt:.0f} s "
+                          f"(log: {log_path})", dt)
     if proc.returncode != 0:
         with open(log_path, errors="replace") as f:
             tail = [ln.strip() for ln in f.read().splitlines() if ln.strip()][-3:]

@@ -128,12 +128,21 @@ def test_pnr_progress_reads_how_far_nextpnr_got():
     assert pnr_progress("")["stage"] == "packing"
 
 
-def test_a_stopped_tool_raises_flow_timeout(tmp_path):
+def test_a_stopped_tool_is_not_a_failure(tmp_path):
     import sys
-    from crema_hw.flow import FlowTimeout, _run
-    with pytest.raises(FlowTimeout, match="limit of 1 s"):
+    from crema_hw.flow import FlowStopped, FlowTimeout, _run
+    with pytest.raises(FlowTimeout, match="limit of 1 s") as e:
         _run("sleeper", [sys.executable, "-c", "import time; time.sleep(60)"],
              str(tmp_path), "sleep.log", timeout=1)
+    assert e.value.seconds == 1
+    # killed from outside (here: by itself): stopped, not "failed", so no verdict on fit
+    with pytest.raises(FlowStopped, match="signal 15") as e:
+        _run("killed", [sys.executable, "-c", "import os; os.kill(os.getpid(), 15)"],
+             str(tmp_path), "kill.log")
+    assert not isinstance(e.value, FlowTimeout)
+    with pytest.raises(CremaError, match="failed after") as e:
+        _run("failing", [sys.executable, "-c", "raise SystemExit(3)"], str(tmp_path), "f.log")
+    assert not isinstance(e.value, FlowStopped)
 
 
 def test_grid_stopped_in_pnr_gives_a_record_without_fmax(tmp_path):

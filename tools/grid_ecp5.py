@@ -168,11 +168,12 @@ def measure(slots, macs, *, variant="85F", coord_bits=8, dir_bits=8, target=75.0
 
     A grid that does not fit - more multipliers than the device has after synthesis, or
     nextpnr refusing to place it - gives a record with ``fits: false``, the synthesis
-    estimate of its use and no ``fmax_mhz``. A run stopped at ``pnr_minutes`` gives
+    estimate of its use and no ``fmax_mhz``. A run stopped at ``pnr_minutes`` (or by a
+    signal) gives
     ``fits: null`` (not known), nextpnr's packed counts and how far it got
     (``pnr_progress``, ``reason``).
     """
-    from crema_hw.flow import (run_flow, synth_estimate, DEVICE_RESOURCES, FlowTimeout,
+    from crema_hw.flow import (run_flow, synth_estimate, DEVICE_RESOURCES, FlowStopped,
                                describe_progress, pnr_progress)
     from crema_hw.widths import derive_widths
     with tempfile.TemporaryDirectory() as tmp:
@@ -200,13 +201,15 @@ def measure(slots, macs, *, variant="85F", coord_bits=8, dir_bits=8, target=75.0
         res = run_flow(Top(harness, target), ulx3s_platform(variant), build_dir, pack=False,
                        seed=seed, after_synth=fits, router=router, pnr_timeout=limit)
         failure = None
-    except FlowTimeout:
+    except FlowStopped as e:        # stopped at the time limit or from outside: not known
+        if "est" not in verdict:
+            raise
         log = os.path.join(build_dir, "top.tim")
         with open(log, errors="replace") if os.path.exists(log) else io.StringIO() as f:
             prog = pnr_progress(f.read())
         est = verdict["est"]
         used = {k: prog.get("utilisation", {}).get(k, (est[k],))[0] for k in est}
-        reason = describe_progress(prog, limit)
+        reason = describe_progress(prog, e.seconds)
         progress(f"grid {slots} slots on LFE5U-{variant}: {reason}")
         rec.update(synth=est, fits=None, reason=reason, pnr_progress=prog, fmax_mhz=None,
                    available={k: avail[k] for k in ("lut", "dsp", "ebr")}, **used)
