@@ -111,9 +111,6 @@ def _run(step, argv, cwd, log_name, timeout=None):
     return dt
 
 
-_PACKED = {"lut": "TRELLIS_COMB", "ff": "TRELLIS_FF", "dsp": "MULT18X18D", "ebr": "DP16KD"}
-
-
 def pnr_progress(log_text):
     """How far nextpnr-ecp5 got, read from its log (``--log``): for a run that was stopped.
 
@@ -125,7 +122,7 @@ def pnr_progress(log_text):
     """
     prog = {"stage": "packing"}
     util = {}
-    for key, cell in _PACKED.items():
+    for key, cell in _CELLS.items():
         m = re.search(rf"^Info:\s+{cell}:\s+(\d+)/\s*(\d+)", log_text, re.M)
         if m:
             util[key] = (int(m.group(1)), int(m.group(2)))
