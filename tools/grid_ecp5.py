@@ -279,17 +279,24 @@ def record_key(rec):
             rec["dir_bits"], rec.get("compare_bits", "exact"))
 
 
-def _save(records, rec, out, echo=True):
-    """Replace the record of the same configuration, print it, rewrite the file."""
-    records = [r for r in records if record_key(r) != record_key(rec)]
-    records.append(rec)
-    if echo:
-        print(json.dumps({k: v for k, v in rec.items()
-                          if k not in ("widths", "available", "synth")}), flush=True)
+def _replace(records, rec):
+    """``records`` with ``rec`` in place of the record of the same configuration."""
+    return [r for r in records if record_key(r) != record_key(rec)] + [rec]
+
+
+def _write(records, out):
     os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
     with atomic_write(out, "w") as f:
         json.dump(sorted(records, key=lambda r: (r["device"], r["macs_per_np"], r["slots"])),
                   f, indent=1)
+
+
+def _save(records, rec, out):
+    """Replace the record of the same configuration, print it, rewrite the file."""
+    records = _replace(records, rec)
+    print(json.dumps({k: v for k, v in rec.items() if k not in ("widths", "available", "synth")}),
+          flush=True)
+    _write(records, out)
     return records
 
 
@@ -337,7 +344,8 @@ def main(argv=None):
         records = _load(args.out) if os.path.exists(args.out) else []
         new = [rec for path in args.merge for rec in _load(path)]
         for rec in new:
-            records = _save(records, rec, args.out, echo=False)
+            records = _replace(records, rec)
+        _write(records, args.out)
         progress(f"{len(new)} record(s) merged into {args.out} ({len(records)} in all)")
         return 0
     for s_ in args.slots:
