@@ -10,12 +10,12 @@ Every domain's reset is held until the PLL locks. LED 0 shows lock, LED 1 blinks
 video frames (twice a second), LED 2 toggles with every ray-traced frame.
 """
 
-from amaranth import Module, Signal, DomainRenamer, Elaboratable
-from amaranth.lib import io
+from amaranth import DomainRenamer, Elaboratable, Module, Signal
+from amaranth.lib import io, wiring
 
 from crema_hw.flow import DEVICE_RESOURCES
-from crema_hw.gateware.video import (DVIEncoder, DVIPHY, MODE_640x480_60, TestPattern,
-                                     VGATiming)
+from crema_hw.gateware.framebuffer import FrameBuffer
+from crema_hw.gateware.video import DVIPHY, MODE_640x480_60, VideoPipeline
 from .pll import ECP5PLL, plan_pll
 
 __all__ = ["VARIANTS", "platform_for", "ULX3STop", "plan_clocks"]
@@ -39,20 +39,22 @@ def plan_clocks(ray_mhz, mode=MODE_640x480_60):
 
 
 class ULX3STop(Elaboratable):
-    """The whole board design.
+    """The whole board design: PLL, the ray tracer (``engine``, in the ``sync`` domain), the
+    frame buffer between the two clocks, the :class:`VideoPipeline` in the ``pixel`` domain
+    and the DVI PHY. Without an engine the video pipeline shows the test pattern.
 
-    ``picture`` is a component with an ``x``, ``y`` input and ``pixel`` output (the test
-    pattern, or the frame-buffer reader of the ray tracer) living in the ``pixel`` domain;
-    ``engine`` (optional) is the ray tracer in the ``sync`` domain, with ``frame_done``
-    and, if it has them, ``buttons`` inputs for camera control.
+    ``engine`` is a :class:`crema_hw.system.RayTracer` (or anything with its ``pixels``
+    write port, ``frame_done`` and ``buttons`` members and a ``design`` with the frame's
+    ``width`` and ``height``).
     """
 
-    def __init__(self, *, ray_mhz=75.0, picture=None, engine=None, mode=MODE_640x480_60):
+    def __init__(self, *, ray_mhz=75.0, engine=None, mode=MODE_640x480_60):
         self.ray_mhz = ray_mhz
         self.mode = mode
         self.plan = plan_clocks(ray_mhz, mode)
-        self.picture = picture
         self.engine = engine
+        frame = None if engine is None else (engine.design.width, engine.design.height)
+        self.video = VideoPipeline(mode, frame=frame)
 
     @property
     def clocks_mhz(self):
@@ -66,25 +68,11 @@ class ULX3STop(Elaboratable):
         m.submodules.pll = pll = ECP5PLL(clk_buf.i, self.plan, ("fast", "pixel", "sync"))
         m.domains += pll.clock_domains()
 
-        pixel = DomainRenamer("pixel")
-        m.submodules.timing = timing = pixel(VGATiming(self.mode))
-        picture = self.picture if self.picture is not None else TestPattern(self.mode)
-        m.submodules.picture = pixel(picture)
-        m.submodules.dvi = dvi = pixel(DVIEncoder())
-        # the picture is combinational from (x, y); syncs are delayed to match
-        m.d.comb += [picture.x.eq(timing.x), picture.y.eq(timing.y)]
-        lag = getattr(picture, "latency", 0)
-        de, hs, vs = timing.active, timing.hsync, timing.vsync
-        for i in range(lag):
-            de_r, hs_r, vs_r = Signal(name=f"de{i}"), Signal(name=f"hs{i}"), Signal(name=f"vs{i}")
-            m.d.pixel += [de_r.eq(de), hs_r.eq(hs), vs_r.eq(vs)]
-            de, hs, vs = de_r, hs_r, vs_r
-        m.d.comb += [dvi.pixel.eq(picture.pixel), dvi.de.eq(de), dvi.hsync.eq(hs),
-                     dvi.vsync.eq(vs)]
+        m.submodules.video = video = DomainRenamer("pixel")(self.video)
         hdmi = platform.request("hdmi", 0, dir={"clk": "-", "d": "-", "cec": "-", "eth": "-",
                                                   "scl": "-", "sda": "-"})
         m.submodules.phy = phy = DVIPHY(hdmi)
-        m.d.comb += phy.lanes.eq(dvi.lanes)
+        m.d.comb += phy.lanes.eq(video.lanes)
 
         leds = []
         for i in range(3):
@@ -92,24 +80,24 @@ class ULX3STop(Elaboratable):
             leds.append(b.o)
         m.d.comb += leds[0].eq(pll.locked)
         frames = Signal(5)
-        with m.If(timing.frame_start):
+        with m.If(video.frame_start):
             m.d.pixel += frames.eq(frames + 1)
         m.d.comb += leds[1].eq(frames[4])
         if self.engine is not None:
-            m.submodules.engine = self.engine
-            if hasattr(picture, "fb_addr"):
-                m.d.comb += [self.engine.fb_read.addr.eq(picture.fb_addr),
-                             picture.fb_data.eq(self.engine.fb_read.data)]
+            eng = self.engine
+            m.submodules.engine = eng
+            d = eng.design
+            m.submodules.fb = fb = FrameBuffer(d.width, d.height, write_domain="sync",
+                                               read_domain="pixel")
+            wiring.connect(m, eng.pixels, fb.write)
+            wiring.connect(m, video.fb, fb.read)
             toggle = Signal()
-            with m.If(self.engine.frame_done):
+            with m.If(eng.frame_done):
                 m.d.sync += toggle.eq(~toggle)
             m.d.comb += leds[2].eq(toggle)
-            if hasattr(self.engine, "buttons"):
-                names = ("button_up", "button_down", "button_left", "button_right",
-                         "button_fire")
-                for i, name in enumerate(names):
-                    idx = 0
-                    b = io.Buffer("i", platform.request(name, idx, dir="-"))
-                    m.submodules[f"btn{i}"] = b
-                    m.d.comb += self.engine.buttons[i].eq(b.i)
+            names = ("button_up", "button_down", "button_left", "button_right", "button_fire")
+            for i, name in enumerate(names):
+                b = io.Buffer("i", platform.request(name, 0, dir="-"))
+                m.submodules[f"btn{i}"] = b
+                m.d.comb += eng.buttons[i].eq(b.i)
         return m

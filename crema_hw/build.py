@@ -11,11 +11,34 @@ import json
 import os
 import shutil
 import subprocess
-import sys
 
 from .errors import CremaError, atomic_write, progress, run_cli
 
-__all__ = ["main", "build"]
+__all__ = ["main", "build", "build_engine"]
+
+
+def build_engine(args):
+    """The board top with the ray tracer for ``args`` (scene, capacity, MACs, variant,
+    ray clock), and the report facts of its design. A design that cannot fit the variant
+    is refused here, before synthesis."""
+    from boards.ulx3s import ULX3STop
+    from .resources import check_fits
+    from .scene import load_scene
+    from .system import RayTracer, design_for_scene
+    capacity = None
+    if any(v is not None for v in (args.slots, args.coord_bits, args.dir_bits)):
+        if None in (args.slots, args.coord_bits, args.dir_bits):
+            raise CremaError("a capacity design needs all of --slots, --coord-bits, --dir-bits")
+        capacity = (args.slots, args.coord_bits, args.dir_bits)
+    fs = load_scene(args.scene)
+    design = design_for_scene(fs, capacity=capacity, macs=args.macs)
+    if not getattr(args, "no_fit_check", False):
+        check_fits(design, args.variant)
+    top = ULX3STop(ray_mhz=args.ray_mhz, engine=RayTracer(design))
+    facts = design.facts()
+    facts["design"] = "ray tracer" + (" (capacity)" if capacity else "")
+    facts["scene"] = fs.source
+    return top, facts
 
 
 def _report(result, top, variant, extra):
@@ -61,7 +84,6 @@ def build(args):
         top = ULX3STop(ray_mhz=args.ray_mhz)
         extra["design"] = "test pattern"
     else:
-        from .system import build_engine
         top, extra = build_engine(args)
     out = os.path.abspath(args.out)
     os.makedirs(out, exist_ok=True)
@@ -73,12 +95,10 @@ def build(args):
     os.replace(bit + ".tmp", bit)
     with atomic_write(os.path.join(out, "report.json"), "w") as f:
         json.dump(rep, f, indent=2)
-    if hasattr(top, "engine") and top.engine is not None:
-        from .swap import write_sidecars
-        write_sidecars(bit, top.engine.design, {k: rep[k] for k in (
-            "slots", "triangles", "coord_bits", "dir_bits", "clocks_per_ray", "macs_per_np",
-            "width", "height", "widths", "rom_words", "triangle_ids", "frac_bits",
-            "shader_widths", "eye_range")})
+    if top.engine is not None:
+        from .sidecar import BuiltDesign, write_sidecars
+        design = top.engine.design
+        write_sidecars(bit, BuiltDesign.from_design(design), design.words)
     u = rep["utilisation"]
     print(f"{rep['design']} on {rep['device']}: "
           + ", ".join(f"{n} {c['fmax_mhz']:.1f}/{c['target_mhz']:.1f} MHz"

@@ -12,6 +12,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from .errors import CremaError, atomic_write
+from .spec import SLOT_COORD_WORDS, SLOT_FOLD, SLOT_ID1, SLOT_ID2, SLOT_WORDS, slot_folds
 from .widths import Widths
 
 __all__ = ["MAGIC", "VERSION", "HEADER_FIELDS", "SLOT_WORDS", "RomImage", "rom_from_scene",
@@ -32,9 +33,6 @@ HEADER_FIELDS = (
     ("dv_x", "s"), ("dv_y", "s"), ("dv_z", "s"),
 ) + tuple((f"w_{f.name}", "u") for f in fields(Widths))
 HEADER_WORDS = len(HEADER_FIELDS)
-#: Words per slot: A, B, C, D as (x, y, z) signed, the two triangle ids (-1 = none), and
-#: the fold sign of the pair (-1, 0, +1; see ``crema_hw.model.pair_choice``).
-SLOT_WORDS = 15
 SHADING_CODES = {"diffuse": 0, "depth": 1}
 
 
@@ -102,7 +100,6 @@ def rom_from_scene(qscene, widths):
     for f in fields(Widths):
         h[f"w_{f.name}"] = getattr(widths, f.name)
     cols = np.array([[_rgb565(c[0]), _rgb565(c[1])] for c in qscene.colors], np.int64)
-    from .model import slot_folds
     return RomImage(h, qscene.slots.copy(), qscene.slot_ids.copy(), cols.reshape(-1, 2),
                     slot_folds(qscene.slots))
 
@@ -147,7 +144,8 @@ def decode(words):
                     np.int64).reshape(ns, SLOT_WORDS)
     tri = np.array(words[HEADER_WORDS + ns * SLOT_WORDS:-1], np.int64)
     colors = np.stack([tri & 0xFFFF, tri >> 16], axis=-1).reshape(nt, 2)
-    return RomImage(h, body[:, :12].reshape(ns, 4, 3), body[:, 12:14], colors, body[:, 14])
+    return RomImage(h, body[:, :SLOT_COORD_WORDS].reshape(ns, 4, 3),
+                    body[:, [SLOT_ID1, SLOT_ID2]], colors, body[:, SLOT_FOLD])
 
 
 def to_hex(words):

@@ -1,14 +1,14 @@
 """Swap the scene ROM of a finished bitstream (no re-synthesis), with ecpbram.
 
-A ray-tracer build writes two files beside ``top.bit``: ``top.design.json`` (slots, widths,
-image size, ROM size) and ``top.rom.hex`` (the ROM words in the bitstream). A scene that
+A ray-tracer build writes two files beside ``top.bit`` (``crema_hw.sidecar``):
+``top.design.json`` (a :class:`~crema_hw.sidecar.BuiltDesign`: slots, widths, image size,
+ROM size) and ``top.rom.hex`` (the ROM words in the bitstream). A scene that
 fits the design - no more slots or triangle ids, no wider intermediate, same image size -
 is quantised for it, padded to the design's slots and ROM size, and written over the old
 words: ``ecpunpack`` -> ``ecpbram`` -> ``ecppack``. The result is unpacked again and the
 new ROM words are looked up in it to verify the swap.
 """
 
-import json
 import os
 import shutil
 import subprocess
@@ -16,56 +16,44 @@ import tempfile
 
 from .errors import CremaError, atomic_write, progress
 from .rom import to_hex
+from .sidecar import read_sidecars, write_sidecars
 
-__all__ = ["sidecars", "write_sidecars", "fit_scene", "swap"]
-
-
-def sidecars(bit):
-    base = bit[:-4] if bit.endswith(".bit") else bit
-    return base + ".design.json", base + ".rom.hex"
+__all__ = ["fit_scene", "swap"]
 
 
-def write_sidecars(bit, design, facts):
-    meta, hexp = sidecars(bit)
-    with atomic_write(meta, "w") as f:
-        json.dump(facts, f, indent=1)
-    with atomic_write(hexp, "w") as f:
-        f.write(to_hex(design.words))
-
-
-def fit_scene(meta, scene_path):
-    """The padded ROM words of ``scene_path`` for the design ``meta``; raises CremaError
-    saying what does not fit."""
+def fit_scene(built, scene_path):
+    """The padded ROM words of ``scene_path`` for the :class:`BuiltDesign` ``built``;
+    raises CremaError saying what does not fit."""
     from .scene import load_scene
     from .system import design_for_scene
-    fs = load_scene(scene_path, width=meta["width"], height=meta["height"],
-                    coord_bits=meta["coord_bits"], dir_bits=meta["dir_bits"])
+    fs = load_scene(scene_path, width=built.width, height=built.height,
+                    coord_bits=built.coord_bits, dir_bits=built.dir_bits)
     try:
-        d = design_for_scene(fs, n_slots=meta["slots"], macs=meta["macs_per_np"])
+        d = design_for_scene(fs, n_slots=built.slots, macs=built.macs_per_np)
     except CremaError as exc:
         raise CremaError(f"scene does not fit the built design: {exc}") from None
-    wider = {k: (v, meta["widths"][k]) for k, v in d.config.widths.as_dict().items()
-             if v > meta["widths"][k]}
+    wider = {k: (v, built.widths[k]) for k, v in d.config.widths.as_dict().items()
+             if v > built.widths[k]}
     if wider:
         detail = ", ".join(f"{k} {a} > {b}" for k, (a, b) in wider.items())
         raise CremaError(f"scene needs wider datapath than the built design ({detail}); "
-                         f"rebuild with --slots {meta['slots']} --coord-bits "
-                         f"{meta['coord_bits']} --dir-bits {meta['dir_bits']} for a capacity "
+                         f"rebuild with --slots {built.slots} --coord-bits "
+                         f"{built.coord_bits} --dir-bits {built.dir_bits} for a capacity "
                          f"design")
-    if d.qscene.n_triangles > meta["triangle_ids"]:
+    if d.qscene.n_triangles > built.triangle_ids:
         raise CremaError(f"scene has {d.qscene.n_triangles} triangle ids, the design holds "
-                         f"{meta['triangle_ids']}")
+                         f"{built.triangle_ids}")
     for k in ("m", "o"):
         need = d.m_width if k == "m" else d.o_width
-        if need > meta["shader_widths"][k]:
+        if need > built.shader_widths[k]:
             raise CremaError(f"scene's depth shading constant {k} needs {need} bits, the "
-                             f"design has {meta['shader_widths'][k]}")
-    if d.qscene.rays.frac_bits != meta["frac_bits"]:
+                             f"design has {built.shader_widths[k]}")
+    if d.qscene.rays.frac_bits != built.frac_bits:
         raise CremaError("scene's ray generator differs from the design's")
     words = list(d.words)
-    if len(words) > meta["rom_words"]:
-        raise CremaError(f"scene ROM needs {len(words)} words, the design has {meta['rom_words']}")
-    return words + [0] * (meta["rom_words"] - len(words)), d
+    if len(words) > built.rom_words:
+        raise CremaError(f"scene ROM needs {len(words)} words, the design has {built.rom_words}")
+    return words + [0] * (built.rom_words - len(words)), d
 
 
 #: yowasp's ``yowasp-ecpbram`` entry point does not mount the Trellis database that
@@ -83,18 +71,10 @@ def _tool(name, args, cwd):
 
 
 def swap(in_bit, scene_path, out_bit):
-    meta_path, hex_path = sidecars(in_bit)
     if not os.path.exists(in_bit):
         raise CremaError(f"bitstream {in_bit!r} not found")
-    if not (os.path.exists(meta_path) and os.path.exists(hex_path)):
-        raise CremaError(f"{in_bit}: no {os.path.basename(meta_path)} / "
-                         f"{os.path.basename(hex_path)} beside it (build it with "
-                         f"python -m crema_hw.build)")
-    with open(meta_path) as f:
-        meta = json.load(f)
-    words, design = fit_scene(meta, scene_path)
-    with open(hex_path) as f:
-        old = [int(x, 16) for x in f.read().split()]
+    built, old = read_sidecars(in_bit)
+    words, design = fit_scene(built, scene_path)
     # ecpbram matches whole block RAMs (512 words of 32 bits): the unused tail of the
     # ROM's last block RAM holds zeros
     def block(ws):
@@ -138,7 +118,6 @@ def swap(in_bit, scene_path, out_bit):
             data = f.read()
     with atomic_write(out_bit) as f:
         f.write(data)
-    facts = dict(meta)
-    facts.update(scene=os.path.basename(scene_path), scene_triangles=design.qscene.n_used)
-    write_sidecars(out_bit, type("D", (), {"words": words})(), facts)
+    write_sidecars(out_bit, built.replace(scene=os.path.basename(scene_path),
+                                          scene_triangles=int(design.qscene.n_used)), words)
     return design, words

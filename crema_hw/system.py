@@ -1,5 +1,7 @@
 """The whole machine (paper Figure 1): scene ROM and loader -> camera (ray generator) ->
-nano-processor grid -> selector tree -> shader -> frame buffer (-> video, in ``boards``).
+nano-processor grid -> selector tree -> shader -> frame-buffer writes (the frame buffer and
+the video path follow, :class:`~crema_hw.gateware.FrameBuffer` and
+:class:`~crema_hw.gateware.VideoPipeline`, joined in ``boards.ulx3s`` and ``sim.frame``).
 
 :class:`RayTracer` is the part in the ray tracer's clock; :func:`design_for_scene` sizes
 it to a scene (or builds a capacity design) and is shared by the bitstream build
@@ -10,18 +12,18 @@ import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
-from amaranth import Module, Signal, signed, Mux
+from amaranth import Module, Mux, Signal, signed
 from amaranth.lib import wiring
-from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
 from .errors import CremaError
-from .gateware.grid import Grid
+from .gateware.grid import Grid, GridTiming
 from .gateware.loader import SceneLoader
-from .gateware.raygen import RayGenerator
-from .gateware.records import vec3
+from .gateware.raygen import RayGenerator, tag_width
+from .gateware.records import PixelWriteSignature, vec3
 from .gateware.shader import Shader
-from .rom import HEADER_WORDS, SLOT_WORDS, encode, rom_from_scene
+from .rom import HEADER_WORDS, encode, rom_from_scene
+from .spec import SLOT_WORDS
 from .widths import GridConfig, Widths, capacity_widths, derive_widths
 
 __all__ = ["Design", "design_for_scene", "RayTracer", "CAMERA_RANGE"]
@@ -55,11 +57,19 @@ class Design:
     words: list
 
     @property
+    def timing(self):
+        """The :class:`~crema_hw.gateware.GridTiming` of the grid this design builds."""
+        return GridTiming.plan(self.config.n_slots, self.config.widths, macs=self.macs,
+                               compare_bits=self.compare_bits)
+
+    @property
     def clocks_per_ray(self):
-        """K of the grid this design builds (see :attr:`Grid.clocks_per_ray`)."""
-        from .gateware.nano import NanoProcessor
-        from .gateware.selector import selector_latency
-        return max(NanoProcessor.timing(self.macs)[0], selector_latency(1, 1, 2))
+        """K of the grid this design builds."""
+        return self.timing.clocks_per_ray
+
+    @property
+    def pixels(self):
+        return self.width * self.height
 
     @property
     def width(self):
@@ -76,7 +86,8 @@ class Design:
     def facts(self):
         """The report fields that describe the design."""
         return dict(rom_words=len(self.words), triangle_ids=self.triangle_capacity,
-                    frac_bits=self.qscene.rays.frac_bits,slots=self.config.n_slots, triangles=2 * self.config.n_slots,
+                    frac_bits=self.qscene.rays.frac_bits, slots=self.config.n_slots,
+                    triangles=2 * self.config.n_slots,
                     scene_triangles=self.qscene.n_used, coord_bits=self.config.coord_bits,
                     dir_bits=self.config.dir_bits, clocks_per_ray=self.clocks_per_ray,
                     macs_per_np=self.macs, width=self.width, height=self.height,
@@ -131,8 +142,8 @@ def rom_capacity(n_slots, n_triangles):
 
 
 class RayTracer(wiring.Component):
-    """Everything in the ray tracer's clock: ROM, loader, camera, grid, tree, shader,
-    frame buffer (written here, read in the ``pixel`` domain through :attr:`fb_read`).
+    """Everything in the ray tracer's clock: ROM and loader, camera, grid and tree, shader;
+    its output is the stream of frame-buffer writes.
 
     It renders frame after frame. The buttons (up, down, left, right, fire) move the eye
     along z and x by a step per frame within the design's camera range (fire: back to the
@@ -141,24 +152,25 @@ class RayTracer(wiring.Component):
     Members
     -------
     buttons : In(5)
+    pixels : Out(PixelWriteSignature)
+        Frame-buffer writes, one per ray (to :class:`~crema_hw.gateware.FrameBuffer`).
     frame_done : Out(1)
-        Pulses when a frame is complete in the frame buffer.
+        Pulses when the last pixel of a frame is written.
     frames : Out(16)
         Frames rendered.
     eye_offset : Out(vec3)
     """
 
-    def __init__(self, design, *, fb_domain="pixel"):
+    def __init__(self, design):
         self.design = design
         d = design
         w = d.config.widths
         self.grid = Grid(d.config, macs=d.macs, compare_bits=d.compare_bits,
-                         tag_width=max(1, (d.width * d.height - 1).bit_length()))
-        self.loader = SceneLoader(d.words, d.config.n_slots, w.coord)
-        self.fb = Memory(shape=16, depth=d.width * d.height, init=[])
-        self.fb_read = self.fb.read_port(domain=fb_domain)
-        self._fb_write = self.fb.write_port()
-        super().__init__({"buttons": In(5), "frame_done": Out(1), "frames": Out(16),
+                         tag_width=tag_width(d.pixels))
+        self.loader = SceneLoader(d.words, d.config.n_slots, w.coord, id_width=w.id,
+                                  m_width=d.m_width, o_width=d.o_width)
+        super().__init__({"buttons": In(5), "pixels": Out(PixelWriteSignature(tag_width(d.pixels))),
+                          "frame_done": Out(1), "frames": Out(16),
                           "eye_offset": Out(vec3(signed(w.coord)))})
 
     @property
@@ -172,36 +184,24 @@ class RayTracer(wiring.Component):
         qs = d.qscene
         m.submodules.grid = grid = self.grid
         m.submodules.loader = ld = self.loader
-        m.submodules.fb = self.fb
         m.submodules.raygen = rg = RayGenerator(d.width, d.height, qs.rays.frac_bits, w.d)
-        tag_w = len(grid.res_tag)
-        m.submodules.shader = sh = Shader(w.a, w.b, w.id, tag_w, m_width=d.m_width,
-                                          o_width=d.o_width)
-        m.d.comb += [grid.load_en.eq(ld.load_en), grid.load_slot.eq(ld.load_slot),
-                     grid.load_word.eq(ld.load_word), grid.load_data.eq(ld.load_data),
-                     grid.setup.eq(ld.setup), ld.grid_busy.eq(grid.busy),
-                     grid.eye.eq(ld.eye), rg.d0.eq(ld.d0), rg.du.eq(ld.du), rg.dv.eq(ld.dv),
-                     grid.ray_valid.eq(rg.valid), rg.ready.eq(grid.ray_ready),
-                     grid.ray_d.eq(rg.d), grid.ray_tag.eq(rg.tag),
-                     ld.eye_offset.eq(self.eye_offset)]
-        # shader: triangle colours from the ROM's triangle table (second read port)
-        table = HEADER_WORDS + d.config.n_slots * SLOT_WORDS
-        m.d.comb += [sh.in_valid.eq(grid.res_valid), sh.hit.eq(grid.res), sh.tag.eq(grid.res_tag),
-                     sh.depth_mode.eq(ld.shading), sh.depth_m.eq(ld.depth_m),
-                     sh.depth_o.eq(ld.depth_o), sh.depth_g.eq(ld.depth_g),
-                     sh.background.eq(ld.background),
-                     ld.aux.addr.eq(table + Mux(sh.colour_addr < d.triangle_capacity,
-                                                sh.colour_addr, 0)),
-                     sh.colour_data.eq(ld.aux.data)]
-        wp = self._fb_write
-        m.d.comb += [wp.addr.eq(sh.out_tag), wp.data.eq(sh.pixel), wp.en.eq(sh.out_valid)]
-        last_pixel = d.width * d.height - 1
+        m.submodules.shader = sh = Shader(w.a, w.b, w.id, tag_width(d.pixels),
+                                          m_width=d.m_width, o_width=d.o_width)
+        # Figure 1, one direction: ROM -> camera -> grid -> shader -> frame buffer
+        wiring.connect(m, ld.load, grid.load)
+        wiring.connect(m, ld.camera, rg.camera)
+        wiring.connect(m, rg.rays, grid.rays)
+        wiring.connect(m, grid.hits, sh.hits)
+        wiring.connect(m, ld.shading, sh.params)
+        wiring.connect(m, sh.colours, ld.colours)
+        wiring.connect(m, sh.pixels, wiring.flipped(self.pixels))
+        m.d.comb += ld.eye_offset.eq(self.eye_offset)
+        last_pixel = d.pixels - 1
 
         # camera control: buttons sampled once per frame
         btn = Signal(5)
         m.d.sync += btn.eq(self.buttons)
         step = max(1, d.eye_range // 16)
-        moved = Signal()
         with m.FSM():
             with m.State("BOOT"):
                 m.d.comb += ld.start.eq(1)
@@ -211,7 +211,7 @@ class RayTracer(wiring.Component):
                     m.d.comb += rg.start.eq(1)
                     m.next = "RENDER"
             with m.State("RENDER"):
-                with m.If(sh.out_valid & (sh.out_tag == last_pixel)):
+                with m.If(sh.pixels.en & (sh.pixels.addr == last_pixel)):
                     m.d.comb += self.frame_done.eq(1)
                     m.d.sync += self.frames.eq(self.frames + 1)
                     m.next = "CAMERA"
@@ -237,30 +237,3 @@ class RayTracer(wiring.Component):
                 m.d.comb += ld.start.eq(1)
                 m.next = "LOAD"
         return m
-
-
-def build_engine(args):
-    """For ``crema_hw.build``: the board top with the ray tracer, and its report facts."""
-    from boards.ulx3s import ULX3STop
-    from .flow import DEVICE_RESOURCES
-    from .gateware.shader import FrameBufferReader
-    from .gateware.video import MODE_640x480_60
-    from .resources import check_fits
-    from .scene import load_scene
-    capacity = None
-    if any(v is not None for v in (args.slots, args.coord_bits, args.dir_bits)):
-        if None in (args.slots, args.coord_bits, args.dir_bits):
-            raise CremaError("a capacity design needs all of --slots, --coord-bits, --dir-bits")
-        capacity = (args.slots, args.coord_bits, args.dir_bits)
-    fs = load_scene(args.scene)
-    design = design_for_scene(fs, capacity=capacity, macs=args.macs)
-    if not getattr(args, "no_fit_check", False):
-        check_fits(design, args.variant)
-    engine = RayTracer(design)
-    reader = FrameBufferReader(design.width, design.height, MODE_640x480_60)
-    top = ULX3STop(ray_mhz=args.ray_mhz, picture=reader, engine=engine)
-    ray_mhz = top.clocks_mhz["sync"]
-    facts = design.facts()
-    facts["design"] = "ray tracer" + (" (capacity)" if capacity else "")
-    facts["scene"] = fs.source
-    return top, facts

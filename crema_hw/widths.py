@@ -32,6 +32,7 @@ from dataclasses import dataclass, asdict
 import numpy as np
 
 from .errors import CremaError
+from .spec import EDGES
 
 __all__ = ["Widths", "GridConfig", "signed_width", "derive_widths", "capacity_widths",
            "direction_box"]
@@ -162,7 +163,6 @@ def direction_box(qscene):
     return tuple(corners.min(axis=0).tolist()), tuple(corners.max(axis=0).tolist())
 
 
-EDGES = ((0, 1), (1, 2), (2, 0), (1, 3), (3, 2))  # AB, BC, CA, BD, DC
 
 
 def derive_widths(qscene):

@@ -3,8 +3,9 @@
 The same Amaranth classes the bitstream is built from are simulated in two parts: the ray
 tracer (scene ROM, loader, ray generator, nano-processor grid, selector tree, shader, frame
 buffer writes) until its first frame is complete, capturing the frame buffer; then the
-video path (frame buffer, frame-buffer reader, VGA timing, TMDS encoders) showing that
-frame for one whole video frame, capturing the DVI lanes and decoding the TMDS symbols
+frame buffer and the board's video pipeline (frame-buffer reader, VGA timing, sync delay,
+TMDS encoders) showing that frame for one whole video frame, capturing the DVI lanes and
+decoding the TMDS symbols
 back to pixels. The PNG and npz are written in the golden model's format, and the cycles
 per ray and per frame and the simulator's own speed are printed.
 
@@ -18,17 +19,16 @@ import hashlib
 import os
 import shutil
 import subprocess
-import sys
 import time
 
 import numpy as np
-from amaranth import Module, Signal, DomainRenamer, ClockDomain
+from amaranth import ClockDomain, Module
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
 from crema_hw.errors import CremaError, progress, run_cli
-from crema_hw.gateware.shader import FrameBufferReader
-from crema_hw.gateware.video import DVIEncoder, MODE_640x480_60, VGATiming, VideoMode
+from crema_hw.gateware.framebuffer import FrameBuffer
+from crema_hw.gateware.video import MODE_640x480_60, VideoMode, VideoPipeline, frame_placement
 
 __all__ = ["EngineTop", "VideoTop", "simulate", "capture_mode"]
 
@@ -39,15 +39,15 @@ def capture_mode(width, height):
 
 
 class EngineTop(wiring.Component):
-    """Simulation top of the ray tracer (one clock): the frame-buffer write bus as ports."""
+    """Simulation top of the ray tracer (one clock): its frame-buffer writes as ports."""
 
     def __init__(self, design):
         from crema_hw.system import RayTracer
         self.design = design
-        self.engine = RayTracer(design, fb_domain="sync")
-        tag_w = len(self.engine._fb_write.addr)
+        self.engine = RayTracer(design)
+        aw = len(self.engine.pixels.addr)
         self.cd_sync = ClockDomain("sync")
-        super().__init__({"frame_done": Out(1), "fb_we": Out(1), "fb_addr": Out(tag_w),
+        super().__init__({"frame_done": Out(1), "fb_we": Out(1), "fb_addr": Out(aw),
                           "fb_data": Out(16)})
 
     @property
@@ -59,21 +59,21 @@ class EngineTop(wiring.Component):
         m = Module()
         m.domains += self.cd_sync
         m.submodules.engine = eng = self.engine
-        wp = eng._fb_write
-        m.d.comb += [self.frame_done.eq(eng.frame_done), self.fb_we.eq(wp.en),
-                     self.fb_addr.eq(wp.addr), self.fb_data.eq(wp.data)]
+        px = eng.pixels
+        m.d.comb += [self.frame_done.eq(eng.frame_done), self.fb_we.eq(px.en),
+                     self.fb_addr.eq(px.addr), self.fb_data.eq(px.data)]
         return m
 
 
 class VideoTop(wiring.Component):
-    """Simulation top of the video path (one clock, the pixel clock): a frame buffer with
-    a write port for the captured frame, the frame-buffer reader, VGA timing and the TMDS
-    encoders - the same classes as on the board - with the DVI lanes as ports."""
+    """Simulation top of the video path (one clock, the pixel clock): the frame buffer and
+    the board's :class:`VideoPipeline`, with the frame buffer's write port and the DVI
+    lanes (and where their symbols came from) as ports."""
 
     def __init__(self, width, height, mode=MODE_640x480_60):
-        from amaranth.lib.memory import Memory
         self.width, self.height, self.mode = width, height, mode
-        self.fb = Memory(shape=16, depth=width * height, init=[])
+        self.fb = FrameBuffer(width, height, write_domain="sync", read_domain="sync")
+        self.video = VideoPipeline(mode, frame=(width, height))
         self.cd_sync = ClockDomain("sync")
         super().__init__({
             "we": In(1), "waddr": In(range(width * height)), "wdata": In(16),
@@ -89,39 +89,21 @@ class VideoTop(wiring.Component):
     def elaborate(self, platform):
         m = Module()
         m.domains += self.cd_sync
-        m.submodules.fb = self.fb
-        wp = self.fb.write_port()
-        rp = self.fb.read_port()
-        m.d.comb += [wp.en.eq(self.we), wp.addr.eq(self.waddr), wp.data.eq(self.wdata)]
-        m.submodules.timing = timing = VGATiming(self.mode)
-        reader = FrameBufferReader(self.width, self.height, self.mode)
-        m.submodules.reader = reader
-        m.submodules.dvi = dvi = DVIEncoder()
-        m.d.comb += [reader.x.eq(timing.x), reader.y.eq(timing.y),
-                     rp.addr.eq(reader.fb_addr), reader.fb_data.eq(rp.data)]
-        de, x, y = timing.active, timing.x, timing.y
-        hs, vs = timing.hsync, timing.vsync
-        for i in range(reader.latency):      # the board delays the syncs alike
-            de_r, hs_r, vs_r = Signal(name=f"de_d{i}"), Signal(name=f"hs_d{i}"), Signal(name=f"vs_d{i}")
-            x_r = Signal.like(x, name=f"x_d{i}")
-            y_r = Signal.like(y, name=f"y_d{i}")
-            m.d.sync += [de_r.eq(de), hs_r.eq(hs), vs_r.eq(vs), x_r.eq(x), y_r.eq(y)]
-            de, hs, vs, x, y = de_r, hs_r, vs_r, x_r, y_r
-        m.d.comb += [dvi.pixel.eq(reader.pixel), dvi.de.eq(de), dvi.hsync.eq(hs),
-                     dvi.vsync.eq(vs)]
-        de2, x2, y2 = Signal(), Signal.like(x), Signal.like(y)
-        m.d.sync += [de2.eq(de), x2.eq(x), y2.eq(y)]     # the encoders register once
-        m.d.comb += [self.lane0.eq(dvi.lanes[0]), self.lane1.eq(dvi.lanes[1]),
-                     self.lane2.eq(dvi.lanes[2]), self.de.eq(de2), self.vx.eq(x2),
-                     self.vy.eq(y2)]
+        m.submodules.fb = fb = self.fb
+        m.submodules.video = video = self.video
+        m.d.comb += [fb.write.en.eq(self.we), fb.write.addr.eq(self.waddr),
+                     fb.write.data.eq(self.wdata)]
+        wiring.connect(m, video.fb, fb.read)
+        m.d.comb += [self.lane0.eq(video.lanes[0]), self.lane1.eq(video.lanes[1]),
+                     self.lane2.eq(video.lanes[2]), self.de.eq(video.de), self.vx.eq(video.x),
+                     self.vy.eq(video.y)]
         return m
 
 
 def decode_dvi(lanes, design, mode):
     """Decode captured (x, y, lane0, lane1, lane2) symbols into the frame-buffer image."""
     from crema_hw.model import tmds_decode
-    reader = FrameBufferReader(design.width, design.height, mode)
-    reader._MustUse__silence = True      # only its placement is used here
+    scale, x0, y0 = frame_placement(design.width, design.height, mode)
     img = np.zeros((design.height, design.width, 3), np.uint8)
     seen = np.zeros((design.height, design.width), bool)
     cache = {}
@@ -134,9 +116,8 @@ def decode_dvi(lanes, design, mode):
             cache[w] = v
         return cache[w]
     for x, y, l0, l1, l2 in lanes:
-        fx, fy = (x - reader.x0) // reader.scale, (y - reader.y0) // reader.scale
-        if 0 <= fx < design.width and 0 <= fy < design.height and \
-                x >= reader.x0 and y >= reader.y0:
+        fx, fy = (x - x0) // scale, (y - y0) // scale
+        if 0 <= fx < design.width and 0 <= fy < design.height and x >= x0 and y >= y0:
             rgb = (dec(l2), dec(l1), dec(l0))
             if seen[fy, fx] and tuple(img[fy, fx]) != rgb:
                 raise CremaError(f"DVI capture: pixel ({fx}, {fy}) shown in two colours")

@@ -6,16 +6,14 @@ import numpy as np
 import pytest
 import trimesh
 
+from crema_hw.meshes import bumpy_sphere
 from crema_hw.scene import load_scene, quantise
 
 
 def star_mesh(seed, subdivisions=1, bumpiness=0.35):
-    """A closed, usually non-convex mesh: an icosphere with random radial bumps."""
-    rng = np.random.default_rng(seed)
-    ico = trimesh.creation.icosphere(subdivisions=subdivisions)
-    r = 1.0 + bumpiness * rng.uniform(-1, 1, len(ico.vertices))
-    v = ico.vertices * r[:, None] * rng.uniform(0.6, 1.4, 3)
-    return trimesh.Trimesh(v, ico.faces, process=False)
+    """A closed, usually non-convex mesh: a bumpy icosphere stretched per axis."""
+    return bumpy_sphere(seed=seed, subdivisions=subdivisions, bumpiness=bumpiness,
+                        stretch=(0.6, 1.4))
 
 
 def write_scene(tmp_path, mesh, *, eye=(0.4, -3.5, 1.6), target=(0, 0, 0), width=48,

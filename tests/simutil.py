@@ -3,7 +3,7 @@
 import numpy as np
 from amaranth.sim import Simulator
 
-from crema_hw.model import Hit, slot_folds
+from crema_hw.model import Hit, slot_folds  # noqa: F401  (re-exported for the tests)
 
 
 def run(dut, testbench, *, vcd=None):
@@ -30,30 +30,40 @@ def slot_words(slot, ids, fold):
 async def load_slot(ctx, dut, words, slot=None):
     """Drive one slot record onto a load bus (a NanoProcessor's, or a Grid's with ``slot``)."""
     for i, word in enumerate(words):
-        ctx.set(dut.load_en, 1)
+        ctx.set(dut.load.en, 1)
         if slot is not None:
-            ctx.set(dut.load_slot, slot)
-        ctx.set(dut.load_word, i)
-        ctx.set(dut.load_data, word)
+            ctx.set(dut.load.slot, slot)
+        ctx.set(dut.load.word, i)
+        ctx.set(dut.load.data, word)
         await ctx.tick()
-    ctx.set(dut.load_en, 0)
+    ctx.set(dut.load.en, 0)
+
+
+def _setup_port(dut):
+    """The ``(eye, setup, busy)`` members: a Grid has them on its load bus, a
+    NanoProcessor beside it."""
+    if hasattr(dut.load, "setup"):
+        return dut.load.eye, dut.load.setup, dut.load.busy
+    return dut.eye, dut.setup, dut.busy
 
 
 async def start_setup(ctx, dut, eye):
     """Present the eye and pulse ``setup`` for one clock."""
+    eye_port, setup, _ = _setup_port(dut)
     for c in range(3):
-        ctx.set(dut.eye[c], int(eye[c]))
-    ctx.set(dut.setup, 1)
+        ctx.set(eye_port[c], int(eye[c]))
+    ctx.set(setup, 1)
     await ctx.tick()
-    ctx.set(dut.setup, 0)
+    ctx.set(setup, 0)
 
 
 async def setup_and_wait(ctx, dut, eye):
     """Pulse ``setup`` with the eye; wait until ``busy`` falls. Returns the cycles taken
     (counting the pulse), to compare with the design's ``setup_cycles``."""
     await start_setup(ctx, dut, eye)
+    busy = _setup_port(dut)[2]
     cycles = 1
-    while ctx.get(dut.busy):
+    while ctx.get(busy):
         await ctx.tick()
         cycles += 1
     return cycles

@@ -128,26 +128,26 @@ def run_grid(qs, widths, frames, *, macs=1, compare_bits=None, gaps=0):
             wait = 0
             while len(got) < len(rays):
                 want_send = k < len(rays) and wait == 0
-                ctx.set(dut.ray_valid, want_send)
+                ctx.set(dut.rays.valid, want_send)
                 if want_send:
                     for c in range(3):
-                        ctx.set(dut.ray_d[c], int(rays[k][c]))
-                    ctx.set(dut.ray_tag, k)
-                if ctx.get(dut.res_valid):
-                    tag = ctx.get(dut.res_tag)
-                    got.append((tag, read_hit(ctx, dut.res), cyc - accepted[tag]))
-                if want_send and ctx.get(dut.ray_ready):
+                        ctx.set(dut.rays.payload.d[c], int(rays[k][c]))
+                    ctx.set(dut.rays.payload.tag, k)
+                if ctx.get(dut.hits.valid):
+                    tag = ctx.get(dut.hits.payload.tag)
+                    got.append((tag, read_hit(ctx, dut.hits.payload.hit), cyc - accepted[tag]))
+                if want_send and ctx.get(dut.rays.ready):
                     accepted[k] = cyc
                     k += 1
                     wait = gaps
-                elif ctx.get(dut.ray_ready) and wait:
+                elif ctx.get(dut.rays.ready) and wait:
                     wait -= 1
                 await ctx.tick()
                 cyc += 1
                 assert cyc < 100_000
-            ctx.set(dut.ray_valid, 0)
+            ctx.set(dut.rays.valid, 0)
             for _ in range(dut.latency + dut.clocks_per_ray):   # drain: nothing spurious
-                assert not ctx.get(dut.res_valid)
+                assert not ctx.get(dut.hits.valid)
                 await ctx.tick()
             results.append(got)
     run(dut, tb)

@@ -43,20 +43,24 @@ def test_pysim_random_small_scene_depth_shading(tmp_path):
 
 def test_camera_move_reruns_setup_and_matches_model():
     design = design_for_scene(load_scene(width=16, height=8), eye_range=0.5)
-    rt = RayTracer(design, fb_domain="sync")
+    rt = RayTracer(design)
     frames = []
 
     async def tb(ctx):
         n = 0
+        fb = [0] * 128
         ctx.set(rt.buttons, 0b01000)        # "right": move the eye along +x
         for frame in range(2):
-            while not ctx.get(rt.frame_done):
+            while True:
+                if ctx.get(rt.pixels.en):
+                    fb[ctx.get(rt.pixels.addr)] = ctx.get(rt.pixels.data)
+                if ctx.get(rt.frame_done):
+                    break
                 await ctx.tick()
                 n += 1
                 assert n < 200_000
             await ctx.tick()
-            frames.append(([ctx.get(rt.fb.data[i]) for i in range(128)],
-                           [ctx.get(rt.eye_offset[c]) for c in range(3)]))
+            frames.append((list(fb), [ctx.get(rt.eye_offset[c]) for c in range(3)]))
             if frame == 0:
                 await ctx.tick()
                 ctx.set(rt.buttons, 0)
@@ -95,7 +99,7 @@ def test_loader_reaches_setup_after_load_cycles():
         await ctx.tick()
         ctx.set(ld.start, 0)
         n = 1
-        while not ctx.get(ld.setup):
+        while not ctx.get(ld.load.setup):
             await ctx.tick()
             n += 1
             assert n < 10_000

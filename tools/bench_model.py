@@ -16,11 +16,9 @@ import numpy as np
 
 
 def bench_mesh(n_triangles, seed=0):
-    import trimesh
-    ico = trimesh.creation.icosphere(subdivisions=max(1, int(np.ceil(np.log(n_triangles / 20) / np.log(4)))))
-    rng = np.random.default_rng(seed)
-    v = ico.vertices * (1 + 0.2 * rng.uniform(-1, 1, (len(ico.vertices), 1)))
-    return trimesh.Trimesh(v, ico.faces[:n_triangles], process=False)
+    """The timed mesh: a bumpy icosphere cut to ``n_triangles``."""
+    from crema_hw.meshes import bumpy_sphere
+    return bumpy_sphere(seed=seed, bumpiness=0.2, triangles=n_triangles)
 
 
 def main(argv=None):

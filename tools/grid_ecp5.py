@@ -14,29 +14,23 @@ import io
 import json
 import os
 import tempfile
-import time
 
 from amaranth import Module, Signal, Cat
 from amaranth.lib import wiring
 
 from crema_hw.errors import CremaError, atomic_write, progress, run_cli
+from boards.ulx3s import platform_for
 from crema_hw.flow import ROUTERS
 
 
 def bench_scene(n_slots, coord_bits, dir_bits, tmp, width=256, height=128):
     """A closed bumpy sphere cut to ``2 * n_slots`` triangles, quantised."""
-    import numpy as np
-    import trimesh
+    from crema_hw.meshes import bumpy_sphere, subdivisions_for
     from crema_hw.scene import load_scene, quantise
-    sub = 1
-    while 20 * 4 ** sub < 2 * n_slots:
-        sub += 1
-    ico = trimesh.creation.icosphere(subdivisions=sub)
-    rng = np.random.default_rng(n_slots)
-    v = ico.vertices * (1 + 0.15 * rng.uniform(-1, 1, (len(ico.vertices), 1)))
+    sub = subdivisions_for(2 * n_slots)
     n_faces = 2 * n_slots
     while True:    # an open cut may not pair perfectly: drop faces until the slots fit
-        mesh = trimesh.Trimesh(v, ico.faces[:n_faces], process=False)
+        mesh = bumpy_sphere(seed=n_slots, bumpiness=0.15, subdivisions=sub, triangles=n_faces)
         path = os.path.join(tmp, f"bench{n_slots}.obj")
         mesh.export(path)
         fs = load_scene(path, width=width, height=height, coord_bits=coord_bits, dir_bits=dir_bits)
@@ -51,6 +45,7 @@ class GridHarness(wiring.Component):
 
     def __init__(self, qscene, widths, *, macs=1, compare_bits=None):
         from crema_hw.gateware import Grid
+        from crema_hw.gateware.raygen import tag_width
         from crema_hw.rom import encode, rom_from_scene
         from crema_hw.widths import GridConfig
         from amaranth.lib.wiring import Out
@@ -59,7 +54,8 @@ class GridHarness(wiring.Component):
         self.words = encode(rom_from_scene(qscene, widths))
         self.grid = Grid(GridConfig(qscene.n_slots, widths, qscene.quant.coord_bits,
                                     qscene.quant.dir_bits), macs=macs,
-                         compare_bits=compare_bits, tag_width=15)
+                         compare_bits=compare_bits,
+                         tag_width=tag_width(qscene.width * qscene.height))
         super().__init__({"leds": Out(8)})
 
     def elaborate(self, platform):
@@ -70,12 +66,9 @@ class GridHarness(wiring.Component):
         m.submodules.grid = grid = self.grid
         m.submodules.loader = ld = SceneLoader(self.words, qs.n_slots, w.coord)
         m.submodules.raygen = rg = RayGenerator(qs.width, qs.height, qs.rays.frac_bits, w.d)
-        m.d.comb += [grid.load_en.eq(ld.load_en), grid.load_slot.eq(ld.load_slot),
-                     grid.load_word.eq(ld.load_word), grid.load_data.eq(ld.load_data),
-                     grid.setup.eq(ld.setup), ld.grid_busy.eq(grid.busy),
-                     grid.eye.eq(ld.eye), rg.d0.eq(ld.d0), rg.du.eq(ld.du), rg.dv.eq(ld.dv),
-                     grid.ray_valid.eq(rg.valid), rg.ready.eq(grid.ray_ready),
-                     grid.ray_d.eq(rg.d), grid.ray_tag.eq(rg.tag)]
+        wiring.connect(m, ld.load, grid.load)
+        wiring.connect(m, ld.camera, rg.camera)
+        wiring.connect(m, rg.rays, grid.rays)
         booted = Signal()
         m.d.sync += booted.eq(1)
         m.d.comb += ld.start.eq(~booted)
@@ -84,8 +77,8 @@ class GridHarness(wiring.Component):
             m.d.sync += loaded.eq(1)
         m.d.comb += rg.start.eq(ld.done & ~loaded | (loaded & ~rg.busy))
         fold = Signal(8)
-        bits = Cat(grid.res.as_value(), grid.res_tag)
-        with m.If(grid.res_valid):
+        bits = Cat(grid.hits.payload.hit.as_value(), grid.hits.payload.tag)
+        with m.If(grid.hits.valid):
             m.d.sync += fold.eq(fold ^ Cat(*[bits[i::8].xor() for i in range(8)]))
         m.d.comb += self.leds.eq(fold)
         return m
@@ -114,13 +107,6 @@ class Top(wiring.Component):
             m.submodules[f"led{i}"] = b = io.Buffer("o", led)
             m.d.comb += b.o.eq(self.harness.leds[i])
         return m
-
-
-def ulx3s_platform(variant):
-    from amaranth_boards import ulx3s
-    cls = {"12F": ulx3s.ULX3S_12F_Platform, "25F": ulx3s.ULX3S_25F_Platform,
-           "45F": ulx3s.ULX3S_45F_Platform, "85F": ulx3s.ULX3S_85F_Platform}[variant]
-    return cls()
 
 
 def _commit():
@@ -198,7 +184,7 @@ def measure(slots, macs, *, variant="85F", coord_bits=8, dir_bits=8, target=75.0
         return not (synth_only or verdict["over"])
     limit = None if pnr_minutes is None else 60 * pnr_minutes
     try:
-        res = run_flow(Top(harness, target), ulx3s_platform(variant), build_dir, pack=False,
+        res = run_flow(Top(harness, target), platform_for(variant), build_dir, pack=False,
                        seed=seed, after_synth=fits, router=router, pnr_timeout=limit)
         failure = None
     except FlowStopped as e:        # stopped at the time limit or from outside: not known

@@ -1,21 +1,40 @@
 """Amaranth 0.5 gateware of the CREMA machine, one module per box of the paper's Figure 1.
 
-==================  ======================================  ============================
-module              class                                   golden twin (crema_hw.model)
-==================  ======================================  ============================
-``mac``             :class:`MAC`                            (arithmetic of eqs. 1-3)
-``nano``            :class:`NanoProcessor`                  frame_setup, edge_volumes,
-                                                            denominators, hit_flags,
-                                                            pair_choice, nano_processor
-``selector``        :class:`Selector`, :class:`SelectorTree` selector, tree_reduce
-``grid``            :class:`Grid`                           trace
-==================  ======================================  ============================
+===============  =============================================  ============================
+module           class                                          golden twin (crema_hw.model)
+===============  =============================================  ============================
+``records``      layouts and bus signatures                     :class:`~crema_hw.model.Hit`
+``loader``       :class:`SceneLoader` (scene ROM)               (``crema_hw.rom``)
+``raygen``       :class:`RayGenerator` (camera)                 ray_directions
+``mac``          :class:`MAC` (arithmetic of eqs. 1-3)          (exact integer products)
+``nano``         :class:`NanoProcessor`                         frame_setup, edge_volumes,
+                                                                denominators, hit_flags,
+                                                                pair_choice, nano_processor
+``selector``     :class:`Selector`, :class:`SelectorTree`       selector, tree_reduce
+``grid``         :class:`Grid`, :class:`GridTiming`             trace
+``shader``       :class:`Shader`                                shade, pack_pixel
+``framebuffer``  :class:`FrameBuffer`                           (frame of pack_pixel words)
+``video``        :class:`VideoPipeline`, :class:`VGATiming`,    tmds_encode, pattern_pixel,
+                 :class:`FrameBufferReader`,                    unpack_pixel
+                 :class:`TMDSEncoder`, :class:`DVIEncoder`,
+                 :class:`TestPattern`, :class:`DVIPHY`
+===============  =============================================  ============================
+
+Data flows one way, as in Figure 1: loader -> ray generator -> grid -> shader -> frame
+buffer -> video; the connections are the signatures of :mod:`.records`.
 """
 
 from .records import hit_layout
 from .mac import MAC
+from .loader import SceneLoader
+from .raygen import RayGenerator
 from .nano import NanoProcessor
 from .selector import Selector, SelectorTree
-from .grid import Grid
+from .grid import Grid, GridTiming
+from .shader import Shader
+from .framebuffer import FrameBuffer
+from .video import FrameBufferReader, VideoPipeline
 
-__all__ = ["hit_layout", "MAC", "NanoProcessor", "Selector", "SelectorTree", "Grid"]
+__all__ = ["hit_layout", "MAC", "SceneLoader", "RayGenerator", "NanoProcessor", "Selector",
+           "SelectorTree", "Grid", "GridTiming", "Shader", "FrameBuffer", "FrameBufferReader",
+           "VideoPipeline"]

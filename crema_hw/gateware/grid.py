@@ -1,16 +1,81 @@
 """The geometry engine: a grid of nano processors feeding a selector tree."""
 
-from amaranth import Module, Signal, signed, unsigned, Cat
+from dataclasses import dataclass
+
+from amaranth import Cat, Module, Signal
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
+from ..spec import tree_shape
 from ..widths import GridConfig
-from .nano import LOAD_WORDS, NanoProcessor
-from .records import hit_layout, vec3
-from ..model import tree_shape
-from .selector import SelectorTree, plan_limbs, selector_latency
+from .nano import NanoProcessor, NanoTiming
+from .records import SceneLoadSignature, hit_stream, ray_stream
+from .selector import MIN_CYCLES, SelectorTree, plan_limbs, tree_latency
 
-__all__ = ["Grid"]
+__all__ = ["Grid", "GridTiming"]
+
+#: Register stages between the grid's inputs and every nano processor (the ray, its
+#: start, the load bus and setup leave flip-flops, so their fanout is one net each).
+BROADCAST = 1
+
+
+@dataclass(frozen=True)
+class GridTiming:
+    """Every derived timing fact of a grid, computed in this one place.
+
+    Members
+    -------
+    n_slots : int
+    nano : NanoTiming
+        The nano processors' K, latency and setup cycles.
+    limbs : LimbPlan or None
+        The selectors' eq. 3 limb plan (None for a single slot: no selector).
+    clocks_per_ray : int
+        K, the macro cycle: the nano processors' K, and at least :data:`MIN_CYCLES`.
+    stages : int
+        Selector tree stages, ``ceil(log2 n_slots)``.
+    tree_latency : int
+    latency : int
+        Clocks from a ray's acceptance to its result: broadcast, nano processor, tree.
+    setup_cycles : int
+        Clocks from ``setup`` until ``busy`` falls: broadcast, then the nano processors.
+    latch_phase : int
+        Phase of the macro cycle at which the tree latches the processors' records.
+    """
+    n_slots: int
+    nano: NanoTiming
+    limbs: object
+    clocks_per_ray: int
+
+    @classmethod
+    def plan(cls, n_slots, widths, *, macs=1, mac_pipeline=2, compare_bits=None):
+        """The timing of a grid of ``n_slots`` at ``widths`` without building it."""
+        nano = NanoProcessor.timing(macs, mac_pipeline)
+        k = max(nano.clocks_per_ray, MIN_CYCLES)
+        limbs = None
+        if n_slots > 1:
+            limbs = plan_limbs(compare_bits or widths.a, compare_bits or widths.b, k)
+        return cls(n_slots, nano, limbs, k)
+
+    @property
+    def stages(self):
+        return len(tree_shape(self.n_slots))
+
+    @property
+    def tree_latency(self):
+        return tree_latency(self.n_slots, self.clocks_per_ray, self.limbs)
+
+    @property
+    def latency(self):
+        return BROADCAST + self.nano.latency + self.tree_latency
+
+    @property
+    def setup_cycles(self):
+        return BROADCAST + self.nano.setup_cycles
+
+    @property
+    def latch_phase(self):
+        return (BROADCAST + self.nano.latency) % self.clocks_per_ray
 
 
 class Grid(wiring.Component):
@@ -20,13 +85,15 @@ class Grid(wiring.Component):
     hit leaves :attr:`latency` clocks later. Scene and camera change between frames
     without re-synthesis:
 
-    * **load** - a broadcast bus: word ``load_word`` (0..14, the scene ROM's slot record,
-      ``crema_hw.rom``) of slot ``load_slot``; feed it straight from a ROM read port.
-    * **setup** - pulse with the eye on ``eye``; every nano processor computes its per-frame
-      terms (``busy`` while it runs, :attr:`setup_cycles`). Load new slots first, then setup.
+    * **load** - a broadcast bus: word ``load.word`` of the slot record of slot
+      ``load.slot`` (``crema_hw.spec.SLOT_RECORD``); feed it straight from a ROM read port.
+    * **setup** - pulse ``load.setup`` with the eye on ``load.eye``; every nano processor
+      computes its per-frame terms (``load.busy`` while it runs, :attr:`setup_cycles`).
+      Load new slots first, then setup.
 
-    Rays use a valid/ready handshake; results come with ``res_valid`` for one cycle, in ray
-    order, with the ray's ``tag`` (for example its pixel address), and cannot be stalled.
+    Rays arrive on a valid/ready stream; results leave on a stream that cannot be stalled,
+    valid for one cycle per ray, in ray order, with the ray's ``tag`` (for example its
+    pixel address).
 
     Golden twin: :func:`crema_hw.model.trace`.
 
@@ -43,48 +110,32 @@ class Grid(wiring.Component):
 
     Members
     -------
-    load_en, load_slot, load_word, load_data : In
-    eye : In(vec3(signed(coord)))
-    setup : In(1)
-    busy : Out(1)
-    ray_valid : In(1)
-    ray_ready : Out(1)
-    ray_d : In(vec3(signed(d)))
-    ray_tag : In(tag_width)
-    res_valid : Out(1)
-    res : Out(hit_layout)
-    res_tag : Out(tag_width)
+    load : In(SceneLoadSignature)
+    rays : In(ray_stream(d, tag_width))
+    hits : Out(hit_stream(a, b, id, tag_width))
     """
 
-    #: Register stages between the grid's inputs and every nano processor (the ray, its
-    #: start, the load bus and setup leave flip-flops, so their fanout is one net each).
-    BROADCAST = 1
+    BROADCAST = BROADCAST
 
     def __init__(self, config, *, macs=1, compare_bits=None, tag_width=16, mac_pipeline=2):
         if not isinstance(config, GridConfig):
             raise TypeError("config must be a crema_hw.widths.GridConfig")
         if tag_width < 1:
             raise ValueError("tag_width must be at least 1")
+        if macs not in (1, 3):
+            raise ValueError(f"macs per nano processor must be 1 or 3, not {macs!r}")
         self.config = config
         self.macs = macs
         self.compare_bits = compare_bits
         self.tag_width = tag_width
-        w = config.widths
-        if macs not in (1, 3):
-            raise ValueError(f"macs per nano processor must be 1 or 3, not {macs!r}")
         self.mac_pipeline = mac_pipeline
-        self._np_timing = NanoProcessor.timing(macs, mac_pipeline)
-        op_a, op_b = compare_bits or w.a, compare_bits or w.b
-        self._limbs = plan_limbs(op_a, op_b, self.clocks_per_ray) if config.n_slots > 1 else None
-        self._stages = len(tree_shape(config.n_slots))
+        w = config.widths
+        self.timing = GridTiming.plan(config.n_slots, w, macs=macs, mac_pipeline=mac_pipeline,
+                                      compare_bits=compare_bits)
         super().__init__({
-            "load_en": In(1), "load_slot": In(range(max(2, config.n_slots))),
-            "load_word": In(range(LOAD_WORDS)), "load_data": In(signed(32)),
-            "eye": In(vec3(signed(w.coord))), "setup": In(1), "busy": Out(1),
-            "ray_valid": In(1), "ray_ready": Out(1), "ray_d": In(vec3(signed(w.d))),
-            "ray_tag": In(tag_width),
-            "res_valid": Out(1), "res": Out(hit_layout(w.a, w.b, w.id)),
-            "res_tag": Out(tag_width),
+            "load": In(SceneLoadSignature(config.n_slots, w.coord)),
+            "rays": In(ray_stream(w.d, tag_width)),
+            "hits": Out(hit_stream(w.a, w.b, w.id, tag_width)),
         })
 
     @property
@@ -93,14 +144,13 @@ class Grid(wiring.Component):
 
     @property
     def clocks_per_ray(self):
-        """K: the macro cycle. 15 / ``macs`` for the nano processors, and at least the
-        5 clocks a selector needs for eq. 3."""
-        return max(self._np_timing[0], selector_latency(1, 1, 2))
+        """K: the macro cycle (:attr:`GridTiming.clocks_per_ray`)."""
+        return self.timing.clocks_per_ray
 
     @property
     def stages(self):
         """Selector tree stages, ``ceil(log2 n_slots)``."""
-        return self._stages
+        return self.timing.stages
 
     @property
     def n_selectors(self):
@@ -108,39 +158,33 @@ class Grid(wiring.Component):
 
     @property
     def setup_cycles(self):
-        """Cycles from ``setup`` until ``busy`` falls: the broadcast register, then the
-        nano processors' setup."""
-        return self.BROADCAST + self._np_timing[2]
+        """Cycles from ``setup`` until ``busy`` falls."""
+        return self.timing.setup_cycles
 
     @property
     def latch_phase(self):
-        """Phase of the macro cycle at which the tree latches the processors' records."""
-        return (self.BROADCAST + self._np_timing[1]) % self.clocks_per_ray
+        return self.timing.latch_phase
 
     @property
     def tree_latency(self):
-        if self._limbs is None:
-            return 0
-        na, nb, _, _, lat = self._limbs
-        return (self.stages - 1) * self.clocks_per_ray + selector_latency(na, nb, lat)
+        return self.timing.tree_latency
 
     @property
     def latency(self):
-        """Clocks from a ray's acceptance to its result on ``res``: the broadcast
-        register, a nano processor, the selector tree."""
-        return self.BROADCAST + self._np_timing[1] + self.tree_latency
+        """Clocks from a ray's acceptance to its result on ``hits``."""
+        return self.timing.latency
 
     @property
     def selector_limbs(self):
-        """``(na, nb, la, lb, mac_latency)``: how eq. 3's products are split over the
-        selector's MAC."""
-        return self._limbs
+        """The selectors' :class:`LimbPlan` (None for a single slot)."""
+        return self.timing.limbs
 
     def elaborate(self, platform):
         m = Module()
         K = self.clocks_per_ray
         n = self.n_slots
         w = self.config.widths
+        load, rays, hits = self.load, self.rays, self.hits
         phase = Signal(range(K))
         with m.If(phase == K - 1):
             m.d.sync += phase.eq(0)
@@ -152,36 +196,38 @@ class Grid(wiring.Component):
         # the load bus and the setup pulse are registered here (one stage, so a ROM
         # read port may drive the bus directly); the slot decode happens before it
         ld_en = Signal(n, name="ld_en")
-        ld_word = Signal.like(self.load_word, name="ld_word")
-        ld_data = Signal.like(self.load_data, name="ld_data")
+        ld_word = Signal.like(load.word, name="ld_word")
+        ld_data = Signal.like(load.data, name="ld_data")
         setup_r = Signal(name="setup_r")
-        m.d.sync += [ld_en.eq(Cat(self.load_en & (self.load_slot == i) for i in range(n))),
-                     ld_word.eq(self.load_word), ld_data.eq(self.load_data),
-                     setup_r.eq(self.setup)]
-        assert self.BROADCAST == 1
+        m.d.sync += [ld_en.eq(Cat(load.en & (load.slot == i) for i in range(n))),
+                     ld_word.eq(load.word), ld_data.eq(load.data),
+                     setup_r.eq(load.setup)]
+        assert BROADCAST == 1
+        take = Signal()
+        m.d.comb += take.eq((phase == 0) & ~load.busy)
         start_r = Signal()
-        d_r = Signal.like(self.ray_d)
-        m.d.sync += start_r.eq((phase == 0) & ~self.busy)
-        with m.If((phase == 0) & ~self.busy):
-            m.d.sync += d_r.eq(self.ray_d)
+        d_r = Signal.like(rays.payload.d)
+        m.d.sync += start_r.eq(take)
+        with m.If(take):
+            m.d.sync += d_r.eq(rays.payload.d)
         busy_any = []
         for i in range(n):
             np_ = NanoProcessor(w, macs=self.macs, mac_pipeline=self.mac_pipeline)
             m.submodules[f"np{i}"] = np_
             m.d.comb += [
-                np_.load_en.eq(ld_en[i]),
-                np_.load_word.eq(ld_word), np_.load_data.eq(ld_data),
-                np_.eye.eq(self.eye), np_.setup.eq(setup_r),
+                np_.load.en.eq(ld_en[i]),
+                np_.load.word.eq(ld_word), np_.load.data.eq(ld_data),
+                np_.eye.eq(load.eye), np_.setup.eq(setup_r),
                 np_.start.eq(start_r), np_.d.eq(d_r),
                 tree.leaves[i].eq(np_.out),
             ]
             busy_any.append(np_.busy)
         # all processors run the same schedule: one busy flag stands for all
-        m.d.comb += self.busy.eq(busy_any[0] | self.setup)
+        m.d.comb += load.busy.eq(busy_any[0] | load.setup)
         tick_r = Signal()       # registered: the tick leaves one flip-flop for all selectors
         m.d.sync += tick_r.eq(phase == (self.latch_phase - 1) % K)
         m.d.comb += tree.tick.eq(tick_r)
-        m.d.comb += self.ray_ready.eq((phase == 0) & ~self.busy)
+        m.d.comb += rays.ready.eq(take)
 
         # ray tags and validity travel beside the datapath, one entry per macro cycle
         T = self.latency
@@ -189,12 +235,11 @@ class Grid(wiring.Component):
         tags = [Signal(self.tag_width, name=f"tag{i}") for i in range(depth)]
         vals = [Signal(name=f"tval{i}") for i in range(depth)]
         with m.If(phase == 0):
-            m.d.sync += [tags[0].eq(self.ray_tag),
-                         vals[0].eq(self.ray_valid & ~self.busy)]
+            m.d.sync += [tags[0].eq(rays.payload.tag), vals[0].eq(rays.valid & ~load.busy)]
             for i in range(1, depth):
                 m.d.sync += [tags[i].eq(tags[i - 1]), vals[i].eq(vals[i - 1])]
         out_phase = T % K
         stage = (T - 1) // K
-        m.d.comb += [self.res.eq(tree.out), self.res_tag.eq(tags[stage]),
-                     self.res_valid.eq((phase == out_phase) & vals[stage])]
+        m.d.comb += [hits.payload.hit.eq(tree.out), hits.payload.tag.eq(tags[stage]),
+                     hits.valid.eq((phase == out_phase) & vals[stage])]
         return m

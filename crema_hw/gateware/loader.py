@@ -1,12 +1,17 @@
 """Scene ROM in block RAM and the loader that feeds the nano-processor grid."""
 
-from amaranth import Module, Signal, signed, unsigned, Mux
+import functools
+import operator
+
+from amaranth import Module, Mux, Signal, signed
 from amaranth.lib import wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
-from ..rom import HEADER_FIELDS, HEADER_WORDS, SLOT_WORDS
-from .records import vec3
+from ..rom import HEADER_FIELDS, HEADER_WORDS
+from ..spec import EMPTY_SLOT, SLOT_WORDS
+from .records import (CameraSignature, ColourReadSignature, SceneLoadSignature,
+                      ShadingSignature, vec3)
 
 __all__ = ["SceneLoader", "header_index"]
 
@@ -31,10 +36,11 @@ def header_index(name):
 class SceneLoader(wiring.Component):
     """Holds the scene ROM image (``crema_hw.rom``) in block RAM and loads the grid.
 
-    On ``start`` it reads the camera from the header (eye, D0, DU, DV), streams every slot
-    record onto the grid's load bus, pulses the grid's ``setup`` and waits for it, then
-    raises ``done``. ``eye_offset`` moves the eye from the ROM's position (camera control):
-    changing it and pulsing ``start`` again re-runs setup. The ROM's contents can be
+    On ``start`` it reads the camera from the header (eye, D0, DU, DV) and the shading
+    constants, streams every slot record onto the grid's load bus, pulses the grid's
+    ``setup`` and waits for it, then raises ``done``. ``eye_offset`` moves the eye from the
+    ROM's position (camera control): changing it and pulsing ``start`` again re-runs setup.
+    A second read port serves the shader's triangle-colour table. The ROM's contents can be
     replaced in a finished bitstream (``python -m tools.rom --swap``).
 
     Parameters
@@ -42,43 +48,57 @@ class SceneLoader(wiring.Component):
     words : list of int
         The ROM image, 32-bit words (``crema_hw.rom.encode``).
     n_slots : int
-        Slots the grid has (the ROM may hold fewer; the rest are loaded as empty).
+        Slots the grid has (the ROM may hold fewer; the rest are loaded as empty,
+        :data:`crema_hw.spec.EMPTY_SLOT`).
     coord_width : int
         Width of the eye on the grid.
+    id_width : int
+        Width of the triangle ids the shader asks colours for.
+    m_width, o_width : int
+        Widths of the depth-shading constants the shader takes.
 
     Members
     -------
     start : In(1)
     eye_offset : In(vec3(signed(coord_width)))
     done : Out(1)
-    eye : Out(vec3(signed(coord_width)))
-    d0, du, dv : Out(vec3(signed(32)))
-    load_en, load_slot, load_word, load_data : Out
-        To the grid.
-    setup : Out(1)
-    grid_busy : In(1)
+    load : Out(SceneLoadSignature)
+        Slot records, the eye and the setup handshake, to the grid.
+    camera : Out(CameraSignature)
+        To the ray generator.
+    shading : Out(ShadingSignature)
+        To the shader.
+    colours : In(ColourReadSignature)
+        The shader's reads of the triangle table.
     """
 
-    def __init__(self, words, n_slots, coord_width):
+    def __init__(self, words, n_slots, coord_width, *, id_width=16, m_width=64, o_width=64):
+        if n_slots < 1:
+            raise ValueError(f"the grid needs at least one slot, not {n_slots!r}")
         self.words = list(words)
         self.n_slots = n_slots
         self.coord_width = coord_width
         self.depth = len(self.words)
         self.rom = Memory(shape=32, depth=self.depth, init=self.words)
         self._rd = self.rom.read_port()
-        #: A second read port of the ROM for the shader's triangle table.
-        self.aux = self.rom.read_port()
+        self._aux = self.rom.read_port()
         super().__init__({
             "start": In(1), "eye_offset": In(vec3(signed(coord_width))), "done": Out(1),
-            "eye": Out(vec3(signed(coord_width))),
-            "d0": Out(vec3(signed(32))), "du": Out(vec3(signed(32))),
-            "dv": Out(vec3(signed(32))),
-            "load_en": Out(1), "load_slot": Out(range(max(2, n_slots))),
-            "load_word": Out(range(SLOT_WORDS)), "load_data": Out(signed(32)),
-            "setup": Out(1), "grid_busy": In(1),
-            "shading": Out(1), "background": Out(16), "depth_m": Out(64),
-            "depth_o": Out(64), "depth_g": Out(6),
+            "load": Out(SceneLoadSignature(n_slots, coord_width)),
+            "camera": Out(CameraSignature()),
+            "shading": Out(ShadingSignature(m_width, o_width)),
+            "colours": In(ColourReadSignature(id_width)),
         })
+
+    @property
+    def colour_table(self):
+        """Word address of the triangle table (after the header and the slot records)."""
+        return HEADER_WORDS + self.n_slots * SLOT_WORDS
+
+    @property
+    def triangle_capacity(self):
+        """Triangle ids the ROM has colours for (the table ends before the CRC word)."""
+        return self.depth - self.colour_table - 1
 
     @property
     def load_cycles(self):
@@ -90,11 +110,24 @@ class SceneLoader(wiring.Component):
         m = Module()
         m.submodules.rom = self.rom
         rd = self._rd
+        load = self.load
         rom_slots = Signal(32)
         cam_fields = CAMERA_FIELDS
         eye_rom = [Signal(signed(32), name=f"eye_rom{c}") for c in range(3)]
         for c in range(3):
-            m.d.comb += self.eye[c].eq(eye_rom[c] + self.eye_offset[c])
+            m.d.comb += load.eye[c].eq(eye_rom[c] + self.eye_offset[c])
+        # the header's camera and shading words, as the ROM holds them (the outputs take
+        # the widths their consumers need)
+        header = {"d0": self.camera.d0, "du": self.camera.du, "dv": self.camera.dv,
+                  "shading": Signal(1, name="shading_word"),
+                  "background": Signal(16, name="background_word"),
+                  "depth_m": Signal(64, name="depth_m_word"),
+                  "depth_o": Signal(64, name="depth_o_word"),
+                  "depth_g": Signal(6, name="depth_g_word")}
+        sh = self.shading
+        m.d.comb += [sh.depth_mode.eq(header["shading"]), sh.background.eq(header["background"]),
+                     sh.depth_m.eq(header["depth_m"]), sh.depth_o.eq(header["depth_o"]),
+                     sh.depth_g.eq(header["depth_g"])]
         idx = Signal(range(len(cam_fields) + 2))
         slot = Signal(range(self.n_slots + 1))
         word = Signal(range(SLOT_WORDS))
@@ -121,11 +154,11 @@ class SceneLoader(wiring.Component):
                             if target == "eye":
                                 m.d.sync += eye_rom[c].eq(rd.data)
                             elif c is None:
-                                m.d.sync += getattr(self, target).eq(rd.data)
+                                m.d.sync += header[target].eq(rd.data)
                             elif target in ("depth_m", "depth_o"):
-                                m.d.sync += getattr(self, target)[32 * c:32 * c + 32].eq(rd.data)
+                                m.d.sync += header[target][32 * c:32 * c + 32].eq(rd.data)
                             else:
-                                m.d.sync += getattr(self, target)[c].eq(rd.data)
+                                m.d.sync += header[target][c].eq(rd.data)
                             if i + 1 < len(cam_fields):
                                 m.d.comb += rd.addr.eq(header_index(cam_fields[i + 1][0]))
                 m.d.sync += idx.eq(idx + 1)
@@ -146,22 +179,30 @@ class SceneLoader(wiring.Component):
                 with m.Elif(~pend):
                     m.next = "SETUP"
             with m.State("SETUP"):
-                m.d.comb += self.setup.eq(1)
+                m.d.comb += load.setup.eq(1)
                 m.next = "WAIT"
             with m.State("WAIT"):
-                with m.If(~self.grid_busy):
+                with m.If(~load.busy):
                     m.d.sync += self.done.eq(1)
                     m.next = "IDLE"
-        # the load bus carries the word read in the previous cycle
-        empty = Signal(signed(32))
-        m.d.comb += empty.eq(-1)
+        # the load bus carries the word read in the previous cycle; a slot the ROM does
+        # not hold is loaded as the empty record (its words are 0 or -1)
+        assert set(EMPTY_SLOT) <= {0, -1}
+        empty_neg = Signal()
+        m.d.comb += empty_neg.eq(functools.reduce(
+            operator.or_, [pend_word == i for i, v in enumerate(EMPTY_SLOT) if v == -1]))
         with m.If(pend):
-            m.d.comb += [self.load_en.eq(1), self.load_slot.eq(pend_slot),
-                         self.load_word.eq(pend_word)]
+            m.d.comb += [load.en.eq(1), load.slot.eq(pend_slot), load.word.eq(pend_word)]
             with m.If(pend_real):
-                m.d.comb += self.load_data.eq(rd.data)
-            with m.Elif((pend_word == 12) | (pend_word == 13)):
-                m.d.comb += self.load_data.eq(-1)       # no triangle
+                m.d.comb += load.data.eq(rd.data)
+            with m.Elif(empty_neg):
+                m.d.comb += load.data.eq(-1)
             with m.Else():
-                m.d.comb += self.load_data.eq(0)
+                m.d.comb += load.data.eq(0)
+
+        # the triangle table for the shader, on the second read port
+        col = self.colours
+        cap = self.triangle_capacity
+        m.d.comb += [self._aux.addr.eq(self.colour_table + Mux(col.addr < cap, col.addr, 0)),
+                     col.data.eq(self._aux.data)]
         return m

@@ -5,15 +5,15 @@ from amaranth.lib import wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
-from ..widths import EDGES, Widths
+from types import SimpleNamespace
+from typing import NamedTuple
+
+from ..spec import EDGES, SLOT_COORD_WORDS, SLOT_FOLD, SLOT_ID1, SLOT_ID2
+from ..widths import Widths
 from .mac import MAC
-from .records import hit_layout, vec3
+from .records import SlotLoadSignature, hit_layout, vec3
 
-__all__ = ["NanoProcessor", "LOAD_WORDS"]
-
-#: Words of one slot on the load bus (the scene ROM's slot record): 12 coordinates
-#: (A, B, C, D; x, y, z), id of triangle 1, id of triangle 2 (negative = none), fold sign.
-LOAD_WORDS = 15
+__all__ = ["NanoProcessor", "NanoTiming", "setup_program", "ray_program"]
 
 #: Register stages between the setup step counter and the MAC's operand multiplexers (the
 #: micro-program's tables are registered, so the counter never drives the vertex
@@ -26,7 +26,24 @@ SETUP_DECODE = 1
 LUT_RAM_DEPTH = 16
 
 #: Steps of the setup's first phase: ``X' = X - P`` for the 12 coordinates, one a clock.
-XP_STEPS = 12
+XP_STEPS = SLOT_COORD_WORDS
+
+
+class NanoTiming(NamedTuple):
+    """Derived timing of a nano processor (:meth:`NanoProcessor.timing`).
+
+    Members
+    -------
+    clocks_per_ray : int
+        K, cycles between rays: 15 products over the MACs.
+    latency : int
+        Cycles from ``start`` to ``out`` holding that ray's record.
+    setup_cycles : int
+        Cycles from ``setup`` until ``busy`` falls.
+    """
+    clocks_per_ray: int
+    latency: int
+    setup_cycles: int
 
 
 def setup_program():
@@ -92,8 +109,8 @@ class NanoProcessor(wiring.Component):
 
     Members
     -------
-    load_en, load_word, load_data : In
-        Scene load: word ``load_word`` (0..14, see :data:`LOAD_WORDS`) of this slot.
+    load : In(SlotLoadSignature)
+        Scene load: word ``load.word`` of this slot's record (``crema_hw.spec.SLOT_RECORD``).
     eye : In(vec3(signed(widths.coord)))
         The ray origin P.
     setup : In(1)
@@ -120,7 +137,7 @@ class NanoProcessor(wiring.Component):
         self.mac_pipeline = mac_pipeline
         w = widths
         super().__init__({
-            "load_en": In(1), "load_word": In(range(LOAD_WORDS)), "load_data": In(signed(32)),
+            "load": In(SlotLoadSignature()),
             "eye": In(vec3(signed(w.coord))), "setup": In(1), "busy": Out(1),
             "start": In(1), "d": In(vec3(signed(w.d))),
             "out": Out(hit_layout(w.a, w.b, w.id)), "out_stb": Out(1),
@@ -129,12 +146,13 @@ class NanoProcessor(wiring.Component):
     # ----------------------------------------------------------- derived facts
     @staticmethod
     def timing(macs=1, mac_pipeline=2):
-        """``(clocks_per_ray, latency, setup_cycles)`` without building the component."""
+        """:class:`NanoTiming` of a configuration, without building the component."""
         k = len(ray_program(macs))
         lat = mac_pipeline + 1
         # rays: K issues, the MAC, the edge-volume register, the sums, the output
         # register; setup: one decode register in front of the MAC, then the MAC
-        return k, k + lat + 3, XP_STEPS + len(setup_program()) + SETUP_DECODE + lat + 1
+        return NanoTiming(k, k + lat + 3,
+                          XP_STEPS + len(setup_program()) + SETUP_DECODE + lat + 1)
 
     @property
     def mac_a_width(self):
@@ -148,6 +166,7 @@ class NanoProcessor(wiring.Component):
 
     @property
     def mac_acc_width(self):
+        """The accumulator holds every sum of eq. 1 and eq. 2 (edge terms, a, s)."""
         w = self.widths
         return max(w.e, w.a_acc, w.s_acc, w.e_prod, w.s_prod)
 
@@ -158,88 +177,106 @@ class NanoProcessor(wiring.Component):
     @property
     def clocks_per_ray(self):
         """K: cycles between rays (15 products over ``macs`` MACs)."""
-        return self.timing(self.macs, self.mac_pipeline)[0]
+        return self.timing(self.macs, self.mac_pipeline).clocks_per_ray
 
     @property
     def latency(self):
         """Cycles from ``start`` to ``out`` holding that ray's record."""
-        return self.timing(self.macs, self.mac_pipeline)[1]
+        return self.timing(self.macs, self.mac_pipeline).latency
 
     @property
     def setup_cycles(self):
         """Cycles from ``setup`` until ``busy`` falls (results usable from then)."""
-        return self.timing(self.macs, self.mac_pipeline)[2]
+        return self.timing(self.macs, self.mac_pipeline).setup_cycles
 
     # ----------------------------------------------------------- gateware
     def elaborate(self, platform):
+        """The datapath, built in the order of its golden twins: slot storage, the setup
+        program (:func:`~crema_hw.model.frame_setup`), the ray schedule
+        (:func:`~crema_hw.model.edge_volumes`), the denominators
+        (:func:`~crema_hw.model.denominators`), the hit rule
+        (:func:`~crema_hw.model.hit_flags`) and the pair choice
+        (:func:`~crema_hw.model.pair_choice`)."""
         m = Module()
-        w = self.widths
-        n_mac = self.macs
-        macs = []
-        for i in range(n_mac):
+        p = SimpleNamespace()
+        self._macs(m, p)
+        self._slot_storage(m, p)
+        self._setup_program(m, p)
+        self._ray_schedule(m, p)
+        self._setup_results(m, p)
+        self._denominators(m, p)
+        self._hit_rule(m, p)
+        self._pair_choice(m, p)
+        return m
+
+    def _macs(self, m, p):
+        """The MACs; with three, a cascade (each adds its product to the previous sum)."""
+        p.macs = []
+        for i in range(self.macs):
             mac = MAC(self.mac_a_width, self.mac_b_width, self.mac_acc_width,
                       pipeline=self.mac_pipeline)
             m.submodules[f"mac{i}"] = mac
-            macs.append(mac)
-        for i in range(1, n_mac):
-            m.d.comb += macs[i].chain.eq(macs[i - 1].sum)
-        last = macs[-1]
-        lat = self.mac_latency
+            p.macs.append(mac)
+        for i in range(1, self.macs):
+            m.d.comb += p.macs[i].chain.eq(p.macs[i - 1].sum)
+        p.lat = self.mac_latency
 
-        # slot storage, written by the load bus. The 12 coordinates live in LUT RAM: the
-        # setup reads them one by one, so the RAM is the vertex multiplexer.
+    def _slot_storage(self, m, p):
+        """Slot storage written by the load bus: the 12 coordinates in LUT RAM (the setup
+        reads them one by one, so the RAM is the vertex multiplexer), X' (two read ports,
+        one per MAC operand), the edge terms (one RAM, or one per component with three
+        MACs), the ids and the fold sign in registers."""
+        w = self.widths
+        ld = self.load
         m.submodules.vert = v_mem = Memory(shape=signed(w.coord), depth=LUT_RAM_DEPTH, init=[])
         v_wr = v_mem.write_port()
-        v_rd = v_mem.read_port(domain="comb")
-        m.d.comb += [v_wr.addr.eq(self.load_word), v_wr.data.eq(self.load_data),
-                     v_wr.en.eq(self.load_en & (self.load_word < 12))]
-        id1 = Signal(w.id)
-        id2 = Signal(w.id)
-        has1 = Signal()
-        has2 = Signal()
-        fold_pos = Signal()
-        fold_neg = Signal()
-        with m.If(self.load_en):
-            with m.Switch(self.load_word):
-                with m.Case(12):
-                    m.d.sync += [id1.eq(self.load_data), has1.eq(self.load_data >= 0)]
-                with m.Case(13):
-                    m.d.sync += [id2.eq(self.load_data), has2.eq(self.load_data >= 0)]
-                with m.Case(14):
-                    m.d.sync += [fold_pos.eq(self.load_data > 0),
-                                 fold_neg.eq(self.load_data < 0)]
+        p.v_rd = v_mem.read_port(domain="comb")
+        m.d.comb += [v_wr.addr.eq(ld.word), v_wr.data.eq(ld.data),
+                     v_wr.en.eq(ld.en & (ld.word < SLOT_COORD_WORDS))]
+        p.id1, p.id2 = Signal(w.id, name="id1"), Signal(w.id, name="id2")
+        p.has1, p.has2 = Signal(name="has1"), Signal(name="has2")
+        p.fold_pos, p.fold_neg = Signal(name="fold_pos"), Signal(name="fold_neg")
+        with m.If(ld.en):
+            with m.Switch(ld.word):
+                with m.Case(SLOT_ID1):
+                    m.d.sync += [p.id1.eq(ld.data), p.has1.eq(ld.data >= 0)]
+                with m.Case(SLOT_ID2):
+                    m.d.sync += [p.id2.eq(ld.data), p.has2.eq(ld.data >= 0)]
+                with m.Case(SLOT_FOLD):
+                    m.d.sync += [p.fold_pos.eq(ld.data > 0), p.fold_neg.eq(ld.data < 0)]
 
-        # X' = X - P per coordinate, written by the setup's first phase; two read ports
-        # (one per MAC operand)
         m.submodules.xp = xp_mem = Memory(shape=signed(w.xp), depth=LUT_RAM_DEPTH, init=[])
-        xp_wr = xp_mem.write_port()
-        xa_rd = xp_mem.read_port(domain="comb")
-        xb_rd = xp_mem.read_port(domain="comb")
+        p.xp_wr = xp_mem.write_port()
+        p.xa_rd = xp_mem.read_port(domain="comb")
+        p.xb_rd = xp_mem.read_port(domain="comb")
 
-        # edge terms in LUT RAM: one MAC reads them one component a clock (one RAM,
-        # address 3 k + c); three MACs read a whole edge a clock (a RAM per component)
-        e_rd, e_wr = [], []
-        for c in range(1 if n_mac == 1 else 3):
+        p.e_rd, p.e_wr = [], []
+        for c in range(1 if self.macs == 1 else 3):
             mem = Memory(shape=signed(w.e), depth=LUT_RAM_DEPTH, init=[])
             m.submodules[f"e{c}"] = mem
-            e_rd.append(mem.read_port(domain="comb"))
-            e_wr.append(mem.write_port())
+            p.e_rd.append(mem.read_port(domain="comb"))
+            p.e_wr.append(mem.write_port())
 
-        def e_store(k, c):
-            """``(write port, address)`` of edge term ``E[k][c]``."""
-            return (e_wr[0], 3 * k + c) if n_mac == 1 else (e_wr[c], k)
+    def _e_store(self, p, k, c):
+        """``(write port, address)`` of edge term ``E[k][c]``."""
+        return (p.e_wr[0], 3 * k + c) if self.macs == 1 else (p.e_wr[c], k)
 
-        # ---------------- per-frame setup on MAC 0: phase 1 forms X' (12 steps, a
-        # subtractor), phase 2 runs the micro-program of products
+    def _setup_program(self, m, p):
+        """Per-frame setup on MAC 0 (eq. 1's edge terms and eq. 2's numerators): phase 1
+        forms ``X' = X - P`` (12 steps, a subtractor), phase 2 runs
+        :func:`setup_program`, whose operand addresses come from small registered tables
+        indexed by the step (the decode stage, :data:`SETUP_DECODE`)."""
+        w = self.widths
+        lat = p.lat
         prog = setup_program()
         n_steps = XP_STEPS + len(prog)
-        sstep = Signal(range(n_steps + 1))
+        p.sstep = sstep = Signal(range(n_steps + 1))
         srun = Signal()
-        dest_codes = {None: 0}
+        p.dest_codes = dest_codes = {None: 0}
         for op in prog:
             if op[4] is not None and op[4] not in dest_codes:
                 dest_codes[op[4]] = len(dest_codes)
-        sdest = [Signal(range(len(dest_codes)), name=f"sdest{i}") for i in range(lat)]
+        p.sdest = [Signal(range(len(dest_codes)), name=f"sdest{i}") for i in range(lat)]
         draining = Signal(range(lat + SETUP_DECODE + 2))
         with m.If(self.setup):
             m.d.sync += [srun.eq(1), sstep.eq(0)]
@@ -256,45 +293,14 @@ class NanoProcessor(wiring.Component):
             for n in range(XP_STEPS):
                 with m.Case(n):
                     m.d.comb += eye_c.eq(self.eye[n % 3])
-        m.d.comb += [v_rd.addr.eq(sstep), xp_wr.addr.eq(sstep),
-                     xp_wr.data.eq(v_rd.data - eye_c),
-                     xp_wr.en.eq(srun & (sstep < XP_STEPS))]
+        m.d.comb += [p.v_rd.addr.eq(sstep), p.xp_wr.addr.eq(sstep),
+                     p.xp_wr.data.eq(p.v_rd.data - eye_c),
+                     p.xp_wr.en.eq(srun & (sstep < XP_STEPS))]
 
-        # ---------------- per-ray schedule
-        rprog = ray_program(n_mac)
-        K = len(rprog)
-        rstep = Signal(range(K + 1))
-        rrun = Signal()
-        d_reg = [Signal(signed(w.d), name=f"d{'xyz'[c]}") for c in range(3)]
-        # one MAC: rstep is the edge-term address 3 k + c (the order of ray_program(1));
-        # k and c also run as counters, for the tags and the operand D[c]
-        r_k = Signal(3)
-        r_c = Signal(2)
-        assert n_mac != 1 or rprog == [[(k, c)] for k in range(5) for c in range(3)]
-        with m.If(self.start):
-            m.d.sync += [rrun.eq(1), rstep.eq(0), r_k.eq(0), r_c.eq(0)]
-            m.d.sync += [d_reg[c].eq(self.d[c]) for c in range(3)]
-        with m.Elif(rrun):
-            m.d.sync += rstep.eq(rstep + 1)
-            with m.If(r_c == 2):
-                m.d.sync += [r_c.eq(0), r_k.eq(r_k + 1)]
-            with m.Else():
-                m.d.sync += r_c.eq(r_c + 1)
-            with m.If(rstep == K - 1):
-                m.d.sync += rrun.eq(0)
-        # tags travelling beside the MAC pipeline: which edge volume completes
-        rtag_valid = [Signal(name=f"rtv{i}") for i in range(lat)]
-        rtag_k = [Signal(range(5), name=f"rtk{i}") for i in range(lat)]
-        issue_valid = Signal()
-        issue_k = Signal(range(5))
-        issue_dest = Signal(range(len(dest_codes)))
-
-        # operand multiplexing in phase 2: the step indexes small constant tables that
-        # name the RAM address of each operand. The tables are registered (decode stage):
-        # ``sd_valid`` marks a decoded step, one cycle after ``sstep`` named it.
+        # ``sd_valid`` marks a decoded step, one cycle after ``sstep`` named it
         assert SETUP_DECODE == 1
-        sd_valid = Signal()
-        m.d.sync += sd_valid.eq(srun & (sstep >= XP_STEPS))
+        p.sd_valid = Signal(name="sd_valid")
+        m.d.sync += p.sd_valid.eq(srun & (sstep >= XP_STEPS))
 
         def table(values, shape, name):
             """A constant per phase-2 step: a small registered ROM indexed by the step."""
@@ -307,85 +313,128 @@ class NanoProcessor(wiring.Component):
 
         def xp_index(op):
             return 3 * op[1] + op[2]
-        a_is_e = table([int(op[0][0] == "e") for op in prog], 1, "a_is_e")
+        p.a_is_e = table([int(op[0][0] == "e") for op in prog], 1, "a_is_e")
         a_vi = table([xp_index(op[0]) if op[0][0] == "xp" else 0 for op in prog], 4, "a_vi")
-        a_ea = table([e_store(op[0][1], op[0][2])[1] if op[0][0] == "e" else 0 for op in prog],
-                     4, "a_ea")
+        p.a_ea = table([self._e_store(p, op[0][1], op[0][2])[1] if op[0][0] == "e" else 0
+                        for op in prog], 4, "a_ea")
         b_vi = table([xp_index(op[1]) for op in prog], 4, "b_vi")
-        s_base = table([op[2] for op in prog], 2, "s_base")
-        s_sub = table([op[3] for op in prog], 1, "s_sub")
-        s_dest = table([dest_codes[op[4]] for op in prog], range(len(dest_codes)), "s_dest")
-        m.d.comb += [xa_rd.addr.eq(a_vi), xb_rd.addr.eq(b_vi)]
-        e_addr = Signal(range(15))
-        for rd in e_rd:
-            m.d.comb += rd.addr.eq(e_addr)
-        if n_mac == 1:
-            e_data = e_rd[0].data
+        p.s_base = table([op[2] for op in prog], 2, "s_base")
+        p.s_sub = table([op[3] for op in prog], 1, "s_sub")
+        p.s_dest = table([dest_codes[op[4]] for op in prog], range(len(dest_codes)), "s_dest")
+        m.d.comb += [p.xa_rd.addr.eq(a_vi), p.xb_rd.addr.eq(b_vi)]
+        if self.macs == 1:
+            p.e_data = p.e_rd[0].data
         else:       # setup reads E[k][c] from the RAM of component c
             a_c = table([op[0][2] for op in prog], 2, "a_c")
-            e_data = Signal(signed(w.e))
+            p.e_data = Signal(signed(w.e), name="e_data")
             with m.Switch(a_c):
                 for c in range(3):
                     with m.Case(c):
-                        m.d.comb += e_data.eq(e_rd[c].data)
-        mac0 = macs[0]
-        with m.If(sd_valid):
-            m.d.comb += [e_addr.eq(a_ea),
-                         mac0.a.eq(Mux(a_is_e, e_data, xa_rd.data)), mac0.b.eq(xb_rd.data),
-                         mac0.base.eq(s_base), mac0.sub.eq(s_sub), mac0.valid.eq(1),
-                         issue_dest.eq(s_dest)]
+                        m.d.comb += p.e_data.eq(p.e_rd[c].data)
+
+    def _ray_schedule(self, m, p):
+        """Per-ray schedule (eq. 1, ``s = D . E``): :func:`ray_program` issues the products
+        of each edge volume; tags travel beside the MAC pipeline to say which edge volume
+        completes. Setup and rays share MAC 0 (setup has priority; the grid never starts
+        a ray while busy)."""
+        w = self.widths
+        lat = p.lat
+        rprog = ray_program(self.macs)
+        K = len(rprog)
+        rstep = Signal(range(K + 1))
+        rrun = Signal()
+        d_reg = [Signal(signed(w.d), name=f"d{'xyz'[c]}") for c in range(3)]
+        # one MAC: rstep is the edge-term address 3 k + c (the order of ray_program(1));
+        # k and c also run as counters, for the tags and the operand D[c]
+        r_k = Signal(3)
+        r_c = Signal(2)
+        assert self.macs != 1 or rprog == [[(k, c)] for k in range(5) for c in range(3)]
+        with m.If(self.start):
+            m.d.sync += [rrun.eq(1), rstep.eq(0), r_k.eq(0), r_c.eq(0)]
+            m.d.sync += [d_reg[c].eq(self.d[c]) for c in range(3)]
+        with m.Elif(rrun):
+            m.d.sync += rstep.eq(rstep + 1)
+            with m.If(r_c == 2):
+                m.d.sync += [r_c.eq(0), r_k.eq(r_k + 1)]
+            with m.Else():
+                m.d.sync += r_c.eq(r_c + 1)
+            with m.If(rstep == K - 1):
+                m.d.sync += rrun.eq(0)
+        p.rtag_valid = [Signal(name=f"rtv{i}") for i in range(lat)]
+        p.rtag_k = [Signal(range(5), name=f"rtk{i}") for i in range(lat)]
+        issue_valid = Signal()
+        issue_k = Signal(range(5))
+        issue_dest = Signal(range(len(p.dest_codes)))
+
+        e_addr = Signal(range(15))
+        for rd in p.e_rd:
+            m.d.comb += rd.addr.eq(e_addr)
+        mac0 = p.macs[0]
+        with m.If(p.sd_valid):
+            m.d.comb += [e_addr.eq(p.a_ea),
+                         mac0.a.eq(Mux(p.a_is_e, p.e_data, p.xa_rd.data)),
+                         mac0.b.eq(p.xb_rd.data),
+                         mac0.base.eq(p.s_base), mac0.sub.eq(p.s_sub), mac0.valid.eq(1),
+                         issue_dest.eq(p.s_dest)]
         with m.Elif(rrun):
             m.d.comb += e_addr.eq(rstep)
-            if n_mac == 1:
+            if self.macs == 1:
                 d_sel = Signal(signed(w.d))
                 with m.Switch(r_c):
                     for c in range(3):
                         with m.Case(c):
                             m.d.comb += d_sel.eq(d_reg[c])
-                m.d.comb += [mac0.a.eq(e_data), mac0.b.eq(d_sel), mac0.valid.eq(1),
+                m.d.comb += [mac0.a.eq(p.e_data), mac0.b.eq(d_sel), mac0.valid.eq(1),
                              mac0.base.eq(Mux(r_c == 0, MAC.ZERO, MAC.SELF)),
                              issue_valid.eq(r_c == 2), issue_k.eq(r_k)]
             else:
-                for i, mac in enumerate(macs):
-                    m.d.comb += [mac.a.eq(e_rd[i].data), mac.b.eq(d_reg[i]), mac.valid.eq(1),
+                for i, mac in enumerate(p.macs):
+                    m.d.comb += [mac.a.eq(p.e_rd[i].data), mac.b.eq(d_reg[i]),
+                                 mac.valid.eq(1),
                                  mac.base.eq(MAC.ZERO if i == 0 else MAC.CHAIN)]
                 m.d.comb += [issue_valid.eq(1), issue_k.eq(rstep)]
-        m.d.sync += [rtag_valid[0].eq(issue_valid), rtag_k[0].eq(issue_k),
-                     sdest[0].eq(issue_dest)]
+        m.d.sync += [p.rtag_valid[0].eq(issue_valid), p.rtag_k[0].eq(issue_k),
+                     p.sdest[0].eq(issue_dest)]
         for i in range(1, lat):
-            m.d.sync += [rtag_valid[i].eq(rtag_valid[i - 1]), rtag_k[i].eq(rtag_k[i - 1]),
-                         sdest[i].eq(sdest[i - 1])]
+            m.d.sync += [p.rtag_valid[i].eq(p.rtag_valid[i - 1]),
+                         p.rtag_k[i].eq(p.rtag_k[i - 1]), p.sdest[i].eq(p.sdest[i - 1])]
 
-        # setup results: write E, or latch a with its magnitude and sign flags (a hit's
-        # a and b share one strict sign, so its normalised record holds |a| and |b|)
-        res0 = macs[0].acc
-        a_abs = [Signal(unsigned(w.a), name=f"a{n + 1}_abs") for n in range(2)]
-        a_pos = [Signal(name=f"a{n + 1}_pos") for n in range(2)]
-        a_neg = [Signal(name=f"a{n + 1}_neg") for n in range(2)]
-        for wr in e_wr:         # data unconditional: only address and enable depend on dest
+    def _setup_results(self, m, p):
+        """Setup results: write E, or latch a with its magnitude and sign flags (a hit's a
+        and b share one strict sign, so its normalised record holds ``|a|`` and ``|b|``)."""
+        w = self.widths
+        res0 = p.macs[0].acc
+        p.a_abs = [Signal(unsigned(w.a), name=f"a{n + 1}_abs") for n in range(2)]
+        p.a_pos = [Signal(name=f"a{n + 1}_pos") for n in range(2)]
+        p.a_neg = [Signal(name=f"a{n + 1}_neg") for n in range(2)]
+        for wr in p.e_wr:         # data unconditional: only address and enable depend on dest
             m.d.comb += wr.data.eq(res0)
-        with m.Switch(sdest[-1]):
-            for dest, code in dest_codes.items():
+        with m.Switch(p.sdest[-1]):
+            for dest, code in p.dest_codes.items():
                 if dest is None:
                     continue
                 with m.Case(code):
                     if dest[0] == "e":
-                        wr, addr = e_store(dest[1], dest[2])
+                        wr, addr = self._e_store(p, dest[1], dest[2])
                         m.d.comb += [wr.addr.eq(addr), wr.en.eq(1)]
                     else:
                         n = dest[1]
-                        m.d.sync += [a_abs[n].eq(Mux(res0 < 0, -res0, res0)),
-                                     a_pos[n].eq(res0 > 0), a_neg[n].eq(res0 < 0)]
+                        m.d.sync += [p.a_abs[n].eq(Mux(res0 < 0, -res0, res0)),
+                                     p.a_pos[n].eq(res0 > 0), p.a_neg[n].eq(res0 < 0)]
 
-        # ---------------- edge volumes -> b1, b2 and sign flags
-        # the edge volume and its negation are registered beside the sums (the MAC may
-        # sit far away)
+    def _denominators(self, m, p):
+        """Eq. 2's denominators from the edge volumes, adds only:
+        ``b1 = s_AB + s_BC + s_CA`` and ``b2 = -s_BC + s_BD + s_DC``, with the sign flags
+        of every edge volume collected per triangle for the hit rule. The edge volume and
+        its negation are registered beside the sums (the MAC may sit far away)."""
+        w = self.widths
+        last = p.macs[-1]
         s = Signal(signed(w.s))
         minus_s = Signal(signed(w.s + 1))
         s_valid = Signal()
         k = Signal(range(5))
-        m.d.sync += [s.eq(last.acc), minus_s.eq(-last.acc), s_valid.eq(rtag_valid[-1]),
-                     k.eq(rtag_k[-1])]
+        m.d.sync += [s.eq(last.acc), minus_s.eq(-last.acc), s_valid.eq(p.rtag_valid[-1]),
+                     k.eq(p.rtag_k[-1])]
         s_zero = Signal()
         s_neg = Signal()
         m.d.comb += [s_zero.eq(s == 0), s_neg.eq(s < 0)]
@@ -394,9 +443,10 @@ class NanoProcessor(wiring.Component):
         m.d.comb += [s_ge.eq(~s_neg), s_le.eq(s_neg | s_zero)]
         b1 = Signal(signed(w.b))
         b2 = Signal(signed(w.b))
-        ge1, le1, ge2, le2, sbc0 = (Signal(name=n) for n in ("ge1", "le1", "ge2", "le2", "sbc0"))
-        fin = Signal()
-        m.d.sync += fin.eq(0)
+        p.ge1, p.le1, p.ge2, p.le2, p.sbc0 = (Signal(name=n) for n in
+                                              ("ge1", "le1", "ge2", "le2", "sbc0"))
+        p.fin = Signal(name="fin")
+        m.d.sync += p.fin.eq(0)
         # one adder each: b1 collects s_AB, s_BC, s_CA; b2 collects -s_BC, s_BD, s_DC
         b1_next = Signal(signed(w.b))
         b2_next = Signal(signed(w.b))
@@ -405,14 +455,15 @@ class NanoProcessor(wiring.Component):
         # when a b is complete (b1 after s_CA, b2 after s_DC) its sign flags are
         # registered: the hit rule then reads flags only. b1 and b2 still hold the ray's
         # values in the cycle after the last edge volume, when the record is registered.
-        b_neg = [Signal(name=f"b{n + 1}_neg") for n in range(2)]
-        b_zero = [Signal(name=f"b{n + 1}_zero") for n in range(2)]
-        b_abs = [Signal(unsigned(w.b), name=f"b{n + 1}_abs") for n in range(2)]
+        p.b_neg = [Signal(name=f"b{n + 1}_neg") for n in range(2)]
+        p.b_zero = [Signal(name=f"b{n + 1}_zero") for n in range(2)]
+        p.b_abs = [Signal(unsigned(w.b), name=f"b{n + 1}_abs") for n in range(2)]
         for n, b in enumerate((b1, b2)):
-            m.d.comb += b_abs[n].eq(Mux(b_neg[n], -b, b))
+            m.d.comb += p.b_abs[n].eq(Mux(p.b_neg[n], -b, b))
 
         def complete(n, value):
-            return [b_neg[n].eq(value < 0), b_zero[n].eq(value == 0)]
+            return [p.b_neg[n].eq(value < 0), p.b_zero[n].eq(value == 0)]
+        ge1, le1, ge2, le2 = p.ge1, p.le1, p.ge2, p.le2
         with m.If(s_valid):
             with m.If(k <= 2):
                 m.d.sync += [b1.eq(b1_next), ge1.eq(Mux(k == 0, 1, ge1) & s_ge),
@@ -421,35 +472,40 @@ class NanoProcessor(wiring.Component):
                 m.d.sync += [b2.eq(b2_next), ge2.eq(Mux(k == 1, s_le, ge2 & s_ge)),
                              le2.eq(Mux(k == 1, s_ge, le2 & s_le))]
             with m.If(k == 1):
-                m.d.sync += sbc0.eq(s_zero)
+                m.d.sync += p.sbc0.eq(s_zero)
             with m.If(k == 2):
                 m.d.sync += complete(0, b1_next)
             with m.If(k == 4):
                 m.d.sync += complete(1, b2_next)
-                m.d.sync += fin.eq(1)
+                m.d.sync += p.fin.eq(1)
 
-        # ---------------- hit rule, pair choice, the normalised record
-        id2_lt = Signal()       # static between loads
-        m.d.sync += id2_lt.eq(id2 < id1)
-
+    def _hit_rule(self, m, p):
+        """The hit rule (twin :func:`~crema_hw.model.hit_flags`): ``b != 0``, every edge
+        volume zero or of the sign of ``b``, and ``a`` of the sign of ``b``."""
         def tri_hit(n, has, ge, le):
-            return has & ~b_zero[n] & Mux(b_neg[n], le & a_neg[n], ge & a_pos[n])
-        h1 = Signal()
-        h2 = Signal()
-        m.d.comb += [h1.eq(tri_hit(0, has1, ge1, le1)), h2.eq(tri_hit(1, has2, ge2, le2))]
+            return has & ~p.b_zero[n] & Mux(p.b_neg[n], le & p.a_neg[n], ge & p.a_pos[n])
+        p.h1 = Signal(name="h1")
+        p.h2 = Signal(name="h2")
+        m.d.comb += [p.h1.eq(tri_hit(0, p.has1, p.ge1, p.le1)),
+                     p.h2.eq(tri_hit(1, p.has2, p.ge2, p.le2))]
+
+    def _pair_choice(self, m, p):
+        """The nearer of the slot's two hits by the fold rule (twin
+        :func:`~crema_hw.model.pair_choice`), and the normalised record on ``out``."""
+        id2_lt = Signal()       # static between loads
+        m.d.sync += id2_lt.eq(p.id2 < p.id1)
         tie = Signal()
         prefer2 = Signal()
         pick2 = Signal()
-        m.d.comb += [tie.eq(sbc0 | ~(fold_pos | fold_neg)),
-                     prefer2.eq((fold_pos & a_neg[0]) | (fold_neg & a_pos[0])),
-                     pick2.eq(h2 & (~h1 | Mux(tie, id2_lt, prefer2)))]
-        m.d.sync += self.out_stb.eq(fin)
-        with m.If(fin):
+        m.d.comb += [tie.eq(p.sbc0 | ~(p.fold_pos | p.fold_neg)),
+                     prefer2.eq((p.fold_pos & p.a_neg[0]) | (p.fold_neg & p.a_pos[0])),
+                     pick2.eq(p.h2 & (~p.h1 | Mux(tie, id2_lt, prefer2)))]
+        m.d.sync += self.out_stb.eq(p.fin)
+        with m.If(p.fin):
             m.d.sync += [
-                self.out.valid.eq(h1 | h2),
-                self.out.id.eq(Mux(pick2, id2, id1)),
-                self.out.back.eq(~Mux(pick2, b_neg[1], b_neg[0])),
-                self.out.a.eq(Mux(pick2, a_abs[1], a_abs[0])),
-                self.out.b.eq(Mux(pick2, b_abs[1], b_abs[0])),
+                self.out.valid.eq(p.h1 | p.h2),
+                self.out.id.eq(Mux(pick2, p.id2, p.id1)),
+                self.out.back.eq(~Mux(pick2, p.b_neg[1], p.b_neg[0])),
+                self.out.a.eq(Mux(pick2, p.a_abs[1], p.a_abs[0])),
+                self.out.b.eq(Mux(pick2, p.b_abs[1], p.b_abs[0])),
             ]
-        return m

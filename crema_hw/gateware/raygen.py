@@ -1,12 +1,17 @@
 """The camera: a ray generator with adders only."""
 
-from amaranth import Module, Signal, signed, unsigned
+from amaranth import Module, Signal, signed
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
-from .records import vec3
+from .records import CameraSignature, CAMERA_WIDTH, ray_stream
 
-__all__ = ["RayGenerator"]
+__all__ = ["RayGenerator", "tag_width"]
+
+
+def tag_width(pixels):
+    """Bits of a pixel address ``0 .. pixels - 1`` (the ray tag)."""
+    return max(1, (pixels - 1).bit_length())
 
 
 class RayGenerator(wiring.Component):
@@ -24,36 +29,30 @@ class RayGenerator(wiring.Component):
         Guard bits ``F`` dropped by the arithmetic shift.
     dir_width : int
         Signed width of ``D`` (the derived ``widths.d``).
-    acc_width : int
-        Signed width of the accumulators (32: the ROM's camera words).
 
     Members
     -------
     start : In(1)
         Begin a frame at pixel (0, 0).
-    d0, du, dv : In(vec3(signed(acc_width)))
-    valid : Out(1)
-    ready : In(1)
-        A ray is taken when ``valid & ready``.
-    d : Out(vec3(signed(dir_width)))
-    tag : Out(range(width * height))
-        Pixel address ``y * width + x``.
+    camera : In(CameraSignature)
+        D0, DU, DV (signed 32-bit components, the ROM's camera words).
+    rays : Out(ray_stream(dir_width, tag_width(width * height)))
+        The ray ``d`` of each pixel with its address ``tag = y * width + x``; a ray is
+        taken when ``valid & ready``.
     busy : Out(1)
         A frame is in progress.
     """
 
-    def __init__(self, width, height, frac_bits, dir_width, acc_width=32):
+    def __init__(self, width, height, frac_bits, dir_width):
         if width < 1 or height < 1:
             raise ValueError(f"image size must be positive, not {width}x{height}")
-        if not 0 <= frac_bits < acc_width:
-            raise ValueError(f"frac_bits must be in 0..{acc_width - 1}")
+        if not 0 <= frac_bits < CAMERA_WIDTH:
+            raise ValueError(f"frac_bits must be in 0..{CAMERA_WIDTH - 1}")
         self.width, self.height = width, height
-        self.frac_bits, self.dir_width, self.acc_width = frac_bits, dir_width, acc_width
-        acc = vec3(signed(acc_width))
+        self.frac_bits, self.dir_width, self.acc_width = frac_bits, dir_width, CAMERA_WIDTH
         super().__init__({
-            "start": In(1), "d0": In(acc), "du": In(acc), "dv": In(acc),
-            "valid": Out(1), "ready": In(1), "d": Out(vec3(signed(dir_width))),
-            "tag": Out(range(max(2, width * height))), "busy": Out(1),
+            "start": In(1), "camera": In(CameraSignature()),
+            "rays": Out(ray_stream(dir_width, tag_width(width * height))), "busy": Out(1),
         })
 
     @property
@@ -67,23 +66,24 @@ class RayGenerator(wiring.Component):
         pix = [Signal(signed(wa), name=f"pix{c}") for c in range(3)]
         x = Signal(range(self.width))
         y = Signal(range(self.height))
+        cam, rays = self.camera, self.rays
         for c in range(3):
-            m.d.comb += self.d[c].eq(pix[c] >> self.frac_bits)
-        m.d.comb += [self.tag.eq(y * self.width + x), self.valid.eq(self.busy)]
+            m.d.comb += rays.payload.d[c].eq(pix[c] >> self.frac_bits)
+        m.d.comb += [rays.payload.tag.eq(y * self.width + x), rays.valid.eq(self.busy)]
         with m.If(self.start):
             m.d.sync += [self.busy.eq(1), x.eq(0), y.eq(0)]
-            m.d.sync += [row[c].eq(self.d0[c]) for c in range(3)]
-            m.d.sync += [pix[c].eq(self.d0[c]) for c in range(3)]
-        with m.Elif(self.busy & self.ready):
+            m.d.sync += [row[c].eq(cam.d0[c]) for c in range(3)]
+            m.d.sync += [pix[c].eq(cam.d0[c]) for c in range(3)]
+        with m.Elif(self.busy & rays.ready):
             with m.If(x == self.width - 1):
                 m.d.sync += x.eq(0)
-                m.d.sync += [row[c].eq(row[c] + self.dv[c]) for c in range(3)]
-                m.d.sync += [pix[c].eq(row[c] + self.dv[c]) for c in range(3)]
+                m.d.sync += [row[c].eq(row[c] + cam.dv[c]) for c in range(3)]
+                m.d.sync += [pix[c].eq(row[c] + cam.dv[c]) for c in range(3)]
                 with m.If(y == self.height - 1):
                     m.d.sync += [self.busy.eq(0), y.eq(0)]
                 with m.Else():
                     m.d.sync += y.eq(y + 1)
             with m.Else():
                 m.d.sync += x.eq(x + 1)
-                m.d.sync += [pix[c].eq(pix[c] + self.du[c]) for c in range(3)]
+                m.d.sync += [pix[c].eq(pix[c] + cam.du[c]) for c in range(3)]
         return m

@@ -1,20 +1,46 @@
 """Selectors (eq. 3) and the pipelined binary tree of selectors that keeps the nearest hit."""
 
 import math
+from typing import NamedTuple
 
-from amaranth import Module, Signal, signed, unsigned, Mux, Cat
-from amaranth.lib import wiring
+from amaranth import Cat, Module, Mux, Signal
+from amaranth.lib import data, wiring
 from amaranth.lib.wiring import In, Out
 
-from ..model import tree_shape
+from ..spec import tree_shape
 from .mac import MAC
 from .records import hit_layout
 
-__all__ = ["Selector", "SelectorTree", "plan_limbs", "selector_latency"]
+__all__ = ["Selector", "SelectorTree", "LimbPlan", "plan_limbs", "selector_latency",
+           "tree_latency", "MIN_CYCLES"]
 
 
 #: Latency of the selector's MAC (operand and product registers, then the accumulator).
 SELECTOR_MAC_LATENCY = 3
+
+
+class LimbPlan(NamedTuple):
+    """How eq. 3's two products are split over a selector's MAC (:func:`plan_limbs`).
+
+    Members
+    -------
+    na, nb : int
+        Limbs of operand a and of operand b.
+    la, lb : int
+        Limb widths (equal: one MAC serves both products).
+    mac_latency : int
+        Latency of the selector's MAC (3 with operand registers, 2 without).
+    """
+    na: int
+    nb: int
+    la: int
+    lb: int
+    mac_latency: int
+
+    @property
+    def latency(self):
+        """Cycles from a selector's tick to its decision (:func:`selector_latency`)."""
+        return selector_latency(self.na, self.nb, self.mac_latency)
 
 
 def plan_limbs(a_width, b_width, cycles):
@@ -23,7 +49,7 @@ def plan_limbs(a_width, b_width, cycles):
     A selector latches its inputs, issues ``2 * na * nb`` limb products to one MAC (in
     Horner's order, the accumulator shifting by one limb between limb levels), and
     registers its decision when the last product is accumulated (:func:`selector_latency`).
-    Returns ``(na, nb, limb, limb, mac_latency)``: limb counts, the limb width, and the
+    Returns a :class:`LimbPlan` ``(na, nb, limb, limb, mac_latency)``: limb counts, the limb width, and the
     MAC's latency (3 with operand registers, preferred; 2 without when the macro cycle is
     too short), choosing the narrowest limb (18 unsigned bits or fewer fit one MULT18X18D).
     """
@@ -31,8 +57,8 @@ def plan_limbs(a_width, b_width, cycles):
         for limb in range(1, max(a_width, b_width) + 1):
             na, nb = math.ceil(a_width / limb), math.ceil(b_width / limb)
             if selector_latency(na, nb, lat) <= cycles:
-                return na, nb, limb, limb, lat
-    raise ValueError(f"eq. 3 needs at least {selector_latency(1, 1, 2)} clocks per ray, "
+                return LimbPlan(na, nb, limb, limb, lat)
+    raise ValueError(f"eq. 3 needs at least {MIN_CYCLES} clocks per ray, "
                      f"the design has {cycles}")
 
 
@@ -40,6 +66,18 @@ def selector_latency(na, nb, mac_latency=SELECTOR_MAC_LATENCY):
     """Cycles from a selector's tick to its decision on ``out``: latch, ``2*na*nb`` limb
     products, the MAC's latency, and the output register."""
     return 2 * na * nb + mac_latency + 1
+
+
+#: The shortest macro cycle a selector works in: one limb each, no operand registers.
+MIN_CYCLES = selector_latency(1, 1, SELECTOR_MAC_LATENCY - 1)
+
+
+def tree_latency(n, cycles, limbs):
+    """Cycles from the tick that latches ``n`` leaves to the tree's result: a macro cycle
+    per stage but the last, then one selector's decision (0 for a single leaf)."""
+    if n == 1:
+        return 0
+    return (len(tree_shape(n)) - 1) * cycles + limbs.latency
 
 
 class Selector(wiring.Component):
@@ -81,8 +119,8 @@ class Selector(wiring.Component):
         self.compare_bits = compare_bits
         self.op_a = compare_bits or a_width
         self.op_b = compare_bits or b_width
-        self.na, self.nb, self.la, self.lb, self.mac_latency = plan_limbs(self.op_a, self.op_b,
-                                                                          cycles)
+        self.limbs = plan_limbs(self.op_a, self.op_b, cycles)
+        self.na, self.nb, self.la, self.lb, self.mac_latency = self.limbs
         layout = hit_layout(a_width, b_width, id_width)
         super().__init__({"tick": In(1), "left": In(layout), "right": In(layout),
                           "out": Out(layout)})
@@ -95,7 +133,7 @@ class Selector(wiring.Component):
     @property
     def latency(self):
         """Cycles from ``tick`` until ``out`` shows the result (at most ``cycles``)."""
-        return selector_latency(self.na, self.nb, self.mac_latency)
+        return self.limbs.latency
 
     def _narrow(self, m, rec, name):
         """Comb narrowing of one record's (a, b) to compare_bits."""
@@ -203,7 +241,6 @@ class SelectorTree(wiring.Component):
     """
 
     def __init__(self, n, a_width, b_width, id_width, *, cycles, compare_bits=None):
-        from amaranth.lib import data
         if not isinstance(n, int) or n < 1:
             raise ValueError(f"a selector tree needs at least one leaf, not {n!r}")
         self.n = n
@@ -228,10 +265,7 @@ class SelectorTree(wiring.Component):
     @property
     def latency(self):
         """Cycles from the tick that latches the leaves to the result on ``out``."""
-        if self.n == 1:
-            return 0
-        na, nb, _, _, lat = self.limbs
-        return (self.stages - 1) * self.cycles + selector_latency(na, nb, lat)
+        return tree_latency(self.n, self.cycles, self.limbs)
 
     def elaborate(self, platform):
         m = Module()

@@ -1,15 +1,23 @@
-"""Video output: VGA timing, TMDS encoding, the DVI serialiser boundary, a test pattern."""
+"""Video output: VGA timing, the picture (frame-buffer reader or test pattern), TMDS
+encoding, and the DVI serialiser boundary.
+
+:class:`VideoPipeline` is the whole path from raster counters to TMDS symbols; the ULX3S
+top and the simulation (``sim.frame``) both use it, so the simulation checks the board's
+wiring. Only :class:`DVIPHY` (DDR output buffers) is outside it and not simulated."""
 
 from dataclasses import dataclass
 
-from amaranth import Module, Signal, Cat, Const, Mux, signed, unsigned
+from amaranth import Cat, Const, Module, Mux, Signal, signed
 from amaranth.lib import data, io, wiring
 from amaranth.lib.wiring import In, Out
 
-from ..model import PATTERN_BARS, TMDS_CONTROL
+from ..spec import PATTERN_BARS, TMDS_CONTROL
+from .raygen import tag_width
+from .records import PixelReadSignature
 
 __all__ = ["VideoMode", "MODE_640x480_60", "VGATiming", "TMDSEncoder", "DVIEncoder",
-           "DVIPHY", "TestPattern", "rgb888"]
+           "DVIPHY", "TestPattern", "FrameBufferReader", "VideoPipeline", "frame_placement",
+           "rgb888"]
 
 #: An RGB888 pixel.
 rgb888 = data.StructLayout({"r": 8, "g": 8, "b": 8})
@@ -269,4 +277,134 @@ class TestPattern(wiring.Component):
         with m.If((self.y >= 16) & (self.y < 48) & (self.x >= sx) & (self.x < sx + 32)):
             m.d.comb += [self.pixel.r.eq(255), self.pixel.g.eq(Mux(frame[5], 0, 255)),
                          self.pixel.b.eq(255)]
+        return m
+
+
+def frame_placement(width, height, mode):
+    """``(scale, x0, y0)``: the largest power-of-two scale at which a ``width`` x ``height``
+    frame fits the active area of ``mode``, and the top-left corner that centres it.
+    Raises ValueError when the frame does not fit at all (twin of the reader's placement,
+    used by the simulation to decode a captured raster)."""
+    if width > mode.h_active or height > mode.v_active:
+        raise ValueError(f"a {width}x{height} frame does not fit {mode.name}")
+    scale = 1
+    while width * scale * 2 <= mode.h_active and height * scale * 2 <= mode.v_active:
+        scale *= 2
+    return scale, (mode.h_active - width * scale) // 2, (mode.v_active - height * scale) // 2
+
+
+class FrameBufferReader(wiring.Component):
+    """Shows the frame buffer scaled up by a power of two and centred on the video raster.
+
+    Reads the frame buffer's ``pixel``-domain port at the raster position; ``latency`` is 2
+    (the synchronous block-RAM read and the output register), so the board delays the
+    syncs by as much. Outside the image: black.
+
+    Members
+    -------
+    x, y : In
+        Raster position.
+    pixel : Out(rgb888)
+    fb : Out(PixelReadSignature)
+        The frame buffer's read port.
+    """
+
+    latency = 2
+
+    def __init__(self, width, height, mode):
+        self.width, self.height, self.mode = width, height, mode
+        self.scale, self.x0, self.y0 = frame_placement(width, height, mode)
+        super().__init__({"x": In(range(mode.h_total)), "y": In(range(mode.v_total)),
+                          "pixel": Out(rgb888),
+                          "fb": Out(PixelReadSignature(tag_width(width * height)))})
+
+    def elaborate(self, platform):
+        m = Module()
+        sh = self.scale.bit_length() - 1
+        fx = Signal(range(self.mode.h_total))
+        fy = Signal(range(self.mode.v_total))
+        inside = Signal()
+        m.d.comb += [fx.eq((self.x - self.x0) >> sh), fy.eq((self.y - self.y0) >> sh),
+                     inside.eq((self.x >= self.x0) & (self.x < self.x0 + self.width * self.scale)
+                               & (self.y >= self.y0)
+                               & (self.y < self.y0 + self.height * self.scale))]
+        m.d.comb += self.fb.addr.eq(Mux(inside, fy * self.width + fx, 0))
+        inside_r = Signal()
+        m.d.sync += inside_r.eq(inside)
+        w = self.fb.data
+        r5, g6, b5 = w[11:16], w[5:11], w[0:5]
+        with m.If(inside_r):
+            m.d.sync += [self.pixel.r.eq(Cat(r5[2:5], r5)), self.pixel.g.eq(Cat(g6[4:6], g6)),
+                         self.pixel.b.eq(Cat(b5[2:5], b5))]
+        with m.Else():
+            m.d.sync += self.pixel.eq(0)
+        return m
+
+
+class VideoPipeline(wiring.Component):
+    """Timing, picture, sync delay and DVI encoding, in one clock (the pixel clock).
+
+    The picture is the frame-buffer reader (``frame=(width, height)``: the frame scaled by
+    a power of two and centred) or, without a frame, the :class:`TestPattern`. The syncs
+    and data enable are delayed by the picture's latency so they stay aligned with its
+    pixels, then all three go through the :class:`DVIEncoder` (one more register).
+
+    Parameters
+    ----------
+    mode : VideoMode
+    frame : (int, int) or None
+        Size of the frame buffer to show; None shows the test pattern.
+
+    Members
+    -------
+    lanes : Out(ArrayLayout(10, 3))
+        TMDS symbols of lanes 0 (blue, with the syncs), 1 (green), 2 (red), for the PHY.
+    fb : Out(PixelReadSignature)
+        The frame buffer's read port (only with a ``frame``).
+    frame_start : Out(1)
+        The raster is at its first pixel (x = y = 0), undelayed.
+    de, x, y : Out
+        Data enable and raster position of the symbols now on ``lanes`` (for capture
+        in simulation; unused on the board).
+    """
+
+    def __init__(self, mode=MODE_640x480_60, *, frame=None):
+        self.mode = mode
+        self.frame = frame
+        if frame is None:
+            self.picture = TestPattern(mode)
+        else:
+            self.picture = FrameBufferReader(frame[0], frame[1], mode)
+        members = {"lanes": Out(data.ArrayLayout(10, 3)), "frame_start": Out(1),
+                   "de": Out(1), "x": Out(range(mode.h_total)), "y": Out(range(mode.v_total))}
+        if frame is not None:
+            members["fb"] = Out(PixelReadSignature(tag_width(frame[0] * frame[1])))
+        super().__init__(members)
+
+    @property
+    def latency(self):
+        """Clocks from a raster position to its symbols on ``lanes``: the picture's
+        latency and the encoder's register."""
+        return getattr(self.picture, "latency", 0) + 1
+
+    def elaborate(self, platform):
+        m = Module()
+        m.submodules.timing = timing = VGATiming(self.mode)
+        m.submodules.picture = picture = self.picture
+        m.submodules.dvi = dvi = DVIEncoder()
+        m.d.comb += [picture.x.eq(timing.x), picture.y.eq(timing.y),
+                     self.frame_start.eq(timing.frame_start)]
+        if self.frame is not None:
+            wiring.connect(m, wiring.flipped(self.fb), picture.fb)
+        de, hs, vs = timing.active, timing.hsync, timing.vsync
+        x, y = timing.x, timing.y
+        for i in range(self.latency - 1):
+            de_r, hs_r, vs_r = Signal(name=f"de{i}"), Signal(name=f"hs{i}"), Signal(name=f"vs{i}")
+            x_r, y_r = Signal.like(x, name=f"x{i}"), Signal.like(y, name=f"y{i}")
+            m.d.sync += [de_r.eq(de), hs_r.eq(hs), vs_r.eq(vs), x_r.eq(x), y_r.eq(y)]
+            de, hs, vs, x, y = de_r, hs_r, vs_r, x_r, y_r
+        m.d.comb += [dvi.pixel.eq(picture.pixel), dvi.de.eq(de), dvi.hsync.eq(hs),
+                     dvi.vsync.eq(vs), self.lanes.eq(dvi.lanes)]
+        # the tap: where the symbols now on the lanes came from (the encoder registers once)
+        m.d.sync += [self.de.eq(de), self.x.eq(x), self.y.eq(y)]
         return m

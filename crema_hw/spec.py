@@ -1,0 +1,81 @@
+"""Definitions the gateware, the golden model and the scene ROM share.
+
+Nothing here depends on Amaranth or on the golden model: both sides import these facts
+from this one place, so the gateware never imports ``crema_hw.model`` (and vice versa
+the model never imports gateware).
+
+* the slot record (:data:`SLOT_RECORD`): the words of one slot as the scene ROM stores
+  them and as the load bus carries them to a nano processor;
+* the edge order of a slot (:data:`EDGES`), which fixes the setup program and eq. 1;
+* the fold sign of a slot (:func:`slot_folds`), which the ROM carries for the pair choice;
+* the shape of the selector tree (:func:`tree_shape`);
+* the TMDS control symbols (:data:`TMDS_CONTROL`) and the test pattern's bars
+  (:data:`PATTERN_BARS`) of the video path.
+"""
+
+import numpy as np
+
+__all__ = ["EDGES", "SLOT_RECORD", "SLOT_WORDS", "SLOT_COORD_WORDS", "SLOT_ID1", "SLOT_ID2",
+           "SLOT_FOLD", "EMPTY_SLOT", "slot_word", "slot_folds", "tree_shape", "TMDS_CONTROL",
+           "PATTERN_BARS"]
+
+#: The five edges of a slot (two triangles ABC and CBD sharing the edge BC), as vertex
+#: index pairs in the order AB, BC, CA, BD, DC. Triangle 1 uses edges 0, 1, 2; triangle 2
+#: uses -1 (CB), 3, 4.
+EDGES = ((0, 1), (1, 2), (2, 0), (1, 3), (3, 2))
+
+#: The slot record, one 32-bit word per entry, in order: the four vertices A, B, C, D as
+#: signed x, y, z grid coordinates; the ids of triangle 1 (ABC) and triangle 2 (CBD),
+#: negative for none; the fold sign of the pair (-1, 0, +1, see :func:`slot_folds`).
+SLOT_RECORD = tuple(f"{v}_{c}" for v in "abcd" for c in "xyz") + ("id1", "id2", "fold")
+
+#: Words per slot record.
+SLOT_WORDS = len(SLOT_RECORD)
+
+
+def slot_word(name):
+    """Word number of a field of the slot record (``"id1"``, ``"c_z"``, ...)."""
+    try:
+        return SLOT_RECORD.index(name)
+    except ValueError:
+        raise KeyError(f"no slot record field {name!r}") from None
+
+
+#: The coordinates are the first words of the record (A, B, C, D; x, y, z).
+SLOT_COORD_WORDS = 12
+SLOT_ID1 = slot_word("id1")
+SLOT_ID2 = slot_word("id2")
+SLOT_FOLD = slot_word("fold")
+assert SLOT_RECORD[:SLOT_COORD_WORDS] == tuple(f"{v}_{c}" for v in "abcd" for c in "xyz")
+
+#: The record of an empty slot (loaded where the scene has fewer slots than the design):
+#: zero coordinates, no triangles, no fold.
+EMPTY_SLOT = tuple(-1 if n in ("id1", "id2") else 0 for n in SLOT_RECORD)
+
+
+def slot_folds(slots):
+    """Sign of the fold of each slot, ``V(A, B, C, D) = (D - A) . ((B - A) x (C - A))``:
+    -1, 0 (coplanar pair) or +1. It does not depend on the eye, so the scene ROM carries it
+    and the nano processor's pair choice reads it (``crema_hw.model.pair_choice``)."""
+    v = np.asarray(slots, np.int64)
+    ab, ac, ad = v[:, 1] - v[:, 0], v[:, 2] - v[:, 0], v[:, 3] - v[:, 0]
+    n1 = np.cross(ab, ac)
+    return np.sign((n1 * ad).sum(-1))
+
+
+def tree_shape(n):
+    """Selector tree of ``n`` leaves: per stage, the number of selectors and whether an odd
+    record passes through (registered) to the next stage."""
+    stages = []
+    while n > 1:
+        stages.append((n // 2, n % 2 == 1))
+        n = n // 2 + n % 2
+    return stages
+
+
+#: TMDS control symbols for (c1, c0) = 0..3 (DVI 1.0 section 3.2.2), bit 0 sent first.
+TMDS_CONTROL = (0b1101010100, 0b0010101011, 0b0101010100, 0b1010101011)
+
+#: The eight colour bars of the video test pattern, left to right.
+PATTERN_BARS = ((255, 255, 255), (255, 255, 0), (0, 255, 255), (0, 255, 0),
+                (255, 0, 255), (255, 0, 0), (0, 0, 255), (0, 0, 0))

@@ -1,0 +1,127 @@
+"""``python -m tools.bench [--quick]``: run every sweep and write the results page."""
+
+import argparse
+
+import os
+import platform
+import tempfile
+import time
+
+
+from crema_hw.errors import atomic_write, run_cli
+from crema_hw.flow import ROUTABLE_LUT_SHARE
+
+from . import __doc__ as PACKAGE_DOC
+from .charts import charts, write_csv
+from .records import RESULTS, load_records, placed
+from .report import table
+from .scenes import bench_scenes
+from .sweeps import (PROTOTYPE_RAYS, SA_SLOTS, pareto, pnr_sweep, software_scaling,
+                     speed_accuracy, stability)
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(prog="python -m tools.bench", description=PACKAGE_DOC.splitlines()[0])
+    p.add_argument("--quick", action="store_true", help="small sweep, a few minutes")
+    p.add_argument("--out", default="docs", help="directory for results.md and results/")
+    p.add_argument("--pnr", action="store_true",
+                   help="first place and route the whole grid sweep into grid-ecp5.json "
+                        "(hours)")
+    args = p.parse_args(argv)
+    t0 = time.perf_counter()
+    out = os.path.join(args.out, "results")
+    os.makedirs(out, exist_ok=True)
+    records = load_records()
+    if args.pnr:
+        pnr_sweep(os.path.join(RESULTS, "grid-ecp5.json"))
+        records = load_records()
+    with tempfile.TemporaryDirectory() as tmp:
+        scenes = bench_scenes(tmp, args.quick)
+        sa = speed_accuracy(scenes, records, args.quick)
+    sw = software_scaling(args.quick)
+    # the scaling sweep: 8-bit grids, exact compare (other configurations are the
+    # speed/accuracy sweep's fmax records); grids that do not fit stay in the table
+    sweep = sorted((r for r in records if (r["coord_bits"], r["dir_bits"],
+                                           r.get("compare_bits", "exact")) == (8, 8, "exact")),
+                   key=lambda r: (r["device"], r["macs_per_np"], r["slots"]))
+    hw = [dict(r, rays_per_s=round(r["fmax_mhz"] * 1e6 / r["clocks_per_ray"]),
+               fps=round(r["fmax_mhz"] * 1e6 / r["clocks_per_ray"] / (256 * 128), 2))
+          for r in placed(sweep)]
+    scaling_rows = [dict(kind="hardware (nextpnr)", device=r["device"], slots=r["slots"],
+                         triangles=r["triangles"], macs_per_np=r["macs_per_np"],
+                         fits={True: "yes", False: "no"}.get(r.get("fits", True), "not routed"),
+                         lut=r["lut"], ff=r["ff"], dsp=r["dsp"], ebr=r["ebr"],
+                         fmax_mhz=r.get("fmax_mhz"), clocks_per_ray=r["clocks_per_ray"],
+                         latency_clocks=r.get("latency_clocks"),
+                         rays_per_s=(round(r["fmax_mhz"] * 1e6 / r["clocks_per_ray"])
+                                     if r.get("fmax_mhz") else None),
+                         fps_256x128=(round(r["fmax_mhz"] * 1e6 / r["clocks_per_ray"]
+                                            / (256 * 128), 2) if r.get("fmax_mhz") else None),
+                         note=r.get("reason") or ("largest that fits (planned from the "
+                                                  "LUT and multiplier lines)"
+                                                  if r.get("largest_fit") else ""))
+                    for r in sweep]
+    scaling_rows += [dict(kind="software (this machine)", triangles=r["triangles"],
+                          model_rays_per_s=r["model_rays_per_s"],
+                          embree_rays_per_s=r["embree_rays_per_s"]) for r in sw]
+    st = stability(args.quick)
+    write_csv(os.path.join(out, "speed_accuracy.csv"), sa)
+    write_csv(os.path.join(out, "scaling.csv"), scaling_rows)
+    write_csv(os.path.join(out, "stability.csv"), st)
+    charts(sa, sw, hw, st, out)
+    wall = time.perf_counter() - t0
+    front = pareto(sa)
+    md = [f"# CREMA-HW results{' (quick run)' if args.quick else ''}",
+          "",
+          f"Written by `python -m tools.bench{' --quick' if args.quick else ''}` in "
+          f"{wall:.0f} s on {platform.machine()} ({os.cpu_count()} cores). Modeled hardware "
+          "speed = fmax reported by nextpnr-ecp5 for the grid on LFE5U-85F divided by the "
+          "clocks per ray K; no board was in the loop. fmax comes from "
+          "`docs/results/grid-ecp5.json`: for each speed/accuracy configuration a "
+          f"{SA_SLOTS}-slot grid placed at exactly that configuration where one was measured "
+          "(else the nearest placed configuration; `fmax_source` in the CSV names which). "
+          "Grid records list the gateware digest and commit they measured.",
+          "",
+          "## 1. Speed against accuracy", "",
+          "![speed against accuracy](results/speed_accuracy.png)", "",
+          table([dict(r, pareto="yes" if i in front else "") for i, r in enumerate(sa)],
+                ["scene", "coord_bits", "dir_bits", "compare_bits", "macs_per_np",
+                 "clocks_per_ray", "fmax_mhz", "fmax_from", "rays_per_s", "mismatch",
+                 "depth_err_max",
+                 "pareto", "default"]), "",
+          "## 2. Cost against scene size", "",
+          "![scaling](results/scaling.png)", "",
+          "What fits is what nextpnr-ecp5 routes: the datasheet's LUTs, and no more than "
+          f"{ROUTABLE_LUT_SHARE:.0%} of the die nextpnr places the variant on (the 12F is "
+          "modeled on the 25F's die). Grids past that share placed, but router2's overuse "
+          "stalled and router1 did no better ('not routed' below, with how far each got; "
+          "the fmax of a placed grid is only nextpnr's post-placement estimate). The "
+          "largest fit is planned from straight lines through the placed records (LUTs and "
+          "multipliers against slots) within that budget.", "",
+          table([r for r in scaling_rows if r["kind"].startswith("hardware")],
+                ["device", "slots", "triangles", "macs_per_np", "fits", "lut", "ff", "dsp",
+                 "ebr", "fmax_mhz", "clocks_per_ray", "latency_clocks", "rays_per_s",
+                 "fps_256x128", "note"]),
+          "",
+          table([r for r in scaling_rows if r["kind"].startswith("software")],
+                ["triangles", "model_rays_per_s", "embree_rays_per_s"]), "",
+          f"Reference: the paper's prototype, {PROTOTYPE_RAYS / 1e6:.2f} Mrays/s.", "",
+          "## 3. Stability where methods fail", "",
+          "Rays aimed exactly at shared edges (through edge midpoints) and shared vertices of a "
+          "closed icosphere (320 triangles), for several offsets of the mesh from the origin. "
+          "A leak is a ray whose nearest hit is missing or lies behind the aimed point: it "
+          "passed through the closed surface (a nearer hit, when the point is occluded, is "
+          "correct). The integer test quantises relative to the scene's own bounds, so an "
+          "offset does not change its input; the float tests see the offset.", "",
+          "![stability](results/stability.png)", "",
+          table(st, ["offset", "scale", "target", "method", "rays", "leaks", "leak_share"]),
+          ""]
+    with atomic_write(os.path.join(args.out, "results.md"), "w") as f:
+        f.write("\n".join(md))
+    print(f"wrote {os.path.join(args.out, 'results.md')} and {out}/*.csv, *.png "
+          f"in {wall:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    run_cli(main)

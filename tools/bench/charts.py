@@ -1,0 +1,110 @@
+"""CSV files and charts of the sweeps."""
+
+import csv
+import os
+
+from crema_hw.errors import atomic_write
+
+from .sweeps import PROTOTYPE_RAYS, pareto
+
+
+def write_csv(path, rows):
+    keys = list(rows[0].keys()) if rows else []
+    for r in rows:
+        for k in r:
+            if k not in keys:
+                keys.append(k)
+    with atomic_write(path, "w") as f:
+        w = csv.DictWriter(f, fieldnames=keys)
+        w.writeheader()
+        for r in rows:
+            w.writerow(r)
+
+
+def charts(sa, sw, hw, st, out):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    # 1. speed against accuracy
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    front = pareto(sa)
+    for scene in sorted({r["scene"] for r in sa}):
+        pts = [(r["rays_per_s"], max(r["mismatch"], 1e-5), i) for i, r in enumerate(sa)
+               if r["scene"] == scene and r["rays_per_s"]]
+        if not pts:
+            continue
+        ax.scatter([p[0] / 1e6 for p in pts], [p[1] * 100 for p in pts], label=scene)
+        fr = sorted((p for p in pts if p[2] in front))
+        ax.plot([p[0] / 1e6 for p in fr], [p[1] * 100 for p in fr], "--", alpha=0.5)
+    for r in sa:
+        if r["default"] and r["rays_per_s"]:
+            ax.annotate("default", (r["rays_per_s"] / 1e6, max(r["mismatch"], 1e-5) * 100))
+    ax.set_xlabel("modeled Mrays/s on LFE5U-85F (nextpnr fmax / K)")
+    ax.set_ylabel("pixels whose visible triangle differs from float64 (%)")
+    ax.set_yscale("log")
+    ax.legend(fontsize=8)
+    ax.set_title("Speed against accuracy (dashed: Pareto front)")
+    fig.tight_layout()
+    fig.savefig(os.path.join(out, "speed_accuracy.png"), dpi=120)
+    plt.close(fig)
+    # 2. scaling
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    ax = axes[0]
+    for dev in sorted({r["device"] for r in hw}):
+        rs = sorted((r for r in hw if r["device"] == dev and r["macs_per_np"] == 1),
+                    key=lambda r: r["slots"])
+        if rs:
+            ax.plot([r["triangles"] for r in rs], [r["lut"] for r in rs], "o-", label=f"{dev} LUT")
+    ax2 = ax.twinx()
+    for i, dev in enumerate(sorted({r["device"] for r in hw})):
+        rd = sorted((r for r in hw if r["device"] == dev and r["macs_per_np"] == 1),
+                    key=lambda r: r["slots"])
+        if rd:
+            ax2.plot([r["triangles"] for r in rd],
+                     [r["fmax_mhz"] / r["clocks_per_ray"] for r in rd], "s--",
+                     color=f"C{i}", alpha=0.6, label=f"{dev} Mrays/s")
+    ax2.set_ylabel("modeled Mrays/s (dashed)")
+    ax2.set_ylim(bottom=0)
+    ax2.legend(loc="lower right", fontsize=7)
+    rs = sorted((r for r in hw if r["macs_per_np"] == 1 and r["device"] == "LFE5U-85F"),
+                key=lambda r: r["slots"])
+    ax.set_xlabel("triangles")
+    ax.set_ylabel("LUTs")
+    ax.legend(loc="upper left", fontsize=8)
+    ax.set_title("Area grows linearly; K stays, fmax falls with size")
+    ax = axes[1]
+    ax.plot([r["triangles"] for r in sw], [r["model_rays_per_s"] for r in sw], "o-",
+            label="golden model (numpy, this machine)")
+    if any(r.get("embree_rays_per_s") for r in sw):
+        ax.plot([r["triangles"] for r in sw], [r["embree_rays_per_s"] for r in sw], "o-",
+                label="Embree via embreex (this machine)")
+    if rs:
+        ax.plot([r["triangles"] for r in rs], [r["fmax_mhz"] * 1e6 / r["clocks_per_ray"]
+                                               for r in rs], "s-",
+                label="CREMA-HW modeled (LFE5U-85F, 1 MAC)")
+    ax.axhline(PROTOTYPE_RAYS, color="k", ls=":", label="paper's prototype 0.44 Mrays/s")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("triangles")
+    ax.set_ylabel("rays/s")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(os.path.join(out, "scaling.png"), dpi=120)
+    plt.close(fig)
+    # 3. stability
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    for method in sorted({r["method"] for r in st}):
+        rs = [r for r in st if r["method"] == method and r["scale"] == 1.0]
+        offs = sorted({r["offset"] for r in rs})
+        share = [sum(r["leaks"] for r in rs if r["offset"] == o) /
+                 max(1, sum(r["rays"] for r in rs if r["offset"] == o)) * 100 for o in offs]
+        ax.plot([max(o, 1e-1) for o in offs], share, "o-", label=method)
+    ax.set_xscale("log")
+    ax.set_xlabel("offset of the closed mesh from the origin (scene units; 0 plotted at 0.1)")
+    ax.set_ylabel("leaking rays at shared edges and vertices (%)")
+    ax.legend(fontsize=8)
+    ax.set_title("Stability where methods fail")
+    fig.tight_layout()
+    fig.savefig(os.path.join(out, "stability.png"), dpi=120)
+    plt.close(fig)
+

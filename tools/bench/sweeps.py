@@ -1,0 +1,228 @@
+"""The sweeps: speed against accuracy, software scaling, stability where methods fail."""
+
+import math
+import os
+import tempfile
+import time
+
+import numpy as np
+
+from crema_hw.errors import progress
+
+from .records import fmax_for
+
+#: The paper's Virtex-E prototype: 28 MHz / 64 clocks per ray.
+PROTOTYPE_RAYS = 0.44e6
+
+# --------------------------------------------------------------------------- 1. speed/accuracy
+
+#: The speed/accuracy sweep: (coord_bits, dir_bits, compare_bits, MACs per processor).
+SA_CONFIGS = [(8, 8, None, 1), (10, 10, None, 1), (12, 12, None, 1), (10, 10, None, 3),
+              (10, 10, 16, 1), (10, 10, 10, 1), (8, 10, None, 1), (12, 10, None, 3),
+              (14, 14, None, 1)]
+
+#: Slots of the grid placed for each speed/accuracy configuration's fmax (the logic of
+#: one configuration; larger grids add routing, see the scaling sweep).
+SA_SLOTS = 8
+
+
+#: Each place-and-route run of the sweep is stopped after this long; its record then says
+#: how far nextpnr got (the largest grids' routing stalls, see docs/results.md).
+PNR_MINUTES = 60
+
+
+def pnr_sweep(out):
+    """Place and route what the results need (hours on two cores): on the 85F 8, 16, 48
+    and 64 slots and the largest that fits, for 1 and 3 MACs (8 bits); on the smaller ULX3S
+    variants 8, 16 and the largest that fits (1 MAC); and an 8-slot grid for every
+    speed/accuracy configuration."""
+    from tools import grid_ecp5
+    common = ["--out", out, "--append", "--pnr-minutes", str(PNR_MINUTES)]
+    grid_ecp5.main(["--variant", "85F", "--macs", "1", "--slots", "8", "16", "48", "64",
+                    "largest"] + common)
+    grid_ecp5.main(["--variant", "12F", "25F", "45F", "--macs", "1", "--skip-unfit",
+                    "--slots", "8", "16", "largest"] + common)
+    grid_ecp5.main(["--variant", "85F", "--macs", "3", "--slots", "16", "8", "64",
+                    "largest"] + common)
+    for cb, db, cmp_bits, macs in SA_CONFIGS:
+        if (cb, db, cmp_bits) != (8, 8, None):
+            grid_ecp5.main(["--variant", "85F", "--macs", str(macs), "--slots", str(SA_SLOTS),
+                            "--coord-bits", str(cb), "--dir-bits", str(db)]
+                           + (["--compare-bits", str(cmp_bits)] if cmp_bits else []) + common)
+
+def speed_accuracy(scenes, records, quick):
+    from crema_hw import accuracy, model, reference
+    from crema_hw.system import design_for_scene
+    configs = SA_CONFIGS
+    if quick:
+        configs = configs[:3] + configs[3:5]
+    rows = []
+    for name, fs in scenes.items():
+        ids64, d64 = reference.render_float64(fs)
+        for cb, db, cmp_bits, macs in configs:
+            fsc = type(fs)(**{**fs.__dict__, "coord_bits": cb, "dir_bits": db})
+            d = design_for_scene(fsc, macs=macs, compare_bits=cmp_bits)
+            fr = model.render(d.qscene, compare_bits=cmp_bits)
+            diff, rmax, rmean = accuracy.compare(fr.ids, fr.depth, ids64, d64)
+            fmax, rec, exact = fmax_for(records, macs, d.config.widths.b,
+                                        config=(cb, db, cmp_bits), slots=SA_SLOTS)
+            k = d.clocks_per_ray
+            rows.append(dict(scene=name, coord_bits=cb, dir_bits=db,
+                             compare_bits=cmp_bits or "exact", macs_per_np=macs,
+                             clocks_per_ray=k, fmax_mhz=fmax,
+                             fmax_source=(("placed at this configuration, "
+                                           if exact else "nearest placed: ")
+                                          + f"grid {rec['slots']} slots c={rec['coord_bits']} "
+                                          f"d={rec['dir_bits']} b={rec['widths']['b']}"
+                                          if rec else "none measured"),
+                             fmax_from=("this configuration" if exact else "nearest")
+                             if rec else "",
+                             rays_per_s=round(fmax * 1e6 / k) if fmax else None,
+                             mismatch=round(diff, 6), depth_err_max=round(rmax, 6),
+                             depth_err_mean=round(rmean, 7),
+                             default=(cb, db, cmp_bits, macs) == (10, 10, None, 1)))
+            progress(f"[bench] accuracy {name} c={cb} d={db} cmp={cmp_bits} macs={macs}: "
+                     f"{diff:.4%}")
+    return rows
+
+
+def pareto(rows):
+    """Rows not dominated in (higher rays/s, lower mismatch), per scene."""
+    out = set()
+    for i, r in enumerate(rows):
+        if r["rays_per_s"] is None:
+            continue
+        dominated = any(o["scene"] == r["scene"] and o["rays_per_s"] is not None
+                        and o["rays_per_s"] >= r["rays_per_s"] and o["mismatch"] <= r["mismatch"]
+                        and (o["rays_per_s"] > r["rays_per_s"] or o["mismatch"] < r["mismatch"])
+                        for o in rows)
+        if not dominated:
+            out.add(i)
+    return out
+
+
+# --------------------------------------------------------------------------- 2. scaling
+
+def software_scaling(quick):
+    """Golden model and Embree rays/s against triangle count on this machine."""
+    import trimesh
+    from crema_hw import model
+    from crema_hw.scene import load_scene, quantise
+    try:
+        import embreex  # noqa: F401
+        from trimesh.ray.ray_pyembree import RayMeshIntersector
+    except Exception:
+        RayMeshIntersector = None
+    rows = []
+    counts = [16, 64, 256] if quick else [16, 64, 256, 1024, 4096]
+    with tempfile.TemporaryDirectory() as tmp:
+        for n in counts:
+            sub = max(1, math.ceil(math.log(max(n, 20) / 20, 4)))
+            ico = trimesh.creation.icosphere(subdivisions=sub)
+            mesh = trimesh.Trimesh(ico.vertices, ico.faces[:n], process=False)
+            p = os.path.join(tmp, f"s{n}.obj")
+            mesh.export(p)
+            w, h = (64, 32) if quick else (128, 64)
+            fs = load_scene(p, width=w, height=h)
+            qs = quantise(fs)
+            t0 = time.perf_counter()
+            model.render(qs)
+            t_model = time.perf_counter() - t0
+            row = dict(triangles=n, rays=w * h, model_rays_per_s=round(w * h / t_model))
+            if RayMeshIntersector is not None:
+                from crema_hw.scene import float_ray_directions
+                d = float_ray_directions(fs.camera)
+                o = np.tile(np.asarray(fs.camera.eye, float), (len(d), 1))
+                inter = RayMeshIntersector(mesh)
+                inter.intersects_first(o, d)        # build the BVH
+                t0 = time.perf_counter()
+                reps = 20
+                for _ in range(reps):
+                    inter.intersects_first(o, d)
+                row["embree_rays_per_s"] = round(reps * len(d) / (time.perf_counter() - t0))
+            else:
+                row["embree_rays_per_s"] = None
+            rows.append(row)
+            progress(f"[bench] software {n} triangles: model {row['model_rays_per_s']} rays/s")
+    return rows
+
+
+# --------------------------------------------------------------------------- 3. stability
+
+def stability(quick):
+    """Adversarial rays against closed meshes: leaks, multiple hits, wrong nearest."""
+    import trimesh
+    from crema_hw import model
+    from crema_hw.reference import intersect_mt
+    from crema_hw.scene import load_scene, quantise
+    try:
+        import embreex  # noqa: F401
+        from trimesh.ray.ray_pyembree import RayMeshIntersector
+    except Exception:
+        RayMeshIntersector = None
+    rows = []
+    offsets = [0.0, 1e2, 1e4] if quick else [0.0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6]
+    with tempfile.TemporaryDirectory() as tmp:
+        ico = trimesh.creation.icosphere(subdivisions=2)
+        for offset in offsets:
+            for scale in ([1.0] if quick else [1e-3, 1.0, 1e3]):
+                v = ico.vertices * scale + offset
+                mesh = trimesh.Trimesh(v, ico.faces, process=False)
+                p = os.path.join(tmp, "closed.obj")
+                mesh.export(p)
+                fs = load_scene(p, width=8, height=4, coord_bits=14, dir_bits=14)
+                qs = quantise(fs)
+                # adversarial targets on the quantised mesh, doubled to stay integral
+                tris = qs.slots
+                targets, kinds = [], []
+                faces = qs.float_scene.faces
+                qv = qs.quant.to_grid(fs.vertices).astype(np.int64)
+                edges = {tuple(sorted(e)) for f in faces for e in ((f[0], f[1]), (f[1], f[2]), (f[2], f[0]))}
+                for a, b in list(edges)[: (150 if quick else 600)]:
+                    targets.append(qv[a] + qv[b])
+                    kinds.append("shared edge")
+                for a in range(min(len(qv), 80 if quick else 320)):
+                    targets.append(2 * qv[a])
+                    kinds.append("shared vertex")
+                # grazing: aim just inside the silhouette along an edge
+                targets = np.array(targets, np.int64)
+                eye = qs.eye
+                d = targets - 2 * eye
+                hit = model.trace(qs.slots, qs.slot_ids, eye, d)
+                # the aimed point is at t = 1/2 (targets are doubled). A leak: no hit, or a
+                # nearest hit behind the aimed point (the ray passed through the surface).
+                # Nearer hits (the point is occluded) are correct.
+                leak_int = ~hit.valid | (2 * hit.a > hit.b)
+                res = {"integer (this design)": leak_int}
+                fv = qs.quant.to_scene(qv)
+                ftri = fv[faces]
+                fo = qs.quant.to_scene(eye)
+                fd = d.astype(np.float64) / qs.quant.scale
+                for label, dtype, eps in (("float64 Moller-Trumbore", np.float64, (0.0, 0.0)),
+                                          ("float32 Moller-Trumbore", np.float32, (1e-7, 1e-6))):
+                    t = intersect_mt(fo.astype(dtype), fd.astype(dtype), ftri, dtype, *eps)
+                    near = t.min(axis=1)
+                    res[label] = ~np.isfinite(near) | (near > 0.5 * (1 + 1e-6))
+                if RayMeshIntersector is not None:
+                    inter = RayMeshIntersector(trimesh.Trimesh(fv, faces, process=False))
+                    locs, ray_idx, _ = inter.intersects_location(np.tile(fo, (len(fd), 1)), fd,
+                                                                 multiple_hits=False)
+                    tnear = np.full(len(fd), np.inf)
+                    if len(ray_idx):
+                        dist = np.linalg.norm(locs - fo, axis=1) / np.linalg.norm(fd[ray_idx], axis=1)
+                        tnear[ray_idx] = dist
+                    res["Embree (embreex)"] = ~np.isfinite(tnear) | (tnear > 0.5 * (1 + 1e-6))
+                for kind in ("shared edge", "shared vertex"):
+                    sel = np.array([k == kind for k in kinds])
+                    for method in ("integer (this design)", "float64 Moller-Trumbore",
+                                   "float32 Moller-Trumbore", "Embree (embreex)"):
+                        if method not in res:
+                            continue
+                        leaks = int(res[method][sel].sum())
+                        rows.append(dict(offset=offset, scale=scale, target=kind, method=method,
+                                         rays=int(sel.sum()), leaks=leaks,
+                                         leak_share=round(leaks / max(1, sel.sum()), 5)))
+                progress(f"[bench] stability offset {offset:g} scale {scale:g}")
+    return rows
+
+
