@@ -20,7 +20,7 @@ from .errors import CremaError, progress
 __all__ = ["tool_path", "run_flow", "utilisation", "synth_cells", "synth_estimate",
            "DEVICE_RESOURCES", "DIE_LUTS", "ROUTABLE_LUT_SHARE", "lut_budget"]
 
-#: ECP5 resources of the ULX3S variants (shared/DESIGN.md; Lattice DS1044).
+#: ECP5 resources of the ULX3S variants (Lattice DS1044, the ECP5 family data sheet).
 DEVICE_RESOURCES = {
     "12F": dict(device="LFE5U-12F", lut=12_000, dsp=28, ebr=32),
     "25F": dict(device="LFE5U-25F", lut=24_000, dsp=28, ebr=56),

@@ -12,6 +12,7 @@ from dataclasses import dataclass, fields
 
 from .errors import CremaError, atomic_write
 from .rom import from_hex, to_hex
+from .widths import Widths
 
 __all__ = ["BuiltDesign", "sidecar_paths", "write_sidecars", "read_sidecars"]
 
@@ -112,6 +113,10 @@ class BuiltDesign:
                 ok = v is None and f.default is None or (
                     isinstance(v, int) and not isinstance(v, bool) and v >= 0)
                 need = "a non-negative integer"
+            if ok and name in ("widths", "shader_widths"):
+                want = ({f.name for f in fields(Widths)} if name == "widths" else {"m", "o"})
+                if set(v) != want:
+                    ok, need = False, f"an object with the keys {', '.join(sorted(want))}"
             if not ok:
                 raise CremaError(f"{where}: field {name!r} must be {need}, not {v!r}")
             values[name] = v

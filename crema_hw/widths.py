@@ -244,7 +244,7 @@ def capacity_widths(coord_bits, dir_bits, id_bits):
 
     Used for a capacity design into which any scene that fits can be swapped later. With
     ``|X'| < 2^c`` (both X and P are ``c``-bit) and ``|D| < 2^(d-1)``, this is the interval
-    bound of ``shared/DESIGN.md`` evaluated at its exact extremes.
+    bound (``docs/design.md``, Widths) evaluated at its exact extremes.
     """
     c, dbits = coord_bits, dir_bits
     xpm = (1 << c) - 1             # |X - P| for two c-bit signed values (at most 2^c - 1)

@@ -1,0 +1,137 @@
+"""The integer scene: vertices and eye on the grid, the ray generator's basis, the slots,
+the lit colours and the depth-shading constants."""
+
+import numpy as np
+
+from ..errors import CremaError
+from .camera import camera_basis, pixel_affine
+from .lighting import lit_colors
+from .pairing import pair_triangles
+from .records import Quantisation, QuantisedScene, RayBasis
+from .schema import MAX_COORD_BITS
+
+__all__ = ["quantise"]
+
+
+def _bounds_points(scene):
+    pts = [scene.vertices, np.asarray(scene.camera.eye)[None, :]]
+    if scene.camera.box is not None:
+        pts.append(np.asarray(scene.camera.box))
+    return np.vstack(pts)
+
+
+def _quantise_directions(camera, dir_bits):
+    d0, du, dv = pixel_affine(camera)
+    w, h = camera.width, camera.height
+    frac = max(w, h).bit_length() + 1
+    corners = np.array([d0 + x * du + y * dv for x in (0, w - 1) for y in (0, h - 1)])
+    limit = (1 << (dir_bits - 1)) - 1
+    k = limit / np.abs(corners).max()
+    for _ in range(64):
+        one = 1 << frac
+        D0 = [int(round(v * k * one)) + (one >> 1) for v in d0]
+        DU = [int(round(v * k * one)) for v in du]
+        DV = [int(round(v * k * one)) for v in dv]
+        basis = RayBasis(tuple(D0), tuple(DU), tuple(DV), frac, w, h)
+        if max(abs(c) for cr in basis.corners() for c in cr) <= limit:
+            return basis, k
+        k *= 0.999
+    raise AssertionError("direction quantisation did not converge")
+
+
+def quantise(scene, *, n_slots=None):
+    """Quantise a :class:`FloatScene` and pair its triangles into slots.
+
+    ``n_slots`` pads the slot list with empty slots (for a capacity design); a scene that
+    needs more raises :class:`CremaError` naming what would fit.
+    """
+    cb, db = scene.coord_bits, scene.dir_bits
+    pts = _bounds_points(scene)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    center = (lo + hi) / 2
+    half = float(np.max(hi - lo)) / 2
+    if half == 0:
+        raise CremaError(f"{scene.source}: scene has zero extent")
+    scale = ((1 << (cb - 1)) - 1) / half
+    rays, dir_scale = _quantise_directions(scene.camera, db)
+    quant = Quantisation(tuple(center), scale, cb, db, dir_scale)
+    qv = quant.to_grid(scene.vertices).astype(np.int64)
+    eye = quant.to_grid(scene.camera.eye).astype(np.int64)
+    eye_box = None
+    if scene.camera.box is not None:
+        b = quant.to_grid(np.asarray(scene.camera.box)).astype(np.int64)
+        eye_box = (tuple(b.min(axis=0)), tuple(b.max(axis=0)))
+    faces = scene.faces
+    tri = qv[faces]
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    ft = scene.vertices[faces]
+    fn = np.linalg.norm(np.cross(ft[:, 1] - ft[:, 0], ft[:, 2] - ft[:, 0]), axis=1)
+    fe = np.max([np.sum((ft[:, i] - ft[:, j]) ** 2, axis=1) for i, j in ((0, 1), (1, 2), (2, 0))],
+                axis=0)
+    # degenerate: zero area on the grid, or (numerically) zero area in the float mesh
+    keep = np.any(n != 0, axis=1) & (fn > 1e-12 * fe)
+    dropped = int(np.count_nonzero(~keep))
+    if not np.any(keep):
+        hint = ""
+        for bits in range(cb + 1, MAX_COORD_BITS + 1):
+            s2 = ((1 << (bits - 1)) - 1) / half
+            t2 = np.rint((scene.vertices - center) * s2).astype(np.int64)[faces]
+            if np.any(np.cross(t2[:, 1] - t2[:, 0], t2[:, 2] - t2[:, 0]) != 0):
+                hint = f"; coord_bits {bits} keeps some"
+                break
+        raise CremaError(f"{scene.source}: every triangle is degenerate at coord_bits {cb}{hint}")
+    kept_ids = np.flatnonzero(keep)
+    slot_list = pair_triangles(faces[kept_ids])
+    verts, ids = [], []
+    for (ia, ib, ic, idd), (t1, t2) in slot_list:
+        verts.append(qv[[ia, ib, ic, idd]])
+        ids.append((int(kept_ids[t1]), int(kept_ids[t2]) if t2 >= 0 else -1))
+    slots = np.array(verts, dtype=np.int64).reshape(-1, 4, 3)
+    slot_ids = np.array(ids, dtype=np.int64).reshape(-1, 2)
+    if n_slots is not None:
+        if n_slots < len(slots):
+            raise CremaError(f"{scene.source}: needs {len(slots)} slots, the design has {n_slots}")
+        pad = n_slots - len(slots)
+        slots = np.concatenate([slots, np.zeros((pad, 4, 3), np.int64)])
+        slot_ids = np.concatenate([slot_ids, np.full((pad, 2), -1, np.int64)])
+    # float normals in slot winding, per triangle id, for two-sided lighting
+    nf = len(faces)
+    normals = np.zeros((nf, 3))
+    tri_float = scene.vertices[faces]
+    fv = scene.vertices
+    for (ia, ib, ic, idd), (t1, t2) in slot_list:
+        a, b, c, d = fv[ia], fv[ib], fv[ic], fv[idd]
+        normals[kept_ids[t1]] = np.cross(b - a, c - a)
+        if t2 >= 0:
+            normals[kept_ids[t2]] = np.cross(b - c, d - c)
+    nn = np.linalg.norm(normals, axis=1, keepdims=True)
+    normals = np.where(nn > 0, normals / np.where(nn > 0, nn, 1), 0)
+    colors = lit_colors(scene, tri_float, normals)
+    depth_params = _depth_params(scene, quant, rays, eye)
+    return QuantisedScene(slots, slot_ids, eye, rays, quant, colors, tuple(scene.background),
+                          scene.shading, depth_params, nf, int(len(kept_ids)), dropped,
+                          scene, eye_box)
+
+
+def _depth_params(scene, quant, rays, eye):
+    """Integers ``(M, O, g)`` of the depth shade ``clamp(((a*M)//b - O) >> g, 0, 255)``.
+
+    ``t = a/b`` is the ray parameter in units of ``D``; since ``D . f`` is the same for every
+    pixel, ``t`` is proportional to view depth. ``[t_near, t_far]`` covers the mesh's
+    bounding sphere; ``g`` fractional bits keep the scale ``M`` exact to 1 part in 2^10.
+    """
+    f, _, _ = camera_basis(scene.camera)
+    d0 = np.array(rays.d0, float) / (1 << rays.frac_bits)
+    dz = float(np.dot(d0, f))  # grid units of view depth per unit t
+    lo, hi = scene.vertices.min(axis=0), scene.vertices.max(axis=0)
+    c = quant.to_grid((lo + hi) / 2)
+    r = float(np.linalg.norm(hi - lo)) / 2 * quant.scale
+    z = float(np.dot(c - eye, f))
+    t_near, t_far = max(z - r, 0.0) / dz, max(z + r, 1e-9) / dz
+    span = max(t_far - t_near, 1e-12)
+    g = 0
+    while 255.0 / span * (1 << g) < (1 << 10) and g < 40:
+        g += 1
+    m = max(1, int(round(255.0 / span * (1 << g))))
+    o = int(round(t_near * m))
+    return (m, o, g)
