@@ -8,6 +8,7 @@ pattern; otherwise the ray tracer for the scene (the embedded default unless ``-
 
 import argparse
 import json
+import math
 import os
 import shutil
 import subprocess
@@ -25,10 +26,14 @@ def build_engine(args):
     from .resources import check_fits
     from .scene import load_scene
     from .system import RayTracer, design_for_scene
+    from .scene import check_bits
     capacity = None
     if any(v is not None for v in (args.slots, args.coord_bits, args.dir_bits)):
         if None in (args.slots, args.coord_bits, args.dir_bits):
             raise CremaError("a capacity design needs all of --slots, --coord-bits, --dir-bits")
+        if args.slots < 1:
+            raise CremaError(f"--slots must be positive, not {args.slots}")
+        check_bits(args.coord_bits, args.dir_bits)
         capacity = (args.slots, args.coord_bits, args.dir_bits)
     fs = load_scene(args.scene)
     design = design_for_scene(fs, capacity=capacity, macs=args.macs)
@@ -81,12 +86,25 @@ def build(args):
                          f"{', '.join(VARIANTS)}")
     extra = {}
     if args.pattern:
+        given = [name for name, v in (("--scene", args.scene), ("--slots", args.slots),
+                                      ("--coord-bits", args.coord_bits),
+                                      ("--dir-bits", args.dir_bits),
+                                      ("--macs", args.macs)) if v is not None]
+        if given:
+            raise CremaError(f"--pattern builds the video test pattern only; "
+                             f"{', '.join(given)} "
+                             f"{'does' if len(given) == 1 else 'do'} not apply to it")
         top = ULX3STop(ray_mhz=args.ray_mhz)
         extra["design"] = "test pattern"
     else:
+        args.macs = 1 if args.macs is None else args.macs
         top, extra = build_engine(args)
     out = os.path.abspath(args.out)
-    os.makedirs(out, exist_ok=True)
+    try:
+        os.makedirs(out, exist_ok=True)
+    except OSError as exc:
+        raise CremaError(f"--out {args.out}: cannot create the folder ({exc.strerror})") \
+            from None
     work = os.path.join(out, "work")
     result = run_flow(top, platform_for(args.variant), work, seed=args.seed)
     rep = _report(result, top, args.variant, extra)
@@ -133,24 +151,44 @@ def program(bit):
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(prog="python -m crema_hw.build", description=__doc__.splitlines()[0])
-    p.add_argument("--board", default="ulx3s", choices=["ulx3s"])
-    p.add_argument("--variant", default="85F", help="ULX3S FPGA: 12F, 25F, 45F or 85F (default 85F)")
-    p.add_argument("--pattern", action="store_true", help="build the video test pattern")
-    p.add_argument("--scene", help="scene TOML or mesh (default: the embedded torus)")
-    p.add_argument("--slots", type=int, help="capacity design: this many slots")
-    p.add_argument("--coord-bits", type=int, help="capacity design: coordinate bits")
-    p.add_argument("--dir-bits", type=int, help="capacity design: direction bits")
-    p.add_argument("--macs", type=int, default=1, choices=[1, 3], help="MACs per nano processor")
-    p.add_argument("--ray-mhz", type=float, default=50.0, help="ray tracer clock in MHz "
-                   "(default 50: the default design meets it, see docs/results.md)")
-    p.add_argument("--out", default=os.path.join("build", "ulx3s"), help="output directory")
-    p.add_argument("--seed", type=int, default=1, help="nextpnr placement seed")
-    p.add_argument("--program", action="store_true", help="program the board (openFPGALoader)")
+    p = argparse.ArgumentParser(prog="python -m crema_hw.build",
+                                description=__doc__.splitlines()[0])
+    p.add_argument("--board", default="ulx3s", choices=["ulx3s"],
+                   help="the board (default ulx3s)")
+    p.add_argument("--variant", default="85F",
+                   help="ULX3S FPGA: 12F, 25F, 45F or 85F (default 85F)")
+    p.add_argument("--pattern", action="store_true",
+                   help="build the video test pattern instead of the ray tracer")
+    p.add_argument("--scene", help="scene TOML or mesh file (default: the embedded scene)")
+    p.add_argument("--slots", type=int,
+                   help="capacity design: this many slots (with --coord-bits, --dir-bits)")
+    p.add_argument("--coord-bits", type=int,
+                   help="capacity design: coordinate precision, 4-18")
+    p.add_argument("--dir-bits", type=int,
+                   help="capacity design: direction precision, 4-18")
+    p.add_argument("--macs", type=int, default=None, choices=[1, 3],
+                   help="MACs per nano processor: 1 (15 clocks per ray) or 3 (5) (default 1)")
+    p.add_argument("--ray-mhz", type=float, default=50.0,
+                   help="ray tracer clock in MHz, 5-200 (default 50: the default design "
+                        "meets it, see docs/results.md)")
+    p.add_argument("--out", default=os.path.join("build", "ulx3s"),
+                   help="output folder for top.bit, report.json and the sidecars "
+                        "(default build/ulx3s)")
+    p.add_argument("--seed", type=int, default=1, help="nextpnr placement seed (default 1)")
+    p.add_argument("--program", action="store_true",
+                   help="program the board with openFPGALoader after the build")
     p.add_argument("--no-fit-check", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
-    if args.ray_mhz <= 0 or args.ray_mhz > 200:
-        raise CremaError("--ray-mhz must be in (0, 200]")
+    if not (math.isfinite(args.ray_mhz) and 5 <= args.ray_mhz <= 200):
+        raise CremaError(f"--ray-mhz must be a clock from 5 to 200 MHz, not {args.ray_mhz}")
+    if os.path.exists(args.out) and not os.path.isdir(args.out):
+        raise CremaError(f"--out {args.out}: is a file, not a folder")
+    from boards.ulx3s import plan_clocks
+    try:
+        plan_clocks(args.ray_mhz)
+    except ValueError as exc:
+        raise CremaError(f"--ray-mhz {args.ray_mhz}: the PLL cannot make this clock "
+                         f"({exc})") from None
     build(args)
     return 0
 

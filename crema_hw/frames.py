@@ -7,29 +7,36 @@ renderers and the simulated hardware compare directly.
 
 import numpy as np
 
-from .errors import CremaError, atomic_write
+from .errors import CremaError, atomic_write, check_outputs
 
-__all__ = ["write_png", "write_npz", "read_npz", "add_frame_args", "check_frame_args"]
+__all__ = ["write_png", "write_npz", "write_frame", "read_npz", "add_frame_args",
+           "check_frame_args"]
 
 
 def add_frame_args(parser, default_out="frame.png"):
-    """The options every renderer shares: ``--out``, ``--ids``, ``--width``, ``--height``."""
-    parser.add_argument("--out", default=default_out, help=f"PNG to write (default {default_out})")
-    parser.add_argument("--ids", help="also write ids and depth to this .npz")
-    parser.add_argument("--width", type=int)
-    parser.add_argument("--height", type=int)
+    """The options every renderer shares: the scene, ``--out``, ``--ids``, ``--width``,
+    ``--height``."""
+    parser.add_argument("scene", nargs="?",
+                        help="scene TOML or mesh file (default: the embedded scene)")
+    parser.add_argument("--out", default=default_out,
+                        help=f"PNG picture to write (default {default_out})")
+    parser.add_argument("--ids", metavar="FILE.npz",
+                        help="also write the triangle id and depth of every pixel (npz with "
+                             "ids: -1 = background, depth: inf = background)")
+    parser.add_argument("--width", type=int,
+                        help="image width in pixels (default: the scene's, 256 for a mesh)")
+    parser.add_argument("--height", type=int,
+                        help="image height in pixels (default: the scene's, 128 for a mesh)")
 
 
 def check_frame_args(args):
-    """Refuse bad output names and sizes before any work is done (nothing half-written)."""
-    if args.ids and not args.ids.endswith(".npz"):
-        raise CremaError(f"--ids file {args.ids!r} must end in .npz")
-    if not args.out.lower().endswith(".png"):
-        raise CremaError(f"--out file {args.out!r} must end in .png")
+    """Refuse bad output names and sizes before any work is done: either every output is
+    written or none is."""
     for name in ("width", "height"):
         v = getattr(args, name)
-        if v is not None and v < 1:
-            raise CremaError(f"--{name} must be positive")
+        if v is not None and not 1 <= v <= 4096:
+            raise CremaError(f"--{name} must be positive (1 to 4096), not {v}")
+    check_outputs(("--out", args.out, (".png",)), ("--ids", args.ids, (".npz",)))
 
 
 def write_png(path, rgb):
@@ -46,6 +53,22 @@ def write_npz(path, ids, depth):
         raise CremaError(f"--ids file {path!r} must end in .npz")
     with atomic_write(path) as f:
         np.savez_compressed(f, ids=np.asarray(ids, np.int64), depth=np.asarray(depth, np.float64))
+
+
+def write_frame(out, rgb, ids_path=None, ids=None, depth=None):
+    """Write the PNG and (with ``ids_path``) the ids/depth npz: both or neither. Each is
+    staged in a temporary file beside its target; only when both are complete are they
+    moved into place."""
+    from contextlib import ExitStack
+    from PIL import Image
+    img = Image.fromarray(np.ascontiguousarray(rgb, dtype=np.uint8), "RGB")
+    with ExitStack() as stack:
+        f = stack.enter_context(atomic_write(out))
+        img.save(f, format="PNG")
+        if ids_path is not None:
+            g = stack.enter_context(atomic_write(ids_path))
+            np.savez_compressed(g, ids=np.asarray(ids, np.int64),
+                                depth=np.asarray(depth, np.float64))
 
 
 def read_npz(path):

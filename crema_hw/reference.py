@@ -81,16 +81,15 @@ def render_float32(fscene):
 
 def main(argv=None):
     from .errors import CremaError
-    from .frames import check_frame_args, write_npz, write_png
+    from .frames import add_frame_args, check_frame_args, write_frame
     from .scene import load_scene
-    p = argparse.ArgumentParser(prog="python -m crema_hw.reference",
-                                description="Float reference render (ids coloured by id).")
-    p.add_argument("scene", nargs="?")
-    p.add_argument("--precision", type=int, choices=(32, 64), default=64)
-    p.add_argument("--out", default="reference.png")
-    p.add_argument("--ids")
-    p.add_argument("--width", type=int)
-    p.add_argument("--height", type=int)
+    p = argparse.ArgumentParser(
+        prog="python -m crema_hw.reference",
+        description="Float reference render of the unquantised mesh (float64 closest hit, "
+                    "or float32 Moller-Trumbore), in the scene's face colours.")
+    add_frame_args(p, default_out="reference.png")
+    p.add_argument("--precision", type=int, choices=(32, 64), default=64,
+                   help="64: float64 closest hit; 32: float32 Moller-Trumbore (default 64)")
     args = p.parse_args(argv)
     check_frame_args(args)
     fs = load_scene(args.scene, width=args.width, height=args.height)
@@ -98,9 +97,7 @@ def main(argv=None):
     rgb = np.empty(ids.shape + (3,), np.uint8)
     rgb[:] = np.asarray(fs.background, np.uint8)
     rgb[ids >= 0] = fs.face_colors[ids[ids >= 0]]
-    write_png(args.out, rgb)
-    if args.ids:
-        write_npz(args.ids, ids, depth)
+    write_frame(args.out, rgb, args.ids, ids, depth)
     print(f"float{args.precision}: {np.count_nonzero(ids >= 0)} pixels hit -> {args.out}")
     return 0
 

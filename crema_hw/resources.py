@@ -5,6 +5,7 @@ The coefficients are upper bounds fitted to place-and-route results of this proj
 frame buffer and the scene ROM take block RAM.
 """
 
+import dataclasses
 import math
 
 from .errors import CremaError
@@ -20,6 +21,10 @@ LUT_PER_SLOT = 290
 LUT_PER_SLOT_PER_BIT = 34
 #: Fixed logic: loader, ray generator, shader, video, control.
 LUT_FIXED = 3500
+#: LUTs per accumulator bit of each extra MAC of a 3-MAC nano processor (adder, base
+#: multiplexer). Fitted to the 3-MAC grids of ``docs/results/grid-ecp5.json`` (about
+#: 1,320 LUTs per slot at 8 bits against 1,013 with one MAC).
+MAC_LUTS_PER_BIT = 7
 #: 18 Kbit block RAMs (DP16KD) for ``words`` 32-bit words / ``pixels`` 16-bit pixels.
 
 
@@ -29,15 +34,64 @@ def _ebr(words, pixels):
     return rom + fb
 
 
+#: Largest operand of one ECP5 MULT18X18D, and the narrowest yosys gives one (a chunk of
+#: one bit is left to LUTs): the rule of yosys's ``mul2dsp`` techmap for ECP5.
+DSP_MAX_WIDTH = 18
+DSP_MIN_WIDTH = 2
+
+
+def multiplier_tiles(a_width, b_width):
+    """MULT18X18Ds yosys uses for an ``a_width`` x ``b_width`` product: each operand is cut
+    into 18-bit chunks (the last one shorter); every pair of chunks both at least two bits
+    wide takes one multiplier, the others go to LUTs. (Checked against yosys 0.70's
+    ``synth_ecp5`` on lone products of 17 to 40 bits, signed and unsigned, and against
+    every grid record in ``docs/results/grid-ecp5.json``.)"""
+    def chunks(w):
+        out = [DSP_MAX_WIDTH] * (w // DSP_MAX_WIDTH)
+        if w % DSP_MAX_WIDTH:
+            out.append(w % DSP_MAX_WIDTH)
+        return out
+    return sum(1 for ca in chunks(a_width) for cb in chunks(b_width)
+               if ca >= DSP_MIN_WIDTH and cb >= DSP_MIN_WIDTH)
+
+
+def grid_multipliers(widths, n_slots, *, macs=1, compare_bits=None):
+    """Multipliers of a grid, from the operand widths the gateware gives its MACs: every
+    nano processor's MACs and every selector's MAC (its eq. 3 limb plan)."""
+    from .gateware.grid import GridTiming
+    from .gateware.nano import NanoProcessor
+    np_ = NanoProcessor(widths, macs=macs)
+    # the MAC negates operand a in front of the multiplier: one bit more
+    per_np = macs * multiplier_tiles(np_.mac_a_width + 1, np_.mac_b_width)
+    limbs = GridTiming.plan(n_slots, widths, macs=macs, compare_bits=compare_bits).limbs
+    # a selector's MAC takes limbs of a on one port and of b on the other; a limb is never
+    # wider than its operand, and yosys trims the constant-zero top of a wider port
+    op_a, op_b = compare_bits or widths.a, compare_bits or widths.b
+    per_selector = 0 if limbs is None else multiplier_tiles(min(limbs.la, op_a),
+                                                            min(limbs.lb, op_b))
+    return n_slots * per_np + (n_slots - 1) * per_selector
+
+
+def multipliers(design):
+    """Multipliers of a design: its grid (:func:`grid_multipliers`) and the shader's two
+    depth products."""
+    w = design.config.widths
+    shader = (multiplier_tiles(w.a + 2, design.m_width + 1)
+              + multiplier_tiles(design.o_width + 2, w.b + 1))
+    return grid_multipliers(w, design.config.n_slots, macs=design.macs,
+                            compare_bits=design.compare_bits) + shader
+
+
 def estimate(design):
+    """LUTs, multipliers and block RAMs the design needs (``lut``, ``dsp``, ``ebr``)."""
     w = design.config.widths
     n = design.config.n_slots
     lut = LUT_FIXED + n * (LUT_PER_SLOT + LUT_PER_SLOT_PER_BIT * w.b)
-    # the nano processor's MAC: (max(xp, e) + 1) x max(xp, d) signed; a selector: one 18x18
-    np_mult = math.ceil((max(w.xp, w.e) + 1) / 18) * math.ceil(max(w.xp, w.d) / 18)
-    dsp = n * np_mult + (n - 1) + 6
+    if design.macs == 3:
+        # two more MACs' accumulators and the edge-term RAMs per component
+        lut += n * MAC_LUTS_PER_BIT * 2 * w.s_acc
     ebr = _ebr(len(design.words), design.width * design.height)
-    return {"lut": int(lut), "dsp": dsp, "ebr": ebr}
+    return {"lut": int(lut), "dsp": multipliers(design), "ebr": ebr}
 
 
 def largest_fit(design, variant):
@@ -47,9 +101,12 @@ def largest_fit(design, variant):
     per = estimate(design)
     n = design.config.n_slots
     per_slot_lut = (per["lut"] - LUT_FIXED) / n
-    per_slot_dsp = (per["dsp"] - 5) / n
+    one = dataclasses.replace(design, config=dataclasses.replace(design.config, n_slots=1))
+    fixed_dsp = multipliers(one) - (per["dsp"] - multipliers(one)) / max(1, n - 1) \
+        if n > 1 else 0
+    per_slot_dsp = (per["dsp"] - fixed_dsp) / n
     fit = min(int((lut_budget(variant) - LUT_FIXED) / per_slot_lut),
-              int((res["dsp"] - 5) / per_slot_dsp))
+              int((res["dsp"] - fixed_dsp) / per_slot_dsp))
     return max(0, fit)
 
 

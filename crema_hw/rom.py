@@ -16,7 +16,8 @@ from .spec import SLOT_COORD_WORDS, SLOT_FOLD, SLOT_ID1, SLOT_ID2, SLOT_WORDS, s
 from .widths import Widths
 
 __all__ = ["MAGIC", "VERSION", "HEADER_FIELDS", "SLOT_WORDS", "RomImage", "rom_from_scene",
-           "encode", "decode", "write_rom", "read_rom", "to_hex", "from_hex"]
+           "encode", "decode", "write_rom", "read_rom", "to_hex", "from_hex", "pad", "salt",
+           "BLOCK_WORDS"]
 
 MAGIC = 0x414D5243          # b"CRMA" little-endian
 VERSION = 1
@@ -146,6 +147,25 @@ def decode(words):
     colors = np.stack([tri & 0xFFFF, tri >> 16], axis=-1).reshape(nt, 2)
     return RomImage(h, body[:, :SLOT_COORD_WORDS].reshape(ns, 4, 3),
                     body[:, [SLOT_ID1, SLOT_ID2]], colors, body[:, SLOT_FOLD])
+
+
+#: Words of one block RAM as the ROM is mapped (512 x 36); ROM sizes in a design are
+#: rounded up to whole blocks.
+BLOCK_WORDS = 512
+
+
+def salt(index):
+    """The filler word at ROM address ``index`` past the image: a fixed pseudo-random
+    value, so no two block RAMs of a ROM hold the same contents (``ecpbram`` must find
+    every block of an old image unambiguously to replace it)."""
+    return zlib.crc32(struct.pack("<I", index) + b"crema-hw rom filler")
+
+
+def pad(words, total):
+    """``words`` followed by :func:`salt` fillers up to ``total`` words."""
+    if len(words) > total:
+        raise CremaError(f"scene ROM needs {len(words)} words, the design has {total}")
+    return list(words) + [salt(i) for i in range(len(words), total)]
 
 
 def to_hex(words):

@@ -15,7 +15,7 @@ import subprocess
 import tempfile
 
 from .errors import CremaError, atomic_write, progress
-from .rom import to_hex
+from .rom import BLOCK_WORDS, encode, pad, rom_from_scene, to_hex
 from .sidecar import read_sidecars, write_sidecars
 
 __all__ = ["fit_scene", "swap"]
@@ -50,10 +50,11 @@ def fit_scene(built, scene_path):
                              f"design has {built.shader_widths[k]}")
     if d.qscene.rays.frac_bits != built.frac_bits:
         raise CremaError("scene's ray generator differs from the design's")
-    words = list(d.words)
-    if len(words) > built.rom_words:
-        raise CremaError(f"scene ROM needs {len(words)} words, the design has {built.rom_words}")
-    return words + [0] * (built.rom_words - len(words)), d
+    image = encode(rom_from_scene(d.qscene, d.config.widths))
+    if len(image) > built.rom_words:
+        raise CremaError(f"scene ROM needs {len(image)} words, the design has "
+                         f"{built.rom_words}")
+    return pad(image, built.rom_words), d
 
 
 #: yowasp's ``yowasp-ecpbram`` entry point does not mount the Trellis database that
@@ -75,10 +76,10 @@ def swap(in_bit, scene_path, out_bit):
         raise CremaError(f"bitstream {in_bit!r} not found")
     built, old = read_sidecars(in_bit)
     words, design = fit_scene(built, scene_path)
-    # ecpbram matches whole block RAMs (512 words of 32 bits): the unused tail of the
-    # ROM's last block RAM holds zeros
+    # ecpbram matches whole block RAMs (512 words of 32 bits): a ROM built before sizes
+    # were rounded to whole blocks has zeros in the tail of its last block RAM
     def block(ws):
-        return ws + [0] * (-len(ws) % 512)
+        return ws + [0] * (-len(ws) % BLOCK_WORDS)
     with tempfile.TemporaryDirectory() as tmp:
         shutil.copyfile(in_bit, os.path.join(tmp, "in.bit"))
         with open(os.path.join(tmp, "old.hex"), "w") as f:
@@ -100,20 +101,30 @@ def swap(in_bit, scene_path, out_bit):
                                      "unambiguously (its image repeats bit patterns, as sparse "
                                      "scenes do); swap from the originally built bitstream")
                 raise CremaError(f"{name} failed: {msg[0]}")
-        # verify by unpacking the result: it holds exactly the configuration ecpbram wrote,
-        # which differs from the input, and the old ROM is no longer in it (replacing it
-        # again changes nothing)
+        # verify by unpacking the result and finding the new image in it: replacing the
+        # new image by its complement must change the configuration, and replacing the
+        # complement back must restore it exactly. A bitstream without the image (or with
+        # another ROM) fails the first test, whatever the old and new words are.
+        progress("[swap] verifying: looking for the new image in the unpacked output")
+
         def text(name):
             with open(os.path.join(tmp, name)) as f:
                 return f.read()
-        again = _tool("ecpbram", ["-i", "check.config", "-o", "again.config", "-f", "old.hex",
-                                  "-t", "new.hex"], tmp)
-        ok = (text("check.config") == text("out.config")
-              and text("out.config") != text("in.config")
-              and again.returncode == 0 and text("again.config") == text("check.config"))
-        if not ok and words != old:
-            raise CremaError("swap verification failed: the unpacked output does not hold "
-                             "the new ROM")
+        with open(os.path.join(tmp, "probe.hex"), "w") as f:
+            f.write(to_hex([w ^ 0xFFFFFFFF for w in block(words)]))
+        found = _tool("ecpbram", ["-i", "check.config", "-o", "probe.config", "-f",
+                                  "new.hex", "-t", "probe.hex"], tmp)
+        back = _tool("ecpbram", ["-i", "probe.config", "-o", "back.config", "-f",
+                                 "probe.hex", "-t", "new.hex"], tmp) \
+            if found.returncode == 0 else found
+        ok = (found.returncode == 0 and back.returncode == 0
+              and text("check.config") == text("out.config")
+              and text("probe.config") != text("check.config")
+              and text("back.config") == text("check.config"))
+        if not ok:
+            raise CremaError(f"swap verification failed: the new ROM image is not in the "
+                             f"unpacked output (is {in_bit} a ray-tracer bitstream with "
+                             f"this ROM?)")
         with open(os.path.join(tmp, "out.bit"), "rb") as f:
             data = f.read()
     with atomic_write(out_bit) as f:

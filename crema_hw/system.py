@@ -22,7 +22,7 @@ from .gateware.loader import SceneLoader
 from .gateware.raygen import RayGenerator, tag_width
 from .gateware.records import PixelWriteSignature, vec3
 from .gateware.shader import Shader
-from .rom import HEADER_WORDS, encode, rom_from_scene
+from .rom import BLOCK_WORDS, HEADER_WORDS, encode, pad, rom_from_scene
 from .spec import SLOT_WORDS
 from .widths import GridConfig, Widths, capacity_widths, derive_widths
 
@@ -128,17 +128,18 @@ def design_for_scene(fscene, *, n_slots=None, capacity=None, macs=1, compare_bit
     if g > Shader.G_MAX:
         raise CremaError(f"depth shading needs g = {g} > {Shader.G_MAX}")
     config = GridConfig(qs.n_slots, widths, fscene.coord_bits, fscene.dir_bits)
-    words = encode(rom_from_scene(qs, widths))
-    capacity_words = rom_capacity(qs.n_slots, max(qs.n_triangles, 2 * qs.n_slots))
-    words = words + [0] * (capacity_words - len(words))
+    words = pad(encode(rom_from_scene(qs, widths)),
+                rom_capacity(qs.n_slots, max(qs.n_triangles, 2 * qs.n_slots)))
     return Design(qs, config, macs, compare_bits, max(16, m.bit_length() + 1),
                   max(24, o.bit_length() + 1), rng, words)
 
 
 def rom_capacity(n_slots, n_triangles):
-    """Words of the scene ROM in a design: header, slots, triangle table, CRC. Images of
-    smaller scenes are padded with zeros, so any scene that fits can be swapped in."""
-    return HEADER_WORDS + n_slots * SLOT_WORDS + n_triangles + 1
+    """Words of the scene ROM in a design: header, slots, triangle table, CRC, rounded up
+    to whole block RAMs. Images of smaller scenes are padded with fixed filler words
+    (:func:`crema_hw.rom.pad`), so any scene that fits can be swapped in."""
+    need = HEADER_WORDS + n_slots * SLOT_WORDS + n_triangles + 1
+    return -(-need // BLOCK_WORDS) * BLOCK_WORDS
 
 
 class RayTracer(wiring.Component):

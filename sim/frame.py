@@ -359,17 +359,17 @@ def simulate(design, *, engine="cxxrtl", mode=None):
 
 def main(argv=None):
     from crema_hw import model
-    from crema_hw.frames import write_npz, write_png, check_frame_args
+    from crema_hw.frames import add_frame_args, check_frame_args, write_frame
     from crema_hw.scene import load_scene
     from crema_hw.system import design_for_scene
     p = argparse.ArgumentParser(prog="python -m sim.frame", description=__doc__.splitlines()[0])
-    p.add_argument("scene", nargs="?")
-    p.add_argument("--out", default="frame.png")
-    p.add_argument("--ids", help="also write ids and depth (.npz, the model's format)")
-    p.add_argument("--engine", choices=("cxxrtl", "pysim"), default="cxxrtl")
-    p.add_argument("--width", type=int)
-    p.add_argument("--height", type=int)
-    p.add_argument("--macs", type=int, choices=(1, 3), default=1)
+    add_frame_args(p)
+    p.add_argument("--engine", choices=("cxxrtl", "pysim"), default="cxxrtl",
+                   help="cxxrtl: compiled C++ (whole frames; compiles once per design, "
+                        "minutes); pysim: the Amaranth simulator (tiny frames) "
+                        "(default cxxrtl)")
+    p.add_argument("--macs", type=int, choices=(1, 3), default=1,
+                   help="MACs per nano processor: 1 (K = 15) or 3 (K = 5) (default 1)")
     args = p.parse_args(argv)
     check_frame_args(args)
     fs = load_scene(args.scene, width=args.width, height=args.height)
@@ -383,14 +383,15 @@ def main(argv=None):
     rgb = model.unpack_pixel(res["pixels"])
     if not np.array_equal(rgb, res["dvi"]):
         raise CremaError("the DVI-decoded picture differs from the frame buffer")
-    write_png(args.out, rgb)
+    ids = depth = None
     if args.ids:
         # the hardware keeps no ids; the npz comes from the golden model of the same
         # design, after checking that the model's frame equals the simulated one
         fr = model.render(design.qscene)
         if not np.array_equal(fr.pixels, res["pixels"]):
             raise CremaError("simulated frame differs from the golden model")
-        write_npz(args.ids, fr.ids, fr.depth)
+        ids, depth = fr.ids, fr.depth
+    write_frame(args.out, rgb, args.ids, ids, depth)
     st = res["stats"]
     n = design.width * design.height
     print(f"{args.engine}: {design.config.n_slots} slots, {n} rays, frame done after "

@@ -99,7 +99,7 @@ def test_rom_swap_round_trip_and_refusals(raytracer_build, tmp_path):
     swapped = tmp_path / "swapped.bit"
     r1 = run("--swap", str(bit), str(turned), "-o", str(swapped))
     assert r1.returncode == 0, r1.stderr
-    assert "verified" in r1.stdout
+    assert "the new image was found" in r1.stdout
     assert swapped.read_bytes() != bit.read_bytes()
     back = tmp_path / "back.bit"
     r2 = run("--swap", str(swapped), default_scene_path(), "-o", str(back))

@@ -38,7 +38,7 @@ def test_model_cli_on_bare_mesh(tmp_path):
 @pytest.mark.parametrize("args,needle", [
     (["nope.toml"], "not found"),
     (["--width", "0"], "--width must be positive"),
-    (["--dir-bits", "2"], "dir_bits 2 unsupported"),
+    (["--dir-bits", "2"], "--dir-bits 2 unsupported"),
     (["--ids", "x.txt"], "must end in .npz"),
 ])
 def test_model_cli_errors(tmp_path, args, needle):

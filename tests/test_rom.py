@@ -61,7 +61,7 @@ def test_rom_cli_prints_summary_and_writes(tmp_path):
 @pytest.mark.parametrize("args,needle", [
     (["missing.toml"], "not found"),
     (["--slots", "3"], "needs 24 slots"),
-    (["--coord-bits", "99"], "coord_bits 99 unsupported"),
+    (["--coord-bits", "99"], "--coord-bits 99 unsupported"),
 ])
 def test_rom_cli_errors_are_one_line_and_write_nothing(tmp_path, args, needle):
     out = tmp_path / "x.rom"

@@ -110,7 +110,7 @@ def test_bad_inputs(tmp_path):
     flat = tmp_path / "flat.obj"
     flat.write_text("v 0 0 0\nv 1 0 0\nv 2 0 0\nf 1 2 3\n")
     assert "degenerate" in _err(lambda: quantise(load_scene(flat)))
-    assert "coord_bits" in _err(lambda: load_scene(coord_bits=40))
+    assert "--coord-bits 40 unsupported" in _err(lambda: load_scene(coord_bits=40))
 
 
 def test_precision_too_coarse_says_what_fits(tmp_path):
@@ -119,6 +119,10 @@ def test_precision_too_coarse_says_what_fits(tmp_path):
     toml = write_scene(tmp_path, tri, eye=(40, 30, 200), target=(0.3, 0.3, 0), coord_bits=4)
     msg = _err(lambda: quantise(load_scene(toml)))
     assert "coord_bits 4" in msg and "keeps some" in msg
+    # the hint works: the precision it names keeps a triangle
+    import re
+    bits = int(re.search(r"coord_bits (\d+) keeps some", msg).group(1))
+    assert quantise(load_scene(toml, coord_bits=bits)).n_used == 1
 
 
 def test_camera_inside_bounds_is_legal(tmp_path):

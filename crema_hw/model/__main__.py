@@ -10,22 +10,27 @@ from .render import render
 
 
 def main(argv=None):
-    from ..frames import check_frame_args, write_png, write_npz
-    from ..scene import load_scene, quantise
+    from ..errors import CremaError
+    from ..frames import add_frame_args, check_frame_args, write_frame
+    from ..scene import MAX_COORD_BITS, load_scene, quantise
     from ..widths import derive_widths
     import time
-    p = argparse.ArgumentParser(prog="python -m crema_hw.model",
-                                description="Render a scene with the bit-exact golden model.")
-    p.add_argument("scene", nargs="?", help="scene TOML or mesh file (default: embedded torus)")
-    p.add_argument("--out", default="frame.png", help="PNG to write (default frame.png)")
-    p.add_argument("--ids", help="also write ids and depth to this .npz")
-    p.add_argument("--width", type=int)
-    p.add_argument("--height", type=int)
-    p.add_argument("--coord-bits", type=int)
-    p.add_argument("--dir-bits", type=int)
-    p.add_argument("--compare-bits", type=int, help="narrow eq. 3 operands (default exact)")
+    p = argparse.ArgumentParser(
+        prog="python -m crema_hw.model",
+        description="Render a scene with the bit-exact golden model (what the hardware "
+                    "computes, pixel for pixel).")
+    add_frame_args(p)
+    p.add_argument("--coord-bits", type=int,
+                   help="coordinate precision, 4-18 (default: the scene's; 12 for a bare mesh)")
+    p.add_argument("--dir-bits", type=int,
+                   help="ray direction precision, 4-18 (default: the scene's; 12 for a mesh)")
+    p.add_argument("--compare-bits", type=int,
+                   help="narrow eq. 3's operands to this many bits, 2 or more (default: "
+                        "exact)")
     args = p.parse_args(argv)
     check_frame_args(args)
+    if args.compare_bits is not None and args.compare_bits < 2:
+        raise CremaError(f"--compare-bits must be 2 or more, not {args.compare_bits}")
     fs = load_scene(args.scene, width=args.width, height=args.height,
                     coord_bits=args.coord_bits, dir_bits=args.dir_bits)
     qs = quantise(fs)
@@ -33,9 +38,9 @@ def main(argv=None):
     t0 = time.perf_counter()
     frame = render(qs, compare_bits=args.compare_bits)
     dt = time.perf_counter() - t0
-    write_png(args.out, frame.rgb)
-    if args.ids:
-        write_npz(args.ids, frame.ids, frame.depth)
+    write_frame(args.out, frame.rgb, args.ids, frame.ids, frame.depth)
+    if fs.framing:
+        print(fs.framing)
     print(qs.summary())
     print(f"widths: {widths.as_dict()}")
     print(f"rendered {qs.width}x{qs.height} in {dt:.2f} s "

@@ -27,10 +27,11 @@ from .camera import Camera, camera_basis, float_ray_directions
 from .pairing import pair_triangles
 from .quantise import quantise
 from .records import FloatScene, Quantisation, QuantisedScene, RayBasis
-from .schema import MAX_COORD_BITS, MAX_DIR_BITS, MIN_BITS, default_scene_path, load_scene
+from .schema import (MAX_COORD_BITS, MAX_DIR_BITS, MIN_BITS, check_bits, default_scene_path,
+                     load_scene)
 
 __all__ = [
     "Camera", "FloatScene", "QuantisedScene", "Quantisation", "RayBasis",
     "load_scene", "default_scene_path", "quantise", "pair_triangles", "camera_basis",
-    "float_ray_directions", "MIN_BITS", "MAX_COORD_BITS", "MAX_DIR_BITS",
+    "float_ray_directions", "MIN_BITS", "MAX_COORD_BITS", "MAX_DIR_BITS", "check_bits",
 ]

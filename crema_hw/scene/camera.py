@@ -37,21 +37,30 @@ class Camera:
         if vals.shape != (9,) or not np.all(np.isfinite(vals)):
             raise CremaError("camera eye, target and up must be three finite numbers each")
         f = np.subtract(self.target, self.eye)
-        if np.linalg.norm(f) == 0:
+        if not np.any(self.up):
+            raise CremaError("camera up is zero")
+        if not np.any(f):
             raise CremaError("camera eye and target coincide")
-        if np.linalg.norm(np.cross(f, self.up)) < 1e-9 * np.linalg.norm(f) * np.linalg.norm(self.up):
+        if not np.all(np.isfinite(f)):
+            raise CremaError("camera eye and target are too far apart for float64")
+        if np.linalg.norm(np.cross(unit(f), unit(self.up))) < 1e-9:
             raise CremaError("camera up is parallel to the view direction")
 
     def with_size(self, width, height):
         return Camera(self.eye, self.target, self.up, self.fov, width, height, self.box)
 
 
+def unit(v):
+    """``v / |v|`` without overflow for huge components (scaled by its largest first)."""
+    v = np.asarray(v, float)
+    v = v / np.abs(v).max()
+    return v / np.linalg.norm(v)
+
+
 def camera_basis(camera):
     """Return ``(f, r, u)``: forward, right and up unit vectors of the convention."""
-    f = np.asarray(camera.target, float) - np.asarray(camera.eye, float)
-    f /= np.linalg.norm(f)
-    r = np.cross(f, np.asarray(camera.up, float))
-    r /= np.linalg.norm(r)
+    f = unit(np.asarray(camera.target, float) - np.asarray(camera.eye, float))
+    r = unit(np.cross(f, unit(camera.up)))
     u = np.cross(r, f)
     return f, r, u
 
@@ -76,17 +85,46 @@ def float_ray_directions(camera):
     return d
 
 
-def framing_camera(vertices, width=256, height=128, fov=40.0):
+#: The framing camera's view, from in front, to the right and above, in a z-up frame.
+FRAMING_VIEW = (0.55, -0.8, 0.5)
+
+#: Right-handed relabellings of the z-up frame for each up axis: component i of a z-up
+#: vector goes to axis ``perm[i]`` with sign ``sign[i]``.
+_UP_FRAMES = {"z": ((0, 1, 2), (1, 1, 1)), "y": ((0, 2, 1), (1, -1, 1)),
+              "x": ((1, 2, 0), (1, 1, 1))}
+
+
+def framing_camera(vertices, width=256, height=128, fov=40.0, *, up_axis=None, why=None):
+    """A camera that frames the whole mesh, and a line saying which up axis it took.
+
+    ``up_axis`` ("x", "y" or "z") is the mesh's up (from the scene's ``[mesh] up`` or the
+    file format, ``why``); without one, a flat mesh is seen from the side of its thinnest
+    axis and anything else with z up.
+    """
     lo, hi = vertices.min(axis=0), vertices.max(axis=0)
-    center = (lo + hi) / 2
-    radius = max(float(np.linalg.norm(vertices - center, axis=1).max()), 1e-9)
-    direction = np.array([0.55, -0.8, 0.5])
+    center = lo / 2 + hi / 2
+    half = float(np.max(hi / 2 - lo / 2)) or 1.0
+    radius = max(half * float(np.linalg.norm((vertices - center) / half, axis=1).max()),
+                 1e-300)
+    if up_axis is None:
+        extent = hi - lo
+        axis = int(np.argmin(extent)) if extent.min() < 0.5 * extent.max() else 2
+        how = ("the mesh is flat: up is its thinnest axis" if axis != 2 or
+               extent.min() < 0.5 * extent.max() else "no up axis known: z, set "
+               "[mesh] up in a scene file to change it")
+        up_axis = "xyz"[axis]
+    else:
+        how = why or "given"
+    perm, sign = _UP_FRAMES[up_axis]
+    direction = np.zeros(3)
+    for i, v in enumerate(FRAMING_VIEW):
+        direction[perm[i]] = sign[i] * v
     direction /= np.linalg.norm(direction)
     dist = radius / math.sin(math.radians(fov) / 2) * 1.02
     eye = center + direction * dist
-    extent = hi - lo
     up = np.zeros(3)
-    up[int(np.argmin(extent)) if extent.min() < 0.5 * extent.max() else 2] = 1.0
+    up["xyz".index(up_axis)] = 1.0
     if np.linalg.norm(np.cross(center - eye, up)) < 1e-6 * dist:
         up = np.array([0.0, 1.0, 0.0])
-    return Camera(tuple(eye), tuple(center), tuple(up), fov, width, height)
+    return (Camera(tuple(eye), tuple(center), tuple(up), fov, width, height),
+            f"framing camera, up axis {up_axis} ({how})")

@@ -6,7 +6,25 @@ import numpy as np
 
 from ..errors import CremaError
 
-__all__ = ["load_mesh"]
+__all__ = ["load_mesh", "merge_vertices"]
+
+
+def merge_vertices(vertices, faces):
+    """Merge vertices with exactly equal coordinates (in the float input, -0.0 = 0.0).
+
+    Formats that store a normal or a texture coordinate per face corner (STL always, OBJ
+    and PLY often) repeat a position once per corner, so neighbouring triangles share no
+    vertex index and could never be paired. Only exact equality merges: no tolerance, so
+    no two distinct points become one. Face order and face ids are kept; the merged
+    vertices keep the order of their first use.
+    """
+    v = np.asarray(vertices, float) + 0.0          # -0.0 becomes 0.0
+    _, first, inverse = np.unique(v, axis=0, return_index=True, return_inverse=True)
+    # renumber the unique vertices in the order of their first appearance
+    order = np.argsort(first, kind="stable")
+    rank = np.empty(len(order), np.int64)
+    rank[order] = np.arange(len(order))
+    return v[first[order]], rank[inverse.reshape(-1)][np.asarray(faces, np.int64)]
 
 
 def load_mesh(path, source):
@@ -28,6 +46,9 @@ def load_mesh(path, source):
         raise CremaError(f"{path}: mesh is empty (no triangles)")
     if not np.all(np.isfinite(vertices)):
         raise CremaError(f"{path}: mesh has non-finite vertex coordinates")
+    if faces.min() < 0 or faces.max() >= len(vertices):
+        raise CremaError(f"{path}: a face refers to a vertex the mesh does not have")
+    vertices, faces = merge_vertices(vertices, faces)
     colors = None
     try:
         if mesh.visual.kind == "face":

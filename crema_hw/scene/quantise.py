@@ -48,8 +48,8 @@ def quantise(scene, *, n_slots=None):
     cb, db = scene.coord_bits, scene.dir_bits
     pts = _bounds_points(scene)
     lo, hi = pts.min(axis=0), pts.max(axis=0)
-    center = (lo + hi) / 2
-    half = float(np.max(hi - lo)) / 2
+    center = lo / 2 + hi / 2
+    half = float(np.max(hi / 2 - lo / 2))
     if half == 0:
         raise CremaError(f"{scene.source}: scene has zero extent")
     scale = ((1 << (cb - 1)) - 1) / half
@@ -62,21 +62,29 @@ def quantise(scene, *, n_slots=None):
         b = quant.to_grid(np.asarray(scene.camera.box)).astype(np.int64)
         eye_box = (tuple(b.min(axis=0)), tuple(b.max(axis=0)))
     faces = scene.faces
-    tri = qv[faces]
-    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    ft = scene.vertices[faces]
+    # the float test runs on the mesh normalised to its bounds (so no product overflows,
+    # whatever the scene's units): degenerate is (numerically) zero area there
+    unit = (scene.vertices - center) / half
+    ft = unit[faces]
     fn = np.linalg.norm(np.cross(ft[:, 1] - ft[:, 0], ft[:, 2] - ft[:, 0]), axis=1)
     fe = np.max([np.sum((ft[:, i] - ft[:, j]) ** 2, axis=1) for i, j in ((0, 1), (1, 2), (2, 0))],
                 axis=0)
-    # degenerate: zero area on the grid, or (numerically) zero area in the float mesh
-    keep = np.any(n != 0, axis=1) & (fn > 1e-12 * fe)
+    float_ok = fn > 1e-12 * fe
+
+    def grid_ok(q):
+        tri = q[faces]
+        return np.any(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]) != 0, axis=1)
+    # degenerate: zero area on the grid, or zero area in the float mesh
+    keep = grid_ok(qv) & float_ok
     dropped = int(np.count_nonzero(~keep))
     if not np.any(keep):
+        if not np.any(float_ok):
+            raise CremaError(f"{scene.source}: every triangle is degenerate (zero area)")
         hint = ""
         for bits in range(cb + 1, MAX_COORD_BITS + 1):
             s2 = ((1 << (bits - 1)) - 1) / half
-            t2 = np.rint((scene.vertices - center) * s2).astype(np.int64)[faces]
-            if np.any(np.cross(t2[:, 1] - t2[:, 0], t2[:, 2] - t2[:, 0]) != 0):
+            q2 = np.rint((scene.vertices - center) * s2).astype(np.int64)
+            if np.any(grid_ok(q2) & float_ok):
                 hint = f"; coord_bits {bits} keeps some"
                 break
         raise CremaError(f"{scene.source}: every triangle is degenerate at coord_bits {cb}{hint}")
@@ -98,7 +106,7 @@ def quantise(scene, *, n_slots=None):
     nf = len(faces)
     normals = np.zeros((nf, 3))
     tri_float = scene.vertices[faces]
-    fv = scene.vertices
+    fv = unit                   # normals: directions only, from the normalised mesh
     for (ia, ib, ic, idd), (t1, t2) in slot_list:
         a, b, c, d = fv[ia], fv[ib], fv[ic], fv[idd]
         normals[kept_ids[t1]] = np.cross(b - a, c - a)
@@ -124,8 +132,8 @@ def _depth_params(scene, quant, rays, eye):
     d0 = np.array(rays.d0, float) / (1 << rays.frac_bits)
     dz = float(np.dot(d0, f))  # grid units of view depth per unit t
     lo, hi = scene.vertices.min(axis=0), scene.vertices.max(axis=0)
-    c = quant.to_grid((lo + hi) / 2)
-    r = float(np.linalg.norm(hi - lo)) / 2 * quant.scale
+    c = quant.to_grid(lo / 2 + hi / 2)
+    r = float(np.linalg.norm((hi / 2 - lo / 2) * quant.scale))
     z = float(np.dot(c - eye, f))
     t_near, t_far = max(z - r, 0.0) / dz, max(z + r, 1e-9) / dz
     span = max(t_far - t_near, 1e-12)

@@ -26,6 +26,7 @@ class FloatScene:
     coord_bits: int = 12
     dir_bits: int = 12
     source: str = "<memory>"
+    framing: str = None           # how a framing camera was chosen (None: the file's camera)
 
     @property
     def triangles(self):

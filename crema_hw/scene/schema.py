@@ -9,11 +9,12 @@ from importlib import resources
 import numpy as np
 
 from ..errors import CremaError
-from .camera import Camera, framing_camera
+from .camera import Camera, framing_camera, unit
 from .mesh import load_mesh
 from .records import FloatScene
 
-__all__ = ["MIN_BITS", "MAX_COORD_BITS", "MAX_DIR_BITS", "default_scene_path", "load_scene"]
+__all__ = ["MIN_BITS", "MAX_COORD_BITS", "MAX_DIR_BITS", "SCHEMA", "default_scene_path",
+           "load_scene", "check_bits"]
 
 #: Smallest precision accepted for coordinates and directions.
 MIN_BITS = 4
@@ -29,33 +30,177 @@ def default_scene_path():
     return str(resources.files("crema_hw").joinpath("scenes", "default.toml"))
 
 
-def _vec3(value, what, source):
+# --------------------------------------------------------------------------- checked values
+
+class _Bad(Exception):
+    """A value that does not match its schema entry; ``args[0]`` says what it needs."""
+
+
+def _is_number(v):
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _finite(v):
+    if not _is_number(v) or not math.isfinite(v):
+        raise _Bad("a finite number")
+    return float(v)
+
+
+def number(lo=None, hi=None, *, lo_open=False, hi_open=False, unit=""):
+    """A finite number within bounds (an int is accepted and becomes float)."""
+    def check(v):
+        if not _is_number(v) or not math.isfinite(v) or \
+                (lo is not None and (v <= lo if lo_open else v < lo)) or \
+                (hi is not None and (v >= hi if hi_open else v > hi)):
+            a = "" if lo is None else ("above " if lo_open else "at least ") + f"{lo:g}"
+            b = "" if hi is None else ("below " if hi_open else "at most ") + f"{hi:g}"
+            raise _Bad("a number" + (f" {a}" if a else "") + (" and" if a and b else "")
+                       + (f" {b}" if b else "") + unit)
+        return float(v)
+    return check
+
+
+def integer(lo, hi):
+    """A whole number (not a float such as 2.7 or 10.0, not a boolean) in ``lo..hi``."""
+    def check(v):
+        if not isinstance(v, int) or isinstance(v, bool) or not lo <= v <= hi:
+            raise _Bad(f"a whole number from {lo} to {hi}")
+        return v
+    return check
+
+
+def choice(*options):
+    def check(v):
+        if v not in options:
+            raise _Bad("one of " + ", ".join(repr(o) for o in options))
+        return v
+    return check
+
+
+def string(v):
+    if not isinstance(v, str) or not v:
+        raise _Bad("a non-empty string")
+    return v
+
+
+def vec3(*, nonzero=False):
+    """Three finite numbers (``nonzero``: not all zero)."""
+    def check(v):
+        if not isinstance(v, list) or len(v) != 3 or not all(
+                _is_number(x) and math.isfinite(x) for x in v):
+            raise _Bad("three finite numbers, [x, y, z]")
+        if nonzero and not any(v):
+            raise _Bad("three numbers that are not all zero")
+        return np.asarray(v, dtype=float)
+    return check
+
+
+def rgb(v):
+    if not isinstance(v, list) or len(v) != 3 or not all(
+            isinstance(x, int) and not isinstance(x, bool) and 0 <= x <= 255 for x in v):
+        raise _Bad("a colour [r, g, b] of whole numbers 0..255")
+    return tuple(v)
+
+
+def palette(v):
+    if not isinstance(v, list) or not v:
+        raise _Bad("a non-empty list of colours [[r, g, b], ...] (whole numbers 0..255)")
     try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise CremaError(f"{source}: {what} must be three numbers") from None
-    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
-        raise CremaError(f"{source}: {what} must be three finite numbers")
-    return arr
+        return [rgb(c) for c in v]
+    except _Bad:
+        raise _Bad("a non-empty list of colours [[r, g, b], ...] (whole numbers 0..255)") \
+            from None
+
+
+def box(v):
+    if not isinstance(v, list) or len(v) != 2:
+        raise _Bad("two corners [[x0, y0, z0], [x1, y1, z1]]")
+    try:
+        return tuple(tuple(vec3()(c)) for c in v)
+    except _Bad:
+        raise _Bad("two corners [[x0, y0, z0], [x1, y1, z1]] of finite numbers") from None
+
+
+#: ``[mesh] transform`` as a table (applied in this order: rotate, scale, translate).
+TRANSFORM = {"rotate": vec3(), "scale": None, "translate": vec3()}
+
+
+def _scale(v):
+    if _is_number(v):
+        return np.full(3, number(0, lo_open=True)(v))
+    try:
+        s = vec3()(v)
+    except _Bad:
+        raise _Bad("a positive number or three positive numbers") from None
+    if not np.all(s > 0):
+        raise _Bad("a positive number or three positive numbers")
+    return s
+
+
+#: The scene file: every section, every key, what each needs. Anything else is refused.
+SCHEMA = {
+    "mesh": {"path": string, "transform": "transform", "up": choice("x", "y", "z")},
+    "camera": {"eye": vec3(), "target": vec3(), "up": vec3(nonzero=True),
+               "fov": number(0, 179, lo_open=True, hi_open=True, unit=" (degrees)"),
+               "width": integer(1, 4096), "height": integer(1, 4096), "box": box},
+    "light": {"direction": vec3(nonzero=True), "position": vec3()},
+    "shading": {"mode": choice("diffuse", "depth"), "ambient": number(0, 1)},
+    "materials": {"palette": palette, "color": rgb, "background": rgb},
+    "precision": {"coord_bits": integer(MIN_BITS, MAX_COORD_BITS),
+                  "dir_bits": integer(MIN_BITS, MAX_DIR_BITS)},
+}
+
+
+def _unknown(source, key, known, where):
+    import difflib
+    near = difflib.get_close_matches(key, known, n=1, cutoff=0.6)
+    hint = f"; did you mean {near[0]!r}?" if near else f" (known: {', '.join(known)})"
+    return CremaError(f"{source}: unknown {where} {key!r}{hint}")
+
+
+def _section(doc, name, source):
+    """The checked keys of one section (a dict of converted values)."""
+    raw = doc.get(name, {})
+    if not isinstance(raw, dict):
+        raise CremaError(f"{source}: [{name}] must be a table of keys, not {raw!r}")
+    out = {}
+    for key, value in raw.items():
+        checks = SCHEMA[name]
+        if key not in checks:
+            raise _unknown(source, key, list(checks), f"key in [{name}]")
+        check = checks[key]
+        if check == "transform":
+            out[key] = _transform_matrix(value, source)
+            continue
+        try:
+            out[key] = check(value)
+        except _Bad as bad:
+            raise CremaError(f"{source}: [{name}] {key} must be {bad.args[0]}, not "
+                             f"{value!r}") from None
+    return out
 
 
 def _transform_matrix(spec, source):
-    if spec is None:
-        return np.eye(4)
+    """The 4x4 matrix of ``[mesh] transform`` (a matrix, or a rotate/scale/translate table)."""
+    where = f"{source}: [mesh] transform"
     if isinstance(spec, list):
-        m = np.asarray(spec, dtype=float)
-        if m.shape != (4, 4) or not np.all(np.isfinite(m)):
-            raise CremaError(f"{source}: mesh.transform must be a 4x4 matrix or a table")
-        return m
+        if len(spec) != 4 or not all(isinstance(r, list) and len(r) == 4 and all(
+                _is_number(x) and math.isfinite(x) for x in r) for r in spec):
+            raise CremaError(f"{where} must be a 4x4 matrix of finite numbers or a table "
+                             f"with rotate, scale, translate")
+        return np.asarray(spec, dtype=float)
     if not isinstance(spec, dict):
-        raise CremaError(f"{source}: mesh.transform must be a 4x4 matrix or a table")
-    unknown = set(spec) - {"rotate", "scale", "translate"}
-    if unknown:
-        raise CremaError(f"{source}: unknown mesh.transform keys {sorted(unknown)}")
-    rx, ry, rz = np.radians(_vec3(spec.get("rotate", [0, 0, 0]), "transform.rotate", source))
-    s = spec.get("scale", 1.0)
-    s = np.full(3, float(s)) if np.isscalar(s) else _vec3(s, "transform.scale", source)
-    t = _vec3(spec.get("translate", [0, 0, 0]), "transform.translate", source)
+        raise CremaError(f"{where} must be a 4x4 matrix or a table with rotate, scale, "
+                         f"translate, not {spec!r}")
+    for key in spec:
+        if key not in TRANSFORM:
+            raise _unknown(source, key, list(TRANSFORM), "key in [mesh] transform")
+    try:
+        rx, ry, rz = np.radians(TRANSFORM["rotate"](spec.get("rotate", [0, 0, 0])))
+        s = _scale(spec.get("scale", 1.0))
+        t = TRANSFORM["translate"](spec.get("translate", [0, 0, 0]))
+    except _Bad as bad:
+        raise CremaError(f"{where} values must be {bad.args[0]}") from None
 
     def rot(axis, a):
         c, si = math.cos(a), math.sin(a)
@@ -73,15 +218,44 @@ def _transform_matrix(spec, source):
     return out
 
 
+#: Up axis a bare mesh format implies (glTF is y-up by its specification); None: the
+#: format has no convention, and the framing camera decides from the mesh's shape.
+FORMAT_UP = {".gltf": "y", ".glb": "y"}
+
+
+def _check_camera(camera_doc, source):
+    """The camera of a scene file; one line for a missing key or an up along the view."""
+    for key in ("eye", "target"):
+        if key not in camera_doc:
+            raise CremaError(f"{source}: [camera] needs {key!r}")
+    eye, target = camera_doc["eye"], camera_doc["target"]
+    up = camera_doc.get("up", np.array([0.0, 0.0, 1.0]))
+    f = target - eye
+    if not np.any(f):
+        raise CremaError(f"{source}: [camera] eye and target coincide")
+    if np.all(np.isfinite(f)) and np.linalg.norm(np.cross(unit(f), unit(up))) < 1e-9:
+        raise CremaError(f"{source}: [camera] up must not be parallel to the view "
+                         f"direction (target - eye)")
+    return Camera(tuple(eye), tuple(target), tuple(up), camera_doc.get("fov", 40.0),
+                  camera_doc.get("width", 256), camera_doc.get("height", 128),
+                  camera_doc.get("box"))
+
+
 def load_scene(path=None, *, width=None, height=None, coord_bits=None, dir_bits=None):
     """Load a scene TOML (or a bare mesh file) into a :class:`FloatScene`.
 
     ``path=None`` loads the embedded default scene. ``width``/``height``/``coord_bits``/
-    ``dir_bits`` override what the file says.
+    ``dir_bits`` override what the file says. Every key of the file is checked against
+    :data:`SCHEMA` (types, ranges, lengths); anything else is refused with one line
+    naming the file, the key and what it needs.
     """
     path = default_scene_path() if path is None else os.fspath(path)
+    if not path:
+        raise CremaError("the scene path is empty")
     if not os.path.exists(path):
         raise CremaError(f"scene file {path!r} not found")
+    if os.path.isdir(path):
+        raise CremaError(f"scene path {path!r} is a directory")
     source = os.path.basename(path)
     if path.lower().endswith(".toml"):
         try:
@@ -89,79 +263,73 @@ def load_scene(path=None, *, width=None, height=None, coord_bits=None, dir_bits=
                 doc = tomllib.load(f)
         except tomllib.TOMLDecodeError as exc:
             raise CremaError(f"{source}: not valid TOML ({exc})") from None
-        unknown = set(doc) - {"mesh", "camera", "light", "materials", "precision", "shading"}
-        if unknown:
-            raise CremaError(f"{source}: unknown sections {sorted(unknown)}")
-        mesh_doc = doc.get("mesh")
-        if not isinstance(mesh_doc, dict) or "path" not in mesh_doc:
+        except (OSError, UnicodeDecodeError) as exc:
+            raise CremaError(f"{source}: cannot be read ({exc})") from None
+        for name in doc:
+            if name not in SCHEMA:
+                raise _unknown(source, name, list(SCHEMA), "section")
+        sec = {name: _section(doc, name, source) for name in SCHEMA}
+        mesh_doc = sec["mesh"]
+        if "path" not in mesh_doc:
             raise CremaError(f"{source}: [mesh] path is required")
         mesh_path = os.path.join(os.path.dirname(os.path.abspath(path)), mesh_doc["path"])
         vertices, faces, colors = load_mesh(mesh_path, source)
-        m = _transform_matrix(mesh_doc.get("transform"), source)
+        m = mesh_doc.get("transform", np.eye(4))
         vertices = vertices @ m[:3, :3].T + m[:3, 3]
         if not np.all(np.isfinite(vertices)):
             raise CremaError(f"{source}: transformed mesh has non-finite coordinates")
-        cam_doc = doc.get("camera")
-        if cam_doc is None:
-            camera = framing_camera(vertices)
+        up_axis = mesh_doc.get("up")
+        framing = None
+        if "camera" in doc:
+            camera = _check_camera(sec["camera"], source)
         else:
-            try:
-                box = cam_doc.get("box")
-                if box is not None:
-                    box = (tuple(_vec3(box[0], "camera.box[0]", source)),
-                           tuple(_vec3(box[1], "camera.box[1]", source)))
-                camera = Camera(
-                    tuple(_vec3(cam_doc["eye"], "camera.eye", source)),
-                    tuple(_vec3(cam_doc["target"], "camera.target", source)),
-                    tuple(_vec3(cam_doc.get("up", [0, 0, 1]), "camera.up", source)),
-                    float(cam_doc.get("fov", 40.0)),
-                    int(cam_doc.get("width", 256)), int(cam_doc.get("height", 128)), box)
-            except KeyError as exc:
-                raise CremaError(f"{source}: [camera] needs {exc.args[0]!r}") from None
-            except CremaError as exc:
-                raise CremaError(f"{source}: {exc}") from None
-        light = doc.get("light", {})
-        light_dir = light_pos = None
-        if "position" in light:
-            light_pos = _vec3(light["position"], "light.position", source)
-        elif "direction" in light:
-            light_dir = _vec3(light["direction"], "light.direction", source)
-            if np.linalg.norm(light_dir) == 0:
-                raise CremaError(f"{source}: light.direction is zero")
-            light_dir = light_dir / np.linalg.norm(light_dir)
-        shading_doc = doc.get("shading", {})
-        shading = shading_doc.get("mode", "diffuse" if light else "depth")
-        if shading not in ("diffuse", "depth"):
-            raise CremaError(f"{source}: shading.mode must be 'diffuse' or 'depth'")
-        ambient = float(shading_doc.get("ambient", 0.18))
-        mat = doc.get("materials", {})
-        nf = len(faces)
+            camera, framing = framing_camera(vertices, up_axis=up_axis,
+                                             why="[mesh] up" if up_axis else None)
+        light = sec["light"]
+        if "position" in light and "direction" in light:
+            raise CremaError(f"{source}: [light] takes position or direction, not both")
+        light_dir, light_pos = None, light.get("position")
+        if "direction" in light:
+            light_dir = light["direction"] / np.linalg.norm(light["direction"])
+        shading = sec["shading"].get("mode", "diffuse" if doc.get("light") else "depth")
+        ambient = sec["shading"].get("ambient", 0.18)
+        mat = sec["materials"]
+        if "palette" in mat and "color" in mat:
+            raise CremaError(f"{source}: [materials] takes palette or color, not both")
         if colors is None:
-            palette = np.asarray(mat.get("palette", [mat.get("color", [200, 200, 200])]))
-            if palette.ndim != 2 or palette.shape[1] != 3 or len(palette) == 0:
-                raise CremaError(f"{source}: materials.palette must be a list of [r, g, b]")
-            colors = palette[np.arange(nf) % len(palette)]
-        colors = np.clip(np.asarray(colors), 0, 255).astype(np.uint8)
-        background = tuple(int(c) for c in mat.get("background", (20, 24, 48)))
-        prec = doc.get("precision", {})
-        cb = int(prec.get("coord_bits", 12))
-        db = int(prec.get("dir_bits", 12))
+            pal = np.asarray(mat.get("palette", [mat.get("color", (200, 200, 200))]))
+            colors = pal[np.arange(len(faces)) % len(pal)]
+        colors = np.asarray(colors).astype(np.uint8)
+        background = tuple(mat.get("background", (20, 24, 48)))
+        cb = sec["precision"].get("coord_bits", 12)
+        db = sec["precision"].get("dir_bits", 12)
     else:
         vertices, faces, colors = load_mesh(path, source)
-        camera = framing_camera(vertices)
+        ext = os.path.splitext(path)[1].lower()
+        up_axis = FORMAT_UP.get(ext)
+        camera, framing = framing_camera(
+            vertices, up_axis=up_axis, why=f"{ext[1:]} is {up_axis}-up" if up_axis else None)
         light_dir = np.array([-0.4, -0.6, 1.0]) / np.linalg.norm([-0.4, -0.6, 1.0])
         light_pos = None
         shading, ambient, background = "diffuse", 0.18, (20, 24, 48)
         if colors is None:
             colors = np.full((len(faces), 3), 200, np.uint8)
         cb, db = 12, 12
+    for name, v in (("width", width), ("height", height)):
+        if v is not None and not (isinstance(v, int) and 1 <= v <= 4096):
+            raise CremaError(f"--{name} must be a whole number from 1 to 4096, not {v!r}")
     if width is not None or height is not None:
         camera = camera.with_size(width or camera.width, height or camera.height)
     cb = coord_bits if coord_bits is not None else cb
     db = dir_bits if dir_bits is not None else db
-    if not (MIN_BITS <= cb <= MAX_COORD_BITS):
-        raise CremaError(f"coord_bits {cb} unsupported: choose {MIN_BITS}..{MAX_COORD_BITS}")
-    if not (MIN_BITS <= db <= MAX_DIR_BITS):
-        raise CremaError(f"dir_bits {db} unsupported: choose {MIN_BITS}..{MAX_DIR_BITS}")
+    check_bits(cb, db)
     return FloatScene(vertices, faces, camera, light_dir, light_pos, shading, ambient,
-                      colors, background, cb, db, source)
+                      colors, background, cb, db, source, framing)
+
+
+def check_bits(coord_bits, dir_bits, *, prefix="--"):
+    """Refuse a precision outside ``MIN_BITS..MAX_*_BITS`` (one line)."""
+    for name, v, hi in (("coord-bits", coord_bits, MAX_COORD_BITS),
+                        ("dir-bits", dir_bits, MAX_DIR_BITS)):
+        if not (isinstance(v, int) and not isinstance(v, bool) and MIN_BITS <= v <= hi):
+            raise CremaError(f"{prefix}{name} {v!r} unsupported: choose {MIN_BITS}..{hi}")
