@@ -7,7 +7,9 @@ Clock domains (one EHXPLLL from the 25 MHz oscillator on G2):
 * ``sync``  - the ray tracer's clock (``ray_mhz``, 75 MHz by default).
 
 Every domain's reset is held until the PLL locks. LED 0 shows lock, LED 1 blinks with the
-video frames (twice a second), LED 2 toggles with every ray-traced frame.
+video frames (twice a second), LED 2 toggles with every ray-traced frame. LED 7 lights
+when the scene ROM was refused (the screen is then plain red), LEDs 5 and 6 give the
+code: 1 = not a scene ROM of this format, 2 = made for another design, 3 = corrupt.
 """
 
 from amaranth import DomainRenamer, Elaboratable, Module, Signal
@@ -75,7 +77,7 @@ class ULX3STop(Elaboratable):
         m.d.comb += phy.lanes.eq(video.lanes)
 
         leds = []
-        for i in range(3):
+        for i in range(8 if self.engine is not None else 3):
             m.submodules[f"led{i}"] = b = io.Buffer("o", platform.request("led", i, dir="-"))
             leds.append(b.o)
         m.d.comb += leds[0].eq(pll.locked)
@@ -95,6 +97,9 @@ class ULX3STop(Elaboratable):
             with m.If(eng.frame_done):
                 m.d.sync += toggle.eq(~toggle)
             m.d.comb += leds[2].eq(toggle)
+            # a refused scene ROM: LED 7 on, LEDs 5 and 6 the code (crema_hw.spec.ROM_*)
+            m.d.comb += [leds[5].eq(eng.error[0]), leds[6].eq(eng.error[1]),
+                         leds[7].eq(eng.error != 0)]
             names = ("button_up", "button_down", "button_left", "button_right", "button_fire")
             for i, name in enumerate(names):
                 b = io.Buffer("i", platform.request(name, 0, dir="-"))

@@ -2,7 +2,9 @@
 
 Every field is a little-endian 32-bit word, so the binary and its ``.hex`` form (one
 8-digit hex word per line, ``$readmemh`` style, the same words ecpbram replaces) are two
-spellings of one word list. Layout: header, slots, triangle table, CRC-32.
+spellings of one word list. Layout: header, slots, triangle table, filler, CRC-32 (the
+last word). The header's ``format_tag`` names the design the image was made for
+(:func:`design_tag`); the loader checks the tag and the CRC before it traces anything.
 """
 
 import struct
@@ -16,14 +18,15 @@ from .spec import SLOT_COORD_WORDS, SLOT_FOLD, SLOT_ID1, SLOT_ID2, SLOT_WORDS, s
 from .widths import Widths
 
 __all__ = ["MAGIC", "VERSION", "HEADER_FIELDS", "SLOT_WORDS", "RomImage", "rom_from_scene",
-           "encode", "decode", "write_rom", "read_rom", "to_hex", "from_hex", "pad", "salt",
-           "BLOCK_WORDS"]
+           "encode", "decode", "write_rom", "read_rom", "to_hex", "from_hex", "salt",
+           "BLOCK_WORDS", "design_tag", "shader_widths", "rom_error"]
 
 MAGIC = 0x414D5243          # b"CRMA" little-endian
-VERSION = 1
+VERSION = 2
 #: Header fields in order; each is one 32-bit word ("s" signed, "u" unsigned).
 HEADER_FIELDS = (
-    ("magic", "u"), ("version", "u"), ("header_words", "u"), ("n_slots", "u"),
+    ("magic", "u"), ("version", "u"), ("format_tag", "u"), ("header_words", "u"),
+    ("n_slots", "u"),
     ("n_triangles", "u"), ("coord_bits", "u"), ("dir_bits", "u"), ("frac_bits", "u"),
     ("width", "u"), ("height", "u"), ("shading", "u"), ("background", "u"),
     ("depth_m_lo", "u"), ("depth_m_hi", "u"), ("depth_o_lo", "u"), ("depth_o_hi", "u"),
@@ -79,8 +82,28 @@ class RomImage:
                 and np.array_equal(self.folds, other.folds))
 
 
-def rom_from_scene(qscene, widths):
-    """Build the :class:`RomImage` of a quantised scene and its derived widths."""
+def shader_widths(depth_params):
+    """Widths ``(m, o)`` the shader gives the depth constants M and O of a scene."""
+    m, o, _ = depth_params
+    return max(16, m.bit_length() + 1), max(24, o.bit_length() + 1)
+
+
+def design_tag(*, slots, widths, width, height, frac_bits, rom_words, m_width, o_width):
+    """The format tag of a design: a CRC-32 of everything a ROM image must agree with to be
+    traced by that design's gateware (the format version, the grid's slots and datapath
+    widths, the frame size and ray generator, the ROM size, the shader's constants)."""
+    w = widths.as_dict() if hasattr(widths, "as_dict") else dict(widths)
+    text = (f"crema-hw rom v{VERSION}; slots {slots}; widths "
+            + ",".join(f"{k}={w[k]}" for k in sorted(w))
+            + f"; frame {width}x{height}; frac {frac_bits}; words {rom_words}; "
+              f"shader {m_width},{o_width}")
+    return zlib.crc32(text.encode())
+
+
+def rom_from_scene(qscene, widths, *, tag=None):
+    """Build the :class:`RomImage` of a quantised scene and its derived widths. ``tag`` is
+    the :func:`design_tag` of the design the image is for (default: a design sized to
+    this image alone, as ``tools.rom`` writes it)."""
     m, o, g = qscene.depth_params
     if m >= 1 << 64 or not (0 <= o < 1 << 64):
         raise CremaError("depth shading parameters do not fit the ROM header")
@@ -88,7 +111,14 @@ def rom_from_scene(qscene, widths):
     for v in (*qscene.eye, *r.d0, *r.du, *r.dv):
         if not -(1 << 31) <= int(v) < 1 << 31:
             raise CremaError("camera parameters do not fit 32-bit ROM words; lower dir_bits")
-    h = dict(magic=MAGIC, version=VERSION, header_words=HEADER_WORDS, n_slots=qscene.n_slots,
+    if tag is None:
+        mw, ow = shader_widths(qscene.depth_params)
+        tag = design_tag(slots=qscene.n_slots, widths=widths, width=r.width, height=r.height,
+                         frac_bits=r.frac_bits,
+                         rom_words=HEADER_WORDS + qscene.n_slots * SLOT_WORDS
+                         + qscene.n_triangles + 1, m_width=mw, o_width=ow)
+    h = dict(magic=MAGIC, version=VERSION, format_tag=tag, header_words=HEADER_WORDS,
+             n_slots=qscene.n_slots,
              n_triangles=qscene.n_triangles, coord_bits=qscene.quant.coord_bits,
              dir_bits=qscene.quant.dir_bits, frac_bits=r.frac_bits, width=r.width,
              height=r.height, shading=SHADING_CODES[qscene.shading],
@@ -105,8 +135,10 @@ def rom_from_scene(qscene, widths):
                     slot_folds(qscene.slots))
 
 
-def encode(rom):
-    """The ROM as a list of 32-bit unsigned words (header, slots, triangles, CRC-32)."""
+def encode(rom, total=None):
+    """The ROM as a list of 32-bit unsigned words: header, slots, triangles, then (to make
+    ``total`` words in all) :func:`salt` fillers, and the CRC-32 of everything before it
+    as the last word."""
     words = []
     for name, kind in HEADER_FIELDS:
         v = int(rom.header[name])
@@ -117,6 +149,10 @@ def encode(rom):
         words.append(int(fold) & 0xFFFFFFFF)
     for front, back in rom.colors:
         words.append(int(front) | (int(back) << 16))
+    if total is not None:
+        if len(words) + 1 > total:
+            raise CremaError(f"scene ROM needs {len(words) + 1} words, the design has {total}")
+        words += [salt(i) for i in range(len(words), total - 1)]
     crc = zlib.crc32(struct.pack(f"<{len(words)}I", *words))
     return words + [crc]
 
@@ -139,11 +175,11 @@ def decode(words):
          for i, (name, kind) in enumerate(HEADER_FIELDS)}
     ns, nt = h["n_slots"], h["n_triangles"]
     expect = HEADER_WORDS + ns * SLOT_WORDS + nt + 1
-    if len(words) != expect:
-        raise CremaError(f"scene ROM has {len(words)} words, header implies {expect}")
+    if len(words) < expect:
+        raise CremaError(f"scene ROM has {len(words)} words, its header needs {expect}")
     body = np.array([_signed(w) for w in words[HEADER_WORDS:HEADER_WORDS + ns * SLOT_WORDS]],
                     np.int64).reshape(ns, SLOT_WORDS)
-    tri = np.array(words[HEADER_WORDS + ns * SLOT_WORDS:-1], np.int64)
+    tri = np.array(words[HEADER_WORDS + ns * SLOT_WORDS:expect - 1], np.int64)
     colors = np.stack([tri & 0xFFFF, tri >> 16], axis=-1).reshape(nt, 2)
     return RomImage(h, body[:, :SLOT_COORD_WORDS].reshape(ns, 4, 3),
                     body[:, [SLOT_ID1, SLOT_ID2]], colors, body[:, SLOT_FOLD])
@@ -161,11 +197,22 @@ def salt(index):
     return zlib.crc32(struct.pack("<I", index) + b"crema-hw rom filler")
 
 
-def pad(words, total):
-    """``words`` followed by :func:`salt` fillers up to ``total`` words."""
-    if len(words) > total:
-        raise CremaError(f"scene ROM needs {len(words)} words, the design has {total}")
-    return list(words) + [salt(i) for i in range(len(words), total)]
+def rom_error(words, tag):
+    """What the loader's check says of a ROM image for a design with format tag ``tag``
+    (golden twin of :class:`~crema_hw.gateware.SceneLoader`'s check): ``ROM_OK``,
+    ``ROM_BAD_FORMAT`` (magic or version), ``ROM_OTHER_DESIGN`` (another format tag) or
+    ``ROM_CORRUPT`` (the CRC-32 over the whole image fails), in that order."""
+    from .spec import CRC32_RESIDUE, ROM_BAD_FORMAT, ROM_CORRUPT, ROM_OK, ROM_OTHER_DESIGN
+    from .spec import crc32_step
+    words = [int(w) & 0xFFFFFFFF for w in words]
+    if len(words) < HEADER_WORDS or words[0] != MAGIC or words[1] != VERSION:
+        return ROM_BAD_FORMAT
+    if words[2] != tag:
+        return ROM_OTHER_DESIGN
+    reg = 0xFFFFFFFF
+    for w in words:
+        reg = crc32_step(reg, w)
+    return ROM_OK if reg == CRC32_RESIDUE else ROM_CORRUPT
 
 
 def to_hex(words):

@@ -17,7 +17,7 @@ from .widths import Widths
 __all__ = ["BuiltDesign", "sidecar_paths", "write_sidecars", "read_sidecars"]
 
 #: Version of the ``.design.json`` format (a mismatch is refused, not guessed at).
-SIDECAR_VERSION = 1
+SIDECAR_VERSION = 2
 
 
 @dataclass(frozen=True)

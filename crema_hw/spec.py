@@ -17,7 +17,8 @@ import numpy as np
 
 __all__ = ["EDGES", "SLOT_RECORD", "SLOT_WORDS", "SLOT_COORD_WORDS", "SLOT_ID1", "SLOT_ID2",
            "SLOT_FOLD", "EMPTY_SLOT", "slot_word", "slot_folds", "tree_shape", "TMDS_CONTROL",
-           "PATTERN_BARS"]
+           "PATTERN_BARS", "crc32_step", "crc32_masks", "CRC32_RESIDUE", "ROM_OK",
+           "ROM_BAD_FORMAT", "ROM_OTHER_DESIGN", "ROM_CORRUPT", "ERROR_PIXEL"]
 
 #: The five edges of a slot (two triangles ABC and CBD sharing the edge BC), as vertex
 #: index pairs in the order AB, BC, CA, BD, DC. Triangle 1 uses edges 0, 1, 2; triangle 2
@@ -79,3 +80,60 @@ TMDS_CONTROL = (0b1101010100, 0b0010101011, 0b0101010100, 0b1010101011)
 #: The eight colour bars of the video test pattern, left to right.
 PATTERN_BARS = ((255, 255, 255), (255, 255, 0), (0, 255, 255), (0, 255, 0),
                 (255, 0, 255), (255, 0, 0), (0, 0, 255), (0, 0, 0))
+
+
+# --------------------------------------------------------------------------- ROM check
+
+#: Reflected polynomial of the CRC-32 the scene ROM carries (the zlib / IEEE 802.3 one).
+CRC32_POLY = 0xEDB88320
+
+
+def crc32_step(reg, word):
+    """One 32-bit ROM word into the raw CRC-32 register (its four bytes, least significant
+    first, as the little-endian image holds them). zlib's ``crc32(data)`` is
+    ``~reg`` after all words, starting from ``reg = 0xFFFFFFFF``."""
+    for k in range(4):
+        reg ^= (word >> (8 * k)) & 0xFF
+        for _ in range(8):
+            reg = (reg >> 1) ^ (CRC32_POLY if reg & 1 else 0)
+    return reg
+
+
+def crc32_masks():
+    """The step as XORs: bit ``i`` of the next register is the parity of
+    ``reg & reg_mask[i]`` and ``word & word_mask[i]`` (the step is linear over GF(2), so
+    the masks are read off the images of single bits). Returns ``(reg_mask, word_mask)``."""
+    reg_mask, word_mask = [0] * 32, [0] * 32
+    for j in range(32):
+        r = crc32_step(1 << j, 0)
+        w = crc32_step(0, 1 << j)
+        for i in range(32):
+            if (r >> i) & 1:
+                reg_mask[i] |= 1 << j
+            if (w >> i) & 1:
+                word_mask[i] |= 1 << j
+    return reg_mask, word_mask
+
+
+def _residue():
+    """The raw register after an image whose last word is the CRC-32 of the words before
+    it: the same constant for every image (a property of the CRC)."""
+    import struct
+    import zlib
+    data = [0x12345678, 0x0BADF00D]
+    crc = zlib.crc32(struct.pack("<2I", *data))
+    reg = 0xFFFFFFFF
+    for w in data + [crc]:
+        reg = crc32_step(reg, w)
+    return reg
+
+
+#: A ROM reader checks the whole image by comparing its register with this constant.
+CRC32_RESIDUE = _residue()
+
+#: Error codes of the scene ROM check (the loader's ``error`` output and the board LEDs).
+ROM_OK, ROM_BAD_FORMAT, ROM_OTHER_DESIGN, ROM_CORRUPT = 0, 1, 2, 3
+
+#: The frame-buffer word of the error screen shown instead of a frame when the scene ROM
+#: is refused (plain red, RGB565).
+ERROR_PIXEL = 0xF800

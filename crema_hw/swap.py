@@ -15,7 +15,7 @@ import subprocess
 import tempfile
 
 from .errors import CremaError, atomic_write, progress
-from .rom import BLOCK_WORDS, encode, pad, rom_from_scene, to_hex
+from .rom import BLOCK_WORDS, design_tag, encode, rom_from_scene, to_hex
 from .sidecar import read_sidecars, write_sidecars
 
 __all__ = ["fit_scene", "swap"]
@@ -50,12 +50,15 @@ def fit_scene(built, scene_path):
                              f"design has {built.shader_widths[k]}")
     if d.qscene.rays.frac_bits != built.frac_bits:
         raise CremaError("scene's ray generator differs from the design's")
-    image = encode(rom_from_scene(d.qscene, d.config.widths))
-    if len(image) > built.rom_words:
-        raise CremaError(f"scene ROM needs {len(image)} words, the design has "
-                         f"{built.rom_words}")
-    return pad(image, built.rom_words), d
+    tag = design_tag(slots=built.slots, widths=built.widths, width=built.width,
+                     height=built.height, frac_bits=built.frac_bits, rom_words=built.rom_words,
+                     m_width=built.shader_widths["m"], o_width=built.shader_widths["o"])
+    return encode(rom_from_scene(d.qscene, d.config.widths, tag=tag),
+                  total=built.rom_words), d
 
+
+#: The ECP5 bitstream preamble (Lattice TN1260), found near the start of every bitstream.
+ECP5_PREAMBLE = bytes([0xFF, 0xFF, 0xBD, 0xB3])
 
 #: yowasp's ``yowasp-ecpbram`` entry point does not mount the Trellis database that
 #: ecpbram needs; run the same WebAssembly binary with the database mounted.
@@ -73,7 +76,13 @@ def _tool(name, args, cwd):
 
 def swap(in_bit, scene_path, out_bit):
     if not os.path.exists(in_bit):
-        raise CremaError(f"bitstream {in_bit!r} not found")
+        raise CremaError(f"{in_bit}: bitstream not found")
+    if os.path.isdir(in_bit):
+        raise CremaError(f"{in_bit}: is a folder, not a bitstream")
+    with open(in_bit, "rb") as f:
+        head = f.read(4096)
+    if ECP5_PREAMBLE not in head:
+        raise CremaError(f"{in_bit}: not an ECP5 bitstream (no preamble)")
     built, old = read_sidecars(in_bit)
     words, design = fit_scene(built, scene_path)
     # ecpbram matches whole block RAMs (512 words of 32 bits): a ROM built before sizes
@@ -96,6 +105,9 @@ def swap(in_bit, scene_path, out_bit):
             r = _tool(name, args, tmp)
             if r.returncode != 0:
                 msg = (r.stderr or r.stdout).strip().splitlines()[-1:] or ["failed"]
+                if name == "ecpunpack" and args[0] == "in.bit":
+                    raise CremaError(f"{in_bit}: not a complete ECP5 bitstream (ecpunpack "
+                                     f"cannot read it; truncated?)")
                 if "Conflicting from pattern" in msg[0]:
                     raise CremaError("ecpbram cannot locate the ROM now in the bitstream "
                                      "unambiguously (its image repeats bit patterns, as sparse "

@@ -22,8 +22,8 @@ from .gateware.loader import SceneLoader
 from .gateware.raygen import RayGenerator, tag_width
 from .gateware.records import PixelWriteSignature, vec3
 from .gateware.shader import Shader
-from .rom import BLOCK_WORDS, HEADER_WORDS, encode, pad, rom_from_scene
-from .spec import SLOT_WORDS
+from .rom import BLOCK_WORDS, HEADER_WORDS, design_tag, encode, rom_from_scene, shader_widths
+from .spec import ERROR_PIXEL, SLOT_WORDS
 from .widths import GridConfig, Widths, capacity_widths, derive_widths
 
 __all__ = ["Design", "design_for_scene", "RayTracer", "CAMERA_RANGE"]
@@ -46,6 +46,7 @@ class Design:
     m_width, o_width : shader constant widths
     eye_range : grid units the camera may move from the ROM's eye, per axis
     words : the scene ROM image
+    tag : the design's ROM format tag (``crema_hw.rom.design_tag``), which the loader checks
     """
     qscene: object
     config: GridConfig
@@ -55,6 +56,7 @@ class Design:
     o_width: int
     eye_range: int
     words: list
+    tag: int = 0
 
     @property
     def timing(self):
@@ -124,20 +126,23 @@ def design_for_scene(fscene, *, n_slots=None, capacity=None, macs=1, compare_bit
         widths = _widest(widths, w_fix)
         # directions are the ROM's, so D keeps its exact range; s and b depend on it
         # through the box bound already computed for the full direction cube
-    m, o, g = qs.depth_params
+    g = qs.depth_params[2]
     if g > Shader.G_MAX:
         raise CremaError(f"depth shading needs g = {g} > {Shader.G_MAX}")
     config = GridConfig(qs.n_slots, widths, fscene.coord_bits, fscene.dir_bits)
-    words = pad(encode(rom_from_scene(qs, widths)),
-                rom_capacity(qs.n_slots, max(qs.n_triangles, 2 * qs.n_slots)))
-    return Design(qs, config, macs, compare_bits, max(16, m.bit_length() + 1),
-                  max(24, o.bit_length() + 1), rng, words)
+    m_width, o_width = shader_widths(qs.depth_params)
+    total = rom_capacity(qs.n_slots, max(qs.n_triangles, 2 * qs.n_slots))
+    tag = design_tag(slots=qs.n_slots, widths=widths, width=qs.width, height=qs.height,
+                     frac_bits=qs.rays.frac_bits, rom_words=total, m_width=m_width,
+                     o_width=o_width)
+    words = encode(rom_from_scene(qs, widths, tag=tag), total=total)
+    return Design(qs, config, macs, compare_bits, m_width, o_width, rng, words, tag)
 
 
 def rom_capacity(n_slots, n_triangles):
     """Words of the scene ROM in a design: header, slots, triangle table, CRC, rounded up
     to whole block RAMs. Images of smaller scenes are padded with fixed filler words
-    (:func:`crema_hw.rom.pad`), so any scene that fits can be swapped in."""
+    (:func:`crema_hw.rom.salt`), so any scene that fits can be swapped in."""
     need = HEADER_WORDS + n_slots * SLOT_WORDS + n_triangles + 1
     return -(-need // BLOCK_WORDS) * BLOCK_WORDS
 
@@ -159,6 +164,9 @@ class RayTracer(wiring.Component):
         Pulses when the last pixel of a frame is written.
     frames : Out(16)
         Frames rendered.
+    error : Out(2)
+        The scene ROM was refused (``crema_hw.spec.ROM_*``, 0 = good): the frame buffer
+        then shows the plain error screen (every pixel ``ERROR_PIXEL``) instead of a frame.
     eye_offset : Out(vec3)
     """
 
@@ -168,10 +176,10 @@ class RayTracer(wiring.Component):
         w = d.config.widths
         self.grid = Grid(d.config, macs=d.macs, compare_bits=d.compare_bits,
                          tag_width=tag_width(d.pixels))
-        self.loader = SceneLoader(d.words, d.config.n_slots, w.coord, id_width=w.id,
+        self.loader = SceneLoader(d.words, d.config.n_slots, w.coord, tag=d.tag, id_width=w.id,
                                   m_width=d.m_width, o_width=d.o_width)
         super().__init__({"buttons": In(5), "pixels": Out(PixelWriteSignature(tag_width(d.pixels))),
-                          "frame_done": Out(1), "frames": Out(16),
+                          "frame_done": Out(1), "frames": Out(16), "error": Out(2),
                           "eye_offset": Out(vec3(signed(w.coord)))})
 
     @property
@@ -195,7 +203,17 @@ class RayTracer(wiring.Component):
         wiring.connect(m, grid.hits, sh.hits)
         wiring.connect(m, ld.shading, sh.params)
         wiring.connect(m, sh.colours, ld.colours)
-        wiring.connect(m, sh.pixels, wiring.flipped(self.pixels))
+        # the frame buffer takes the shader's pixels, or the error screen when the ROM
+        # was refused
+        painting = Signal()
+        paint_addr = Signal.like(self.pixels.addr)
+        with m.If(painting):
+            m.d.comb += [self.pixels.en.eq(1), self.pixels.addr.eq(paint_addr),
+                         self.pixels.data.eq(ERROR_PIXEL)]
+        with m.Else():
+            m.d.comb += [self.pixels.en.eq(sh.pixels.en), self.pixels.addr.eq(sh.pixels.addr),
+                         self.pixels.data.eq(sh.pixels.data)]
+        m.d.comb += self.error.eq(ld.error)
         m.d.comb += ld.eye_offset.eq(self.eye_offset)
         last_pixel = d.pixels - 1
 
@@ -211,6 +229,15 @@ class RayTracer(wiring.Component):
                 with m.If(ld.done):
                     m.d.comb += rg.start.eq(1)
                     m.next = "RENDER"
+                with m.Elif(ld.error != 0):
+                    m.d.sync += [painting.eq(1), paint_addr.eq(0)]
+                    m.next = "REFUSED"
+            with m.State("REFUSED"):
+                # paint the error screen once, then stay: a refused ROM is never traced
+                with m.If(painting):
+                    m.d.sync += paint_addr.eq(paint_addr + 1)
+                    with m.If(paint_addr == last_pixel):
+                        m.d.sync += painting.eq(0)
             with m.State("RENDER"):
                 with m.If(sh.pixels.en & (sh.pixels.addr == last_pixel)):
                     m.d.comb += self.frame_done.eq(1)

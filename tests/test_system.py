@@ -91,7 +91,7 @@ def test_cxxrtl_random_small_scene_full_640x480_dvi(tmp_path):
 def test_loader_reaches_setup_after_load_cycles():
     from crema_hw.gateware.loader import SceneLoader
     d = design_for_scene(load_scene(width=8, height=4))
-    ld = SceneLoader(d.words, d.config.n_slots, d.config.widths.coord)
+    ld = SceneLoader(d.words, d.config.n_slots, d.config.widths.coord, tag=d.tag)
     seen = {}
 
     async def tb(ctx):

@@ -25,11 +25,22 @@ def main(argv=None):
     from crema_hw import model, reference
     from crema_hw.errors import atomic_write
     from crema_hw.scene import load_scene, quantise
-    p = argparse.ArgumentParser(prog="python -m tools.bench_model", description=__doc__.splitlines()[0])
-    p.add_argument("--triangles", type=int, default=1000)
-    p.add_argument("--repeat", type=int, default=3)
-    p.add_argument("--out", default=os.path.join("docs", "results", "model_speed.json"))
+    from crema_hw.errors import CremaError, check_outputs
+    p = argparse.ArgumentParser(
+        prog="python -m tools.bench_model",
+        description="Time the golden model (and the float64 reference) on a 256x128 frame "
+                    "of a closed mesh, and write the timings.")
+    p.add_argument("--triangles", type=int, default=1000,
+                   help="triangles of the bumpy sphere rendered, 1 or more (default 1000)")
+    p.add_argument("--repeat", type=int, default=3,
+                   help="model renders to time, the best counts, 1 or more (default 3)")
+    p.add_argument("--out", default=os.path.join("docs", "results", "model_speed.json"),
+                   help="JSON record to write (default docs/results/model_speed.json)")
     args = p.parse_args(argv)
+    for name in ("triangles", "repeat"):
+        if getattr(args, name) < 1:
+            raise CremaError(f"--{name} must be 1 or more, not {getattr(args, name)}")
+    check_outputs(("--out", args.out, (".json",)))
     with tempfile.TemporaryDirectory() as d:
         path = os.path.join(d, "bench.obj")
         bench_mesh(args.triangles).export(path)
@@ -52,7 +63,6 @@ def main(argv=None):
                model_rays_per_s=round(rays / best), model_tests_per_s=round(rays * len(fs.faces) / best),
                float64_frame_s=round(t64, 3), pixels_hit=int((frame.ids >= 0).sum()),
                machine=f"{platform.machine()} {os.cpu_count()} cores, {platform.python_implementation()} {platform.python_version()}, numpy {np.__version__}")
-    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
     with atomic_write(args.out, "w") as f:
         json.dump(rec, f, indent=2)
     for k, v in rec.items():

@@ -12,6 +12,7 @@ coord_bits, dir_bits, clocks_per_ray, fmax_mhz, lut, ff, dsp, ebr`` (used) plus
 import argparse
 import io
 import json
+import math
 import os
 import tempfile
 
@@ -64,7 +65,8 @@ class GridHarness(wiring.Component):
         m = Module()
         qs, w = self.qs, self.widths
         m.submodules.grid = grid = self.grid
-        m.submodules.loader = ld = SceneLoader(self.words, qs.n_slots, w.coord)
+        m.submodules.loader = ld = SceneLoader(self.words, qs.n_slots, w.coord,
+                                               tag=self.words[2])
         m.submodules.raygen = rg = RayGenerator(qs.width, qs.height, qs.rays.frac_bits, w.d)
         wiring.connect(m, ld.load, grid.load)
         wiring.connect(m, ld.camera, rg.camera)
@@ -304,21 +306,33 @@ def _load(path):
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(prog="python -m tools.grid_ecp5", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(
+        prog="python -m tools.grid_ecp5",
+        description="Synthesise, place and route the geometry engine alone on the ECP5 and "
+                    "record its area and fmax.")
     p.add_argument("--slots", nargs="+", default=["16", "64", "largest"],
-                   help="slot counts, or 'largest' (planned from the records before it)")
-    p.add_argument("--macs", type=int, nargs="+", default=[1, 3])
-    p.add_argument("--variant", nargs="+", default=["85F"], choices=["12F", "25F", "45F", "85F"])
-    p.add_argument("--coord-bits", type=int, default=8)
-    p.add_argument("--dir-bits", type=int, default=8)
+                   help="slot counts, or 'largest' (planned from the records before it) "
+                        "(default: 16 64 largest)")
+    p.add_argument("--macs", type=int, nargs="+", default=[1, 3], choices=[1, 3],
+                   help="MACs per nano processor to measure (default: 1 3)")
+    p.add_argument("--variant", nargs="+", default=["85F"], choices=["12F", "25F", "45F", "85F"],
+                   help="ULX3S FPGAs to place on (default 85F)")
+    p.add_argument("--coord-bits", type=int, default=8,
+                   help="coordinate precision of the bench mesh, 4-18 (default 8)")
+    p.add_argument("--dir-bits", type=int, default=8,
+                   help="direction precision, 4-18 (default 8)")
     p.add_argument("--compare-bits", type=int, default=None,
-                   help="selector operand narrowing (default: exact)")
-    p.add_argument("--target", type=float, default=75.0, help="sync clock target, MHz")
+                   help="selector operand narrowing, 2 or more bits (default: exact)")
+    p.add_argument("--target", type=float, default=75.0,
+                   help="ray clock the placer aims at, MHz (default 75)")
     p.add_argument("--router", default="router2", choices=ROUTERS,
-                   help="nextpnr router (router1 may converge where router2 stalls)")
+                   help="nextpnr router (router1 may converge where router2 stalls) "
+                        "(default router2)")
     p.add_argument("--pnr-minutes", type=float, default=None,
-                   help="stop nextpnr after this long; the record says how far it got")
-    p.add_argument("--out", default=os.path.join("docs", "results", "grid-ecp5.json"))
+                   help="stop nextpnr after this long; the record says how far it got "
+                        "(default: no limit)")
+    p.add_argument("--out", default=os.path.join("docs", "results", "grid-ecp5.json"),
+                   help="record file (default docs/results/grid-ecp5.json)")
     p.add_argument("--append", action="store_true", help="add to existing records")
     p.add_argument("--skip-unfit", action="store_true",
                    help="skip slot counts above the planned largest fit (no record)")
@@ -326,6 +340,15 @@ def main(argv=None):
                    help="only fold these record files (runs made in parallel with their "
                         "own --out) into --out, each replacing the record it re-measures")
     args = p.parse_args(argv)
+    from crema_hw.scene import check_bits
+    check_bits(args.coord_bits, args.dir_bits)
+    if args.compare_bits is not None and args.compare_bits < 2:
+        raise CremaError(f"--compare-bits must be 2 or more, not {args.compare_bits}")
+    if not (math.isfinite(args.target) and 5 <= args.target <= 400):
+        raise CremaError(f"--target must be a clock from 5 to 400 MHz, not {args.target}")
+    if args.pnr_minutes is not None and not (math.isfinite(args.pnr_minutes)
+                                             and args.pnr_minutes > 0):
+        raise CremaError(f"--pnr-minutes must be positive, not {args.pnr_minutes}")
     if args.merge:
         records = _load(args.out) if os.path.exists(args.out) else []
         new = [rec for path in args.merge for rec in _load(path)]

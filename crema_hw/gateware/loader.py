@@ -3,13 +3,14 @@
 import functools
 import operator
 
-from amaranth import Module, Mux, Signal, signed
+from amaranth import Cat, Module, Mux, Signal, signed
 from amaranth.lib import wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
-from ..rom import HEADER_FIELDS, HEADER_WORDS
-from ..spec import EMPTY_SLOT, SLOT_WORDS
+from ..rom import HEADER_FIELDS, HEADER_WORDS, MAGIC, VERSION
+from ..spec import (CRC32_RESIDUE, EMPTY_SLOT, ROM_BAD_FORMAT, ROM_CORRUPT, ROM_OTHER_DESIGN,
+                    SLOT_WORDS, crc32_masks)
 from .records import (CameraSignature, ColourReadSignature, SceneLoadSignature,
                       ShadingSignature, vec3)
 
@@ -36,7 +37,10 @@ def header_index(name):
 class SceneLoader(wiring.Component):
     """Holds the scene ROM image (``crema_hw.rom``) in block RAM and loads the grid.
 
-    On ``start`` it reads the camera from the header (eye, D0, DU, DV) and the shading
+    On ``start`` it first checks the whole image (:attr:`check_cycles`): the magic and
+    format version, the format tag of the design it was made for, and the CRC-32 of every
+    word (twin: :func:`crema_hw.rom.rom_error`); a ROM that fails is refused with
+    ``error``. Then it reads the camera from the header (eye, D0, DU, DV) and the shading
     constants, streams every slot record onto the grid's load bus, pulses the grid's
     ``setup`` and waits for it, then raises ``done``. ``eye_offset`` moves the eye from the
     ROM's position (camera control): changing it and pulsing ``start`` again re-runs setup.
@@ -52,6 +56,9 @@ class SceneLoader(wiring.Component):
         :data:`crema_hw.spec.EMPTY_SLOT`).
     coord_width : int
         Width of the eye on the grid.
+    tag : int
+        The design's format tag (``crema_hw.rom.design_tag``); a ROM with another tag is
+        refused.
     id_width : int
         Width of the triangle ids the shader asks colours for.
     m_width, o_width : int
@@ -62,6 +69,11 @@ class SceneLoader(wiring.Component):
     start : In(1)
     eye_offset : In(vec3(signed(coord_width)))
     done : Out(1)
+        The scene is loaded and set up (cleared by ``start``).
+    error : Out(2)
+        Why the ROM was refused (``crema_hw.spec.ROM_*``; 0 while it is good): not a
+        CREMA ROM of this format version, made for another design, or corrupt (CRC-32).
+        A refused ROM is not loaded and ``done`` stays low.
     load : Out(SceneLoadSignature)
         Slot records, the eye and the setup handshake, to the grid.
     camera : Out(CameraSignature)
@@ -72,9 +84,13 @@ class SceneLoader(wiring.Component):
         The shader's reads of the triangle table.
     """
 
-    def __init__(self, words, n_slots, coord_width, *, id_width=16, m_width=64, o_width=64):
+    def __init__(self, words, n_slots, coord_width, *, tag, id_width=16, m_width=64,
+                 o_width=64):
         if n_slots < 1:
             raise ValueError(f"the grid needs at least one slot, not {n_slots!r}")
+        if not 0 <= tag < 1 << 32:
+            raise ValueError(f"the format tag must be a 32-bit word, not {tag!r}")
+        self.tag = tag
         self.words = list(words)
         self.n_slots = n_slots
         self.coord_width = coord_width
@@ -84,6 +100,7 @@ class SceneLoader(wiring.Component):
         self._aux = self.rom.read_port()
         super().__init__({
             "start": In(1), "eye_offset": In(vec3(signed(coord_width))), "done": Out(1),
+            "error": Out(2),
             "load": Out(SceneLoadSignature(n_slots, coord_width)),
             "camera": Out(CameraSignature()),
             "shading": Out(ShadingSignature(m_width, o_width)),
@@ -101,10 +118,16 @@ class SceneLoader(wiring.Component):
         return self.depth - self.colour_table - 1
 
     @property
+    def check_cycles(self):
+        """Cycles of the ROM check: one per word and one to decide."""
+        return self.depth + 1
+
+    @property
     def load_cycles(self):
-        """Cycles from ``start`` to the grid's ``setup`` pulse: the slot count, the camera
-        and shading fields, one cycle per slot word, and two to finish the last read."""
-        return 2 + len(CAMERA_FIELDS) + self.n_slots * SLOT_WORDS + 2
+        """Cycles from ``start`` to the grid's ``setup`` pulse: the check, the slot count,
+        the camera and shading fields, one cycle per slot word, and two to finish the last
+        read."""
+        return self.check_cycles + 1 + 2 + len(CAMERA_FIELDS) + self.n_slots * SLOT_WORDS + 2
 
     def elaborate(self, platform):
         m = Module()
@@ -128,6 +151,17 @@ class SceneLoader(wiring.Component):
         m.d.comb += [sh.depth_mode.eq(header["shading"]), sh.background.eq(header["background"]),
                      sh.depth_m.eq(header["depth_m"]), sh.depth_o.eq(header["depth_o"]),
                      sh.depth_g.eq(header["depth_g"])]
+        # the check of the whole image (format, tag, CRC-32)
+        chk_addr = Signal(range(self.depth + 2))
+        chk_index = Signal(range(self.depth + 2))
+        chk_pend = Signal()
+        chk_format = Signal()
+        chk_tag = Signal()
+        crc = Signal(32)
+        crc_next = Signal(32)
+        reg_mask, word_mask = crc32_masks()
+        m.d.comb += crc_next.eq(Cat(
+            (crc & reg_mask[i]).xor() ^ (rd.data & word_mask[i]).xor() for i in range(32)))
         idx = Signal(range(len(cam_fields) + 2))
         slot = Signal(range(self.n_slots + 1))
         word = Signal(range(SLOT_WORDS))
@@ -136,12 +170,50 @@ class SceneLoader(wiring.Component):
         pend_slot = Signal.like(slot)
         pend_word = Signal.like(word)
         pend_real = Signal()    # the slot exists in the ROM (else: load an empty slot)
+        def begin():
+            """On ``start``: read word 0 and check the image from the first word."""
+            with m.If(self.start):
+                m.d.sync += [idx.eq(0), self.done.eq(0), self.error.eq(0),
+                             chk_addr.eq(1), chk_pend.eq(1), chk_index.eq(0),
+                             crc.eq(0xFFFFFFFF), chk_format.eq(1), chk_tag.eq(1)]
+                m.d.comb += rd.addr.eq(0)
+                m.next = "CHECK"
         with m.FSM():
             with m.State("IDLE"):
-                with m.If(self.start):
-                    m.d.sync += [idx.eq(0), self.done.eq(0)]
-                    m.d.comb += rd.addr.eq(header_index("n_slots"))
-                    m.next = "COUNT"
+                begin()
+            with m.State("CHECK"):
+                # the whole image, one word a clock: the magic, version and format tag,
+                # and the CRC-32 register (the last word is the CRC of all before it)
+                m.d.comb += rd.addr.eq(Mux(chk_addr < self.depth, chk_addr, 0))
+                with m.If(chk_pend):
+                    m.d.sync += [crc.eq(crc_next), chk_index.eq(chk_index + 1)]
+                    with m.If((chk_index == 0) & (rd.data != MAGIC)):
+                        m.d.sync += chk_format.eq(0)
+                    with m.If((chk_index == 1) & (rd.data != VERSION)):
+                        m.d.sync += chk_format.eq(0)
+                    with m.If((chk_index == header_index("format_tag"))
+                              & (rd.data != self.tag)):
+                        m.d.sync += chk_tag.eq(0)
+                m.d.sync += [chk_pend.eq(chk_addr < self.depth),
+                             chk_addr.eq(chk_addr + 1)]
+                with m.If(~chk_pend):
+                    with m.If(~chk_format):
+                        m.d.sync += self.error.eq(ROM_BAD_FORMAT)
+                        m.next = "ERROR"
+                    with m.Elif(~chk_tag):
+                        m.d.sync += self.error.eq(ROM_OTHER_DESIGN)
+                        m.next = "ERROR"
+                    with m.Elif(crc != CRC32_RESIDUE):
+                        m.d.sync += self.error.eq(ROM_CORRUPT)
+                        m.next = "ERROR"
+                    with m.Else():
+                        m.next = "HEADER"
+            with m.State("ERROR"):
+                # the ROM does not belong to this design: nothing is loaded or traced
+                begin()
+            with m.State("HEADER"):
+                m.d.comb += rd.addr.eq(header_index("n_slots"))
+                m.next = "COUNT"
             with m.State("COUNT"):
                 m.d.sync += rom_slots.eq(rd.data)
                 m.d.comb += rd.addr.eq(header_index(cam_fields[0][0]))

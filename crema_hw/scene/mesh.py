@@ -27,19 +27,27 @@ def merge_vertices(vertices, faces):
     return v[first[order]], rank[inverse.reshape(-1)][np.asarray(faces, np.int64)]
 
 
-def load_mesh(path, source):
+def load_mesh(path, shown=None):
+    """``(vertices, faces, face colours or None)`` of a mesh file; every error is one line
+    that starts with ``shown`` (how the user named the file; default ``path``)."""
     import trimesh
+    shown = path if shown is None else shown
     if not os.path.exists(path):
-        raise CremaError(f"{source}: mesh file {path!r} not found")
+        raise CremaError(f"{shown}: file not found")
     if os.path.isdir(path):
-        raise CremaError(f"{source}: mesh path {path!r} is a directory")
+        raise CremaError(f"{shown}: is a folder, not a mesh")
     try:
         mesh = trimesh.load(path, process=False, force="mesh")
+    except ImportError as exc:
+        need = exc.name or str(exc)
+        raise CremaError(f"{shown}: reading this format needs the Python package {need} "
+                         f"(pip install {need})") from None
     except Exception as exc:  # trimesh raises many types for unreadable files
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise CremaError(f"{path}: not a mesh trimesh can read ({msg})") from None
+        raise CremaError(f"{shown}: not a mesh trimesh can read ({msg})") from None
     if not isinstance(mesh, trimesh.Trimesh):
-        raise CremaError(f"{path}: not a triangle mesh")
+        raise CremaError(f"{shown}: not a triangle mesh")
+    path = shown
     vertices = np.asarray(mesh.vertices, dtype=float)
     faces = np.asarray(mesh.faces, dtype=np.int64).reshape(-1, 3)
     if len(faces) == 0 or len(vertices) == 0:

@@ -253,10 +253,11 @@ def load_scene(path=None, *, width=None, height=None, coord_bits=None, dir_bits=
     if not path:
         raise CremaError("the scene path is empty")
     if not os.path.exists(path):
-        raise CremaError(f"scene file {path!r} not found")
+        raise CremaError(f"{path}: scene file not found")
     if os.path.isdir(path):
-        raise CremaError(f"scene path {path!r} is a directory")
-    source = os.path.basename(path)
+        raise CremaError(f"{path}: is a folder, not a scene file or mesh")
+    # errors name a file the way the user gave it (the embedded scene by its name)
+    source = os.path.basename(path) if path == default_scene_path() else path
     if path.lower().endswith(".toml"):
         try:
             with open(path, "rb") as f:
@@ -273,7 +274,8 @@ def load_scene(path=None, *, width=None, height=None, coord_bits=None, dir_bits=
         if "path" not in mesh_doc:
             raise CremaError(f"{source}: [mesh] path is required")
         mesh_path = os.path.join(os.path.dirname(os.path.abspath(path)), mesh_doc["path"])
-        vertices, faces, colors = load_mesh(mesh_path, source)
+        vertices, faces, colors = load_mesh(mesh_path,
+                                            f"{source}: [mesh] path {mesh_doc['path']}")
         m = mesh_doc.get("transform", np.eye(4))
         vertices = vertices @ m[:3, :3].T + m[:3, 3]
         if not np.all(np.isfinite(vertices)):

@@ -8,10 +8,9 @@ import tempfile
 import time
 
 
-from crema_hw.errors import atomic_write, run_cli
+from crema_hw.errors import CremaError, atomic_write, run_cli
 from crema_hw.flow import ROUTABLE_LUT_SHARE
 
-from . import __doc__ as PACKAGE_DOC
 from .charts import charts, write_csv
 from .records import RESULTS, load_records, placed
 from .report import table
@@ -21,13 +20,18 @@ from .sweeps import (PROTOTYPE_RAYS, SA_SLOTS, pareto, pnr_sweep, software_scali
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(prog="python -m tools.bench", description=PACKAGE_DOC.splitlines()[0])
-    p.add_argument("--quick", action="store_true", help="small sweep, a few minutes")
-    p.add_argument("--out", default="docs", help="directory for results.md and results/")
+    p = argparse.ArgumentParser(prog="python -m tools.bench", description="Measure speed against accuracy, cost against scene size and stability; "
+                                "write docs/results.md with its charts and tables.")
+    p.add_argument("--quick", action="store_true",
+                   help="small scenes and sweeps, a few minutes (default: the full run)")
+    p.add_argument("--out", default="docs",
+                   help="folder for results.md and results/ (default docs)")
     p.add_argument("--pnr", action="store_true",
                    help="first place and route the whole grid sweep into grid-ecp5.json "
                         "(hours)")
     args = p.parse_args(argv)
+    if os.path.exists(args.out) and not os.path.isdir(args.out):
+        raise CremaError(f"--out {args.out}: is a file, not a folder")
     t0 = time.perf_counter()
     out = os.path.join(args.out, "results")
     os.makedirs(out, exist_ok=True)
