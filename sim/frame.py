@@ -362,7 +362,10 @@ def main(argv=None):
     from crema_hw.frames import add_frame_args, check_frame_args, write_frame
     from crema_hw.scene import load_scene
     from crema_hw.system import design_for_scene
-    p = argparse.ArgumentParser(prog="python -m sim.frame", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(
+        prog="python -m sim.frame",
+        description="Simulate the whole machine (the gateware the bitstream is built from: ray "
+                    "tracer, frame buffer, video pipeline) and write the frame it shows.")
     add_frame_args(p)
     p.add_argument("--engine", choices=("cxxrtl", "pysim"), default="cxxrtl",
                    help="cxxrtl: compiled C++ (whole frames; compiles once per design, "

@@ -108,6 +108,17 @@ def test_rom_swap_round_trip_and_refusals(raytracer_build, tmp_path):
     r3 = run("--swap", str(bit), big, "-o", str(tmp_path / "no.bit"))
     assert r3.returncode != 0 and "needs 40 slots" in r3.stderr
     assert "Traceback" not in r3.stderr and not (tmp_path / "no.bit").exists()
+    # a bitstream whose sidecars claim a ROM it does not hold (here: the original's
+    # sidecars beside the swapped bitstream), swapped to those very words: the new image
+    # is not in the output, so the swap is refused, not "verified"
+    import shutil
+    liar = tmp_path / "liar.bit"
+    shutil.copyfile(swapped, liar)
+    for ext in (".design.json", ".rom.hex"):
+        shutil.copyfile(out / f"top{ext}", tmp_path / f"liar{ext}")
+    r4 = run("--swap", str(liar), default_scene_path(), "-o", str(tmp_path / "no2.bit"))
+    assert r4.returncode != 0 and "swap verification failed" in r4.stderr, r4.stderr
+    assert not (tmp_path / "no2.bit").exists()
 
 
 def test_design_too_big_is_refused_before_synthesis(tmp_path):

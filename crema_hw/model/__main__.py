@@ -12,7 +12,7 @@ from .render import render
 def main(argv=None):
     from ..errors import CremaError
     from ..frames import add_frame_args, check_frame_args, write_frame
-    from ..scene import MAX_COORD_BITS, load_scene, quantise
+    from ..scene import load_scene, quantise
     from ..widths import derive_widths
     import time
     p = argparse.ArgumentParser(

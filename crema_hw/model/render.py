@@ -28,14 +28,22 @@ def ray_directions(rays, xs=None, ys=None):
 
 def trace(slots, ids, eye, d, *, compare_bits=None, chunk=None, mirror_tree=False,
           use_eq3=False):
-    """Trace rays ``d`` (R, 3) from ``eye`` against ``slots``; one :class:`Hit` per ray."""
+    """Trace rays ``d`` (R, 3) from ``eye`` against ``slots``; one :class:`Hit` per ray.
+    A trace that runs longer than a few seconds reports its progress on stderr."""
+    import time
+    from ..errors import progress
     e, a = frame_setup(slots, eye)
     fold = slot_folds(slots)
     d = np.asarray(d, np.int64)
     n_slots = max(1, e.shape[0])
     chunk = chunk or max(64, (1 << 21) // n_slots)
     parts = []
+    t_last = time.monotonic()
     for start in range(0, len(d), chunk):
+        if time.monotonic() - t_last > 5:
+            t_last = time.monotonic()
+            progress(f"[model] {start * 100 // len(d)}% of {len(d)} rays against "
+                     f"{n_slots} slots")
         s = edge_volumes(e, d[start:start + chunk])
         np_out = nano_processor(s, a, ids, fold, use_eq3=use_eq3)
         if mirror_tree or compare_bits is not None:

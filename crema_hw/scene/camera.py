@@ -124,7 +124,7 @@ def framing_camera(vertices, width=256, height=128, fov=40.0, *, up_axis=None, w
     eye = center + direction * dist
     up = np.zeros(3)
     up["xyz".index(up_axis)] = 1.0
-    if np.linalg.norm(np.cross(center - eye, up)) < 1e-6 * dist:
+    if np.linalg.norm(np.cross(unit(center - eye), up)) < 1e-6:
         up = np.array([0.0, 1.0, 0.0])
     return (Camera(tuple(eye), tuple(center), tuple(up), fov, width, height),
             f"framing camera, up axis {up_axis} ({how})")

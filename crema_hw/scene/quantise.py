@@ -3,7 +3,7 @@ the lit colours and the depth-shading constants."""
 
 import numpy as np
 
-from ..errors import CremaError
+from ..errors import CremaError, progress
 from .camera import camera_basis, pixel_affine
 from .lighting import lit_colors
 from .pairing import pair_triangles
@@ -11,6 +11,9 @@ from .records import Quantisation, QuantisedScene, RayBasis
 from .schema import MAX_COORD_BITS
 
 __all__ = ["quantise"]
+
+#: Meshes from this size on say on stderr that they are being paired (about a second).
+PROGRESS_TRIANGLES = 10_000
 
 
 def _bounds_points(scene):
@@ -89,6 +92,8 @@ def quantise(scene, *, n_slots=None):
                 break
         raise CremaError(f"{scene.source}: every triangle is degenerate at coord_bits {cb}{hint}")
     kept_ids = np.flatnonzero(keep)
+    if len(kept_ids) >= PROGRESS_TRIANGLES:
+        progress(f"[scene] {scene.source}: pairing {len(kept_ids)} triangles")
     slot_list = pair_triangles(faces[kept_ids])
     verts, ids = [], []
     for (ia, ib, ic, idd), (t1, t2) in slot_list:

@@ -127,7 +127,9 @@ TRANSFORM = {"rotate": vec3(), "scale": None, "translate": vec3()}
 
 def _scale(v):
     if _is_number(v):
-        return np.full(3, number(0, lo_open=True)(v))
+        if not (math.isfinite(v) and v > 0):
+            raise _Bad("a positive number or three positive numbers")
+        return np.full(3, float(v))
     try:
         s = vec3()(v)
     except _Bad:
@@ -151,11 +153,12 @@ SCHEMA = {
 }
 
 
-def _unknown(source, key, known, where):
+def _unknown(source, key, known, kind, place=""):
+    """The refusal of an unknown name, with the nearest known one (or the list)."""
     import difflib
     near = difflib.get_close_matches(key, known, n=1, cutoff=0.6)
     hint = f"; did you mean {near[0]!r}?" if near else f" (known: {', '.join(known)})"
-    return CremaError(f"{source}: unknown {where} {key!r}{hint}")
+    return CremaError(f"{source}: unknown {kind} {key!r}{place}{hint}")
 
 
 def _section(doc, name, source):
@@ -167,7 +170,7 @@ def _section(doc, name, source):
     for key, value in raw.items():
         checks = SCHEMA[name]
         if key not in checks:
-            raise _unknown(source, key, list(checks), f"key in [{name}]")
+            raise _unknown(source, key, list(checks), "key", f" in [{name}]")
         check = checks[key]
         if check == "transform":
             out[key] = _transform_matrix(value, source)
@@ -194,7 +197,7 @@ def _transform_matrix(spec, source):
                          f"translate, not {spec!r}")
     for key in spec:
         if key not in TRANSFORM:
-            raise _unknown(source, key, list(TRANSFORM), "key in [mesh] transform")
+            raise _unknown(source, key, list(TRANSFORM), "key", " in [mesh] transform")
     try:
         rx, ry, rz = np.radians(TRANSFORM["rotate"](spec.get("rotate", [0, 0, 0])))
         s = _scale(spec.get("scale", 1.0))

@@ -1,0 +1,386 @@
+"""Every input checked, every output whole: the scene schema, mesh pairing, output paths,
+option ranges and the fit check for every build knob. One line, a non-zero exit, no
+traceback and nothing written, for every bad input."""
+
+import argparse
+import os
+import stat
+import subprocess
+import sys
+
+import networkx as nx
+import numpy as np
+import pytest
+import trimesh
+from hypothesis import given, settings, strategies as st
+
+from conftest import star_mesh, write_scene
+from crema_hw.errors import CremaError
+from crema_hw.scene import load_scene, quantise
+from crema_hw.scene.pairing import dual_graph, maximum_matching, pair_triangles
+
+
+def run(*args, cwd=None, **kw):
+    return subprocess.run([sys.executable, "-m", *args], capture_output=True, text=True,
+                          cwd=cwd, **kw)
+
+
+def one_line_error(r):
+    assert r.returncode != 0, r.stdout
+    assert "Traceback" not in r.stderr, r.stderr
+    lines = [l for l in r.stderr.strip().splitlines() if not l.startswith("[")]
+    assert len(lines) == 1 and lines[0].startswith("error: "), r.stderr
+    return lines[0]
+
+
+# ------------------------------------------------------------------ the scene file
+
+BASE = {
+    "mesh": 'path = "m.obj"',
+    "camera": 'eye = [0.4, -3.5, 1.6]\ntarget = [0.0, 0.0, 0.0]\nup = [0.0, 0.0, 1.0]\n'
+              'fov = 50.0\nwidth = 16\nheight = 8',
+    "light": "direction = [0.3, -0.5, 1.0]",
+    "precision": "coord_bits = 10\ndir_bits = 10",
+}
+
+
+def scene_file(tmp_path, replace=None, extra=""):
+    star_mesh(0).export(tmp_path / "m.obj")
+    parts = dict(BASE)
+    parts.update(replace or {})
+    text = "".join(f"[{k}]\n{v}\n" if v is not None else "" for k, v in parts.items())
+    path = tmp_path / "s.toml"
+    # top-level keys (``camera = 5``) must come before every table in TOML
+    path.write_text(text + extra if extra.startswith("[") else extra + text)
+    return path
+
+
+@pytest.mark.parametrize("replace,extra,needles", [
+    ({"camera": BASE["camera"].replace("fov", "fvo")}, "",
+     ["unknown key 'fvo' in [camera]", "did you mean 'fov'"]),
+    ({"precision": "coord_bit = 10"}, "", ["did you mean 'coord_bits'"]),
+    ({}, "[camra]\nfov = 3\n", ["unknown section 'camra'", "did you mean 'camera'"]),
+    ({"camera": BASE["camera"].replace("fov = 50.0", 'fov = "wide"')}, "",
+     ["[camera] fov must be a number", "'wide'"]),
+    ({"camera": BASE["camera"].replace("fov = 50.0", "fov = true")}, "",
+     ["[camera] fov must be a number", "True"]),
+    ({"camera": BASE["camera"].replace("width = 16", 'width = "wide"')}, "",
+     ["[camera] width must be a whole number"]),
+    ({"camera": BASE["camera"].replace("width = 16", "width = 2.7")}, "",
+     ["[camera] width must be a whole number", "2.7"]),
+    ({"precision": "coord_bits = 10.9"}, "", ["[precision] coord_bits must be a whole number"]),
+    ({"precision": "coord_bits = 40"}, "", ["[precision] coord_bits must be a whole number from 4 to 18"]),
+    ({"camera": None}, "camera = 5\n", ["[camera] must be a table"]),
+    ({"light": None}, "light = 5\n", ["[light] must be a table"]),
+    ({"mesh": "path = 5"}, "", ["[mesh] path must be a non-empty string"]),
+    ({"camera": BASE["camera"].replace("up = [0.0, 0.0, 1.0]", "up = [0, 0, 0]")}, "",
+     ["[camera] up must be three numbers that are not all zero"]),
+    ({"camera": BASE["camera"].replace("up = [0.0, 0.0, 1.0]", "up = [0.4, -3.5, 1.6]")}, "",
+     ["[camera] up must not be parallel"]),
+    ({"camera": BASE["camera"].replace("up = [0.0, 0.0, 1.0]", "up = [1, 2]")}, "",
+     ["[camera] up must be three finite numbers"]),
+    ({}, '[materials]\npalette = "red"\n', ["[materials] palette must be a non-empty list"]),
+    ({}, '[materials]\npalette = [[300, 0, 0]]\n', ["[materials] palette must be"]),
+    ({"camera": BASE["camera"] + "\nbox = [[0, 0, 0]]"}, "", ["[camera] box must be two corners"]),
+    ({"light": "direction = [0, 0, 1]\nposition = [1, 1, 1]"}, "",
+     ["[light] takes position or direction, not both"]),
+    ({"mesh": 'path = "m.obj"\ntransform = { rotate = [0, 0, 1], spin = 3 }'}, "",
+     ["unknown key 'spin' in [mesh] transform"]),
+    ({"mesh": 'path = "m.obj"\ntransform = { scale = -1 }'}, "",
+     ["[mesh] transform values must be a positive number"]),
+    ({"mesh": 'path = "m.obj"\nup = "w"'}, "", ["[mesh] up must be one of 'x', 'y', 'z'"]),
+])
+def test_scene_schema_refuses_with_one_line(tmp_path, replace, extra, needles):
+    path = scene_file(tmp_path, replace, extra)
+    with pytest.raises(CremaError) as exc:
+        load_scene(path)
+    msg = str(exc.value)
+    assert "\n" not in msg and msg.startswith(str(path))
+    for needle in needles:
+        assert needle in msg, msg
+
+
+def test_a_good_scene_file_passes(tmp_path):
+    fs = load_scene(scene_file(tmp_path))
+    assert fs.camera.fov == 50.0 and fs.coord_bits == 10
+
+
+@pytest.mark.parametrize("tool", ["crema_hw.model", "crema_hw.reference", "tools.rom"])
+def test_every_tool_refuses_a_zero_up(tmp_path, tool):
+    path = scene_file(tmp_path, {"camera": BASE["camera"].replace("up = [0.0, 0.0, 1.0]",
+                                                                  "up = [0, 0, 0]")})
+    out = ["-o", str(tmp_path / "x.rom")] if tool == "tools.rom" else \
+        ["--out", str(tmp_path / "x.png")]
+    msg = one_line_error(run(tool, str(path), *out))
+    assert "up must be" in msg
+    assert not any(p.name.startswith("x.") for p in tmp_path.iterdir())
+
+
+def test_huge_scene_units_render(tmp_path):
+    star_mesh(1).export(tmp_path / "m.obj")
+    path = tmp_path / "big.toml"
+    path.write_text('[mesh]\npath = "m.obj"\ntransform = { scale = 1e300 }\n')
+    from crema_hw.model import render
+    frame = render(quantise(load_scene(path, width=32, height=16)))
+    assert (frame.ids >= 0).sum() > 50
+
+
+# ------------------------------------------------------------------ meshes and pairing
+
+def test_stl_and_obj_pair_alike_with_stable_ids(tmp_path):
+    mesh = star_mesh(3, subdivisions=2)                   # 320 triangles, closed
+    mesh.export(tmp_path / "m.obj")
+    mesh.export(tmp_path / "m.stl")                       # STL repeats every vertex
+    q_obj = quantise(load_scene(tmp_path / "m.obj", width=16, height=8))
+    q_stl = quantise(load_scene(tmp_path / "m.stl", width=16, height=8))
+    assert q_stl.n_slots == q_obj.n_slots == 160 and q_stl.n_pairs == 160
+    # face order and ids are kept: the same triangle id is the same triangle
+    assert np.allclose(load_scene(tmp_path / "m.stl").triangles, mesh.vertices[mesh.faces])
+
+
+def test_coincident_vertices_merge_exactly_only(tmp_path):
+    from crema_hw.scene.mesh import merge_vertices
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 0, 0], [0, 1, 1e-12], [-0.0, 0, 0]],
+                 float)
+    f = np.array([[0, 1, 2], [3, 4, 5]])
+    mv, mf = merge_vertices(v, f)
+    assert len(mv) == 4                                   # 1e-12 apart is another point
+    assert mf.tolist() == [[0, 1, 2], [1, 3, 0]]
+    assert np.array_equal(mv[mf], v[f] + 0.0)
+
+
+def test_face_coloured_ply_keeps_its_colours(tmp_path):
+    mesh = star_mesh(4)
+    colours = np.zeros((len(mesh.faces), 4), np.uint8)
+    colours[:, 3] = 255
+    colours[::2, 0] = 250
+    colours[1::2, 2] = 240
+    mesh.visual.face_colors = colours
+    mesh.export(tmp_path / "c.ply")
+    fs = load_scene(tmp_path / "c.ply", width=32, height=16)
+    assert np.array_equal(fs.face_colors, colours[:, :3])
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.integers(1, 24), st.floats(0.05, 0.6), st.integers(0, 10_000))
+def test_matching_is_maximum(n, p, seed):
+    g = nx.gnp_random_graph(n, p, seed=seed)
+    nbrs = [sorted(g.neighbors(v)) for v in range(n)]
+    mate = maximum_matching(nbrs)
+    for v, u in enumerate(mate):
+        assert u < 0 or (mate[u] == v and u in nbrs[v])
+    assert sum(u >= 0 for u in mate) // 2 == len(nx.max_weight_matching(g, maxcardinality=True))
+
+
+def test_pairing_of_a_large_closed_mesh_is_perfect():
+    ico = trimesh.creation.icosphere(subdivisions=5)     # 20,480 triangles
+    slots = pair_triangles(ico.faces)
+    assert len(slots) == 10_240 and all(t2 >= 0 for _, (_, t2) in slots)
+    used = sorted(t for _, ts in slots for t in ts)
+    assert used == list(range(20_480))
+
+
+def test_dual_graph_of_non_manifold_edges():
+    # three triangles on one edge: each is a neighbour of the other two
+    faces = np.array([[0, 1, 2], [1, 0, 3], [0, 1, 4]])
+    assert dual_graph(faces) == [[1, 2], [0, 2], [0, 1]]
+
+
+def test_gltf_is_framed_y_up(tmp_path):
+    mesh = star_mesh(5)
+    mesh.export(tmp_path / "m.glb")
+    fs = load_scene(tmp_path / "m.glb", width=16, height=8)
+    assert fs.camera.up == (0.0, 1.0, 0.0) and "up axis y (glb is y-up)" in fs.framing
+    r = run("crema_hw.model", str(tmp_path / "m.glb"), "--out", str(tmp_path / "g.png"),
+            "--width", "16", "--height", "8")
+    assert r.returncode == 0 and "up axis y" in r.stdout
+
+
+def test_scene_can_say_its_up_axis(tmp_path):
+    star_mesh(6).export(tmp_path / "m.obj")
+    (tmp_path / "s.toml").write_text('[mesh]\npath = "m.obj"\nup = "y"\n')
+    fs = load_scene(tmp_path / "s.toml")
+    assert fs.camera.up == (0.0, 1.0, 0.0) and "[mesh] up" in fs.framing
+
+
+# ------------------------------------------------------------------ outputs
+
+@pytest.mark.parametrize("args,needle", [
+    (["--ids", "nodir/x.npz"], "folder"),
+    (["--out", "/proc/f.png"], "cannot write in /proc"),
+    (["--out", "."], "is a folder"),
+    (["--out", "a.png", "--ids", "a.png"], "must end in .npz"),
+    (["--compare-bits", "0"], "--compare-bits must be 2 or more"),
+    (["--compare-bits", "-3"], "--compare-bits must be 2 or more"),
+])
+def test_model_outputs_checked_before_work(tmp_path, args, needle):
+    if "--out" not in args:
+        args = args + ["--out", "o.png"]
+    msg = one_line_error(run("crema_hw.model", *args, "--width", "8", "--height", "4",
+                             cwd=tmp_path))
+    assert needle in msg
+    assert not any(p.suffix in (".png", ".npz") for p in tmp_path.rglob("*"))
+
+
+def test_outputs_get_the_mode_of_a_normal_file(tmp_path):
+    r = run("crema_hw.model", "--out", "o.png", "--ids", "o.npz", "--width", "8",
+            "--height", "4", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    mask = os.umask(0)
+    os.umask(mask)
+    for name in ("o.png", "o.npz"):
+        assert stat.S_IMODE(os.stat(tmp_path / name).st_mode) == 0o666 & ~mask
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["--swap", "", "-o", "out.bit"], "--swap is an empty path"),
+    (["-o", "x.bit"], "a bitstream is written only with --swap"),
+    (["-o", "/proc/out.rom"], "cannot write in /proc"),
+    (["-o", "."], "is a folder"),
+    (["-o", "x.txt"], "must end in .rom or .hex"),
+    (["--slots", "0"], "--slots must be positive"),
+    (["--coord-bits", "3"], "--coord-bits 3 unsupported"),
+])
+def test_rom_tool_refusals(tmp_path, args, needle):
+    assert needle in one_line_error(run("tools.rom", *args, cwd=tmp_path))
+    assert not any(p.suffix in (".rom", ".hex", ".bit") for p in tmp_path.iterdir())
+
+
+def test_rom_tool_into_a_closed_pipe_is_quiet(tmp_path):
+    r = subprocess.run(f"{sys.executable} -m tools.rom -o {tmp_path / 's.rom'} | head -c 1",
+                       shell=True, capture_output=True, text=True)
+    assert "Traceback" not in r.stderr and "Error" not in r.stderr
+
+
+def test_truncated_bitstream_is_named_as_such(tmp_path):
+    from crema_hw.sidecar import BuiltDesign, write_sidecars
+    from crema_hw.system import design_for_scene
+    d = design_for_scene(load_scene(width=8, height=4))
+    bit = tmp_path / "top.bit"
+    bit.write_bytes(b"\xff\x00crema\x00\xff\xff\xbd\xb3" + bytes(200))
+    write_sidecars(str(bit), BuiltDesign.from_design(d), d.words)
+    from crema_hw.scene import default_scene_path
+    msg = one_line_error(run("tools.rom", "--swap", str(bit), default_scene_path(), "-o",
+                             str(tmp_path / "o.bit")))
+    assert "not a complete ECP5 bitstream" in msg
+    assert not (tmp_path / "o.bit").exists()
+    bit.write_bytes(b"not a bitstream")
+    assert "not an ECP5 bitstream" in one_line_error(
+        run("tools.rom", "--swap", str(bit), default_scene_path(), "-o",
+            str(tmp_path / "o.bit")))
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["--ray-mhz", "nan"], "--ray-mhz must be a clock from 5 to 200"),
+    (["--ray-mhz", "1"], "--ray-mhz must be a clock from 5 to 200"),
+    (["--pattern", "--scene", "x.toml"], "--scene does not apply"),
+    (["--pattern", "--macs", "3"], "--macs does not apply"),
+    (["--slots", "20", "--coord-bits", "3", "--dir-bits", "8"], "--coord-bits 3 unsupported"),
+    (["--slots", "20", "--coord-bits", "8", "--dir-bits", "0"], "--dir-bits 0 unsupported"),
+    (["--slots", "0", "--coord-bits", "8", "--dir-bits", "8"], "--slots must be positive"),
+    (["--out", "conftest.py"], "is a file, not a folder"),
+])
+def test_build_refusals_before_any_work(args, needle):
+    here = os.path.dirname(__file__)
+    msg = one_line_error(run("crema_hw.build", "--board", "ulx3s", *args, cwd=here,
+                             timeout=120))
+    assert needle in msg
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["--triangles", "0"], "--triangles must be 1 or more"),
+    (["--repeat", "0"], "--repeat must be 1 or more"),
+])
+def test_bench_model_refusals(tmp_path, args, needle):
+    assert needle in one_line_error(run("tools.bench_model", *args, "--out",
+                                        str(tmp_path / "m.json")))
+
+
+def test_grid_tool_refuses_bad_compare_bits(tmp_path):
+    assert "--compare-bits must be 2 or more" in one_line_error(
+        run("tools.grid_ecp5", "--compare-bits", "0", "--out", str(tmp_path / "g.json")))
+
+
+def test_help_of_every_command_documents_every_option():
+    for tool in ("crema_hw.model", "crema_hw.reference", "sim.frame", "crema_hw.build",
+                 "tools.rom", "tools.grid_ecp5", "tools.bench", "tools.bench_model"):
+        r = run(tool, "--help")
+        assert r.returncode == 0, tool
+        text = " ".join(r.stdout.split())
+        # every option line carries a description
+        import re
+        opts = re.findall(r"\n  (-[-\w]+(?: [A-Z_.]+)?(?:, --[-\w]+(?: [A-Z_.]+)?)?)\n?\s", r.stdout)
+        for line in r.stdout.splitlines():
+            if re.match(r"^  -", line) and not line.strip().startswith("-h"):
+                i = r.stdout.splitlines().index(line)
+                nxt = r.stdout.splitlines()[i + 1] if i + 1 < len(r.stdout.splitlines()) else ""
+                has_text = len(line.split("  ")) > 2 or nxt.startswith("     ")
+                assert has_text, (tool, line)
+        assert not text.endswith("and, under"), tool
+
+
+# ------------------------------------------------------------------ the fit check
+
+def fit(**kw):
+    from crema_hw.build import build_engine
+    a = dict(slots=None, coord_bits=None, dir_bits=None, scene=None, macs=1, variant="85F",
+             ray_mhz=50.0)
+    a.update(kw)
+    try:
+        build_engine(argparse.Namespace(**a))
+        return None
+    except CremaError as exc:
+        return str(exc)
+
+
+@pytest.mark.parametrize("knob,fits,refused", [
+    ("macs", {}, {"macs": 3}),
+    ("variant", {}, {"variant": "45F"}),
+    ("slots", {"slots": 28, "coord_bits": 8, "dir_bits": 8},
+     {"slots": 64, "coord_bits": 8, "dir_bits": 8}),
+    ("coord_bits", {"slots": 28, "coord_bits": 8, "dir_bits": 8},
+     {"slots": 28, "coord_bits": 12, "dir_bits": 8}),
+    ("dir_bits", {"slots": 36, "coord_bits": 8, "dir_bits": 8},
+     {"slots": 36, "coord_bits": 8, "dir_bits": 18}),
+    ("scene", {}, {"scene": "BIG"}),
+])
+def test_every_build_knob_enters_the_fit_check(knob, fits, refused, tmp_path):
+    if refused.get("scene") == "BIG":
+        refused["scene"] = write_scene(tmp_path, star_mesh(1, subdivisions=2), name="big")
+    assert fit(**fits) is None
+    msg = fit(**refused)
+    assert msg is not None and "does not fit" in msg and "slots fit" in msg
+
+
+def test_multiplier_estimate_equals_every_grid_record():
+    import json
+    from crema_hw.resources import grid_multipliers
+    from crema_hw.widths import Widths
+    path = os.path.join(os.path.dirname(__file__), "..", "docs", "results", "grid-ecp5.json")
+    recs = json.load(open(path))
+    recs = recs["records"] if isinstance(recs, dict) else recs
+    configs = set()
+    for r in recs:
+        cb = None if r.get("compare_bits", "exact") == "exact" else r["compare_bits"]
+        assert grid_multipliers(Widths(**r["widths"]), r["slots"], macs=r["macs_per_np"],
+                                compare_bits=cb) == r["dsp"], r
+        configs.add((r["coord_bits"], r["dir_bits"], r["macs_per_np"], cb))
+    assert len(configs) >= 6            # several widths, both MAC counts, narrowing
+
+
+@pytest.mark.parametrize("wa,wb,signed_", [(18, 18, 0), (19, 19, 0), (21, 21, 0), (21, 11, 1),
+                                           (37, 19, 1)])
+def test_multiplier_tiles_against_yosys(tmp_path, wa, wb, signed_):
+    import re
+    from crema_hw.flow import tool_path
+    from crema_hw.resources import multiplier_tiles
+    sg = "signed" if signed_ else ""
+    (tmp_path / "m.v").write_text(
+        f"module top(input clk, input {sg} [{wa - 1}:0] a, input {sg} [{wb - 1}:0] b, "
+        f"output reg [{wa + wb - 1}:0] y); reg {sg} [{wa - 1}:0] ar; reg {sg} [{wb - 1}:0] br;"
+        f" always @(posedge clk) begin ar <= a; br <= b; y <= ar * br; end endmodule\n")
+    subprocess.run([tool_path("yosys"), "-q", "-p",
+                    "read_verilog m.v; synth_ecp5 -top top; tee -q -o s.txt stat"],
+                   cwd=tmp_path, check=True, capture_output=True)
+    m = re.search(r"(\d+)\s+MULT18X18D", (tmp_path / "s.txt").read_text())
+    assert (int(m.group(1)) if m else 0) == multiplier_tiles(wa, wb)
