@@ -82,9 +82,12 @@ def _augment_from(root, nbrs, mate, base, parent, label, touched):
     when an augmenting path exists. ``base``, ``parent`` and ``label`` are scratch arrays
     that hold their neutral values outside the nodes listed in ``touched``."""
 
+    members = {}                # base -> the touched nodes it stands for (contractions)
+
     def touch(v):
-        if label[v] == 0 and parent[v] == -1 and base[v] == v:
+        if v not in members and base[v] == v:
             touched.append(v)
+            members[v] = [v]
 
     def lca(a, b):
         seen = set()
@@ -123,8 +126,12 @@ def _augment_from(root, nbrs, mate, base, parent, label, touched):
                 in_blossom = set()
                 mark_path(v, b, u, in_blossom)
                 mark_path(u, b, v, in_blossom)
-                for w in list(touched):
-                    if base[w] in in_blossom:
+                for x in in_blossom:
+                    if x == b or x not in members:
+                        continue
+                    group = members.pop(x)
+                    members[b].extend(group)
+                    for w in group:
                         base[w] = b
                         if label[w] != 1:
                             label[w] = 1

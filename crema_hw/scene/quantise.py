@@ -95,12 +95,11 @@ def quantise(scene, *, n_slots=None):
     if len(kept_ids) >= PROGRESS_TRIANGLES:
         progress(f"[scene] {scene.source}: pairing {len(kept_ids)} triangles")
     slot_list = pair_triangles(faces[kept_ids])
-    verts, ids = [], []
-    for (ia, ib, ic, idd), (t1, t2) in slot_list:
-        verts.append(qv[[ia, ib, ic, idd]])
-        ids.append((int(kept_ids[t1]), int(kept_ids[t2]) if t2 >= 0 else -1))
-    slots = np.array(verts, dtype=np.int64).reshape(-1, 4, 3)
-    slot_ids = np.array(ids, dtype=np.int64).reshape(-1, 2)
+    corner = np.array([v for v, _ in slot_list], np.int64).reshape(-1, 4)
+    pair = np.array([t for _, t in slot_list], np.int64).reshape(-1, 2)
+    slots = qv[corner].reshape(-1, 4, 3)
+    slot_ids = np.where(pair >= 0, kept_ids[np.maximum(pair, 0)], -1)
+    tri_ids = slot_ids              # the real slots' triangle ids (before any padding)
     if n_slots is not None:
         if n_slots < len(slots):
             raise CremaError(f"{scene.source}: needs {len(slots)} slots, the design has {n_slots}")
@@ -112,11 +111,10 @@ def quantise(scene, *, n_slots=None):
     normals = np.zeros((nf, 3))
     tri_float = scene.vertices[faces]
     fv = unit                   # normals: directions only, from the normalised mesh
-    for (ia, ib, ic, idd), (t1, t2) in slot_list:
-        a, b, c, d = fv[ia], fv[ib], fv[ic], fv[idd]
-        normals[kept_ids[t1]] = np.cross(b - a, c - a)
-        if t2 >= 0:
-            normals[kept_ids[t2]] = np.cross(b - c, d - c)
+    a, b, c, d = (fv[corner[:, k]] for k in range(4))
+    normals[tri_ids[:, 0]] = np.cross(b - a, c - a)
+    second = tri_ids[:, 1] >= 0
+    normals[tri_ids[second, 1]] = np.cross((b - c)[second], (d - c)[second])
     nn = np.linalg.norm(normals, axis=1, keepdims=True)
     normals = np.where(nn > 0, normals / np.where(nn > 0, nn, 1), 0)
     colors = lit_colors(scene, tri_float, normals)
