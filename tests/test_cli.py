@@ -33,6 +33,13 @@ def test_model_cli_on_bare_mesh(tmp_path):
     r = run("crema_hw.model", str(mesh), "--out", str(tmp_path / "m.png"), "--width", "32",
             "--height", "16")
     assert r.returncode == 0, r.stderr
+    # the picture is the model's frame of that mesh, pixel for pixel
+    from crema_hw.model import render
+    from crema_hw.scene import load_scene, quantise
+    want = render(quantise(load_scene(mesh, width=32, height=16)))
+    got = np.asarray(Image.open(tmp_path / "m.png").convert("RGB"))
+    assert got.shape == (16, 32, 3) and np.array_equal(got, want.rgb)
+    assert (want.ids >= 0).sum() > 50 and "40 slots, 40 pairs" in r.stdout
 
 
 @pytest.mark.parametrize("args,needle", [
@@ -55,4 +62,14 @@ def test_reference_cli(tmp_path):
     r = run("crema_hw.reference", "--precision", "32", "--out", str(tmp_path / "r.png"),
             "--ids", str(tmp_path / "r.npz"), "--width", "32", "--height", "16")
     assert r.returncode == 0, r.stderr
-    assert (tmp_path / "r.npz").exists()
+    assert Image.open(tmp_path / "r.png").size == (32, 16)
+    with np.load(tmp_path / "r.npz") as z:
+        ids, depth = z["ids"], z["depth"]
+    # float32 Moller-Trumbore on the unquantised mesh sees what the exact model sees,
+    # but for the pixels quantisation moves
+    from crema_hw.model import render
+    from crema_hw.scene import load_scene, quantise
+    model_ids = render(quantise(load_scene(width=32, height=16))).ids
+    assert ids.shape == (16, 32) and ((ids < 0) == np.isinf(depth)).all()
+    assert (ids >= 0).sum() > 50 and np.mean(ids == model_ids) > 0.95
+    assert f"{int((ids >= 0).sum())} pixels hit" in r.stdout

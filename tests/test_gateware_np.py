@@ -12,7 +12,7 @@ from simutil import load_slot, model_records, read_hit, run, same, slot_words, s
 
 # ------------------------------------------------------------------ MAC
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=300, deadline=None)
 @given(st.lists(st.tuples(st.integers(-(1 << 17), (1 << 17) - 1),
                           st.integers(-(1 << 11), (1 << 11) - 1),
                           st.sampled_from([MAC.ZERO, MAC.SELF]), st.booleans()),
@@ -197,3 +197,55 @@ def test_np_parameters():
         NanoProcessor(WIDE, macs=2)
     assert NanoProcessor(WIDE, macs=1).clocks_per_ray == 15
     assert NanoProcessor(WIDE, macs=3).clocks_per_ray == 5
+
+
+@pytest.mark.parametrize("macs", [1, 3])
+def test_np_at_the_scenes_own_widths_reaches_every_top_bit(tmp_path, macs):
+    """A scene's own derived widths (not capacity widths), and for each datapath width the
+    slot and the direction that attain it (the widths are exact: every bound is reached at
+    a corner of the image's direction box): the simulated processor then holds values that
+    need every bit of ``e``, ``a``, ``s``, ``b`` and ``d``, and agrees with the model."""
+    from conftest import star_mesh, write_scene
+    from crema_hw.scene import load_scene, quantise
+    from crema_hw.widths import derive_widths, direction_box, signed_width
+    qs = quantise(load_scene(write_scene(tmp_path, star_mesh(8), width=32, height=16,
+                                         coord_bits=9, dir_bits=9)))
+    w = derive_widths(qs)
+    lo, hi = direction_box(qs)
+    corners = np.array([[(lo, hi)[(k >> c) & 1][c] for c in range(3)] for k in range(8)],
+                       np.int64)
+    e, a = model.frame_setup(qs.slots, qs.eye)
+
+    def forms(slots_e, d):
+        """Every value the s and b registers hold: the five edge volumes and the partial
+        and final sums of both denominators, (rays, slots, 9)."""
+        sv = model.edge_volumes(slots_e, d)
+        b = model.denominators(sv)
+        return np.concatenate([sv, (sv[..., 0] + sv[..., 1])[..., None],
+                               (sv[..., 3] - sv[..., 1])[..., None], b], axis=-1)
+    f = forms(e, corners)
+    slot_s = int(np.abs(f[..., :5]).max(axis=(0, 2)).argmax())
+    slot_b = int(np.abs(f[..., 5:]).max(axis=(0, 2)).argmax())
+    slot_e = int(np.abs(e).reshape(len(qs.slots), -1).max(-1).argmax())
+    slot_a = int(np.abs(a).max(-1).argmax())
+    slots = sorted({slot_s, slot_b, slot_e, slot_a})
+    all_rays = model.ray_directions(qs.rays)
+    rng = np.random.default_rng(macs)
+    frames = []
+    for k in slots:
+        rays = list(corners) + [all_rays[i] for i in rng.choice(len(all_rays), 8,
+                                                               replace=False)]
+        # and image rays that pass through the slot (the model says they hit it)
+        one = model.trace(qs.slots[k:k + 1], qs.slot_ids[k:k + 1], qs.eye, all_rays)
+        rays += [all_rays[i] for i in np.flatnonzero(one.valid)[:4]]
+        frames.append((qs.slots[k], qs.slot_ids[k], qs.eye, np.array(rays, np.int64)))
+    got = check_np(w, frames, macs)
+    hits = sum(r[0] for g in got for r in g)
+    want_hits = sum(int(model.trace(fr[0][None], np.asarray(fr[1])[None], fr[2],
+                                    fr[3]).valid.sum()) for fr in frames)
+    assert hits == want_hits >= 4                         # and hits were tested
+    tested = np.array(slots)
+    held = forms(e[tested], corners)
+    for name, v, width in (("e", e[tested], w.e), ("a", a[tested], w.a),
+                           ("s", held[..., :5], w.s), ("b", held, w.b), ("d", corners, w.d)):
+        assert signed_width(v.min(), v.max()) == width, name   # every bit is exercised

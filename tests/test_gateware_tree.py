@@ -55,7 +55,7 @@ def tree_model(leaves, compare_bits=None):
     return model_records(model.tree_reduce(h, compare_bits))[0]
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=150, deadline=None)
 @given(st.lists(st.tuples(rec, rec), min_size=1, max_size=4),
        st.sampled_from([None, 17, 8]), st.sampled_from([15, 5]))
 def test_selector_is_eq3(pairs, compare_bits, cycles):

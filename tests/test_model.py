@@ -46,18 +46,30 @@ coords = st.integers(-2000, 2000)
 vec = st.tuples(coords, coords, coords)
 
 
-@settings(max_examples=150, deadline=None)
+weight = st.integers(0, 5)
+
+
+@settings(max_examples=400, deadline=None)
 @given(st.lists(st.tuples(vec, vec, vec, vec), min_size=1, max_size=5), vec,
        st.lists(st.tuples(st.integers(-300, 300), st.integers(-300, 300),
                           st.integers(-300, 300)), min_size=1, max_size=6),
+       st.lists(st.tuples(st.integers(0, 4), st.booleans(), weight, weight, weight),
+                min_size=1, max_size=6),
        st.booleans())
-def test_trace_matches_rational_oracle(slot_list, eye, dirs, lone_last):
+def test_trace_matches_rational_oracle(slot_list, eye, dirs, aims, lone_last):
+    """Random rays and, as many, rays aimed at a point of a triangle (integer barycentric
+    weights, vertices and edges included), so most cases hit something."""
     slots = np.array(slot_list, np.int64)
     n = len(slots)
     ids = np.array([[2 * i, 2 * i + 1] for i in range(n)], np.int64)
     if lone_last:
         ids[-1, 1] = -1
-    d = np.array(dirs, np.int64)
+    aimed = []
+    for k, second, w1, w2, w3 in aims:
+        tri = slots[k % n][[2, 1, 3] if second else [0, 1, 2]]
+        wsum = w1 + w2 + w3 or 1
+        aimed.append(w1 * tri[0] + w2 * tri[1] + w3 * tri[2] - wsum * np.array(eye))
+    d = np.array(list(dirs) + aimed, np.int64)
     hit = model.trace(slots, ids, np.array(eye), d)
     tree = model.trace(slots, ids, np.array(eye), d, mirror_tree=True)
     eq3 = model.trace(slots, ids, np.array(eye), d, use_eq3=True)
@@ -191,12 +203,18 @@ def test_ray_generator_uses_adders_only_form(default_scene):
     _, qs = default_scene
     r = qs.rays
     d = model.ray_directions(r).reshape(r.height, r.width, 3)
-    # incremental accumulation (what the hardware does) equals the closed form
-    acc = np.array(r.d0, np.int64)
-    for y in range(0, r.height, 17):
-        row = np.array(r.d0, np.int64) + y * np.array(r.dv, np.int64)
-        for x in range(0, r.width, 13):
-            assert np.array_equal((row + x * np.array(r.du)) >> r.frac_bits, d[y, x])
+    # incremental accumulation (what the hardware does: a row register stepped by DV, a
+    # pixel register stepped by DU) equals the closed form at every pixel
+    du, dv = np.array(r.du, np.int64), np.array(r.dv, np.int64)
+    row = np.array(r.d0, np.int64)
+    walked = np.empty_like(d)
+    for y in range(r.height):
+        pix = row.copy()
+        for x in range(r.width):
+            walked[y, x] = pix >> r.frac_bits
+            pix = pix + du
+        row = row + dv
+    assert np.array_equal(walked, d)
     assert np.abs(d).max() < 1 << (qs.quant.dir_bits - 1)
 
 
@@ -257,3 +275,25 @@ def test_fold_rule_on_shared_edge_and_coplanar_pairs():
             hit = model.trace(slots, np.array(ids), eye, d)
             assert hit.valid[0] and hit.id[0] == 2
     assert list(model.slot_folds(np.array([flat, roof]))) == [0, 1]
+
+
+def test_nearest_is_exact_among_float_ties():
+    """Many hits of one ray whose t differ below float64 resolution: the float pre-choice
+    keeps them all, eq. 3 picks the exact nearest (and the lower id on an exact tie)."""
+    rng = np.random.default_rng(5)
+    n = 48
+    big = (1 << 60) + rng.integers(0, 1 << 20, n)
+    a = big + rng.integers(-3, 4, n)          # t = a/b differ in the 18th digit
+    b = big.copy()
+    a[7], b[7] = 2 * b[3], 2 * b[3]           # t = 1 exactly, as two others
+    a[3] = b[3]
+    a[11], b[11] = 3 * b[20], 3 * b[20]
+    ids = rng.permutation(n)
+    hits = model.Hit(np.ones((1, n), bool), a[None], b[None], ids[None],
+                     np.zeros((1, n), bool))
+    got = model.nearest(hits)
+    want = model.tree_reduce(hits)
+    assert (got.a[0], got.b[0], got.id[0]) == (want.a[0], want.b[0], want.id[0])
+    from fractions import Fraction
+    best = min(range(n), key=lambda k: (Fraction(int(a[k]), int(b[k])), ids[k]))
+    assert got.id[0] == ids[best]

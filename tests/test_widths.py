@@ -65,7 +65,7 @@ def box_corners(qs):
     return np.array(list(itertools.product(*zip(lo, hi))), np.int64)
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=150, deadline=None)
 @given(st.integers(0, 10_000), st.integers(6, 18), st.integers(6, 18),
        st.tuples(st.floats(-4, 4), st.floats(-5, -2.5), st.floats(-3, 3)))
 def test_no_input_within_the_bounds_overflows_and_bounds_are_attained(tmp_path_factory, seed,

@@ -112,11 +112,24 @@ def tree_reduce(hits, compare_bits=None):
     return Hit(*(f[..., 0] for f in h))
 
 
+#: Relative margin of :func:`nearest`'s float pre-selection; far above the float error of
+#: ``t = a / b`` (at most about ``3 * 2**-53``: a, b and the quotient each rounded once).
+NEAREST_MARGIN = 1e-12
+
+
 def nearest(hits):
     """Exact nearest over the last axis without mirroring the tree (fast path).
 
     With exact eq. 3 the order (t, id) is total, so the tree's result does not depend on its
     shape: this equals :func:`tree_reduce` with ``compare_bits=None`` (tested).
+
+    A float ``t = a / b`` picks the candidates; eq. 3 decides among them exactly. The bound:
+    each float ``ft`` is within a relative ``e = 3 * 2**-53`` of the exact ``t`` (a, b and
+    the quotient are each rounded once; all are positive), so for the exactly nearest hit
+    ``h`` and the hit ``m`` with the least float, ``ft(h) <= t(h) (1 + e) <= t(m) (1 + e)
+    <= ft(m) (1 + e) / (1 - e) < ft(m) (1 + NEAREST_MARGIN)``: ``h`` is always among the
+    candidates, and the exact reduction over them runs as many rounds as the largest
+    candidate set has members (no round limit).
     """
     valid = hits.valid
     r_idx, s_idx = np.nonzero(valid)
@@ -130,23 +143,22 @@ def nearest(hits):
     ids = hits.id[r_idx, s_idx]
     back = hits.back[r_idx, s_idx]
     t = a.astype(np.float64) / b.astype(np.float64)
-    order = np.lexsort((ids, t, r_idx))
-    r_sorted = r_idx[order]
-    first = np.ones(len(order), bool)
-    first[1:] = r_sorted[1:] != r_sorted[:-1]
+    tmin = np.full(valid.shape[0], np.inf)
+    np.minimum.at(tmin, r_idx, t)
+    cand = np.flatnonzero(t <= tmin[r_idx] * (1 + NEAREST_MARGIN))
+    cand = cand[np.argsort(r_idx[cand], kind="stable")]
+    rc = r_idx[cand]
+    first = np.ones(len(cand), bool)
+    first[1:] = rc[1:] != rc[:-1]
+    start = np.flatnonzero(first)
+    rank = np.arange(len(cand)) - np.repeat(start, np.diff(np.append(start, len(cand))))
     win = np.full(valid.shape[0], -1, np.int64)
-    win[r_sorted[first]] = order[first]
-    # exact fix-up: float t may misorder near-equal values; let any exactly nearer hit win
-    for _ in range(64):
-        w = win[r_idx]
-        beats = closer(a, b, ids, a[w], b[w], ids[w]) & (np.arange(len(a)) != w)
-        if not beats.any():
-            break
-        for k in np.flatnonzero(beats):
-            wk = win[r_idx[k]]
-            if closer(a[k:k + 1], b[k:k + 1], ids[k:k + 1], a[wk:wk + 1], b[wk:wk + 1],
-                      ids[wk:wk + 1])[0]:
-                win[r_idx[k]] = k
+    win[rc[first]] = cand[first]
+    for k in range(1, int(rank.max()) + 1):
+        kth = cand[rank == k]
+        w = win[r_idx[kth]]
+        better = closer(a[kth], b[kth], ids[kth], a[w], b[w], ids[w])
+        win[r_idx[kth[better]]] = kth[better]
     rows = np.flatnonzero(win >= 0)
     sel = win[rows]
     out.a[rows], out.b[rows], out.id[rows], out.back[rows] = a[sel], b[sel], ids[sel], back[sel]
