@@ -9,6 +9,7 @@ pattern; otherwise the ray tracer for the scene (the embedded default unless ``-
 import argparse
 import json
 import math
+import sys
 import os
 import shutil
 import subprocess
@@ -129,6 +130,14 @@ def build(args):
               f"{rep['clocks_per_ray']} clocks/ray: {rep['rays_per_s'] / 1e6:.2f} Mrays/s, "
               f"{rep['fps']:.1f} fps at {rep['width']}x{rep['height']}")
     print(f"wrote {bit} and {os.path.join(out, 'report.json')}")
+    if getattr(args, "record", None):
+        from .provenance import commit, netlist_digest, tool_versions
+        record = dict(rep, commit=commit(), netlist=netlist_digest(), tools=tool_versions(),
+                      command="python -m crema_hw.build " + " ".join(
+                          a for a in getattr(args, "argv", []) if a))
+        with atomic_write(args.record, "w") as f:
+            json.dump(record, f, indent=2)
+        print(f"recorded {args.record}")
     if args.program:
         program(bit)
     if not rep["timing_met"]:
@@ -177,12 +186,25 @@ def main(argv=None):
     p.add_argument("--seed", type=int, default=1, help="nextpnr placement seed (default 1)")
     p.add_argument("--program", action="store_true",
                    help="program the board with openFPGALoader after the build")
+    p.add_argument("--record", metavar="FILE.json",
+                   help="also write the report, with the commit and netlist digest it "
+                        "measured, to this record (only from a clean checkout; the "
+                        "project's is docs/results/default-build.json)")
     p.add_argument("--no-fit-check", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
+    args.argv = list(sys.argv[1:] if argv is None else argv)
     if not (math.isfinite(args.ray_mhz) and 5 <= args.ray_mhz <= 200):
         raise CremaError(f"--ray-mhz must be a clock from 5 to 200 MHz, not {args.ray_mhz}")
     if os.path.exists(args.out) and not os.path.isdir(args.out):
         raise CremaError(f"--out {args.out}: is a file, not a folder")
+    if args.record is not None:
+        from .errors import check_outputs
+        from .provenance import commit
+        check_outputs(("--record", args.record, (".json",)))
+        c = commit()
+        if c is None or c.endswith("+dirty"):
+            raise CremaError("--record needs a clean git checkout (commit first): a record "
+                             "names the commit it measured")
     from boards.ulx3s import plan_clocks
     try:
         plan_clocks(args.ray_mhz)

@@ -132,11 +132,15 @@ def test_design_too_big_is_refused_before_synthesis(tmp_path):
     assert not out.exists() or not any(out.iterdir())       # nothing half-written
 
 
-def test_fit_estimate_bounds_the_measured_default_build():
+def test_fit_estimate_against_the_fresh_build(raytracer_build):
+    """The refusal's estimate, against what this run's synthesis and placement used: the
+    multipliers and block RAMs exactly, the LUTs as a bound within 15%."""
     from crema_hw.resources import estimate
     from crema_hw.scene import load_scene
     from crema_hw.system import design_for_scene
+    out, r = raytracer_build
+    assert r.returncode == 0
+    used = json.loads((out / "report.json").read_text())["utilisation"]
     est = estimate(design_for_scene(load_scene(None)))
-    # measured by nextpnr for this design: 34,235 LUTs, 77 multipliers, 34 block RAMs
-    assert 34_235 <= est["lut"] <= 1.15 * 34_235
-    assert est["dsp"] >= 77 and est["ebr"] == 34
+    assert est["dsp"] == used["dsp"]["used"] and est["ebr"] == used["ebr"]["used"]
+    assert used["lut"]["used"] <= est["lut"] <= 1.15 * used["lut"]["used"]

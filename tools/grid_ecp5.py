@@ -113,16 +113,8 @@ class Top(wiring.Component):
 
 def _commit():
     """The checkout's commit (``+dirty`` with uncommitted changes), or None."""
-    import subprocess
-    here = os.path.dirname(os.path.abspath(__file__))
-    try:
-        head = subprocess.run(["git", "rev-parse", "--short=12", "HEAD"], cwd=here,
-                              capture_output=True, text=True, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
-                               cwd=here, capture_output=True, text=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return None
-    return head + ("+dirty" if dirty else "")
+    from crema_hw.provenance import commit
+    return commit()
 
 
 def gateware_hash():
