@@ -2,8 +2,9 @@
 
 * :func:`render_float64` - closest hit by Moller-Trumbore in float64 with no epsilon other
   than ``det != 0`` and ``t > 0``: the "true" picture the quantised machine approximates.
-* :func:`render_float32` - the usual software test: Moller-Trumbore in float32 with the
-  customary ``|det| > 1e-7`` epsilon and ``t > 1e-6``.
+* :func:`render_float32` - the usual software test: Moller-Trumbore in float32, with the
+  determinant cut-off relative to the triangle's and the ray's scale
+  (``|det| > 1e-7 |e1| |e2| |d|``, so the test means the same in any units) and ``t > 0``.
 
 Both use the project's camera convention and write the same ``ids``/``depth`` arrays as the
 golden model. ``python -m crema_hw.reference [SCENE] --precision 64 --out ref.png``.
@@ -15,14 +16,21 @@ import numpy as np
 
 from .scene import float_ray_directions
 
-__all__ = ["intersect_mt", "trace_float", "render_float64", "render_float32"]
+__all__ = ["intersect_mt", "trace_float", "render_float64", "render_float32",
+           "FLOAT32_EPS_DET"]
+
+#: The float32 test's determinant cut-off, relative to ``|e1| |e2| |d|``.
+FLOAT32_EPS_DET = 1e-7
 
 
-def intersect_mt(orig, dirs, tris, dtype=np.float64, eps_det=0.0, eps_t=0.0):
+def intersect_mt(orig, dirs, tris, dtype=np.float64, eps_det=0.0, eps_t=0.0, *,
+                 relative=False):
     """Moller-Trumbore for every ray against every triangle in ``dtype``.
 
     ``orig`` (3,) or (R, 3), ``dirs`` (R, 3), ``tris`` (T, 3, 3). Returns ``t`` (R, T) with
-    ``inf`` where there is no hit.
+    ``inf`` where there is no hit. A hit needs ``|det| > eps_det`` (with ``relative``:
+    ``eps_det |e1| |e2| |d|``, the largest ``|det|`` can be, so the cut-off does not depend
+    on the units) and ``t > eps_t``.
     """
     o = np.asarray(orig, dtype)
     d = np.asarray(dirs, dtype)
@@ -32,7 +40,12 @@ def intersect_mt(orig, dirs, tris, dtype=np.float64, eps_det=0.0, eps_t=0.0):
         o = np.broadcast_to(o, d.shape)
     pvec = np.cross(d[:, None, :], e2[None, :, :])
     det = (e1[None] * pvec).sum(-1)
-    ok = np.abs(det) > dtype(eps_det)
+    if relative:
+        size = (np.linalg.norm(e1, axis=-1) * np.linalg.norm(e2, axis=-1))[None] \
+            * np.linalg.norm(d, axis=-1)[:, None]
+        ok = (np.abs(det) > dtype(eps_det) * size.astype(dtype)) & (det != 0)
+    else:
+        ok = np.abs(det) > dtype(eps_det)
     inv = np.where(ok, dtype(1) / np.where(ok, det, dtype(1)), dtype(0))
     tvec = o[:, None, :] - v0[None]
     u = (tvec * pvec).sum(-1) * inv
@@ -46,13 +59,14 @@ def intersect_mt(orig, dirs, tris, dtype=np.float64, eps_det=0.0, eps_t=0.0):
 def trace_float(orig, dirs, tris, *, precision=64, chunk=None):
     """Closest hit per ray: ``(ids, t)`` with id -1 and t inf where nothing is hit."""
     dtype = np.float64 if precision == 64 else np.float32
-    eps_det, eps_t = (0.0, 0.0) if precision == 64 else (1e-7, 1e-6)
+    eps_det = 0.0 if precision == 64 else FLOAT32_EPS_DET
     chunk = chunk or max(64, (1 << 20) // max(1, len(tris)))
     ids = np.full(len(dirs), -1, np.int64)
     ts = np.full(len(dirs), np.inf)
     for start in range(0, len(dirs), chunk):
         o = orig if np.ndim(orig) == 1 else orig[start:start + chunk]
-        t = intersect_mt(o, dirs[start:start + chunk], tris, dtype, eps_det, eps_t)
+        t = intersect_mt(o, dirs[start:start + chunk], tris, dtype, eps_det, 0.0,
+                         relative=precision != 64)
         k = np.argmin(t, axis=1)  # first minimum = lowest id on exact ties
         tk = t[np.arange(len(k)), k]
         hit = np.isfinite(tk)

@@ -15,8 +15,8 @@ from .charts import charts, write_csv
 from .records import RESULTS, load_records, placed
 from .report import table
 from .scenes import bench_scenes
-from .sweeps import (PROTOTYPE_RAYS, SA_SLOTS, pareto, pnr_sweep, software_scaling,
-                     speed_accuracy, stability)
+from .sweeps import (EMBREE_CALL, PROTOTYPE_RAYS, SA_SLOTS, embree_version, pareto,
+                     pnr_sweep, software_scaling, speed_accuracy, stability)
 
 
 def main(argv=None):
@@ -67,7 +67,8 @@ def main(argv=None):
                     for r in sweep]
     scaling_rows += [dict(kind="software (this machine)", triangles=r["triangles"],
                           model_rays_per_s=r["model_rays_per_s"],
-                          embree_rays_per_s=r["embree_rays_per_s"]) for r in sw]
+                          embree_rays_per_s=r["embree_rays_per_s"], camera=r["camera"],
+                          hit_share=r.get("hit_share")) for r in sw]
     st = stability(args.quick)
     write_csv(os.path.join(out, "speed_accuracy.csv"), sa)
     write_csv(os.path.join(out, "scaling.csv"), scaling_rows)
@@ -108,7 +109,11 @@ def main(argv=None):
                  "fps_256x128", "note"]),
           "",
           table([r for r in scaling_rows if r["kind"].startswith("software")],
-                ["triangles", "model_rays_per_s", "embree_rays_per_s"]), "",
+                ["triangles", "model_rays_per_s", "embree_rays_per_s", "camera",
+                 "hit_share"]), "",
+          f"Software baseline ({embree_version() or 'embreex not installed'}): {EMBREE_CALL} "
+          "`hit_share` is the share of the rays that hit the mesh. The golden model is the "
+          "bit-exact numpy twin of the hardware, not a fast renderer.", "",
           f"Reference: the paper's prototype, {PROTOTYPE_RAYS / 1e6:.2f} Mrays/s.", "",
           "## 3. Stability where methods fail", "",
           "Rays aimed exactly at shared edges (through edge midpoints) and shared vertices of a "
@@ -116,7 +121,12 @@ def main(argv=None):
           "A leak is a ray whose nearest hit is missing or lies behind the aimed point: it "
           "passed through the closed surface (a nearer hit, when the point is occluded, is "
           "correct). The integer test quantises relative to the scene's own bounds, so an "
-          "offset does not change its input; the float tests see the offset.", "",
+          "offset does not change its input; the float tests see the offset and the scale "
+          "(the mesh as given, in float64 for the reference, float32 for the others: no "
+          "helper moves or rescales it). Float32 Moller-Trumbore is shown with the "
+          "customary absolute `|det| > 1e-7` and with the cut-off relative to the "
+          f"triangle's and the ray's size (what `crema_hw.reference` uses). {EMBREE_CALL}",
+          "",
           "![stability](results/stability.png)", "",
           table(st, ["offset", "scale", "target", "method", "rays", "leaks", "leak_share"]),
           ""]

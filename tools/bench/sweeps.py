@@ -108,11 +108,6 @@ def software_scaling(quick):
     import trimesh
     from crema_hw import model
     from crema_hw.scene import load_scene, quantise
-    try:
-        import embreex  # noqa: F401
-        from trimesh.ray.ray_pyembree import RayMeshIntersector
-    except Exception:
-        RayMeshIntersector = None
     rows = []
     counts = [16, 64, 256] if quick else [16, 64, 256, 1024, 4096]
     with tempfile.TemporaryDirectory() as tmp:
@@ -128,18 +123,19 @@ def software_scaling(quick):
             t0 = time.perf_counter()
             model.render(qs)
             t_model = time.perf_counter() - t0
-            row = dict(triangles=n, rays=w * h, model_rays_per_s=round(w * h / t_model))
-            if RayMeshIntersector is not None:
+            row = dict(triangles=n, rays=w * h, model_rays_per_s=round(w * h / t_model),
+                       camera="framing camera (the mesh fills the view)")
+            scene = embree_scene(fs.vertices, fs.faces)
+            if scene is not None:
                 from crema_hw.scene import float_ray_directions
                 d = float_ray_directions(fs.camera)
-                o = np.tile(np.asarray(fs.camera.eye, float), (len(d), 1))
-                inter = RayMeshIntersector(mesh)
-                inter.intersects_first(o, d)        # build the BVH
+                tnear = embree_nearest(scene, fs.camera.eye, d)   # builds the BVH
                 t0 = time.perf_counter()
                 reps = 20
                 for _ in range(reps):
-                    inter.intersects_first(o, d)
+                    embree_nearest(scene, fs.camera.eye, d)
                 row["embree_rays_per_s"] = round(reps * len(d) / (time.perf_counter() - t0))
+                row["hit_share"] = round(float(np.isfinite(tnear).mean()), 3)
             else:
                 row["embree_rays_per_s"] = None
             rows.append(row)
@@ -147,7 +143,59 @@ def software_scaling(quick):
     return rows
 
 
+# --------------------------------------------------------------------------- Embree
+
+#: How the Embree baseline is called, for the results page.
+EMBREE_CALL = ("Embree through embreex as its own users call it: one `EmbreeScene` with one "
+               "`TriangleMesh` of the mesh's own float32 vertices (no moving or rescaling "
+               "of the mesh), `scene.run(origins, directions, output=1)` with float32 rays "
+               "from the camera, default scene and build flags, nearest hit (`tfar`, "
+               "`geomID`); serial, one core.")
+
+
+def embree_version():
+    from importlib import metadata
+    try:
+        return f"embreex {metadata.version('embreex')}"
+    except metadata.PackageNotFoundError:
+        return None
+
+
+def embree_scene(vertices, faces):
+    """The embreex scene of a mesh, as a user builds it (float32, no rescaling); None
+    without embreex."""
+    try:
+        from embreex import rtcore_scene
+        from embreex.mesh_construction import TriangleMesh
+    except ImportError:
+        return None
+    scene = rtcore_scene.EmbreeScene()
+    TriangleMesh(scene=scene, vertices=np.asarray(vertices, np.float32),
+                 indices=np.asarray(faces, np.int32))
+    return scene
+
+
+def embree_nearest(scene, origin, dirs):
+    """Ray parameter ``t`` of each ray's nearest hit (in units of its direction; inf for
+    a miss)."""
+    o = np.tile(np.asarray(origin, np.float32), (len(dirs), 1))
+    r = scene.run(o, np.asarray(dirs, np.float32), output=1)
+    return np.where(r["geomID"] >= 0, r["tfar"].astype(np.float64), np.inf)
+
+
 # --------------------------------------------------------------------------- 3. stability
+
+#: The float tests of the stability sweep: (label, dtype, (det cut-off, t cut-off),
+#: cut-off relative to |e1| |e2| |d|). The absolute 1e-7 is the customary textbook
+#: constant (meaningless at other scales, shown because it is what many codes do); the
+#: relative one is what the reference renderer uses.
+MT_VARIANTS = (("float64 Moller-Trumbore (det != 0)", np.float64, (0.0, 0.0), False),
+               ("float32 Moller-Trumbore, absolute det > 1e-7", np.float32, (1e-7, 1e-6),
+                False),
+               ("float32 Moller-Trumbore, det relative to size", np.float32, (1e-7, 0.0),
+                True))
+EMBREE = "Embree (embreex, float32, mesh as given)"
+
 
 def stability(quick):
     """Adversarial rays against closed meshes: leaks, multiple hits, wrong nearest."""
@@ -155,11 +203,6 @@ def stability(quick):
     from crema_hw import model
     from crema_hw.reference import intersect_mt
     from crema_hw.scene import load_scene, quantise
-    try:
-        import embreex  # noqa: F401
-        from trimesh.ray.ray_pyembree import RayMeshIntersector
-    except Exception:
-        RayMeshIntersector = None
     rows = []
     offsets = [0.0, 1e2, 1e4] if quick else [0.0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6]
     with tempfile.TemporaryDirectory() as tmp:
@@ -198,24 +241,19 @@ def stability(quick):
                 ftri = fv[faces]
                 fo = qs.quant.to_scene(eye)
                 fd = d.astype(np.float64) / qs.quant.scale
-                for label, dtype, eps in (("float64 Moller-Trumbore", np.float64, (0.0, 0.0)),
-                                          ("float32 Moller-Trumbore", np.float32, (1e-7, 1e-6))):
-                    t = intersect_mt(fo.astype(dtype), fd.astype(dtype), ftri, dtype, *eps)
+                for label, dtype, eps, rel in MT_VARIANTS:
+                    t = intersect_mt(fo.astype(dtype), fd.astype(dtype), ftri, dtype, *eps,
+                                     relative=rel)
                     near = t.min(axis=1)
                     res[label] = ~np.isfinite(near) | (near > 0.5 * (1 + 1e-6))
-                if RayMeshIntersector is not None:
-                    inter = RayMeshIntersector(trimesh.Trimesh(fv, faces, process=False))
-                    locs, ray_idx, _ = inter.intersects_location(np.tile(fo, (len(fd), 1)), fd,
-                                                                 multiple_hits=False)
-                    tnear = np.full(len(fd), np.inf)
-                    if len(ray_idx):
-                        dist = np.linalg.norm(locs - fo, axis=1) / np.linalg.norm(fd[ray_idx], axis=1)
-                        tnear[ray_idx] = dist
-                    res["Embree (embreex)"] = ~np.isfinite(tnear) | (tnear > 0.5 * (1 + 1e-6))
+                scene = embree_scene(fv, faces)
+                if scene is not None:
+                    tnear = embree_nearest(scene, fo, fd)
+                    res[EMBREE] = ~np.isfinite(tnear) | (tnear > 0.5 * (1 + 1e-6))
                 for kind in ("shared edge", "shared vertex"):
                     sel = np.array([k == kind for k in kinds])
-                    for method in ("integer (this design)", "float64 Moller-Trumbore",
-                                   "float32 Moller-Trumbore", "Embree (embreex)"):
+                    for method in ("integer (this design)", *(v[0] for v in MT_VARIANTS),
+                                   EMBREE):
                         if method not in res:
                             continue
                         leaks = int(res[method][sel].sum())
