@@ -39,6 +39,9 @@ def main(argv=None):
     if args.pnr:
         pnr_sweep(os.path.join(RESULTS, "grid-ecp5.json"))
         records = load_records()
+    from tools.grid_ecp5 import gateware_hash
+    current = gateware_hash()
+    stale = [r for r in records if r.get("gateware") != current]
     with tempfile.TemporaryDirectory() as tmp:
         scenes = bench_scenes(tmp, args.quick)
         sa = speed_accuracy(scenes, records, args.quick)
@@ -61,6 +64,8 @@ def main(argv=None):
                                      if r.get("fmax_mhz") else None),
                          fps_256x128=(round(r["fmax_mhz"] * 1e6 / r["clocks_per_ray"]
                                             / (256 * 128), 2) if r.get("fmax_mhz") else None),
+                         gateware=r.get("gateware") + (
+                             "" if r.get("gateware") == current else " (stale)"),
                          note=r.get("reason") or ("largest that fits (planned from the "
                                                   "LUT and multiplier lines)"
                                                   if r.get("largest_fit") else ""))
@@ -85,7 +90,12 @@ def main(argv=None):
           "`docs/results/grid-ecp5.json`: for each speed/accuracy configuration a "
           f"{SA_SLOTS}-slot grid placed at exactly that configuration where one was measured "
           "(else the nearest placed configuration; `fmax_source` in the CSV names which). "
-          "Grid records list the gateware digest and commit they measured.",
+          "Grid records list the gateware digest and commit they measured. "
+          + (f"**{len(stale)} of {len(records)} grid records are stale**: they were measured "
+             f"at an earlier gateware digest than the current one ({current}); their "
+             "figures are shown as measured, marked '(stale)', until the grid tool "
+             "re-measures them." if stale else
+             f"All {len(records)} grid records are at the current gateware ({current})."),
           "",
           "## 1. Speed against accuracy", "",
           "![speed against accuracy](results/speed_accuracy.png)", "",
@@ -106,7 +116,7 @@ def main(argv=None):
           table([r for r in scaling_rows if r["kind"].startswith("hardware")],
                 ["device", "slots", "triangles", "macs_per_np", "fits", "lut", "ff", "dsp",
                  "ebr", "fmax_mhz", "clocks_per_ray", "latency_clocks", "rays_per_s",
-                 "fps_256x128", "note"]),
+                 "fps_256x128", "gateware", "note"]),
           "",
           table([r for r in scaling_rows if r["kind"].startswith("software")],
                 ["triangles", "model_rays_per_s", "embree_rays_per_s", "camera",
