@@ -303,9 +303,13 @@ def build_cxxrtl(top, driver, label):
     return exe
 
 
-#: Yosys script turning the design into C++. The hierarchy is kept: one class per module
-#: compiles much faster than one flat evaluation function.
-YOSYS_SCRIPT = "read_rtlil top.il; hierarchy -top top; proc; opt -fast; write_cxxrtl -O4 design.cc"
+#: Yosys script turning the design into C++. ``-noflatten`` keeps the module hierarchy: one
+#: class per module (the identical nano processors share theirs) compiles in about a
+#: minute where one flat evaluation function of the 24-slot ray tracer took over twelve.
+#: Signals that cross modules combinationally then need CXXRTL's delta cycles, which
+#: ``step()`` runs until the design settles.
+YOSYS_SCRIPT = ("read_rtlil top.il; hierarchy -top top; proc; opt -fast; "
+                "write_cxxrtl -O4 -noflatten design.cc")
 
 #: Optimisation level for the generated C++ (compile time grows fast with the grid).
 CXX_OPT = os.environ.get("CREMA_CXXRTL_OPT", "-O1")
