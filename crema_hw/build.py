@@ -131,8 +131,9 @@ def build(args):
               f"{rep['fps']:.1f} fps at {rep['width']}x{rep['height']}")
     print(f"wrote {bit} and {os.path.join(out, 'report.json')}")
     if getattr(args, "record", None):
-        from .provenance import commit, netlist_digest, tool_versions
-        record = dict(rep, commit=commit(), netlist=netlist_digest(), tools=tool_versions(),
+        from .provenance import tool_versions
+        c, digest = args.measured
+        record = dict(rep, commit=c, netlist=digest, tools=tool_versions(),
                       command="python -m crema_hw.build " + " ".join(
                           a for a in getattr(args, "argv", []) if a))
         with atomic_write(args.record, "w") as f:
@@ -199,12 +200,13 @@ def main(argv=None):
         raise CremaError(f"--out {args.out}: is a file, not a folder")
     if args.record is not None:
         from .errors import check_outputs
-        from .provenance import commit
+        from .provenance import commit, netlist_digest
         check_outputs(("--record", args.record, (".json",)))
         c = commit()
         if c is None or c.endswith("+dirty"):
             raise CremaError("--record needs a clean git checkout (commit first): a record "
                              "names the commit it measured")
+        args.measured = (c, netlist_digest())     # what is built, taken before the build
     from boards.ulx3s import plan_clocks
     try:
         plan_clocks(args.ray_mhz)

@@ -150,3 +150,22 @@ def test_grid_stopped_in_pnr_gives_a_record_without_fmax(tmp_path):
     assert rec["fits"] is None and rec["fmax_mhz"] is None
     assert rec["reason"].endswith("not finished in 1 s: not routed")
     assert rec["lut"] > 0 and rec["dsp"] == rec["synth"]["dsp"] == 3
+
+
+def test_note_enters_a_record_only_through_the_option(tmp_path, monkeypatch):
+    def fake_measure(slots, macs, **kw):
+        return dict(device="LFE5U-85F", slots=slots, macs_per_np=macs, coord_bits=8,
+                    dir_bits=8, compare_bits="exact", router="router2", fits=True,
+                    gateware=grid_ecp5.gateware_hash(), lut=1, dsp=1)
+    monkeypatch.setattr(grid_ecp5, "measure", fake_measure)
+    out = tmp_path / "g.json"
+    assert grid_ecp5.main(["--slots", "4", "--macs", "1", "--out", str(out),
+                           "--note", "re-run on an idle machine"]) == 0
+    recs = json.loads(out.read_text())
+    recs = recs["records"] if isinstance(recs, dict) else recs
+    assert [r.get("note") for r in recs] == ["re-run on an idle machine"]
+    assert grid_ecp5.main(["--slots", "5", "--macs", "1", "--out", str(out), "--append"]) == 0
+    recs = json.loads(out.read_text())
+    recs = recs["records"] if isinstance(recs, dict) else recs
+    assert sorted((r["slots"], r.get("note")) for r in recs) == [
+        (4, "re-run on an idle machine"), (5, None)]

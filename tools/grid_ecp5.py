@@ -326,6 +326,8 @@ def main(argv=None):
     p.add_argument("--out", default=os.path.join("docs", "results", "grid-ecp5.json"),
                    help="record file (default docs/results/grid-ecp5.json)")
     p.add_argument("--append", action="store_true", help="add to existing records")
+    p.add_argument("--note", help="a remark stored in each record this run writes (the only "
+                                  "way text enters a record: records are never edited)")
     p.add_argument("--skip-unfit", action="store_true",
                    help="skip slot counts above the planned largest fit (no record)")
     p.add_argument("--merge", nargs="+", metavar="JSON",
@@ -369,6 +371,8 @@ def main(argv=None):
                                   dir_bits=args.dir_bits, target=args.target,
                                   compare_bits=args.compare_bits, router=args.router,
                                   pnr_minutes=args.pnr_minutes)
+                    if args.note:
+                        rec["note"] = args.note
                     if s_ == "largest":
                         rec["largest_fit"] = bool(rec["fits"])
                     records = _save(records, rec, args.out)
