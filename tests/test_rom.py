@@ -70,3 +70,22 @@ def test_rom_cli_errors_are_one_line_and_write_nothing(tmp_path, args, needle):
     assert needle in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
     assert not out.exists() and not list(tmp_path.glob(".tmp-*"))
+
+
+def test_design_roms_fill_whole_block_rams_with_distinct_blocks():
+    """A sparse capacity design: the image is padded to whole block RAMs with fixed filler
+    words, so no two block RAMs hold the same contents (ecpbram must find each block of an
+    old image unambiguously to swap it) and the CRC covers every word."""
+    from crema_hw.rom import BLOCK_WORDS, rom_error
+    from crema_hw.scene import load_scene
+    from crema_hw.system import design_for_scene
+    d = design_for_scene(load_scene(width=8, height=4), capacity=(120, 10, 10))
+    assert len(d.words) % BLOCK_WORDS == 0 and len(d.words) >= 3 * BLOCK_WORDS
+    blocks = [tuple(d.words[i:i + BLOCK_WORDS]) for i in range(0, len(d.words), BLOCK_WORDS)]
+    assert len(set(blocks)) == len(blocks)
+    for lo in (0, 16):         # and so are their 16-bit halves (bit slices of a block)
+        sl = [tuple((w >> lo) & 0xFFFF for w in b) for b in blocks]
+        assert len(set(sl)) == len(sl)
+    assert rom_error(d.words, d.tag) == 0
+    # the same scene swapped again gives the same image (the filler is fixed)
+    assert design_for_scene(load_scene(width=8, height=4), capacity=(120, 10, 10)).words == d.words
