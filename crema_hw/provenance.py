@@ -42,11 +42,12 @@ def tool_versions():
     return out
 
 
-def netlist_digest():
-    """A digest of :data:`NETLIST_SOURCES` and :func:`tool_versions`: two records with the
-    same digest measured the same netlist through the same tools."""
+def netlist_digest(extra=()):
+    """A digest of :data:`NETLIST_SOURCES` (and the ``extra`` files, such as a measuring
+    tool's own harness) and :func:`tool_versions`: two records with the same digest
+    measured the same netlist through the same tools."""
     h = hashlib.sha256()
-    for rel in NETLIST_SOURCES:
+    for rel in (*NETLIST_SOURCES, *extra):
         path = os.path.join(_ROOT, rel)
         files = [path] if os.path.isfile(path) else sorted(
             os.path.join(d, n) for d, _, names in os.walk(path) for n in names

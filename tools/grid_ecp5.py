@@ -118,17 +118,13 @@ def _commit():
 
 
 def gateware_hash():
-    """A digest of the gateware sources: records with the same digest measured the same
-    logic (documentation-only commits do not change it)."""
-    import hashlib
-    import crema_hw.gateware as gw
-    root = os.path.dirname(gw.__file__)
-    h = hashlib.sha256()
-    for name in sorted(os.listdir(root)):
-        if name.endswith(".py"):
-            with open(os.path.join(root, name), "rb") as f:
-                h.update(name.encode() + b"\0" + f.read())
-    return h.hexdigest()[:12]
+    """A digest of everything that changes a grid record's netlist or timing: the gateware,
+    the definitions and widths derivation it uses, the flow's options, the board files,
+    this tool's harness and bench mesh, and the tools' versions
+    (:func:`crema_hw.provenance.netlist_digest`). Records with the same digest measured the
+    same netlist through the same tools; documentation-only commits do not change it."""
+    from crema_hw.provenance import netlist_digest
+    return netlist_digest(extra=("tools/grid_ecp5.py", "crema_hw/meshes.py"))
 
 
 def _record_base(slots, macs, variant, coord_bits, dir_bits, grid, widths, target):
