@@ -124,7 +124,7 @@ def software_scaling(quick):
             model.render(qs)
             t_model = time.perf_counter() - t0
             row = dict(triangles=n, rays=w * h, model_rays_per_s=round(w * h / t_model),
-                       camera="framing camera (the mesh fills the view)")
+                       camera="framing camera (the whole mesh in view)")
             scene = embree_scene(fs.vertices, fs.faces)
             if scene is not None:
                 from crema_hw.scene import float_ray_directions
