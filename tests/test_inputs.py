@@ -307,13 +307,11 @@ def test_help_of_every_command_documents_every_option():
         r = run(tool, "--help")
         assert r.returncode == 0, tool
         text = " ".join(r.stdout.split())
-        # every option line carries a description
-        import re
-        opts = re.findall(r"\n  (-[-\w]+(?: [A-Z_.]+)?(?:, --[-\w]+(?: [A-Z_.]+)?)?)\n?\s", r.stdout)
-        for line in r.stdout.splitlines():
-            if re.match(r"^  -", line) and not line.strip().startswith("-h"):
-                i = r.stdout.splitlines().index(line)
-                nxt = r.stdout.splitlines()[i + 1] if i + 1 < len(r.stdout.splitlines()) else ""
+        # every option line carries a description, on its line or the next
+        lines = r.stdout.splitlines()
+        for i, line in enumerate(lines):
+            if line.startswith("  -") and not line.strip().startswith("-h"):
+                nxt = lines[i + 1] if i + 1 < len(lines) else ""
                 has_text = len(line.split("  ")) > 2 or nxt.startswith("     ")
                 assert has_text, (tool, line)
         assert not text.endswith("and, under"), tool

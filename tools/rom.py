@@ -59,10 +59,9 @@ def main(argv=None):
     out = args.out if args.out is not None else "scene.rom"
     if out.lower().endswith(".bit"):
         raise CremaError(f"-o {out}: a bitstream is written only with --swap IN.bit")
-    check_outputs(("-o", out, (".rom", ".hex")))
     hex_out = os.path.splitext(out)[0] + ".hex" if args.hex and not out.endswith(".hex") \
         else None
-    check_outputs(("-o", out, None), ("--hex", hex_out, None))
+    check_outputs(("-o", out, (".rom", ".hex")), ("--hex", hex_out, None))
     if args.slots is not None and args.slots < 1:
         raise CremaError(f"--slots must be positive, not {args.slots}")
     fs = load_scene(args.scene, coord_bits=args.coord_bits, dir_bits=args.dir_bits)

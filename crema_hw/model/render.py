@@ -1,10 +1,12 @@
 """Golden twins of the camera (RayGenerator), the whole grid (``trace``), the Shader and
 the frame buffer word; ``render`` puts them together for one frame."""
 
+import time
 from typing import NamedTuple
 
 import numpy as np
 
+from ..errors import progress
 from ..spec import slot_folds
 from .nano import edge_volumes, frame_setup, nano_processor
 from .select import Hit, nearest, tree_reduce
@@ -30,8 +32,6 @@ def trace(slots, ids, eye, d, *, compare_bits=None, chunk=None, mirror_tree=Fals
           use_eq3=False):
     """Trace rays ``d`` (R, 3) from ``eye`` against ``slots``; one :class:`Hit` per ray.
     A trace that runs longer than a few seconds reports its progress on stderr."""
-    import time
-    from ..errors import progress
     e, a = frame_setup(slots, eye)
     fold = slot_folds(slots)
     d = np.asarray(d, np.int64)
