@@ -31,10 +31,14 @@ from .raygen import RayGenerator
 from .nano import NanoProcessor
 from .selector import Selector, SelectorTree
 from .grid import Grid, GridTiming
+from .setup import SlotSetup
+from .rayunit import RayUnit
+from .stream import StreamEngine
 from .shader import Shader
 from .framebuffer import FrameBuffer
 from .video import FrameBufferReader, VideoPipeline
 
 __all__ = ["hit_layout", "MAC", "SceneLoader", "RayGenerator", "NanoProcessor", "Selector",
+           "SlotSetup", "RayUnit", "StreamEngine",
            "SelectorTree", "Grid", "GridTiming", "Shader", "FrameBuffer", "FrameBufferReader",
            "VideoPipeline"]

@@ -1,0 +1,275 @@
+"""The streaming geometry engine: ray units that hold their rays still while the per-frame
+slot tables stream past from block RAM; its triangle count is bounded by block RAM, not by
+logic."""
+
+import numpy as np
+from amaranth import Module, Mux, Signal, signed
+from amaranth.lib import wiring
+from amaranth.lib.memory import Memory
+from amaranth.lib.wiring import In, Out
+
+from ..widths import GridConfig
+from .rayunit import (CLOCKS_PER_SLOT, META_DELAY, RayUnit, bus_layout, fan_out,
+                      fan_out_depth)
+from .records import SceneLoadSignature, hit_stream, ray_stream
+from .setup import SLOT_STRIDE, SlotSetup, meta_layout
+
+__all__ = ["StreamEngine"]
+
+
+class StreamEngine(wiring.Component):
+    """``units`` ray units and one slot-table stream: the outside of :class:`Grid` (scene
+    load bus and per-frame setup, a ray stream in, a nearest-hit stream out in ray order).
+
+    * **load**: the slot records go into a vertex memory (``slot * 16 + word``).
+    * **setup** (``load.setup`` with ``load.eye``): a :class:`SlotSetup` computes every
+      slot's edge terms and numerators for the eye into the slot tables, one slot per
+      :attr:`SlotSetup.cycles_per_slot` clocks (``load.busy`` meanwhile).
+    * **rays**: taken in tiles of ``units`` consecutive rays; ray ``j`` of a tile goes to
+      unit ``j``. The tile number is the ray tag divided by ``units`` (tags are the pixel
+      addresses), which selects the tile's row of the cull table.
+    * **stream**: for the current tile, the clusters its cull-table row names, each
+      ``cluster`` slots of fifteen edge-term words (one a clock) and the slot's metadata,
+      reach every unit at once through a registered fan-out tree (:func:`fan_out`); no net
+      drives more than a few flip-flops and there is no reduction tree.
+    * **hits**: after the tile's last slot has drained, a swap puts every unit's nearest
+      hit on the output chain (one result a clock, in ray order) and starts the next tile,
+      whose rays were written meanwhile.
+
+    Golden twin: :func:`crema_hw.model.stream.trace_stream` (with the cull table of
+    :func:`crema_hw.model.stream.cull_masks`), equal to :func:`crema_hw.model.trace`.
+
+    Parameters
+    ----------
+    config : GridConfig
+        Slot count (a multiple of ``cluster``) and widths.
+    units : int
+        Ray units, a power of two (a tile's rays).
+    cluster : int
+        Slots per cluster of the cull table.
+    masks : bool array (tiles, clusters) or None
+        The cull table; None streams every cluster for every tile.
+    tag_width : int
+
+    Members
+    -------
+    load : In(SceneLoadSignature)
+    rays : In(ray_stream(d, tag_width))
+    hits : Out(hit_stream(a, b, id, tag_width))
+    """
+
+    def __init__(self, config, *, units, cluster, masks=None, tag_width=16, branching=4):
+        if not isinstance(config, GridConfig):
+            raise TypeError("config must be a crema_hw.widths.GridConfig")
+        if units < 1 or units & (units - 1):
+            raise ValueError(f"units must be a power of two, not {units!r}")
+        if cluster < 1 or config.n_slots % cluster:
+            raise ValueError(f"{config.n_slots} slots are not a whole number of clusters of "
+                             f"{cluster}")
+        if tag_width < 1:
+            raise ValueError("tag_width must be at least 1")
+        self.config = config
+        self.units = units
+        self.cluster = cluster
+        self.n_clusters = config.n_slots // cluster
+        if masks is None:
+            masks = np.ones((1, self.n_clusters), bool)
+        masks = np.asarray(masks, bool)
+        if masks.ndim != 2 or masks.shape[1] != self.n_clusters:
+            raise ValueError(f"masks must have {self.n_clusters} columns, not shape "
+                             f"{masks.shape}")
+        self.masks = masks
+        self.tag_width = tag_width
+        self.branching = branching
+        w = config.widths
+        super().__init__({
+            "load": In(SceneLoadSignature(config.n_slots, w.coord)),
+            "rays": In(ray_stream(w.d, tag_width)),
+            "hits": Out(hit_stream(w.a, w.b, w.id, tag_width)),
+        })
+
+    # ----------------------------------------------------------- derived facts
+    @property
+    def n_slots(self):
+        return self.config.n_slots
+
+    @property
+    def clocks_per_slot(self):
+        """Clocks a slot occupies the stream: its fifteen edge-term words."""
+        return CLOCKS_PER_SLOT
+
+    @property
+    def fan_out_depth(self):
+        """Register stages between the stream's source and every unit."""
+        return fan_out_depth(self.units, self.branching)
+
+    @property
+    def drain(self):
+        """Clocks from a tile's last slot word until its swap (:attr:`RayUnit.drain`)."""
+        return RayUnit(self.config.widths, 0, self.units, self.tag_width).drain
+
+    @property
+    def setup_cycles(self):
+        """Clocks of the per-frame setup (:attr:`SlotSetup.setup_cycles`)."""
+        return SlotSetup(self.config.widths, self.n_slots, self.vert_width).setup_cycles
+
+    @property
+    def vert_width(self):
+        """Vertex memory word: a coordinate, an id (or -1) or a fold sign."""
+        w = self.config.widths
+        return max(w.coord, w.id + 1, 2)
+
+    def tile_clocks(self, clusters):
+        """Clocks of a tile whose cull row names ``clusters`` clusters (stream order:
+        mask read, per cluster a pick and its slots, the drain, the swap); at least
+        ``units + 1`` (the output chain and the next tile's rays)."""
+        body = 3 + clusters * (1 + self.cluster * CLOCKS_PER_SLOT) + 1 + self.drain + 1
+        return max(body, self.units + 1)
+
+    def elaborate(self, platform):
+        m = Module()
+        w = self.config.widths
+        U, C, S = self.units, self.cluster, self.n_slots
+        load, rays, hits = self.load, self.rays, self.hits
+
+        # ------------------------------------------------------- memories
+        m.submodules.vert = vert = Memory(shape=signed(self.vert_width),
+                                          depth=S * SLOT_STRIDE, init=[])
+        v_wr = vert.write_port()
+        v_rd = vert.read_port()
+        m.submodules.etab = etab = Memory(shape=signed(w.e),
+                                          depth=S * SLOT_STRIDE, init=[])
+        e_wr = etab.write_port()
+        e_rd = etab.read_port()
+        m.submodules.mtab = mtab = Memory(shape=meta_layout(w), depth=S, init=[])
+        mt_wr = mtab.write_port()
+        mt_rd = mtab.read_port()
+        rows = [sum(1 << int(c) for c in np.flatnonzero(row)) for row in self.masks]
+        m.submodules.cull = cull = Memory(shape=self.n_clusters, depth=len(rows), init=rows)
+        c_rd = cull.read_port()
+
+        # ------------------------------------------------------- load and setup
+        ld_en = Signal()
+        ld_addr = Signal.like(v_wr.addr)
+        ld_data = Signal.like(v_wr.data)
+        m.d.sync += [ld_en.eq(load.en), ld_addr.eq(load.slot * SLOT_STRIDE + load.word),
+                     ld_data.eq(load.data)]
+        m.d.comb += [v_wr.en.eq(ld_en), v_wr.addr.eq(ld_addr), v_wr.data.eq(ld_data)]
+        m.submodules.setup = su = SlotSetup(w, S, self.vert_width)
+        m.d.comb += [su.start.eq(load.setup), su.eye.eq(load.eye),
+                     v_rd.addr.eq(su.vert_addr), su.vert_data.eq(v_rd.data),
+                     e_wr.addr.eq(su.e_addr), e_wr.data.eq(su.e_data), e_wr.en.eq(su.e_en),
+                     mt_wr.addr.eq(su.meta_addr), mt_wr.data.eq(su.meta_data),
+                     mt_wr.en.eq(su.meta_en)]
+        busy = Signal()
+        m.d.comb += [busy.eq(su.busy | load.setup), load.busy.eq(busy)]
+
+        # ------------------------------------------------------- the stream's source
+        src = Signal(bus_layout(w, U, self.tag_width))
+        drain = self.drain
+        nload = Signal(range(U + 1))       # rays written for the next tile
+        ntile = Signal.like(c_rd.addr)
+        ccount = Signal()                  # the current tile holds rays
+        ctile = Signal.like(c_rd.addr)
+        since_swap = Signal(range(U + 2), init=U + 1)
+        since_word = Signal(range(drain + 2), init=drain + 1)
+        pending = Signal(self.n_clusters)
+        base = Signal(range(S))
+        j = Signal(range(C))
+        step = Signal(range(CLOCKS_PER_SLOT))
+        k = Signal(range(5))
+        c = Signal(range(3))
+        issue = Signal()
+        swap = Signal()
+        shift = (U - 1).bit_length()
+        m.d.comb += c_rd.addr.eq(ctile)
+
+        with m.If(since_swap <= U):
+            m.d.sync += since_swap.eq(since_swap + 1)
+        with m.If(issue):
+            m.d.sync += since_word.eq(0)
+        with m.Elif(since_word <= drain):
+            m.d.sync += since_word.eq(since_word + 1)
+
+        # rays into the next tile's registers (never in a swap's clock)
+        m.d.comb += rays.ready.eq((nload < U) & ~swap & ~busy)
+        with m.If(rays.valid & rays.ready):
+            m.d.comb += [src.ray_we.eq(1), src.ray_unit.eq(nload), src.ray_d.eq(rays.payload.d),
+                         src.ray_tag.eq(rays.payload.tag)]
+            m.d.sync += nload.eq(nload + 1)
+            with m.If(nload == 0):
+                tile = rays.payload.tag >> shift
+                m.d.sync += ntile.eq(Mux(tile < len(rows), tile, 0) if len(rows) > 1 else 0)
+
+        can_swap = (since_swap >= U) & (since_word >= drain) & ((nload == U) | (nload == 0)) \
+            & (ccount | (nload != 0)) & ~busy
+        with m.FSM(name="stream"):
+            with m.State("IDLE"):
+                with m.If(can_swap):
+                    m.d.comb += swap.eq(1)
+                    m.d.sync += [ccount.eq(nload != 0), ctile.eq(ntile), nload.eq(0),
+                                 since_swap.eq(0)]
+                    with m.If(nload != 0):
+                        m.next = "MASK"
+            with m.State("MASK"):          # the cull row is read at ctile
+                m.next = "LATCH"
+            with m.State("LATCH"):
+                m.d.sync += pending.eq(c_rd.data)
+                m.next = "PICK"
+            with m.State("PICK"):
+                with m.If(pending == 0):
+                    m.next = "IDLE"
+                with m.Else():
+                    low = Signal(range(self.n_clusters))
+                    for i in reversed(range(self.n_clusters)):
+                        with m.If(pending[i]):
+                            m.d.comb += low.eq(i)
+                    m.d.sync += [pending.eq(pending & (pending - 1)), base.eq(low * C),
+                                 j.eq(0), step.eq(0), k.eq(0), c.eq(0)]
+                    m.next = "STREAM"
+            with m.State("STREAM"):
+                m.d.comb += issue.eq(1)
+                m.d.sync += step.eq(step + 1)
+                with m.If(c == 2):
+                    m.d.sync += [c.eq(0), k.eq(k + 1)]
+                with m.Else():
+                    m.d.sync += c.eq(c + 1)
+                with m.If(step == CLOCKS_PER_SLOT - 1):
+                    m.d.sync += [step.eq(0), k.eq(0), c.eq(0), j.eq(j + 1)]
+                    with m.If(j == C - 1):
+                        m.next = "PICK"
+        # ``since_word`` is reset by the last word, so IDLE's swap waits for the drain
+
+        # edge-term words: read this clock, on the bus the next (with their k and c)
+        slot = Signal(range(S))
+        m.d.comb += [slot.eq(base + j), e_rd.addr.eq(slot * SLOT_STRIDE + step)]
+        word_r = Signal()
+        k_r = Signal.like(k)
+        c_r = Signal.like(c)
+        m.d.sync += [word_r.eq(issue), k_r.eq(k), c_r.eq(c)]
+        m.d.comb += [src.word.eq(word_r), src.e.eq(e_rd.data), src.k.eq(k_r), src.c.eq(c_r),
+                     src.swap.eq(swap)]
+        # metadata: read META_DELAY clocks after the slot's first word was read, so it is
+        # on the bus META_DELAY clocks after that word, and held until the next slot's
+        req = [Signal(name=f"meta_req{i}") for i in range(META_DELAY)]
+        req_slot = [Signal(range(S), name=f"meta_slot{i}") for i in range(META_DELAY)]
+        m.d.sync += [req[0].eq(issue & (step == 0)), req_slot[0].eq(slot)]
+        for i in range(1, META_DELAY):
+            m.d.sync += [req[i].eq(req[i - 1]), req_slot[i].eq(req_slot[i - 1])]
+        m.d.comb += [mt_rd.en.eq(req[-1]), mt_rd.addr.eq(req_slot[-1]),
+                     src.meta.eq(mt_rd.data)]
+
+        # ------------------------------------------------------- the units
+        leaves = fan_out(m, src, U, branching=self.branching, name="bus")
+        units = []
+        for i in range(U):
+            u = RayUnit(w, i, U, self.tag_width)
+            m.submodules[f"unit{i}"] = u
+            m.d.comb += u.bus.eq(leaves[i])
+            units.append(u)
+        for i in range(U - 1):
+            m.d.comb += units[i].chain_in.eq(units[i + 1].chain_out)
+        out = units[0].chain_out
+        m.d.comb += [hits.valid.eq(out.valid), hits.payload.hit.eq(out.hit),
+                     hits.payload.tag.eq(out.tag)]
+        return m

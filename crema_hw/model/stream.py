@@ -1,0 +1,189 @@
+"""Golden twins of the streaming engine (:class:`crema_hw.gateware.StreamEngine`): the
+spatial order of the slots, the tiles' culling masks, and the engine's order of work.
+
+The engine keeps one ray per ray unit: a *tile* is ``units`` consecutive rays in raster
+order (tile ``n`` holds the pixels ``n * units .. n * units + units - 1``). For each tile
+the slot tables of the *clusters* (``cluster`` consecutive slots in a spatial order) that
+the tile's mask names stream past every unit; each unit folds the candidates into its
+running nearest hit with eq. 3, one slot after another.
+
+Culling changes no pixel (:func:`cull_masks`): a cluster is left out of a tile only when a
+plane through the eye proves that no ray of the tile can meet any of its triangles, for
+every eye of the design's eye box, in exact integer arithmetic on the quantised directions
+themselves (truncation included). The nearest hit under eq. 3 with the id tie-break is a
+total order, so a subset of the slots that still holds every slot a ray can hit gives the
+same nearest hit, in any order (:func:`trace_stream` equals :func:`crema_hw.model.trace`,
+tested on random scenes and eyes).
+"""
+
+import numpy as np
+
+from .nano import edge_volumes, frame_setup, nano_processor
+from .select import Hit, selector
+from ..spec import slot_folds
+
+__all__ = ["cluster_order", "tile_directions", "tile_planes", "cull_masks", "stream_reduce",
+           "trace_stream", "PLANE_MARGINS"]
+
+#: Pixel margins tried for a tile's side planes, nearest first: a side plane passes
+#: through the eye and the row (or column) ``margin`` pixels outside the tile; the first
+#: margin at which every quantised direction of the tile lies on the plane's inner side is
+#: used (truncation moves a direction by less than one unit per component).
+PLANE_MARGINS = (1, 2, 4, 8, 16, 64, 256)
+
+
+def _morton3(q):
+    """Interleave the bits of three non-negative 10-bit integers (Z-order)."""
+    out = np.zeros(q.shape[0], np.int64)
+    for bit in range(10):
+        for c in range(3):
+            out |= ((q[:, c] >> bit) & 1) << (3 * bit + c)
+    return out
+
+
+def cluster_order(slots, ids):
+    """A spatial order of the slots (Z-order of their centroids); empty slots last.
+
+    Returns a permutation of ``range(len(slots))``. Any order gives the same frame; a
+    spatial one makes clusters compact, so that culling leaves more of them out.
+    """
+    v = np.asarray(slots, np.int64)
+    used = (np.asarray(ids) >= 0).any(axis=1)
+    c = v.sum(axis=1)                                   # 4 x centroid, exact
+    if len(c) == 0:
+        return np.zeros(0, np.int64)
+    lo, hi = c.min(axis=0), c.max(axis=0)
+    span = np.maximum(hi - lo, 1)
+    q = ((c - lo) * 1023) // span
+    key = _morton3(q)
+    return np.lexsort((np.arange(len(v)), key, ~used))
+
+
+def tile_directions(d, units):
+    """The directions of each tile, (T, units, 3), from the rays in raster order."""
+    d = np.asarray(d, np.int64)
+    if len(d) % units:
+        raise ValueError(f"{len(d)} rays are not a whole number of {units}-ray tiles")
+    return d.reshape(-1, units, 3)
+
+
+def _verified(n, dirs):
+    """``n`` oriented so every direction of the tile has ``n . D >= 0``, or None."""
+    dots = dirs @ n
+    if (dots >= 0).all():
+        return n
+    if (dots <= 0).all():
+        return -n
+    return None
+
+
+def tile_planes(rays, units):
+    """Side planes of every tile: a list (one per tile) of integer normals ``n`` with
+    ``n . D >= 0`` for every quantised direction ``D`` of the tile (checked exactly on the
+    directions themselves, so the truncation of ``>> F`` is covered).
+
+    With ``G(x, y) = D0 + x DU + y DV`` (the direction before the shift), the plane through
+    the eye containing row ``y`` of the image is spanned by ``DU`` and ``G(0, y)``; the
+    column plane by ``DV`` and ``G(x, 0)``. A tile gets the row planes just above and below
+    it and the column planes just left and right of it (:data:`PLANE_MARGINS`).
+    """
+    from .render import ray_directions
+    w = rays.width
+    d = ray_directions(rays)
+    dirs = tile_directions(d, units)
+    d0, du, dv = (np.asarray(v, dtype=object) for v in (rays.d0, rays.du, rays.dv))
+    out = []
+    for t in range(dirs.shape[0]):
+        pix = np.arange(t * units, (t + 1) * units)
+        xs, ys = pix % w, pix // w
+        tdirs = dirs[t].astype(object)
+        planes = []
+        for span, lo, hi in ((du, ys.min(), ys.max()), (dv, xs.min(), xs.max())):
+            for edge, sign in ((lo, -1), (hi, 1)):
+                for mgn in PLANE_MARGINS:
+                    k = edge + sign * mgn
+                    g = d0 + (dv if span is du else du) * k
+                    n = np.array([span[1] * g[2] - span[2] * g[1],
+                                  span[2] * g[0] - span[0] * g[2],
+                                  span[0] * g[1] - span[1] * g[0]], dtype=object)
+                    if not any(n):
+                        continue
+                    v = _verified(n, tdirs)
+                    if v is not None:
+                        planes.append(v)
+                        break
+        out.append(planes)
+    return out
+
+
+def cull_masks(slots, ids, eye_lo, eye_hi, rays, units, cluster):
+    """Which clusters each tile must test: bool (T, n_clusters), True = stream it.
+
+    Cluster ``c`` is slots ``c * cluster .. c * cluster + cluster - 1`` (in the given
+    order). It is left out of tile ``t`` when some side plane ``n`` of the tile
+    (:func:`tile_planes`, ``n . D >= 0`` for all its rays) has ``n . X < n . P`` for every
+    vertex X of the cluster's used slots and every eye P of the box ``[eye_lo, eye_hi]``:
+    a hit point ``H = P + t D`` (``t > 0``) lies in the convex hull of the cluster's
+    vertices, so ``n . (H - P) < 0``, but ``n . (H - P) = t n . D >= 0``; no ray of the tile
+    can hit the cluster from any eye of the box. Empty slots never hit, so a cluster of
+    empty slots is always left out. Exact (Python integers).
+    """
+    v = np.asarray(slots, np.int64)
+    used = (np.asarray(ids) >= 0).any(axis=1)
+    n_clusters = -(-len(v) // cluster)
+    planes = tile_planes(rays, units)
+    corners = np.array([[(eye_hi if (k >> c) & 1 else eye_lo)[c] for c in range(3)]
+                        for k in range(8)], dtype=object)
+    verts = v.reshape(-1, 3).astype(object)
+    owner = np.repeat(np.arange(len(v)) // cluster, 4)
+    live = np.repeat(used, 4)
+    masks = np.zeros((len(planes), n_clusters), bool)
+    has_used = np.zeros(n_clusters, bool)
+    np.logical_or.at(has_used, owner[live], True)
+    for t, tp in enumerate(planes):
+        keep = has_used.copy()
+        for n in tp:
+            dots = verts[live] @ n
+            vmax = np.full(n_clusters, None, dtype=object)
+            for c, dv in zip(owner[live], dots):
+                if vmax[c] is None or dv > vmax[c]:
+                    vmax[c] = dv
+            pmin = min(corners @ n)
+            for c in np.flatnonzero(keep):
+                if vmax[c] < pmin:
+                    keep[c] = False
+        masks[t] = keep
+    return masks
+
+
+def stream_reduce(hits):
+    """One ray unit's running nearest hit: eq. 3's selector folded over the last axis in
+    stream order, starting from no hit (twin of the unit's feedback selector)."""
+    n = hits.valid.shape[-1]
+    best = Hit(*(np.zeros_like(f[..., 0]) for f in hits))
+    best = best._replace(id=np.full_like(hits.id[..., 0], -1))
+    for k in range(n):
+        best = selector(best, Hit(*(f[..., k] for f in hits)))
+    return best
+
+
+def trace_stream(slots, ids, eye, d, masks, units, cluster):
+    """The streaming engine's result for rays ``d`` (raster order, whole tiles): per tile,
+    the slots of the clusters its mask names, in order, folded by :func:`stream_reduce`.
+    Equal to :func:`crema_hw.model.trace` when the masks come from :func:`cull_masks`."""
+    e, a = frame_setup(slots, eye)
+    fold = slot_folds(slots)
+    ids = np.asarray(ids, np.int64)
+    dirs = tile_directions(d, units)
+    parts = []
+    for t in range(dirs.shape[0]):
+        sel = np.flatnonzero(np.repeat(masks[t], cluster)[:len(slots)])
+        if len(sel) == 0:
+            parts.append(Hit(np.zeros(units, bool), np.zeros(units, np.int64),
+                             np.zeros(units, np.int64), np.full(units, -1, np.int64),
+                             np.zeros(units, bool)))
+            continue
+        s = edge_volumes(e[sel], dirs[t])
+        out = nano_processor(s, a[sel], ids[sel], fold[sel])
+        parts.append(stream_reduce(out))
+    return Hit(*(np.concatenate(f) for f in zip(*parts)))

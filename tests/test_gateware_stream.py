@@ -1,0 +1,106 @@
+"""The streaming engine (SlotSetup, RayUnit, StreamEngine) against its golden twins."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from crema_hw import model
+from crema_hw.gateware import StreamEngine
+from crema_hw.model.stream import cluster_order, cull_masks, trace_stream
+from crema_hw.scene import load_scene, quantise
+from crema_hw.widths import GridConfig, derive_widths
+
+from conftest import star_mesh, write_scene
+from simutil import load_slot, model_records, read_hit, run, same, setup_and_wait, slot_words
+
+
+def run_stream(widths, frames, *, units, cluster, masks=None, tag_width=12):
+    """frames: list of (slots, ids, eye, rays); rays are whole tiles, tags their index."""
+    n = len(frames[0][0])
+    dut = StreamEngine(GridConfig(n, widths, 12, 12), units=units, cluster=cluster,
+                       masks=masks, tag_width=tag_width)
+    results = []
+
+    async def tb(ctx):
+        for slots, ids, eye, rays in frames:
+            folds = model.slot_folds(slots)
+            for si in range(len(slots)):
+                await load_slot(ctx, dut, slot_words(slots[si], ids[si], folds[si]), slot=si)
+            assert await setup_and_wait(ctx, dut, eye) == dut.setup_cycles
+            got, k, cyc = [], 0, 0
+            while len(got) < len(rays):
+                send = k < len(rays)
+                ctx.set(dut.rays.valid, send)
+                if send:
+                    for c in range(3):
+                        ctx.set(dut.rays.payload.d[c], int(rays[k][c]))
+                    ctx.set(dut.rays.payload.tag, k)
+                if ctx.get(dut.hits.valid):
+                    got.append((ctx.get(dut.hits.payload.tag),
+                                read_hit(ctx, dut.hits.payload.hit)))
+                if send and ctx.get(dut.rays.ready):
+                    k += 1
+                await ctx.tick()
+                cyc += 1
+                assert cyc < 200_000
+            ctx.set(dut.rays.valid, 0)
+            for _ in range(4 * units + 60):          # nothing spurious afterwards
+                assert not ctx.get(dut.hits.valid)
+                await ctx.tick()
+            results.append((got, cyc))
+    run(dut, tb)
+    return dut, results
+
+
+def check(widths, frames, **kw):
+    dut, results = run_stream(widths, frames, **kw)
+    for (slots, ids, eye, rays), (got, _) in zip(frames, results):
+        want = model_records(model.trace(slots, ids, eye, rays))
+        assert [g[0] for g in got] == list(range(len(rays)))
+        for (tag, hw), wm in zip(got, want):
+            assert same(hw, wm), (tag, hw, wm)
+    return dut, results
+
+
+def widest(*ws):
+    return type(ws[0])(**{k: max(getattr(w, k) for w in ws) for k in ws[0].as_dict()})
+
+
+def test_stream_unculled_two_eyes(tmp_path):
+    """Every cluster for every tile; a second frame with a moved eye re-runs the setup."""
+    fs = load_scene(write_scene(tmp_path, star_mesh(3, subdivisions=0), width=12, height=8))
+    qs = quantise(fs, n_slots=10)
+    eye2 = qs.eye + np.array([30, -20, 12])
+    w = widest(derive_widths(qs), derive_widths(dataclasses.replace(qs, eye=eye2)))
+    rays = model.ray_directions(qs.rays)
+    dut, res = check(w, [(qs.slots, qs.slot_ids, qs.eye, rays),
+                         (qs.slots, qs.slot_ids, eye2, rays)], units=4, cluster=2)
+    assert sum(h[1][0] for h in res[0][0]) >= 12
+    assert sum(h[1][0] for h in res[1][0]) >= 12
+
+
+def test_stream_culled_equals_unculled(tmp_path):
+    """The cull table of the model's culling: the frame is the unculled one, bit for bit,
+    and it takes fewer clocks."""
+    fs = load_scene(write_scene(tmp_path, star_mesh(5, subdivisions=1), width=16, height=8))
+    qs = quantise(fs)
+    order = cluster_order(qs.slots, qs.slot_ids)
+    slots, ids = qs.slots[order], qs.slot_ids[order]
+    w = derive_widths(qs)
+    rays = model.ray_directions(qs.rays)
+    masks = cull_masks(slots, ids, qs.eye, qs.eye, qs.rays, 8, 4)
+    assert 0.05 < masks.mean() < 0.95
+    assert_model_twin(slots, ids, qs.eye, rays, masks, 8, 4)
+    _, res = check(w, [(slots, ids, qs.eye, rays)], units=8, cluster=4, masks=masks)
+    _, res_all = check(w, [(slots, ids, qs.eye, rays)], units=8, cluster=4)
+    assert res[0][1] < res_all[0][1]
+    assert sum(h[1][0] for h in res[0][0]) >= 12
+
+
+def assert_model_twin(slots, ids, eye, rays, masks, units, cluster):
+    got = trace_stream(slots, ids, eye, rays, masks, units, cluster)
+    want = model.trace(slots, ids, eye, rays)
+    for f, g in zip(got, want):
+        assert (f[want.valid] == g[want.valid]).all()
+    assert (got.valid == want.valid).all()
