@@ -24,9 +24,8 @@ def build_engine(args):
     ray clock), and the report facts of its design. A design that cannot fit the variant
     is refused here, before synthesis."""
     from boards.ulx3s import ULX3STop
-    from .resources import check_fits
     from .scene import load_scene
-    from .system import RayTracer, design_for_scene
+    from .system import RayTracer
     from .scene import check_bits
     capacity = None
     if any(v is not None for v in (args.slots, args.coord_bits, args.dir_bits)):
@@ -37,14 +36,47 @@ def build_engine(args):
         check_bits(args.coord_bits, args.dir_bits)
         capacity = (args.slots, args.coord_bits, args.dir_bits)
     fs = load_scene(args.scene)
-    design = design_for_scene(fs, capacity=capacity, macs=args.macs)
-    if not getattr(args, "no_fit_check", False):
-        check_fits(design, args.variant)
+    design = choose_design(fs, args, capacity)
     top = ULX3STop(ray_mhz=args.ray_mhz, engine=RayTracer(design))
     facts = design.facts()
-    facts["design"] = "ray tracer" + (" (capacity)" if capacity else "")
+    facts["design"] = ("ray tracer" + (" (capacity)" if capacity else "")
+                       + f", {design.engine} engine")
     facts["scene"] = fs.source
     return top, facts
+
+
+def choose_design(fs, args, capacity):
+    """The design for ``--engine``: the grid or the streaming engine, as asked; ``auto``
+    (default) takes the grid where the scene fits it (the paper's engine, constant time
+    per ray) and the streaming engine otherwise. Too big for both: refused, naming what
+    fits for each engine."""
+    from .resources import check_fits
+    from .system import STREAM_UNITS, design_for_scene
+    skip = getattr(args, "no_fit_check", False)
+    engine = getattr(args, "engine", None) or "auto"
+    units = getattr(args, "units", None)
+    if units is not None and engine == "grid":
+        raise CremaError("--units sizes the streaming engine; it does not apply to "
+                         "--engine grid")
+    refusals = []
+    if engine in ("auto", "grid"):
+        design = design_for_scene(fs, capacity=capacity, macs=args.macs)
+        try:
+            if not skip:
+                check_fits(design, args.variant)
+            return design
+        except CremaError as exc:
+            if engine == "grid" or args.macs != 1:
+                raise
+            refusals.append(f"grid engine: {exc}")
+    design = design_for_scene(fs, capacity=capacity, engine="stream",
+                              units=units or STREAM_UNITS)
+    try:
+        if not skip:
+            check_fits(design, args.variant)
+    except CremaError as exc:
+        raise CremaError("; ".join(refusals + [f"stream engine: {exc}"])) from None
+    return design
 
 
 def _report(result, top, variant, extra):
@@ -68,14 +100,16 @@ def _report(result, top, variant, extra):
            "timing_met": met, "clocks": clocks, "utilisation": result["utilisation"],
            "times_s": {k: round(v, 1) for k, v in result["times"].items()}}
     rep.update(extra)
-    if "clocks_per_ray" in rep:
-        rays = main["fmax_mhz"] * 1e6 / rep["clocks_per_ray"] if met else \
-            main["target_mhz"] * 1e6 / rep["clocks_per_ray"]
+    if "frame_clocks" in rep:
         # modeled speed: the clock the design runs at (the target, when timing is met)
-        rays = min(main["target_mhz"], main["fmax_mhz"]) * 1e6 / rep["clocks_per_ray"]
-        rep["rays_per_s"] = round(rays)
-        rep["fps"] = round(rays / (rep["width"] * rep["height"]), 2)
-        rep["rays_per_s_at_fmax"] = round(main["fmax_mhz"] * 1e6 / rep["clocks_per_ray"])
+        # over the modeled clocks of a frame's rays (the grid: K per ray)
+        clock = min(main["target_mhz"], main["fmax_mhz"]) * 1e6
+        fps = clock / rep["frame_clocks"]
+        rep["rays_per_s"] = round(fps * rep["width"] * rep["height"])
+        rep["fps"] = round(fps, 2)
+        rep["tests_per_s"] = round(fps * rep["tests_per_frame"])
+        rep["rays_per_s_at_fmax"] = round(main["fmax_mhz"] * 1e6 / rep["frame_clocks"]
+                                          * rep["width"] * rep["height"])
     return rep
 
 
@@ -88,6 +122,7 @@ def build(args):
     extra = {}
     if args.pattern:
         given = [name for name, v in (("--scene", args.scene), ("--slots", args.slots),
+                                      ("--engine", args.engine), ("--units", args.units),
                                       ("--coord-bits", args.coord_bits),
                                       ("--dir-bits", args.dir_bits),
                                       ("--macs", args.macs)) if v is not None]
@@ -126,9 +161,12 @@ def build(args):
             f"DSP {u['dsp']['used']}/{u['dsp']['available']}, EBR {u['ebr']['used']}/"
             f"{u['ebr']['available']}")
     if "rays_per_s" in rep:
-        print(f"{rep['slots']} slots ({rep['triangles']} triangles), K = "
-              f"{rep['clocks_per_ray']} clocks/ray: {rep['rays_per_s'] / 1e6:.2f} Mrays/s, "
-              f"{rep['fps']:.1f} fps at {rep['width']}x{rep['height']}")
+        size = (f"{rep['slots']} slots ({rep['triangles']} triangles), K = "
+                f"{rep['clocks_per_ray']} clocks/ray" if rep["engine"] == "grid" else
+                f"stream engine, {rep['units']} ray units, {rep['slots']} slots "
+                f"({rep['triangles']} triangles), {rep['frame_clocks']} clocks/frame")
+        print(f"{size}: {rep['rays_per_s'] / 1e6:.2f} Mrays/s, {rep['fps']:.1f} fps at "
+              f"{rep['width']}x{rep['height']} (modeled)")
     print(f"wrote {bit} and {os.path.join(out, 'report.json')}")
     if getattr(args, "record", None):
         from .provenance import tool_versions
@@ -178,6 +216,12 @@ def main(argv=None):
                    help="capacity design: direction precision, 4-18")
     p.add_argument("--macs", type=int, default=None, choices=[1, 3],
                    help="MACs per nano processor: 1 (15 clocks per ray) or 3 (5) (default 1)")
+    p.add_argument("--engine", choices=["auto", "grid", "stream"], default=None,
+                   help="geometry engine: the CREMA grid (one nano processor per slot), "
+                        "the streaming engine (ray units, slot tables in block RAM), or "
+                        "auto: the grid where the scene fits it (default auto)")
+    p.add_argument("--units", type=int, default=None,
+                   help="ray units of the streaming engine, a power of two (default 16)")
     p.add_argument("--ray-mhz", type=float, default=50.0,
                    help="ray tracer clock in MHz, 5-200 (default 50: the default design "
                         "meets it, see docs/results.md)")

@@ -84,6 +84,8 @@ def multipliers(design):
 
 def estimate(design):
     """LUTs, multipliers and block RAMs the design needs (``lut``, ``dsp``, ``ebr``)."""
+    if design.engine == "stream":
+        return stream_estimate(design)
     w = design.config.widths
     n = design.config.n_slots
     lut = LUT_FIXED + n * (LUT_PER_SLOT + LUT_PER_SLOT_PER_BIT * w.b)
@@ -94,9 +96,90 @@ def estimate(design):
     return {"lut": int(lut), "dsp": multipliers(design), "ebr": ebr}
 
 
+#: LUTs of one ray unit of the streaming engine: ``UNIT_LUT + UNIT_LUT_PER_BIT * b``
+#: (its MAC's accumulator, the sums and flags of eq. 2, the selector, the two rays and the
+#: output chain). Fitted to nextpnr on LFE5U-85F (``docs/design.md``, Streaming engine).
+UNIT_LUT = 150
+UNIT_LUT_PER_BIT = 22
+#: Fixed logic of the streaming engine: setup unit, stream control, cull-row priority
+#: encoder (per cluster), besides :data:`LUT_FIXED`.
+STREAM_LUT_FIXED = 1500
+STREAM_LUT_PER_CLUSTER = 12
+
+#: Modes of an ECP5 DP16KD block RAM as (depth, width) (the 512 x 36 mode is pseudo dual
+#: port, which is how a one-write one-read table uses it).
+EBR_MODES = ((16384, 1), (8192, 2), (4096, 4), (2048, 9), (1024, 18), (512, 36))
+
+
+def memory_ebr(depth, width):
+    """Block RAMs of a ``depth`` x ``width`` memory in the best of the DP16KD modes."""
+    return min(math.ceil(width / w) * math.ceil(depth / d) for d, w in EBR_MODES)
+
+
+def stream_memories(design):
+    """Block RAMs of the streaming engine's tables: vertices, edge terms, slot metadata,
+    the cull table."""
+    from .gateware.setup import SLOT_STRIDE, meta_layout
+    w = design.config.widths
+    s = design.config.n_slots
+    vert = max(w.coord, w.id + 1, 2)
+    tiles = 1 if design.masks is None else design.masks.shape[0]
+    return (memory_ebr(s * SLOT_STRIDE, vert) + memory_ebr(s * SLOT_STRIDE, w.e)
+            + memory_ebr(s, meta_layout(w).size)
+            + memory_ebr(tiles, s // design.cluster))
+
+
+def stream_multipliers(design):
+    """Multipliers of the streaming engine: each ray unit's MAC (``E[k][c] * D[c]``) and
+    its selector's MAC (eq. 3 limbs), the setup unit's MAC, the shader's two."""
+    from .gateware.rayunit import CLOCKS_PER_SLOT
+    from .gateware.selector import plan_limbs
+    w = design.config.widths
+    limbs = plan_limbs(w.a, w.b, CLOCKS_PER_SLOT)
+    unit = (multiplier_tiles(w.e + 1, w.d)
+            + multiplier_tiles(min(limbs.la, w.a), min(limbs.lb, w.b)))
+    setup = multiplier_tiles(max(w.xp, w.e) + 1, w.xp)
+    shader = (multiplier_tiles(w.a + 2, design.m_width + 1)
+              + multiplier_tiles(design.o_width + 2, w.b + 1))
+    return design.units * unit + setup + shader
+
+
+def stream_estimate(design):
+    """LUTs, multipliers and block RAMs of a streaming-engine design."""
+    w = design.config.widths
+    n_clusters = design.config.n_slots // design.cluster
+    lut = (LUT_FIXED + STREAM_LUT_FIXED + STREAM_LUT_PER_CLUSTER * n_clusters
+           + design.units * (UNIT_LUT + UNIT_LUT_PER_BIT * w.b))
+    ebr = _ebr(len(design.words), design.width * design.height) + stream_memories(design)
+    return {"lut": int(lut), "dsp": stream_multipliers(design), "ebr": ebr}
+
+
+def largest_stream_fit(design, variant):
+    """Largest slot count of a streaming engine of this design's units and widths: its
+    tables and the ROM in the variant's block RAMs (logic does not grow with slots but
+    for the cull row)."""
+    res = DEVICE_RESOURCES[variant]
+    lo, hi = 0, 1 << 16
+    while lo < hi:
+        mid = (lo + hi + 1) // 2
+        n = -(-mid // design.cluster) * design.cluster
+        trial = dataclasses.replace(design, config=dataclasses.replace(design.config,
+                                                                        n_slots=n),
+                                    words=[0] * (len(design.words)
+                                                 + 17 * (n - design.config.n_slots)))
+        est = stream_estimate(trial)
+        if est["ebr"] <= res["ebr"] and est["lut"] <= lut_budget(variant):
+            lo = mid
+        else:
+            hi = mid - 1
+    return lo
+
+
 def largest_fit(design, variant):
     """Largest slot count at this design's widths within the variant's LUT budget
     (:func:`~crema_hw.flow.lut_budget`: what nextpnr still routes) and its DSPs."""
+    if design.engine == "stream":
+        return largest_stream_fit(design, variant)
     res = DEVICE_RESOURCES[variant]
     per = estimate(design)
     n = design.config.n_slots
@@ -126,5 +209,7 @@ def check_fits(design, variant):
             f"{est['lut']} LUTs, {est['dsp']} multipliers and {est['ebr']} block RAMs, the "
             f"device routes {lut_budget(variant)} LUTs and has {res['dsp']} multipliers and "
             f"{res['ebr']} block RAMs; at most "
-            f"{largest_fit(design, variant)} slots fit at these widths{hint}")
+            f"{largest_fit(design, variant)} slots fit at these widths"
+            + (f" with {design.units} ray units" if design.engine == "stream" else "")
+            + hint)
     return est

@@ -17,7 +17,7 @@ from .widths import Widths
 __all__ = ["BuiltDesign", "sidecar_paths", "write_sidecars", "read_sidecars"]
 
 #: Version of the ``.design.json`` format (a mismatch is refused, not guessed at).
-SIDECAR_VERSION = 2
+SIDECAR_VERSION = 3
 
 
 @dataclass(frozen=True)
@@ -43,6 +43,13 @@ class BuiltDesign:
         ``{"m": bits, "o": bits}`` of the depth shader's constants.
     eye_range : int
         Grid units the camera buttons may move the eye.
+    engine : str
+        ``"grid"`` or ``"stream"``.
+    units, cluster : int
+        The streaming engine's ray units and slots per cluster (0 for a grid).
+    culled : bool
+        The streaming engine's cull table was computed for the built scene (such a build
+        cannot take another scene: its table would leave out what the new scene needs).
     scene : str or None
         The scene now in the ROM (None: the one it was built with).
     scene_triangles : int or None
@@ -61,6 +68,10 @@ class BuiltDesign:
     frac_bits: int
     shader_widths: dict
     eye_range: int
+    engine: str = "grid"
+    units: int = 0
+    cluster: int = 0
+    culled: bool = False
     scene: object = None
     scene_triangles: object = None
 

@@ -26,10 +26,18 @@ def fit_scene(built, scene_path):
     raises CremaError saying what does not fit."""
     from .scene import load_scene
     from .system import design_for_scene
+    if built.culled:
+        raise CremaError("the built design is a streaming engine whose cull table belongs "
+                         "to its own scene; to swap scenes build a capacity design (--slots "
+                         "N --coord-bits C --dir-bits D), which streams every cluster")
     fs = load_scene(scene_path, width=built.width, height=built.height,
                     coord_bits=built.coord_bits, dir_bits=built.dir_bits)
     try:
-        d = design_for_scene(fs, n_slots=built.slots, macs=built.macs_per_np)
+        if built.engine == "stream":
+            d = design_for_scene(fs, n_slots=built.slots, engine="stream", units=built.units,
+                                 cluster=built.cluster, cull=False)
+        else:
+            d = design_for_scene(fs, n_slots=built.slots, macs=built.macs_per_np)
     except CremaError as exc:
         raise CremaError(f"scene does not fit the built design: {exc}") from None
     wider = {k: (v, built.widths[k]) for k, v in d.config.widths.as_dict().items()

@@ -18,6 +18,7 @@ from amaranth.lib.wiring import In, Out
 
 from .errors import CremaError
 from .gateware.grid import Grid, GridTiming
+from .gateware.stream import StreamEngine
 from .gateware.loader import SceneLoader
 from .gateware.raygen import RayGenerator, tag_width
 from .gateware.records import PixelWriteSignature, vec3
@@ -47,6 +48,10 @@ class Design:
     eye_range : grid units the camera may move from the ROM's eye, per axis
     words : the scene ROM image
     tag : the design's ROM format tag (``crema_hw.rom.design_tag``), which the loader checks
+    engine : ``"grid"`` (one nano processor per slot) or ``"stream"`` (ray units and the
+        slot-table stream, :class:`~crema_hw.gateware.StreamEngine`)
+    units, cluster : the streaming engine's ray units and slots per cluster (0 for a grid)
+    masks : the streaming engine's cull table (tiles x clusters), None for no culling
     """
     qscene: object
     config: GridConfig
@@ -57,6 +62,10 @@ class Design:
     eye_range: int
     words: list
     tag: int = 0
+    engine: str = "grid"
+    units: int = 0
+    cluster: int = 0
+    masks: object = None
 
     @property
     def timing(self):
@@ -66,8 +75,45 @@ class Design:
 
     @property
     def clocks_per_ray(self):
-        """K of the grid this design builds."""
+        """Clocks per ray: the grid's K, or the streaming engine's frame clocks over the
+        frame's rays (an average)."""
+        if self.engine == "stream":
+            return self.frame_clocks / self.pixels
         return self.timing.clocks_per_ray
+
+    def engine_component(self, tag_width):
+        """The geometry engine this design builds (a :class:`Grid` or a
+        :class:`StreamEngine`)."""
+        if self.engine == "stream":
+            return StreamEngine(self.config, units=self.units, cluster=self.cluster,
+                                masks=self.masks, tag_width=tag_width)
+        return Grid(self.config, macs=self.macs, compare_bits=self.compare_bits,
+                    tag_width=tag_width)
+
+    @property
+    def frame_clocks(self):
+        """Modeled clocks of one frame's rays (after the setup): the grid's K per ray, or
+        the streaming engine's tiles (:meth:`StreamEngine.tile_clocks` of each tile's
+        cull-table row; checked against simulated frames)."""
+        if self.engine != "stream":
+            return self.pixels * self.clocks_per_ray
+        eng = self.engine_component(1)
+        n_tiles = self.pixels // self.units
+        if self.masks is None:
+            rows = np.full(n_tiles, eng.n_clusters)
+        else:
+            rows = self.masks.sum(axis=1)
+        return int(sum(eng.tile_clocks(int(r)) for r in rows)) + eng.drain + self.units
+
+    @property
+    def tests_per_frame(self):
+        """Ray-triangle tests executed per frame (two per slot a ray meets)."""
+        if self.engine != "stream":
+            return 2 * self.pixels * self.config.n_slots
+        n_tiles = self.pixels // self.units
+        cl = (np.full(n_tiles, self.config.n_slots // self.cluster) if self.masks is None
+              else self.masks.sum(axis=1))
+        return int(2 * self.units * self.cluster * cl.sum())
 
     @property
     def pixels(self):
@@ -93,6 +139,9 @@ class Design:
                     scene_triangles=self.qscene.n_used, coord_bits=self.config.coord_bits,
                     dir_bits=self.config.dir_bits, clocks_per_ray=self.clocks_per_ray,
                     macs_per_np=self.macs, width=self.width, height=self.height,
+                    engine=self.engine, units=self.units, cluster=self.cluster,
+                    culled=self.masks is not None, frame_clocks=self.frame_clocks,
+                    tests_per_frame=self.tests_per_frame,
                     widths=self.config.widths.as_dict(), eye_range=self.eye_range,
                     shader_widths={"m": self.m_width, "o": self.o_width})
 
@@ -101,16 +150,50 @@ def _widest(a, b):
     return Widths(**{k: max(getattr(a, k), getattr(b, k)) for k in a.as_dict()})
 
 
+#: Ray units of a streaming engine unless asked otherwise.
+STREAM_UNITS = 16
+#: Slots per cluster of the streaming engine's cull table (at most this many clusters per
+#: table row: more clusters make the table wider; fewer, coarser).
+STREAM_CLUSTER = 8
+MAX_CLUSTERS = 64
+
+
 def design_for_scene(fscene, *, n_slots=None, capacity=None, macs=1, compare_bits=None,
-                     eye_range=CAMERA_RANGE):
+                     eye_range=CAMERA_RANGE, engine="grid", units=STREAM_UNITS, cluster=None,
+                     cull=True):
     """Size a design: grid and widths from the scene (camera box = eye +- ``eye_range`` of
-    the grid), or ``capacity=(slots, coord_bits, dir_bits)`` for worst-case widths."""
+    the grid), or ``capacity=(slots, coord_bits, dir_bits)`` for worst-case widths.
+
+    ``engine="stream"`` builds the streaming engine with ``units`` ray units: the slots in
+    a spatial order (:func:`crema_hw.model.stream.cluster_order`), padded to whole clusters,
+    and the cull table of every tile for every eye of the camera box
+    (:func:`crema_hw.model.stream.cull_masks`); a capacity design streams every cluster
+    (its scene may be replaced), as does ``cull=False``."""
     from .scene import quantise
+    if engine not in ("grid", "stream"):
+        raise CremaError(f"engine must be 'grid' or 'stream', not {engine!r}")
     if capacity is not None:
         n_slots, cb, db = capacity
         if cb != fscene.coord_bits or db != fscene.dir_bits:
             fscene = dataclasses.replace(fscene, coord_bits=cb, dir_bits=db)
+    if engine == "stream":
+        if macs != 1 or compare_bits is not None:
+            raise CremaError("the streaming engine uses one MAC per ray unit and exact eq. 3 "
+                             "(no --macs 3, no compare narrowing)")
+        if units < 1 or units & (units - 1):
+            raise CremaError(f"--units must be a power of two, not {units}")
+        pixels = fscene.camera.width * fscene.camera.height
+        if pixels % units:
+            raise CremaError(f"--units {units} does not divide the frame's {pixels} pixels")
+        base = quantise(fscene, n_slots=n_slots)
+        if cluster is None:
+            cluster = max(STREAM_CLUSTER, -(-base.n_slots // MAX_CLUSTERS))
+        n_slots = -(-base.n_slots // cluster) * cluster
     qs = quantise(fscene, n_slots=n_slots)
+    if engine == "stream":
+        from .model.stream import cluster_order
+        order = cluster_order(qs.slots, qs.slot_ids)
+        qs = dataclasses.replace(qs, slots=qs.slots[order], slot_ids=qs.slot_ids[order])
     rng = max(1, int(((1 << (fscene.coord_bits - 1)) - 1) * eye_range))
     lim = (1 << (fscene.coord_bits - 1)) - 1
     lo = np.clip(qs.eye - rng, -lim, lim)
@@ -136,7 +219,15 @@ def design_for_scene(fscene, *, n_slots=None, capacity=None, macs=1, compare_bit
                      frac_bits=qs.rays.frac_bits, rom_words=total, m_width=m_width,
                      o_width=o_width)
     words = encode(rom_from_scene(qs, widths, tag=tag), total=total)
-    return Design(qs, config, macs, compare_bits, m_width, o_width, rng, words, tag)
+    if engine == "grid":
+        return Design(qs, config, macs, compare_bits, m_width, o_width, rng, words, tag)
+    masks = None
+    if capacity is None and cull:
+        from .model.stream import cull_masks
+        lo, hi = qbox.eye_box
+        masks = cull_masks(qs.slots, qs.slot_ids, lo, hi, qs.rays, units, cluster)
+    return Design(qs, config, macs, compare_bits, m_width, o_width, rng, words, tag,
+                  engine="stream", units=units, cluster=cluster, masks=masks)
 
 
 def rom_capacity(n_slots, n_triangles):
@@ -174,8 +265,7 @@ class RayTracer(wiring.Component):
         self.design = design
         d = design
         w = d.config.widths
-        self.grid = Grid(d.config, macs=d.macs, compare_bits=d.compare_bits,
-                         tag_width=tag_width(d.pixels))
+        self.grid = d.engine_component(tag_width(d.pixels))
         self.loader = SceneLoader(d.words, d.config.n_slots, w.coord, tag=d.tag, id_width=w.id,
                                   m_width=d.m_width, o_width=d.o_width)
         super().__init__({"buttons": In(5), "pixels": Out(PixelWriteSignature(tag_width(d.pixels))),
@@ -184,7 +274,7 @@ class RayTracer(wiring.Component):
 
     @property
     def clocks_per_ray(self):
-        return self.grid.clocks_per_ray
+        return self.design.clocks_per_ray
 
     def elaborate(self, platform):
         m = Module()

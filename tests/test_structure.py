@@ -87,7 +87,7 @@ def test_sidecar_round_trip_and_refusals(tmp_path):
     good = meta.read_text()
     for text, needle in [("{", "not JSON"), ("[]", "not a design record"),
                          (good.replace('"slots": ', '"slotz": '), "unknown field 'slotz'"),
-                         (good.replace('"format": 2', '"format": 9'), "format"),
+                         (good.replace('"format": 3', '"format": 9'), "format"),
                          (good.replace(f'"slots": {built.slots}', '"slots": "many"'),
                           "field 'slots' must be a non-negative integer")]:
         meta.write_text(text)

@@ -41,8 +41,19 @@ def test_pysim_random_small_scene_depth_shading(tmp_path):
     assert len(np.unique(res["pixels"])) > 3          # a depth ramp, not flat colours
 
 
-def test_camera_move_reruns_setup_and_matches_model():
-    design = design_for_scene(load_scene(width=16, height=8), eye_range=0.5)
+def test_pysim_stream_engine_culled_frame(tmp_path):
+    """The streaming engine in the whole machine: the culled frame is the model's."""
+    design = design_for_scene(small_random_scene(tmp_path, 4, 16, 8), engine="stream",
+                              units=8)
+    assert design.masks is not None and not design.masks.all()
+    res, want = check_frame(design, "pysim")
+    assert (want.ids >= 0).sum() >= 10
+
+
+@pytest.mark.parametrize("engine", ["grid", "stream"])
+def test_camera_move_reruns_setup_and_matches_model(engine):
+    design = design_for_scene(load_scene(width=16, height=8), eye_range=0.5, engine=engine,
+                              units=16)
     rt = RayTracer(design)
     frames = []
 
@@ -81,6 +92,19 @@ def test_cxxrtl_default_scene_frame_and_dvi():
     design = design_for_scene(load_scene(width=64, height=32))
     res, _ = check_frame(design, "cxxrtl", mode=capture_mode(64, 32))
     assert res["stats"]["frame_cycles"] < 64 * 32 * 15 + 2000
+
+
+def test_cxxrtl_stream_engine_frame_cycles(tmp_path):
+    """A CXXRTL frame of the streaming engine equals the model; the simulated frame takes
+    no more clocks than the design's modeled frame clocks (plus load and setup)."""
+    fs = load_scene(write_scene(tmp_path, star_mesh(6, subdivisions=2), width=64, height=32))
+    design = design_for_scene(fs, engine="stream", units=16)
+    res, want = check_frame(design, "cxxrtl", mode=capture_mode(64, 32))
+    assert (want.ids >= 0).sum() >= 200
+    from crema_hw.gateware.setup import SlotSetup
+    frame = res["stats"]["frame_cycles"]
+    budget = design.frame_clocks + SlotSetup.cycles_for(design.config.n_slots)
+    assert 0.9 * budget < frame - len(design.words) < 1.02 * budget
 
 
 def test_cxxrtl_random_small_scene_full_640x480_dvi(tmp_path):

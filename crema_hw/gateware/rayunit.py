@@ -146,11 +146,16 @@ class RayUnit(wiring.Component):
         d = RayUnit.candidate_delay()
         return (last + d - 2, last + d - 1)
 
+    @staticmethod
+    def drain_for(widths):
+        """Clocks from the last word of a tile's last slot until ``swap`` may arrive: the
+        candidate, then the selector's decision (eq. 3 limb plan at these widths)."""
+        return RayUnit.candidate_delay() + plan_limbs(widths.a, widths.b,
+                                                      CLOCKS_PER_SLOT).latency
+
     @property
     def drain(self):
-        """Clocks from the last word of a tile's last slot until ``swap`` may arrive: the
-        candidate, then the selector's decision."""
-        return self.candidate_delay() + self.limbs.latency
+        return self.drain_for(self.widths)
 
     def elaborate(self, platform):
         m = Module()

@@ -67,8 +67,6 @@ class SlotSetup(wiring.Component):
         Write port of the slot metadata table.
     """
 
-    #: Register stages of the MAC (operands registered).
-    MAC_PIPELINE = 2
 
     def __init__(self, widths, n_slots, vert_width):
         if not isinstance(widths, Widths):
@@ -89,22 +87,24 @@ class SlotSetup(wiring.Component):
 
     # the per-slot schedule: read 15 words (data one clock later), one idle clock, the
     # 36 MAC steps, the MAC's latency, and the metadata write
+    MAC_PIPELINE = 2
     READ_STEPS = SLOT_WORDS
     PROGRAM_START = SLOT_WORDS + 1
 
-    @property
-    def mac_latency(self):
-        return self.MAC_PIPELINE + 1
+    mac_latency = MAC_PIPELINE + 1
 
-    @property
-    def cycles_per_slot(self):
-        """Clocks per slot: reads, program, the MAC's latency, the metadata write."""
-        return self.PROGRAM_START + len(setup_program()) + self.mac_latency + 1
+    #: Clocks per slot: reads, program, the MAC's latency, the metadata write.
+    cycles_per_slot = PROGRAM_START + len(setup_program()) + mac_latency + 1
+
+    @classmethod
+    def cycles_for(cls, n_slots):
+        """Clocks from ``start`` until ``busy`` falls, for ``n_slots`` slots."""
+        return n_slots * cls.cycles_per_slot + 1
 
     @property
     def setup_cycles(self):
         """Clocks from ``start`` until ``busy`` falls."""
-        return self.n_slots * self.cycles_per_slot + 1
+        return self.cycles_for(self.n_slots)
 
     def elaborate(self, platform):
         m = Module()

@@ -82,6 +82,7 @@ class StreamEngine(wiring.Component):
         self.tag_width = tag_width
         self.branching = branching
         w = config.widths
+        self._drain = RayUnit.drain_for(w)
         super().__init__({
             "load": In(SceneLoadSignature(config.n_slots, w.coord)),
             "rays": In(ray_stream(w.d, tag_width)),
@@ -106,12 +107,12 @@ class StreamEngine(wiring.Component):
     @property
     def drain(self):
         """Clocks from a tile's last slot word until its swap (:attr:`RayUnit.drain`)."""
-        return RayUnit(self.config.widths, 0, self.units, self.tag_width).drain
+        return self._drain
 
     @property
     def setup_cycles(self):
         """Clocks of the per-frame setup (:attr:`SlotSetup.setup_cycles`)."""
-        return SlotSetup(self.config.widths, self.n_slots, self.vert_width).setup_cycles
+        return SlotSetup.cycles_for(self.n_slots)
 
     @property
     def vert_width(self):
@@ -123,7 +124,7 @@ class StreamEngine(wiring.Component):
         """Clocks of a tile whose cull row names ``clusters`` clusters (stream order:
         mask read, per cluster a pick and its slots, the drain, the swap); at least
         ``units + 1`` (the output chain and the next tile's rays)."""
-        body = 3 + clusters * (1 + self.cluster * CLOCKS_PER_SLOT) + 1 + self.drain + 1
+        body = 3 + clusters * (1 + self.cluster * CLOCKS_PER_SLOT) + 1 + self._drain + 1
         return max(body, self.units + 1)
 
     def elaborate(self, platform):

@@ -132,27 +132,46 @@ def cull_masks(slots, ids, eye_lo, eye_hi, rays, units, cluster):
     used = (np.asarray(ids) >= 0).any(axis=1)
     n_clusters = -(-len(v) // cluster)
     planes = tile_planes(rays, units)
-    corners = np.array([[(eye_hi if (k >> c) & 1 else eye_lo)[c] for c in range(3)]
-                        for k in range(8)], dtype=object)
-    verts = v.reshape(-1, 3).astype(object)
-    owner = np.repeat(np.arange(len(v)) // cluster, 4)
-    live = np.repeat(used, 4)
-    masks = np.zeros((len(planes), n_clusters), bool)
-    has_used = np.zeros(n_clusters, bool)
-    np.logical_or.at(has_used, owner[live], True)
+    n_t = len(planes)
+    normals = np.zeros((n_t, 4, 3), dtype=object)
+    have = np.zeros((n_t, 4), bool)
     for t, tp in enumerate(planes):
-        keep = has_used.copy()
-        for n in tp:
-            dots = verts[live] @ n
-            vmax = np.full(n_clusters, None, dtype=object)
-            for c, dv in zip(owner[live], dots):
-                if vmax[c] is None or dv > vmax[c]:
-                    vmax[c] = dv
-            pmin = min(corners @ n)
-            for c in np.flatnonzero(keep):
-                if vmax[c] < pmin:
-                    keep[c] = False
-        masks[t] = keep
+        for i, n in enumerate(tp[:4]):
+            normals[t, i], have[t, i] = n, True
+    lo, hi = np.asarray(eye_lo, np.int64), np.asarray(eye_hi, np.int64)
+    corners = np.array([[(hi if (k >> c) & 1 else lo)[c] for c in range(3)]
+                        for k in range(8)], np.int64)
+    pad = n_clusters * cluster - len(v)
+    verts = np.concatenate([v, np.zeros((pad, 4, 3), np.int64)]).reshape(-1, 3)
+    live = np.concatenate([used, np.zeros(pad, bool)]).reshape(n_clusters, cluster)
+    live = np.repeat(live, 4, axis=1)                       # (clusters, 4 * cluster)
+    big = max([int(abs(x)) for x in normals.reshape(-1)] + [1])
+    mag = max(int(np.abs(verts).max(initial=0)), int(np.abs(corners).max()), 1)
+    dtype = np.int64 if 3 * big * mag < (1 << 62) else object   # exact either way
+    nrm = normals.astype(dtype)
+    masks = np.zeros((n_t, n_clusters), bool)
+    has_used = live.any(axis=1)
+    lowest = np.iinfo(np.int64).min if dtype is np.int64 else None
+    step = max(1, (1 << 22) // max(1, verts.shape[0] * 4))
+    for t0 in range(0, n_t, step):
+        nb = nrm[t0:t0 + step]                              # (b, 4, 3)
+        dots = np.einsum("vc,bpc->bpv", verts.astype(dtype), nb) if dtype is np.int64 \
+            else np.array([[verts.astype(object) @ n for n in row] for row in nb])
+        dots = dots.reshape(nb.shape[0], 4, n_clusters, 4 * cluster)
+        if lowest is not None:
+            vmax = np.where(live[None, None], dots, lowest).max(axis=-1)
+        else:
+            vmax = np.array([[[max([d for d, ok in zip(dc, lv) if ok], default=None)
+                               for dc, lv in zip(dp, live)] for dp in db] for db in dots],
+                            dtype=object)
+        pmin = np.einsum("kc,bpc->bpk", corners.astype(dtype), nb).min(axis=-1)
+        if lowest is not None:
+            sep = vmax < pmin[..., None]
+        else:
+            sep = np.array([[[x is not None and x < pm for x in row] for row, pm in
+                             zip(db, pb)] for db, pb in zip(vmax, pmin)], bool)
+        sep &= have[t0:t0 + step, :, None]
+        masks[t0:t0 + step] = has_used[None] & ~sep.any(axis=1)
     return masks
 
 
