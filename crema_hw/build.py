@@ -69,13 +69,16 @@ def choose_design(fs, args, capacity):
             if engine == "grid" or args.macs != 1:
                 raise
             refusals.append(f"grid engine: {exc}")
-    design = design_for_scene(fs, capacity=capacity, engine="stream",
+    design = design_for_scene(fs, capacity=capacity, engine="stream", macs=args.macs,
                               units=units or STREAM_UNITS)
     try:
         if not skip:
             check_fits(design, args.variant)
     except CremaError as exc:
-        raise CremaError("; ".join(refusals + [f"stream engine: {exc}"])) from None
+        if refusals:
+            raise CremaError("the scene fits neither engine: " + "; ".join(
+                refusals + [f"stream engine: {exc}"])) from None
+        raise
     return design
 
 

@@ -185,11 +185,13 @@ def design_for_scene(fscene, *, n_slots=None, capacity=None, macs=1, compare_bit
         pixels = fscene.camera.width * fscene.camera.height
         if pixels % units:
             raise CremaError(f"--units {units} does not divide the frame's {pixels} pixels")
-        base = quantise(fscene, n_slots=n_slots)
+        qs = quantise(fscene, n_slots=n_slots)
         if cluster is None:
-            cluster = max(STREAM_CLUSTER, -(-base.n_slots // MAX_CLUSTERS))
-        n_slots = -(-base.n_slots // cluster) * cluster
-    qs = quantise(fscene, n_slots=n_slots)
+            cluster = max(STREAM_CLUSTER, -(-qs.n_slots // MAX_CLUSTERS))
+        if qs.n_slots % cluster:            # pad to whole clusters
+            qs = quantise(fscene, n_slots=-(-qs.n_slots // cluster) * cluster)
+    else:
+        qs = quantise(fscene, n_slots=n_slots)
     if engine == "stream":
         from .model.stream import cluster_order
         order = cluster_order(qs.slots, qs.slot_ids)

@@ -377,6 +377,11 @@ def main(argv=None):
                         "(default cxxrtl)")
     p.add_argument("--macs", type=int, choices=(1, 3), default=1,
                    help="MACs per nano processor: 1 (K = 15) or 3 (K = 5) (default 1)")
+    p.add_argument("--geometry", choices=("grid", "stream"), default="grid",
+                   help="geometry engine: the CREMA grid or the streaming engine (the "
+                        "build's --engine) (default grid)")
+    p.add_argument("--units", type=int, default=None,
+                   help="ray units of the streaming engine, a power of two (default 16)")
     args = p.parse_args(argv)
     check_frame_args(args)
     fs = load_scene(args.scene, width=args.width, height=args.height)
@@ -385,7 +390,14 @@ def main(argv=None):
     if args.engine == "pysim" and fs.camera.width * fs.camera.height > 64 * 32:
         progress("note: pysim is slow (about 100 simulated cycles a second for the default "
                  "grid); consider --engine cxxrtl or a smaller --width/--height")
-    design = design_for_scene(fs, macs=args.macs)
+    if args.geometry == "grid" and args.units is not None:
+        raise CremaError("--units sizes the streaming engine; add --geometry stream")
+    if args.geometry == "stream":
+        from crema_hw.system import STREAM_UNITS
+        design = design_for_scene(fs, macs=args.macs, engine="stream",
+                                  units=args.units or STREAM_UNITS)
+    else:
+        design = design_for_scene(fs, macs=args.macs)
     res = simulate(design, engine=args.engine)
     rgb = model.unpack_pixel(res["pixels"])
     if not np.array_equal(rgb, res["dvi"]):
@@ -401,9 +413,12 @@ def main(argv=None):
     write_frame(args.out, rgb, args.ids, ids, depth)
     st = res["stats"]
     n = design.width * design.height
+    engine = (f"K = {design.clocks_per_ray}" if design.engine == "grid" else
+              f"stream engine, {design.units} ray units, modeled {design.frame_clocks} "
+              f"clocks after setup")
     print(f"{args.engine}: {design.config.n_slots} slots, {n} rays, frame done after "
           f"{st['frame_cycles']} cycles ({st['frame_cycles'] / n:.2f} cycles/ray including "
-          f"load and setup; K = {design.clocks_per_ray})")
+          f"load and setup; {engine})")
     sim_cycles = st.get("total_cycles", st["frame_cycles"])
     print(f"simulator: {st['sim_seconds']:.1f} s, {sim_cycles / st['sim_seconds'] / 1e3:.1f} k "
           f"cycles/s; DVI output decoded ({res['mode'].name}) equals the frame buffer "

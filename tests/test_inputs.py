@@ -4,6 +4,7 @@ traceback and nothing written, for every bad input."""
 
 import argparse
 import os
+import re
 import stat
 import subprocess
 import sys
@@ -322,7 +323,7 @@ def test_help_of_every_command_documents_every_option():
 def fit(**kw):
     from crema_hw.build import build_engine
     a = dict(slots=None, coord_bits=None, dir_bits=None, scene=None, macs=1, variant="85F",
-             ray_mhz=50.0)
+             ray_mhz=50.0, engine="grid", units=None)
     a.update(kw)
     try:
         build_engine(argparse.Namespace(**a))
@@ -348,6 +349,41 @@ def test_every_build_knob_enters_the_fit_check(knob, fits, refused, tmp_path):
     assert fit(**fits) is None
     msg = fit(**refused)
     assert msg is not None and "does not fit" in msg and "slots fit" in msg
+
+
+def test_auto_engine_takes_the_grid_where_it_fits_and_streams_otherwise(tmp_path):
+    from crema_hw.build import choose_design
+    from crema_hw.scene import load_scene
+    ns = argparse.Namespace(macs=1, variant="85F", engine="auto", units=None)
+    assert choose_design(load_scene(), ns, None).engine == "grid"
+    big = load_scene(write_scene(tmp_path, star_mesh(1, subdivisions=2), name="big"))
+    d = choose_design(big, ns, None)
+    assert d.engine == "stream" and d.config.n_slots >= 160 and d.masks is not None
+    ns.engine, ns.units = "stream", 8
+    assert choose_design(load_scene(), ns, None).units == 8
+
+
+def test_a_scene_too_big_for_both_engines_names_what_fits_for_each(tmp_path):
+    ico = trimesh.creation.icosphere(subdivisions=5)     # 20,480 triangles
+    path = str(tmp_path / "ico.stl")
+    ico.export(path)
+    msg = fit(scene=path, engine="auto")
+    assert msg.startswith("the scene fits neither engine")
+    assert "grid engine:" in msg and "stream engine:" in msg and "\n" not in msg
+    assert re.search(r"at most \d+ slots fit at these widths with 16 ray units", msg)
+    assert "block RAMs" in msg
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["--engine", "stream", "--units", "12"], "--units must be a power of two"),
+    (["--engine", "grid", "--units", "8"], "does not apply to --engine grid"),
+    (["--engine", "stream", "--macs", "3"], "one MAC per ray unit"),
+])
+def test_engine_option_refusals(args, needle):
+    here = os.path.dirname(__file__)
+    msg = one_line_error(run("crema_hw.build", "--board", "ulx3s", *args, cwd=here,
+                             timeout=120))
+    assert needle in msg
 
 
 def test_multiplier_estimate_equals_every_grid_record():
