@@ -2,21 +2,29 @@
 
 from dataclasses import dataclass
 
-from amaranth import Cat, Module, Signal
-from amaranth.lib import wiring
+from amaranth import Module, Signal, signed
+from amaranth.lib import data, wiring
 from amaranth.lib.wiring import In, Out
 
 from ..spec import tree_shape
 from ..widths import GridConfig
 from .nano import NanoProcessor, NanoTiming
-from .records import SceneLoadSignature, hit_stream, ray_stream
+from .rayunit import fan_out, fan_out_depth
+from .records import SceneLoadSignature, hit_stream, ray_stream, vec3
 from .selector import MIN_CYCLES, SelectorTree, plan_limbs, tree_latency
 
 __all__ = ["Grid", "GridTiming"]
 
-#: Register stages between the grid's inputs and every nano processor (the ray, its
-#: start, the load bus and setup leave flip-flops, so their fanout is one net each).
-BROADCAST = 1
+#: Fan-out of each flip-flop of the broadcast tree that carries the ray, its start, the
+#: load bus and the setup pulse to the nano processors (:func:`broadcast_depth` stages).
+BROADCAST_BRANCHING = 4
+
+
+def broadcast_depth(n_slots):
+    """Register stages between the grid's inputs and every nano processor: a tree of
+    flip-flops, each driving at most :data:`BROADCAST_BRANCHING` others (one stage for up
+    to four slots), so no net of the broadcast crosses the die."""
+    return fan_out_depth(n_slots, BROADCAST_BRANCHING)
 
 
 @dataclass(frozen=True)
@@ -66,16 +74,21 @@ class GridTiming:
         return tree_latency(self.n_slots, self.clocks_per_ray, self.limbs)
 
     @property
+    def broadcast(self):
+        """Register stages of the broadcast tree (:func:`broadcast_depth`)."""
+        return broadcast_depth(self.n_slots)
+
+    @property
     def latency(self):
-        return BROADCAST + self.nano.latency + self.tree_latency
+        return self.broadcast + self.nano.latency + self.tree_latency
 
     @property
     def setup_cycles(self):
-        return BROADCAST + self.nano.setup_cycles
+        return self.broadcast + self.nano.setup_cycles
 
     @property
     def latch_phase(self):
-        return (BROADCAST + self.nano.latency) % self.clocks_per_ray
+        return (self.broadcast + self.nano.latency) % self.clocks_per_ray
 
 
 class Grid(wiring.Component):
@@ -114,8 +127,6 @@ class Grid(wiring.Component):
     rays : In(ray_stream(d, tag_width))
     hits : Out(hit_stream(a, b, id, tag_width))
     """
-
-    BROADCAST = BROADCAST
 
     def __init__(self, config, *, macs=1, compare_bits=None, tag_width=16, mac_pipeline=2):
         if not isinstance(config, GridConfig):
@@ -193,37 +204,41 @@ class Grid(wiring.Component):
 
         m.submodules.tree = tree = SelectorTree(n, w.a, w.b, w.id, cycles=K,
                                                 compare_bits=self.compare_bits)
-        # the load bus and the setup pulse are registered here (one stage, so a ROM
-        # read port may drive the bus directly); the slot decode happens before it
-        ld_en = Signal(n, name="ld_en")
-        ld_word = Signal.like(load.word, name="ld_word")
-        ld_data = Signal.like(load.data, name="ld_data")
-        setup_r = Signal(name="setup_r")
-        m.d.sync += [ld_en.eq(Cat(load.en & (load.slot == i) for i in range(n))),
-                     ld_word.eq(load.word), ld_data.eq(load.data),
-                     setup_r.eq(load.setup)]
-        assert BROADCAST == 1
+        # the ray, its start, the load bus and the setup pulse reach the nano processors
+        # through a registered fan-out tree (the slot decode happens before it: each
+        # processor's enable is one flip-flop chain of the same depth)
+        depth = self.timing.broadcast
         take = Signal()
         m.d.comb += take.eq((phase == 0) & ~load.busy)
-        start_r = Signal()
-        d_r = Signal.like(rays.payload.d)
-        m.d.sync += start_r.eq(take)
-        with m.If(take):
-            m.d.sync += d_r.eq(rays.payload.d)
+        bus = Signal(data.StructLayout({
+            "start": 1, "d": vec3(signed(w.d)), "word": load.word.shape(),
+            "data": load.data.shape(), "setup": 1}))
+        m.d.comb += [bus.start.eq(take), bus.d.eq(rays.payload.d), bus.word.eq(load.word),
+                     bus.data.eq(load.data), bus.setup.eq(load.setup)]
+        leaves = fan_out(m, bus, n, branching=BROADCAST_BRANCHING, name="bcast")
+        ld_en = []
+        for i in range(n):
+            chain = [Signal(name=f"ld_en{i}_{s}") for s in range(depth)]
+            m.d.sync += chain[0].eq(load.en & (load.slot == i))
+            m.d.sync += [chain[s].eq(chain[s - 1]) for s in range(1, depth)]
+            ld_en.append(chain[-1])
         busy_any = []
         for i in range(n):
             np_ = NanoProcessor(w, macs=self.macs, mac_pipeline=self.mac_pipeline)
             m.submodules[f"np{i}"] = np_
             m.d.comb += [
                 np_.load.en.eq(ld_en[i]),
-                np_.load.word.eq(ld_word), np_.load.data.eq(ld_data),
-                np_.eye.eq(load.eye), np_.setup.eq(setup_r),
-                np_.start.eq(start_r), np_.d.eq(d_r),
+                np_.load.word.eq(leaves[i].word), np_.load.data.eq(leaves[i].data),
+                np_.eye.eq(load.eye), np_.setup.eq(leaves[i].setup),
+                np_.start.eq(leaves[i].start), np_.d.eq(leaves[i].d),
                 tree.leaves[i].eq(np_.out),
             ]
             busy_any.append(np_.busy)
-        # all processors run the same schedule: one busy flag stands for all
-        m.d.comb += load.busy.eq(busy_any[0] | load.setup)
+        # all processors run the same schedule: one busy flag stands for all, and a setup
+        # pulse still in the broadcast tree counts as busy
+        in_flight = Signal(depth, name="setup_in_flight")
+        m.d.sync += in_flight.eq((in_flight << 1) | load.setup)
+        m.d.comb += load.busy.eq(busy_any[0] | load.setup | in_flight.any())
         tick_r = Signal()       # registered: the tick leaves one flip-flop for all selectors
         m.d.sync += tick_r.eq(phase == (self.latch_phase - 1) % K)
         m.d.comb += tree.tick.eq(tick_r)
