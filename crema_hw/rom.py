@@ -2,8 +2,8 @@
 
 Every field is a little-endian 32-bit word, so the binary and its ``.hex`` form (one
 8-digit hex word per line, ``$readmemh`` style, the same words ecpbram replaces) are two
-spellings of one word list. Layout: header, slots, triangle table, filler, CRC-32 (the
-last word). The header's ``format_tag`` names the design the image was made for
+spellings of one word list. Layout: header, slots, cull table (the streaming engine's;
+empty for a grid), triangle table, filler, CRC-32 (the last word). The header's ``format_tag`` names the design the image was made for
 (:func:`design_tag`); the loader checks the tag and the CRC before it traces anything.
 """
 
@@ -19,15 +19,17 @@ from .widths import Widths
 
 __all__ = ["MAGIC", "VERSION", "HEADER_FIELDS", "SLOT_WORDS", "RomImage", "rom_from_scene",
            "encode", "decode", "write_rom", "read_rom", "to_hex", "from_hex", "salt",
-           "BLOCK_WORDS", "design_tag", "shader_widths", "rom_error"]
+           "BLOCK_WORDS", "design_tag", "shader_widths", "rom_error", "cull_words",
+           "cull_row_words"]
 
 MAGIC = 0x414D5243          # b"CRMA" little-endian
-VERSION = 2
+VERSION = 3
 #: Header fields in order; each is one 32-bit word ("s" signed, "u" unsigned).
 HEADER_FIELDS = (
     ("magic", "u"), ("version", "u"), ("format_tag", "u"), ("header_words", "u"),
     ("n_slots", "u"),
-    ("n_triangles", "u"), ("coord_bits", "u"), ("dir_bits", "u"), ("frac_bits", "u"),
+    ("n_triangles", "u"), ("cull_rows", "u"), ("cull_row_words", "u"), ("cull_units", "u"),
+    ("cull_cluster", "u"), ("coord_bits", "u"), ("dir_bits", "u"), ("frac_bits", "u"),
     ("width", "u"), ("height", "u"), ("shading", "u"), ("background", "u"),
     ("depth_m_lo", "u"), ("depth_m_hi", "u"), ("depth_o_lo", "u"), ("depth_o_hi", "u"),
     ("depth_g", "u"),
@@ -57,12 +59,15 @@ class RomImage:
     slot_ids : (S, 2) int64
     colors : (T, 2) int64, RGB565 words for the front (b < 0) and back (b > 0) side
     folds : (S,) int64, fold sign of each slot
+    cull : (rows, clusters) bool or None, the streaming engine's cull table (tile ``t``
+        tests cluster ``c`` where ``cull[t, c]``); None for a grid's image
     """
     header: dict
     slots: np.ndarray
     slot_ids: np.ndarray
     colors: np.ndarray
     folds: np.ndarray
+    cull: object = None
 
     @property
     def widths(self):
@@ -79,7 +84,25 @@ class RomImage:
                 and np.array_equal(self.slots, other.slots)
                 and np.array_equal(self.slot_ids, other.slot_ids)
                 and np.array_equal(self.colors, other.colors)
-                and np.array_equal(self.folds, other.folds))
+                and np.array_equal(self.folds, other.folds)
+                and (self.cull is None) == (other.cull is None)
+                and (self.cull is None or np.array_equal(self.cull, other.cull)))
+
+
+def cull_row_words(n_clusters):
+    """32-bit ROM words per cull-table row (one bit per cluster)."""
+    return -(-n_clusters // 32)
+
+
+def cull_words(cull):
+    """The cull table as ROM words, row by row, 32 clusters a word (cluster 0 in bit 0)."""
+    rows, n = cull.shape
+    wpr = cull_row_words(n)
+    out = []
+    for row in cull:
+        v = sum(1 << int(c) for c in np.flatnonzero(row))
+        out += [(v >> (32 * k)) & 0xFFFFFFFF for k in range(wpr)]
+    return out
 
 
 def shader_widths(depth_params):
@@ -88,22 +111,28 @@ def shader_widths(depth_params):
     return max(16, m.bit_length() + 1), max(24, o.bit_length() + 1)
 
 
-def design_tag(*, slots, widths, width, height, frac_bits, rom_words, m_width, o_width):
+def design_tag(*, slots, widths, width, height, frac_bits, rom_words, m_width, o_width,
+               cull=(0, 0, 0, 0)):
     """The format tag of a design: a CRC-32 of everything a ROM image must agree with to be
     traced by that design's gateware (the format version, the grid's slots and datapath
-    widths, the frame size and ray generator, the ROM size, the shader's constants)."""
+    widths, the frame size and ray generator, the ROM size, the shader's constants, and the
+    shape of the streaming engine's cull table ``(rows, row words, units, cluster)``)."""
     w = widths.as_dict() if hasattr(widths, "as_dict") else dict(widths)
     text = (f"crema-hw rom v{VERSION}; slots {slots}; widths "
             + ",".join(f"{k}={w[k]}" for k in sorted(w))
             + f"; frame {width}x{height}; frac {frac_bits}; words {rom_words}; "
               f"shader {m_width},{o_width}")
+    if tuple(cull) != (0, 0, 0, 0):
+        text += "; cull " + ",".join(str(int(v)) for v in cull)
     return zlib.crc32(text.encode())
 
 
-def rom_from_scene(qscene, widths, *, tag=None):
+def rom_from_scene(qscene, widths, *, tag=None, cull=None, units=0, cluster=0):
     """Build the :class:`RomImage` of a quantised scene and its derived widths. ``tag`` is
     the :func:`design_tag` of the design the image is for (default: a design sized to
-    this image alone, as ``tools.rom`` writes it)."""
+    this image alone, as ``tools.rom`` writes it). ``cull`` is a streaming engine's cull
+    table (tiles x clusters) for tiles of ``units`` rays and clusters of ``cluster``
+    slots."""
     m, o, g = qscene.depth_params
     if m >= 1 << 64 or not (0 <= o < 1 << 64):
         raise CremaError("depth shading parameters do not fit the ROM header")
@@ -111,15 +140,21 @@ def rom_from_scene(qscene, widths, *, tag=None):
     for v in (*qscene.eye, *r.d0, *r.du, *r.dv):
         if not -(1 << 31) <= int(v) < 1 << 31:
             raise CremaError("camera parameters do not fit 32-bit ROM words; lower dir_bits")
+    shape = (0, 0, 0, 0)
+    if cull is not None:
+        cull = np.asarray(cull, bool)
+        shape = (cull.shape[0], cull_row_words(cull.shape[1]), units, cluster)
     if tag is None:
         mw, ow = shader_widths(qscene.depth_params)
         tag = design_tag(slots=qscene.n_slots, widths=widths, width=r.width, height=r.height,
                          frac_bits=r.frac_bits,
                          rom_words=HEADER_WORDS + qscene.n_slots * SLOT_WORDS
-                         + qscene.n_triangles + 1, m_width=mw, o_width=ow)
+                         + shape[0] * shape[1] + qscene.n_triangles + 1, m_width=mw,
+                         o_width=ow, cull=shape)
     h = dict(magic=MAGIC, version=VERSION, format_tag=tag, header_words=HEADER_WORDS,
              n_slots=qscene.n_slots,
-             n_triangles=qscene.n_triangles, coord_bits=qscene.quant.coord_bits,
+             n_triangles=qscene.n_triangles, cull_rows=shape[0], cull_row_words=shape[1],
+             cull_units=shape[2], cull_cluster=shape[3], coord_bits=qscene.quant.coord_bits,
              dir_bits=qscene.quant.dir_bits, frac_bits=r.frac_bits, width=r.width,
              height=r.height, shading=SHADING_CODES[qscene.shading],
              background=_rgb565(qscene.background),
@@ -132,7 +167,7 @@ def rom_from_scene(qscene, widths, *, tag=None):
         h[f"w_{f.name}"] = getattr(widths, f.name)
     cols = np.array([[_rgb565(c[0]), _rgb565(c[1])] for c in qscene.colors], np.int64)
     return RomImage(h, qscene.slots.copy(), qscene.slot_ids.copy(), cols.reshape(-1, 2),
-                    slot_folds(qscene.slots))
+                    slot_folds(qscene.slots), None if cull is None else cull.copy())
 
 
 def encode(rom, total=None):
@@ -147,6 +182,8 @@ def encode(rom, total=None):
         words += [int(v) & 0xFFFFFFFF for v in slot.reshape(-1)]
         words += [int(v) & 0xFFFFFFFF for v in ids]
         words.append(int(fold) & 0xFFFFFFFF)
+    if rom.cull is not None:
+        words += cull_words(rom.cull)
     for front, back in rom.colors:
         words.append(int(front) | (int(back) << 16))
     if total is not None:
@@ -174,15 +211,26 @@ def decode(words):
     h = {name: (_signed(words[i]) if kind == "s" else words[i])
          for i, (name, kind) in enumerate(HEADER_FIELDS)}
     ns, nt = h["n_slots"], h["n_triangles"]
-    expect = HEADER_WORDS + ns * SLOT_WORDS + nt + 1
+    rows, wpr = h["cull_rows"], h["cull_row_words"]
+    cull_at = HEADER_WORDS + ns * SLOT_WORDS
+    tri_at = cull_at + rows * wpr
+    expect = tri_at + nt + 1
     if len(words) < expect:
         raise CremaError(f"scene ROM has {len(words)} words, its header needs {expect}")
-    body = np.array([_signed(w) for w in words[HEADER_WORDS:HEADER_WORDS + ns * SLOT_WORDS]],
+    body = np.array([_signed(w) for w in words[HEADER_WORDS:cull_at]],
                     np.int64).reshape(ns, SLOT_WORDS)
-    tri = np.array(words[HEADER_WORDS + ns * SLOT_WORDS:expect - 1], np.int64)
+    cull = None
+    if rows:
+        n_clusters = ns // h["cull_cluster"] if h["cull_cluster"] else 0
+        if n_clusters < 1 or cull_row_words(n_clusters) != wpr:
+            raise CremaError("scene ROM's cull table does not match its slots")
+        cw = words[cull_at:tri_at]
+        cull = np.array([[(cw[r * wpr + c // 32] >> (c % 32)) & 1 for c in range(n_clusters)]
+                         for r in range(rows)], bool)
+    tri = np.array(words[tri_at:expect - 1], np.int64)
     colors = np.stack([tri & 0xFFFF, tri >> 16], axis=-1).reshape(nt, 2)
     return RomImage(h, body[:, :SLOT_COORD_WORDS].reshape(ns, 4, 3),
-                    body[:, [SLOT_ID1, SLOT_ID2]], colors, body[:, SLOT_FOLD])
+                    body[:, [SLOT_ID1, SLOT_ID2]], colors, body[:, SLOT_FOLD], cull)
 
 
 #: Words of one block RAM as the ROM is mapped (512 x 36); ROM sizes in a design are

@@ -48,8 +48,8 @@ class BuiltDesign:
     units, cluster : int
         The streaming engine's ray units and slots per cluster (0 for a grid).
     culled : bool
-        The streaming engine's cull table was computed for the built scene (such a build
-        cannot take another scene: its table would leave out what the new scene needs).
+        The built scene's cull table leaves clusters out (a capacity build's names every
+        cluster); a swapped scene brings its own table in its ROM image.
     scene : str or None
         The scene now in the ROM (None: the one it was built with).
     scene_triangles : int or None

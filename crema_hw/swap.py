@@ -26,16 +26,13 @@ def fit_scene(built, scene_path):
     raises CremaError saying what does not fit."""
     from .scene import load_scene
     from .system import design_for_scene
-    if built.culled:
-        raise CremaError("the built design is a streaming engine whose cull table belongs "
-                         "to its own scene; to swap scenes build a capacity design (--slots "
-                         "N --coord-bits C --dir-bits D), which streams every cluster")
     fs = load_scene(scene_path, width=built.width, height=built.height,
                     coord_bits=built.coord_bits, dir_bits=built.dir_bits)
     try:
         if built.engine == "stream":
+            # the new scene's own cull table goes into the ROM with it
             d = design_for_scene(fs, n_slots=built.slots, engine="stream", units=built.units,
-                                 cluster=built.cluster, cull=False)
+                                 cluster=built.cluster)
         else:
             d = design_for_scene(fs, n_slots=built.slots, macs=built.macs_per_np)
     except CremaError as exc:
@@ -58,10 +55,13 @@ def fit_scene(built, scene_path):
                              f"design has {built.shader_widths[k]}")
     if d.qscene.rays.frac_bits != built.frac_bits:
         raise CremaError("scene's ray generator differs from the design's")
+    cull = (0, 0, 0, 0) if built.engine != "stream" else d.cull_shape
     tag = design_tag(slots=built.slots, widths=built.widths, width=built.width,
                      height=built.height, frac_bits=built.frac_bits, rom_words=built.rom_words,
-                     m_width=built.shader_widths["m"], o_width=built.shader_widths["o"])
-    return encode(rom_from_scene(d.qscene, d.config.widths, tag=tag),
+                     m_width=built.shader_widths["m"], o_width=built.shader_widths["o"],
+                     cull=cull)
+    return encode(rom_from_scene(d.qscene, d.config.widths, tag=tag, cull=d.masks,
+                                 units=built.units, cluster=built.cluster),
                   total=built.rom_words), d
 
 

@@ -18,12 +18,13 @@ from amaranth.lib.wiring import In, Out
 
 from .errors import CremaError
 from .gateware.grid import Grid, GridTiming
-from .gateware.stream import StreamEngine
+from .gateware.stream import MAX_CLUSTERS, StreamEngine
 from .gateware.loader import SceneLoader
 from .gateware.raygen import RayGenerator, tag_width
 from .gateware.records import PixelWriteSignature, vec3
 from .gateware.shader import Shader
-from .rom import BLOCK_WORDS, HEADER_WORDS, design_tag, encode, rom_from_scene, shader_widths
+from .rom import (BLOCK_WORDS, HEADER_WORDS, cull_row_words, design_tag, encode,
+                  rom_from_scene, shader_widths)
 from .spec import ERROR_PIXEL, SLOT_WORDS
 from .widths import GridConfig, Widths, capacity_widths, derive_widths
 
@@ -128,8 +129,19 @@ class Design:
         return self.qscene.height
 
     @property
+    def cull_shape(self):
+        """``(rows, row words, units, cluster)`` of the cull table in the ROM (zeros for
+        a grid)."""
+        if self.masks is None:
+            return (0, 0, 0, 0)
+        return (self.masks.shape[0], cull_row_words(self.masks.shape[1]), self.units,
+                self.cluster)
+
+    @property
     def triangle_capacity(self):
-        return len(self.words) - HEADER_WORDS - self.config.n_slots * SLOT_WORDS - 1
+        rows, wpr, _, _ = self.cull_shape
+        return (len(self.words) - HEADER_WORDS - self.config.n_slots * SLOT_WORDS
+                - rows * wpr - 1)
 
     def facts(self):
         """The report fields that describe the design."""
@@ -140,7 +152,8 @@ class Design:
                     dir_bits=self.config.dir_bits, clocks_per_ray=self.clocks_per_ray,
                     macs_per_np=self.macs, width=self.width, height=self.height,
                     engine=self.engine, units=self.units, cluster=self.cluster,
-                    culled=self.masks is not None, frame_clocks=self.frame_clocks,
+                    culled=bool(self.masks is not None and not self.masks.all()),
+                    cull_rows=self.cull_shape[0], frame_clocks=self.frame_clocks,
                     tests_per_frame=self.tests_per_frame,
                     widths=self.config.widths.as_dict(), eye_range=self.eye_range,
                     shader_widths={"m": self.m_width, "o": self.o_width})
@@ -155,7 +168,6 @@ STREAM_UNITS = 16
 #: Slots per cluster of the streaming engine's cull table (at most this many clusters per
 #: table row: more clusters make the table wider; fewer, coarser).
 STREAM_CLUSTER = 8
-MAX_CLUSTERS = 64
 
 
 def design_for_scene(fscene, *, n_slots=None, capacity=None, macs=1, compare_bits=None,
@@ -216,27 +228,35 @@ def design_for_scene(fscene, *, n_slots=None, capacity=None, macs=1, compare_bit
         raise CremaError(f"depth shading needs g = {g} > {Shader.G_MAX}")
     config = GridConfig(qs.n_slots, widths, fscene.coord_bits, fscene.dir_bits)
     m_width, o_width = shader_widths(qs.depth_params)
-    total = rom_capacity(qs.n_slots, max(qs.n_triangles, 2 * qs.n_slots))
+    masks, shape = None, (0, 0, 0, 0)
+    if engine == "stream":
+        # the cull table travels in the ROM; a capacity design (or cull=False) names every
+        # cluster for every tile, and a scene swapped in later brings its own table
+        n_clusters = qs.n_slots // cluster
+        masks = np.ones((qs.width * qs.height // units, n_clusters), bool)
+        if capacity is None and cull:
+            from .model.stream import cull_masks
+            lo, hi = qbox.eye_box
+            masks = cull_masks(qs.slots, qs.slot_ids, lo, hi, qs.rays, units, cluster)
+        shape = (masks.shape[0], cull_row_words(n_clusters), units, cluster)
+    total = rom_capacity(qs.n_slots, max(qs.n_triangles, 2 * qs.n_slots),
+                         shape[0] * shape[1])
     tag = design_tag(slots=qs.n_slots, widths=widths, width=qs.width, height=qs.height,
                      frac_bits=qs.rays.frac_bits, rom_words=total, m_width=m_width,
-                     o_width=o_width)
-    words = encode(rom_from_scene(qs, widths, tag=tag), total=total)
+                     o_width=o_width, cull=shape)
+    words = encode(rom_from_scene(qs, widths, tag=tag, cull=masks, units=units if masks
+                                  is not None else 0, cluster=cluster or 0), total=total)
     if engine == "grid":
         return Design(qs, config, macs, compare_bits, m_width, o_width, rng, words, tag)
-    masks = None
-    if capacity is None and cull:
-        from .model.stream import cull_masks
-        lo, hi = qbox.eye_box
-        masks = cull_masks(qs.slots, qs.slot_ids, lo, hi, qs.rays, units, cluster)
     return Design(qs, config, macs, compare_bits, m_width, o_width, rng, words, tag,
                   engine="stream", units=units, cluster=cluster, masks=masks)
 
 
-def rom_capacity(n_slots, n_triangles):
-    """Words of the scene ROM in a design: header, slots, triangle table, CRC, rounded up
-    to whole block RAMs. Images of smaller scenes are padded with fixed filler words
-    (:func:`crema_hw.rom.salt`), so any scene that fits can be swapped in."""
-    need = HEADER_WORDS + n_slots * SLOT_WORDS + n_triangles + 1
+def rom_capacity(n_slots, n_triangles, cull_words=0):
+    """Words of the scene ROM in a design: header, slots, cull table, triangle table, CRC,
+    rounded up to whole block RAMs. Images of smaller scenes are padded with fixed filler
+    words (:func:`crema_hw.rom.salt`), so any scene that fits can be swapped in."""
+    need = HEADER_WORDS + n_slots * SLOT_WORDS + cull_words + n_triangles + 1
     return -(-need // BLOCK_WORDS) * BLOCK_WORDS
 
 
@@ -268,8 +288,9 @@ class RayTracer(wiring.Component):
         d = design
         w = d.config.widths
         self.grid = d.engine_component(tag_width(d.pixels))
+        rows, wpr, _, _ = d.cull_shape
         self.loader = SceneLoader(d.words, d.config.n_slots, w.coord, tag=d.tag, id_width=w.id,
-                                  m_width=d.m_width, o_width=d.o_width)
+                                  m_width=d.m_width, o_width=d.o_width, cull_words=rows * wpr)
         super().__init__({"buttons": In(5), "pixels": Out(PixelWriteSignature(tag_width(d.pixels))),
                           "frame_done": Out(1), "frames": Out(16), "error": Out(2),
                           "eye_offset": Out(vec3(signed(w.coord)))})

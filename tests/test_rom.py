@@ -28,6 +28,25 @@ def test_round_trip_binary_and_hex(tmp_path, seed):
     assert tuple(back.header[f"eye_{a}"] for a in "xyz") == tuple(qs.eye)
 
 
+@pytest.mark.parametrize("clusters", [5, 32, 33, 64])
+def test_cull_table_round_trip(tmp_path, clusters):
+    """The streaming engine's cull table: rows of one or two words, cluster 0 in bit 0."""
+    qs = quantise(load_scene(write_scene(tmp_path, star_mesh(1))), n_slots=8 * clusters)
+    rng = np.random.default_rng(clusters)
+    cull = rng.random((12, clusters)) < 0.4
+    rom = rom_from_scene(qs, derive_widths(qs), cull=cull, units=4, cluster=8)
+    words = encode(rom)
+    back = decode(words)
+    assert back == rom and np.array_equal(back.cull, cull)
+    wpr = 1 if clusters <= 32 else 2
+    assert back.header["cull_rows"] == 12 and back.header["cull_row_words"] == wpr
+    at = HEADER_WORDS + 8 * clusters * SLOT_WORDS
+    assert words[at] & 1 == int(cull[0, 0])
+    assert len(words) == at + 12 * wpr + qs.n_triangles + 1
+    plain = rom_from_scene(qs, derive_widths(qs))
+    assert plain.cull is None and plain != rom
+
+
 def test_corruption_is_detected(tmp_path, default_scene):
     _, qs = default_scene
     words = encode(rom_from_scene(qs, derive_widths(qs)))

@@ -50,6 +50,20 @@ def test_pysim_stream_engine_culled_frame(tmp_path):
     assert (want.ids >= 0).sum() >= 10
 
 
+def test_stream_engine_takes_its_cull_table_from_the_rom(tmp_path):
+    """The ROM's cull table, not the one the engine was built with, decides what streams:
+    a ROM whose table names no cluster (same design tag) gives an empty frame."""
+    from crema_hw.rom import decode, encode
+    design = design_for_scene(small_random_scene(tmp_path, 4, 16, 8), engine="stream",
+                              units=8)
+    rom = decode(design.words)
+    rom.cull = np.zeros_like(rom.cull)
+    empty = dataclasses.replace(design, words=encode(rom, total=len(design.words)))
+    res = simulate(empty, engine="pysim")
+    assert (res["pixels"] == res["pixels"][0, 0]).all()
+    assert (model.render(design.qscene).ids >= 0).any()
+
+
 @pytest.mark.parametrize("engine", ["grid", "stream"])
 def test_camera_move_reruns_setup_and_matches_model(engine):
     design = design_for_scene(load_scene(width=16, height=8), eye_range=0.5, engine=engine,
@@ -104,7 +118,8 @@ def test_cxxrtl_stream_engine_frame_cycles(tmp_path):
     from crema_hw.gateware.setup import SlotSetup
     frame = res["stats"]["frame_cycles"]
     budget = design.frame_clocks + SlotSetup.cycles_for(design.config.n_slots)
-    assert 0.9 * budget < frame - len(design.words) < 1.02 * budget
+    load = RayTracer(design).loader.load_cycles
+    assert 0.95 * budget < frame - load <= budget
 
 
 def test_cxxrtl_random_small_scene_full_640x480_dvi(tmp_path):

@@ -63,6 +63,9 @@ class SceneLoader(wiring.Component):
         Width of the triangle ids the shader asks colours for.
     m_width, o_width : int
         Widths of the depth-shading constants the shader takes.
+    cull_words : int
+        Words of the streaming engine's cull table, which follows the slots in the ROM and
+        goes to the engine on the load bus (``cull_en``) before the setup; 0 for a grid.
 
     Members
     -------
@@ -85,12 +88,13 @@ class SceneLoader(wiring.Component):
     """
 
     def __init__(self, words, n_slots, coord_width, *, tag, id_width=16, m_width=64,
-                 o_width=64):
+                 o_width=64, cull_words=0):
         if n_slots < 1:
             raise ValueError(f"the grid needs at least one slot, not {n_slots!r}")
         if not 0 <= tag < 1 << 32:
             raise ValueError(f"the format tag must be a 32-bit word, not {tag!r}")
         self.tag = tag
+        self.cull_words = cull_words
         self.words = list(words)
         self.n_slots = n_slots
         self.coord_width = coord_width
@@ -101,16 +105,22 @@ class SceneLoader(wiring.Component):
         super().__init__({
             "start": In(1), "eye_offset": In(vec3(signed(coord_width))), "done": Out(1),
             "error": Out(2),
-            "load": Out(SceneLoadSignature(n_slots, coord_width)),
+            "load": Out(SceneLoadSignature(n_slots, coord_width, cull_words)),
             "camera": Out(CameraSignature()),
             "shading": Out(ShadingSignature(m_width, o_width)),
             "colours": In(ColourReadSignature(id_width)),
         })
 
     @property
-    def colour_table(self):
-        """Word address of the triangle table (after the header and the slot records)."""
+    def cull_table(self):
+        """Word address of the cull table (after the header and the slot records)."""
         return HEADER_WORDS + self.n_slots * SLOT_WORDS
+
+    @property
+    def colour_table(self):
+        """Word address of the triangle table (after the slot records and the cull
+        table)."""
+        return self.cull_table + self.cull_words
 
     @property
     def triangle_capacity(self):
@@ -126,8 +136,10 @@ class SceneLoader(wiring.Component):
     def load_cycles(self):
         """Cycles from ``start`` to the grid's ``setup`` pulse: the check, the slot count,
         the camera and shading fields, one cycle per slot word, and two to finish the last
-        read."""
-        return self.check_cycles + 1 + 2 + len(CAMERA_FIELDS) + self.n_slots * SLOT_WORDS + 2
+        read; then one per cull-table word and two more, if there is a table."""
+        cull = self.cull_words + 2 if self.cull_words else 0
+        return (self.check_cycles + 1 + 2 + len(CAMERA_FIELDS) + self.n_slots * SLOT_WORDS + 2
+                + cull)
 
     def elaborate(self, platform):
         m = Module()
@@ -170,6 +182,10 @@ class SceneLoader(wiring.Component):
         pend_slot = Signal.like(slot)
         pend_word = Signal.like(word)
         pend_real = Signal()    # the slot exists in the ROM (else: load an empty slot)
+        cull_i = Signal(range(self.cull_words + 2))
+        cull_pend = Signal()
+        cull_pend_i = Signal.like(cull_i)
+
         def begin():
             """On ``start``: read word 0 and check the image from the first word."""
             with m.If(self.start):
@@ -249,7 +265,22 @@ class SceneLoader(wiring.Component):
                     with m.Else():
                         m.d.sync += word.eq(word + 1)
                 with m.Elif(~pend):
-                    m.next = "SETUP"
+                    if self.cull_words:
+                        m.d.sync += [cull_i.eq(0), cull_pend.eq(0)]
+                        m.next = "CULL"
+                    else:
+                        m.next = "SETUP"
+            if self.cull_words:
+                with m.State("CULL"):
+                    # the cull table, one word a clock onto the load bus (cull_en)
+                    m.d.comb += rd.addr.eq(self.cull_table + Mux(cull_i < self.cull_words,
+                                                                 cull_i, 0))
+                    m.d.sync += [cull_pend.eq(cull_i < self.cull_words),
+                                 cull_pend_i.eq(cull_i)]
+                    with m.If(cull_i < self.cull_words):
+                        m.d.sync += cull_i.eq(cull_i + 1)
+                    with m.Elif(~cull_pend):
+                        m.next = "SETUP"
             with m.State("SETUP"):
                 m.d.comb += load.setup.eq(1)
                 m.next = "WAIT"
@@ -271,6 +302,10 @@ class SceneLoader(wiring.Component):
                 m.d.comb += load.data.eq(-1)
             with m.Else():
                 m.d.comb += load.data.eq(0)
+
+        with m.If(cull_pend):
+            m.d.comb += [load.cull_en.eq(1), load.cull_addr.eq(cull_pend_i),
+                         load.data.eq(rd.data)]
 
         # the triangle table for the shader, on the second read port
         col = self.colours

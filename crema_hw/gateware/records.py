@@ -107,14 +107,20 @@ class SceneLoadSignature(wiring.Signature):
         Pulse: every nano processor computes its per-frame terms for ``eye``.
     busy : In(1)
         The grid's setup is running (results are usable when it falls).
+    cull_en : Out(1)
+        Word ``cull_addr`` of the streaming engine's cull table is on ``data`` (a grid
+        ignores it).
+    cull_addr : Out(range(cull_words))
     """
 
-    def __init__(self, n_slots, coord_width):
+    def __init__(self, n_slots, coord_width, cull_words=0):
         self.n_slots, self.coord_width = n_slots, coord_width
+        self.cull_words = cull_words
         super().__init__({
             "en": Out(1), "slot": Out(range(max(2, n_slots))),
             "word": Out(range(SLOT_WORDS)), "data": Out(signed(32)),
             "eye": Out(vec3(signed(coord_width))), "setup": Out(1), "busy": In(1),
+            "cull_en": Out(1), "cull_addr": Out(range(max(2, cull_words))),
         })
 
 

@@ -3,7 +3,7 @@ slot tables stream past from block RAM; its triangle count is bounded by block R
 logic."""
 
 import numpy as np
-from amaranth import Module, Mux, Signal, signed
+from amaranth import Cat, Module, Mux, Signal, signed
 from amaranth.lib import wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
@@ -14,7 +14,10 @@ from .rayunit import (CLOCKS_PER_SLOT, META_DELAY, RayUnit, bus_layout, fan_out,
 from .records import SceneLoadSignature, hit_stream, ray_stream
 from .setup import SLOT_STRIDE, SlotSetup, meta_layout
 
-__all__ = ["StreamEngine"]
+__all__ = ["StreamEngine", "MAX_CLUSTERS"]
+
+#: Clusters a cull-table row names at most (two 32-bit ROM words).
+MAX_CLUSTERS = 64
 
 
 class StreamEngine(wiring.Component):
@@ -78,13 +81,18 @@ class StreamEngine(wiring.Component):
         if masks.ndim != 2 or masks.shape[1] != self.n_clusters:
             raise ValueError(f"masks must have {self.n_clusters} columns, not shape "
                              f"{masks.shape}")
+        if self.n_clusters > MAX_CLUSTERS:
+            raise ValueError(f"{self.n_clusters} clusters; the cull table holds at most "
+                             f"{MAX_CLUSTERS} (use larger clusters)")
         self.masks = masks
+        self.row_words = -(-self.n_clusters // 32)
+        self.cull_words = masks.shape[0] * self.row_words
         self.tag_width = tag_width
         self.branching = branching
         w = config.widths
         self._drain = RayUnit.drain_for(w)
         super().__init__({
-            "load": In(SceneLoadSignature(config.n_slots, w.coord)),
+            "load": In(SceneLoadSignature(config.n_slots, w.coord, self.cull_words)),
             "rays": In(ray_stream(w.d, tag_width)),
             "hits": Out(hit_stream(w.a, w.b, w.id, tag_width)),
         })
@@ -148,6 +156,20 @@ class StreamEngine(wiring.Component):
         rows = [sum(1 << int(c) for c in np.flatnonzero(row)) for row in self.masks]
         m.submodules.cull = cull = Memory(shape=self.n_clusters, depth=len(rows), init=rows)
         c_rd = cull.read_port()
+        c_wr = cull.write_port()
+        # the cull table from the load bus (crema_hw.rom: rows of one or two words, cluster
+        # 0 in bit 0 of a row's first word); a row is written when its last word arrives
+        with m.If(load.cull_en):
+            if self.row_words == 1:
+                m.d.comb += [c_wr.en.eq(1), c_wr.addr.eq(load.cull_addr),
+                             c_wr.data.eq(load.data)]
+            else:
+                low = Signal(32)
+                with m.If(load.cull_addr[0]):
+                    m.d.comb += [c_wr.en.eq(1), c_wr.addr.eq(load.cull_addr >> 1),
+                                 c_wr.data.eq(Cat(low, load.data))]
+                with m.Else():
+                    m.d.sync += low.eq(load.data)
 
         # ------------------------------------------------------- load and setup
         ld_en = Signal()
