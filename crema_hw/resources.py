@@ -29,7 +29,10 @@ MAC_LUTS_PER_BIT = 7
 
 
 def _ebr(words, pixels):
-    rom = 2 * math.ceil(words / 512)        # 512 x 36 mode; two read ports (loader, shader)
+    # the ROM's two read ports (loader, shader) share true dual-port blocks; yosys gives
+    # even a one-block ROM two (1K x 18 mode, 2 wide). An upper bound for large ROMs
+    # (yosys packs the 36-bit mode's parity bits: 20 blocks where this says 22).
+    rom = max(2, memory_ebr(words, 32))
     fb = math.ceil(pixels / 1024)           # 1K x 18 mode
     return rom + fb
 

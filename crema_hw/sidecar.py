@@ -30,7 +30,10 @@ class BuiltDesign:
         Nano processors and their triangle capacity (two per slot).
     coord_bits, dir_bits : int
         Quantisation of the design (the widths below were derived for them).
-    clocks_per_ray, macs_per_np : int
+    clocks_per_ray : int or float
+        The grid's K, or the streaming engine's modeled clocks a ray (frame clocks over
+        pixels).
+    macs_per_np : int
     width, height : int
         Frame size of the ray generator and frame buffer.
     widths : dict
@@ -120,6 +123,13 @@ class BuiltDesign:
                 need = "an object of positive integers"
             elif name == "scene":
                 ok, need = v is None or isinstance(v, str), "a string"
+            elif name == "engine":
+                ok, need = v in ("grid", "stream"), "'grid' or 'stream'"
+            elif name == "culled":
+                ok, need = isinstance(v, bool), "true or false"
+            elif name == "clocks_per_ray":
+                ok = isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0
+                need = "a positive number"
             else:
                 ok = v is None and f.default is None or (
                     isinstance(v, int) and not isinstance(v, bool) and v >= 0)

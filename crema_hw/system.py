@@ -198,8 +198,10 @@ def design_for_scene(fscene, *, n_slots=None, capacity=None, macs=1, compare_bit
         if pixels % units:
             raise CremaError(f"--units {units} does not divide the frame's {pixels} pixels")
         qs = quantise(fscene, n_slots=n_slots)
-        if cluster is None:
-            cluster = max(STREAM_CLUSTER, -(-qs.n_slots // MAX_CLUSTERS))
+        if cluster is None:       # a power of two, at most MAX_CLUSTERS clusters
+            cluster = STREAM_CLUSTER
+            while cluster * MAX_CLUSTERS < qs.n_slots:
+                cluster *= 2
         if qs.n_slots % cluster:            # pad to whole clusters
             qs = quantise(fscene, n_slots=-(-qs.n_slots // cluster) * cluster)
     else:

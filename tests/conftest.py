@@ -41,7 +41,18 @@ dir_bits = {dir_bits}
     return toml
 
 
+#: The torus scene (48 triangles, 24 slots): the small scene the CREMA grid holds, for the
+#: grid's gateware simulations (the embedded default, a 1,152-triangle knot, streams).
+TORUS = os.path.join(os.path.dirname(__file__), "..", "crema_hw", "scenes", "torus.toml")
+
+
 @pytest.fixture(scope="session")
 def default_scene():
     fs = load_scene()
+    return fs, quantise(fs)
+
+
+@pytest.fixture(scope="session")
+def torus_scene():
+    fs = load_scene(TORUS)
     return fs, quantise(fs)

@@ -170,9 +170,9 @@ def widest(*ws):
     return type(ws[0])(**{k: max(getattr(w, k) for w in ws) for k in ws[0].as_dict()})
 
 
-def test_grid_default_scene_bit_exact_with_reload(default_scene):
+def test_grid_torus_scene_bit_exact_with_reload(torus_scene):
     import dataclasses
-    fs, qs = default_scene
+    fs, qs = torus_scene
     d = model.ray_directions(qs.rays)
     rays = d[np.r_[0:8, 4100:4124:3, 6000:6020:2, 9000:9030:4]]
     # second frame: the camera moved (new eye), the nano processors redo their setup;

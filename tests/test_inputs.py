@@ -15,7 +15,7 @@ import pytest
 import trimesh
 from hypothesis import given, settings, strategies as st
 
-from conftest import star_mesh, write_scene
+from conftest import TORUS, star_mesh, write_scene
 from crema_hw.errors import CremaError
 from crema_hw.scene import load_scene, quantise
 from crema_hw.scene.pairing import dual_graph, maximum_matching, pair_triangles
@@ -256,7 +256,7 @@ def test_rom_tool_into_a_closed_pipe_is_quiet(tmp_path):
 def test_truncated_bitstream_is_named_as_such(tmp_path):
     from crema_hw.sidecar import BuiltDesign, write_sidecars
     from crema_hw.system import design_for_scene
-    d = design_for_scene(load_scene(width=8, height=4))
+    d = design_for_scene(load_scene(TORUS, width=8, height=4))
     bit = tmp_path / "top.bit"
     bit.write_bytes(b"\xff\x00crema\x00\xff\xff\xbd\xb3" + bytes(200))
     write_sidecars(str(bit), BuiltDesign.from_design(d), d.words)
@@ -355,12 +355,13 @@ def test_auto_engine_takes_the_grid_where_it_fits_and_streams_otherwise(tmp_path
     from crema_hw.build import choose_design
     from crema_hw.scene import load_scene
     ns = argparse.Namespace(macs=1, variant="85F", engine="auto", units=None)
-    assert choose_design(load_scene(), ns, None).engine == "grid"
+    assert choose_design(load_scene(TORUS), ns, None).engine == "grid"
+    assert choose_design(load_scene(), ns, None).engine == "stream"     # the 1,152-tri knot
     big = load_scene(write_scene(tmp_path, star_mesh(1, subdivisions=2), name="big"))
     d = choose_design(big, ns, None)
     assert d.engine == "stream" and d.config.n_slots >= 160 and d.masks is not None
     ns.engine, ns.units = "stream", 8
-    assert choose_design(load_scene(), ns, None).units == 8
+    assert choose_design(load_scene(TORUS), ns, None).units == 8
 
 
 def test_a_scene_too_big_for_both_engines_names_what_fits_for_each(tmp_path):

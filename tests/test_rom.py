@@ -10,7 +10,7 @@ from crema_hw.rom import (HEADER_WORDS, SLOT_WORDS, decode, encode, from_hex, re
                           rom_from_scene, to_hex, write_rom)
 from crema_hw.scene import load_scene, quantise
 from crema_hw.widths import derive_widths
-from conftest import star_mesh, write_scene
+from conftest import TORUS, star_mesh, write_scene
 
 
 @pytest.mark.parametrize("seed", range(3))
@@ -72,14 +72,14 @@ def test_rom_cli_prints_summary_and_writes(tmp_path):
     out = tmp_path / "scene.rom"
     r = run("tools.rom", "-o", str(out), "--hex")
     assert r.returncode == 0, r.stderr
-    assert "24 slots" in r.stdout and "pairing ratio 1.000" in r.stdout
+    assert "576 slots" in r.stdout and "pairing ratio 1.000" in r.stdout
     assert "widths:" in r.stdout and "bytes" in r.stdout
     assert read_rom(out) == read_rom(tmp_path / "scene.hex")
 
 
 @pytest.mark.parametrize("args,needle", [
     (["missing.toml"], "not found"),
-    (["--slots", "3"], "needs 24 slots"),
+    (["--slots", "3"], "needs 576 slots"),
     (["--coord-bits", "99"], "--coord-bits 99 unsupported"),
 ])
 def test_rom_cli_errors_are_one_line_and_write_nothing(tmp_path, args, needle):
@@ -98,7 +98,7 @@ def test_design_roms_fill_whole_block_rams_with_distinct_blocks():
     from crema_hw.rom import BLOCK_WORDS, rom_error
     from crema_hw.scene import load_scene
     from crema_hw.system import design_for_scene
-    d = design_for_scene(load_scene(width=8, height=4), capacity=(120, 10, 10))
+    d = design_for_scene(load_scene(TORUS, width=8, height=4), capacity=(120, 10, 10))
     assert len(d.words) % BLOCK_WORDS == 0 and len(d.words) >= 3 * BLOCK_WORDS
     blocks = [tuple(d.words[i:i + BLOCK_WORDS]) for i in range(0, len(d.words), BLOCK_WORDS)]
     assert len(set(blocks)) == len(blocks)
@@ -107,4 +107,5 @@ def test_design_roms_fill_whole_block_rams_with_distinct_blocks():
         assert len(set(sl)) == len(sl)
     assert rom_error(d.words, d.tag) == 0
     # the same scene swapped again gives the same image (the filler is fixed)
-    assert design_for_scene(load_scene(width=8, height=4), capacity=(120, 10, 10)).words == d.words
+    assert design_for_scene(load_scene(TORUS, width=8, height=4),
+                            capacity=(120, 10, 10)).words == d.words

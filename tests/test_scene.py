@@ -9,12 +9,31 @@ from crema_hw.scene import load_scene, pair_triangles, quantise, float_ray_direc
 from conftest import star_mesh, write_scene
 
 
-def test_default_scene_is_small_closed_and_non_convex(default_scene):
+def test_default_scene_is_a_closed_knot_of_over_a_thousand_triangles(default_scene):
     fs, qs = default_scene
+    mesh = trimesh.Trimesh(fs.vertices, fs.faces, process=False)
+    assert len(fs.faces) == 1152 and mesh.is_watertight and mesh.volume > 0
+    # the strands cross: some camera ray meets the surface four times or more
+    from crema_hw.reference import intersect_mt
+    t = intersect_mt(np.asarray(fs.camera.eye), float_ray_directions(fs.camera)[::5],
+                     fs.triangles)
+    crossings = [len(np.unique(np.round(row[np.isfinite(row)], 9))) for row in t]
+    assert max(crossings) >= 4
+    assert qs.n_slots == 576 and qs.pairing_ratio == 1.0
+
+
+def test_default_mesh_is_the_generator_s():
+    from tools.default_mesh import MESH_PATH, same_mesh
+    from crema_hw.meshes import trefoil_knot
+    assert same_mesh(MESH_PATH, trefoil_knot())
+    assert not same_mesh(MESH_PATH, trefoil_knot(segments=71))
+
+
+def test_torus_scene_is_small_closed_and_non_convex(torus_scene):
+    fs, qs = torus_scene
     mesh = trimesh.Trimesh(fs.vertices, fs.faces, process=False)
     assert len(fs.faces) <= 64
     assert mesh.is_watertight
-    # non-convex, and occlusion shows: some camera ray crosses the surface four times
     from crema_hw.reference import intersect_mt
     t = intersect_mt(np.asarray(fs.camera.eye), float_ray_directions(fs.camera), fs.triangles)
     crossings = [len(np.unique(np.round(row[np.isfinite(row)], 9))) for row in t]

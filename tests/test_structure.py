@@ -13,6 +13,7 @@ from crema_hw.scene import load_scene
 from crema_hw.sidecar import BuiltDesign, read_sidecars, write_sidecars
 from crema_hw.spec import EMPTY_SLOT, SLOT_FOLD, SLOT_ID1, SLOT_ID2, SLOT_RECORD, SLOT_WORDS
 from crema_hw.system import design_for_scene
+from conftest import TORUS
 
 ROOT = os.path.dirname(crema_hw.__file__)
 
@@ -65,19 +66,20 @@ def test_slot_record_table():
 
 @pytest.mark.parametrize("macs", [1, 3])
 def test_grid_design_and_timing_agree(macs):
-    d = design_for_scene(load_scene(width=16, height=8), macs=macs)
+    d = design_for_scene(load_scene(TORUS, width=16, height=8), macs=macs)
     grid = Grid(d.config, macs=macs, tag_width=7)
     t = GridTiming.plan(d.config.n_slots, d.config.widths, macs=macs)
     assert grid.timing == t == d.timing
     assert grid.clocks_per_ray == d.clocks_per_ray == t.clocks_per_ray == (15 if macs == 1 else 5)
-    assert grid.latency == 1 + t.nano.latency + t.tree_latency
+    assert t.broadcast == 3                  # 24 slots: a fan-out tree of 4, 16, 24
+    assert grid.latency == t.broadcast + t.nano.latency + t.tree_latency
     assert grid.selector_limbs.latency <= grid.clocks_per_ray
     single = GridTiming.plan(1, d.config.widths, macs=macs)
     assert single.limbs is None and single.tree_latency == 0
 
 
 def test_sidecar_round_trip_and_refusals(tmp_path):
-    d = design_for_scene(load_scene(width=16, height=8))
+    d = design_for_scene(load_scene(TORUS, width=16, height=8))
     built = BuiltDesign.from_design(d)
     bit = str(tmp_path / "top.bit")
     write_sidecars(bit, built, d.words)

@@ -10,7 +10,7 @@ from amaranth.sim import Simulator
 from crema_hw import model
 from crema_hw.scene import load_scene, quantise
 from crema_hw.system import RayTracer, design_for_scene
-from conftest import star_mesh, write_scene
+from conftest import TORUS, star_mesh, write_scene
 from sim.frame import capture_mode, simulate
 
 
@@ -27,8 +27,8 @@ def check_frame(design, engine, mode=None):
     return res, want
 
 
-def test_pysim_default_scene_frame_and_dvi():
-    design = design_for_scene(load_scene(width=12, height=6))
+def test_pysim_torus_grid_frame_and_dvi():
+    design = design_for_scene(load_scene(TORUS, width=12, height=6))
     res, want = check_frame(design, "pysim")
     assert (want.ids >= 0).any() and (want.ids < 0).any()
 
@@ -66,8 +66,8 @@ def test_stream_engine_takes_its_cull_table_from_the_rom(tmp_path):
 
 @pytest.mark.parametrize("engine", ["grid", "stream"])
 def test_camera_move_reruns_setup_and_matches_model(engine):
-    design = design_for_scene(load_scene(width=16, height=8), eye_range=0.5, engine=engine,
-                              units=16)
+    design = design_for_scene(load_scene(TORUS, width=16, height=8), eye_range=0.5,
+                              engine=engine, units=16)
     rt = RayTracer(design)
     frames = []
 
@@ -103,9 +103,25 @@ def test_camera_move_reruns_setup_and_matches_model(engine):
 
 
 def test_cxxrtl_default_scene_frame_and_dvi():
-    design = design_for_scene(load_scene(width=64, height=32))
-    res, _ = check_frame(design, "cxxrtl", mode=capture_mode(64, 32))
-    assert res["stats"]["frame_cycles"] < 64 * 32 * 15 + 2000
+    """The embedded default scene (1,152 triangles) as the build makes it: the streaming
+    engine, culled, a whole frame within its modeled clocks."""
+    from crema_hw.build import choose_design
+    import argparse
+    ns = argparse.Namespace(macs=1, variant="85F", engine="auto", units=None)
+    design = choose_design(load_scene(width=64, height=32), ns, None)
+    assert design.engine == "stream" and design.qscene.n_used == 1152
+    res, want = check_frame(design, "cxxrtl", mode=capture_mode(64, 32))
+    assert (want.ids >= 0).sum() > 200
+    from crema_hw.gateware.setup import SlotSetup
+    budget = (design.frame_clocks + SlotSetup.cycles_for(design.config.n_slots)
+              + RayTracer(design).loader.load_cycles)
+    assert res["stats"]["frame_cycles"] <= budget
+
+
+def test_cxxrtl_torus_grid_frame_cycles():
+    design = design_for_scene(load_scene(TORUS, width=32, height=16))
+    res, _ = check_frame(design, "cxxrtl", mode=capture_mode(32, 16))
+    assert res["stats"]["frame_cycles"] < 32 * 16 * 15 + 2000
 
 
 def test_cxxrtl_stream_engine_frame_cycles(tmp_path):
@@ -129,7 +145,7 @@ def test_cxxrtl_random_small_scene_full_640x480_dvi(tmp_path):
 
 def test_loader_reaches_setup_after_load_cycles():
     from crema_hw.gateware.loader import SceneLoader
-    d = design_for_scene(load_scene(width=8, height=4))
+    d = design_for_scene(load_scene(TORUS, width=8, height=4))
     ld = SceneLoader(d.words, d.config.n_slots, d.config.widths.coord, tag=d.tag)
     seen = {}
 

@@ -129,8 +129,9 @@ class SceneLoader(wiring.Component):
 
     @property
     def check_cycles(self):
-        """Cycles of the ROM check: one per word and one to decide."""
-        return self.depth + 1
+        """Cycles of the ROM check: one per word, one for the CRC's input register and one
+        to decide."""
+        return self.depth + 2
 
     @property
     def load_cycles(self):
@@ -172,8 +173,12 @@ class SceneLoader(wiring.Component):
         crc = Signal(32)
         crc_next = Signal(32)
         reg_mask, word_mask = crc32_masks()
+        # the CRC takes the ROM word one clock after it leaves the block RAMs (their output
+        # multiplexer and the CRC's XOR trees are timed apart)
+        crc_word = Signal(32)
+        crc_pend = Signal()
         m.d.comb += crc_next.eq(Cat(
-            (crc & reg_mask[i]).xor() ^ (rd.data & word_mask[i]).xor() for i in range(32)))
+            (crc & reg_mask[i]).xor() ^ (crc_word & word_mask[i]).xor() for i in range(32)))
         idx = Signal(range(len(cam_fields) + 2))
         slot = Signal(range(self.n_slots + 1))
         word = Signal(range(SLOT_WORDS))
@@ -190,7 +195,7 @@ class SceneLoader(wiring.Component):
             """On ``start``: read word 0 and check the image from the first word."""
             with m.If(self.start):
                 m.d.sync += [idx.eq(0), self.done.eq(0), self.error.eq(0),
-                             chk_addr.eq(1), chk_pend.eq(1), chk_index.eq(0),
+                             chk_addr.eq(1), chk_pend.eq(1), chk_index.eq(0), crc_pend.eq(0),
                              crc.eq(0xFFFFFFFF), chk_format.eq(1), chk_tag.eq(1)]
                 m.d.comb += rd.addr.eq(0)
                 m.next = "CHECK"
@@ -201,8 +206,11 @@ class SceneLoader(wiring.Component):
                 # the whole image, one word a clock: the magic, version and format tag,
                 # and the CRC-32 register (the last word is the CRC of all before it)
                 m.d.comb += rd.addr.eq(Mux(chk_addr < self.depth, chk_addr, 0))
+                m.d.sync += [crc_word.eq(rd.data), crc_pend.eq(chk_pend)]
+                with m.If(crc_pend):
+                    m.d.sync += crc.eq(crc_next)
                 with m.If(chk_pend):
-                    m.d.sync += [crc.eq(crc_next), chk_index.eq(chk_index + 1)]
+                    m.d.sync += chk_index.eq(chk_index + 1)
                     with m.If((chk_index == 0) & (rd.data != MAGIC)):
                         m.d.sync += chk_format.eq(0)
                     with m.If((chk_index == 1) & (rd.data != VERSION)):
@@ -212,7 +220,7 @@ class SceneLoader(wiring.Component):
                         m.d.sync += chk_tag.eq(0)
                 m.d.sync += [chk_pend.eq(chk_addr < self.depth),
                              chk_addr.eq(chk_addr + 1)]
-                with m.If(~chk_pend):
+                with m.If(~chk_pend & ~crc_pend):
                     with m.If(~chk_format):
                         m.d.sync += self.error.eq(ROM_BAD_FORMAT)
                         m.next = "ERROR"

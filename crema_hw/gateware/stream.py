@@ -66,7 +66,9 @@ class StreamEngine(wiring.Component):
             raise TypeError("config must be a crema_hw.widths.GridConfig")
         if units < 1 or units & (units - 1):
             raise ValueError(f"units must be a power of two, not {units!r}")
-        if cluster < 1 or config.n_slots % cluster:
+        if cluster < 1 or cluster & (cluster - 1):
+            raise ValueError(f"cluster must be a power of two, not {cluster!r}")
+        if config.n_slots % cluster:
             raise ValueError(f"{config.n_slots} slots are not a whole number of clusters of "
                              f"{cluster}")
         if tag_width < 1:
@@ -247,7 +249,7 @@ class StreamEngine(wiring.Component):
                     for i in reversed(range(self.n_clusters)):
                         with m.If(pending[i]):
                             m.d.comb += low.eq(i)
-                    m.d.sync += [pending.eq(pending & (pending - 1)), base.eq(low * C),
+                    m.d.sync += [pending.eq(pending & (pending - 1)), base.eq(low << (C.bit_length() - 1)),
                                  j.eq(0), step.eq(0), k.eq(0), c.eq(0)]
                     m.next = "STREAM"
             with m.State("STREAM"):
