@@ -56,8 +56,8 @@ def choose_design(fs, args, capacity):
     engine = getattr(args, "engine", None) or "auto"
     units = getattr(args, "units", None)
     if units is not None and engine == "grid":
-        raise CremaError("--units sizes the streaming engine; it does not apply to "
-                         "--engine grid")
+        raise CremaError("--units sizes the streaming engine; it does not apply to the "
+                         "grid engine")
     refusals = []
     if engine in ("auto", "grid"):
         design = design_for_scene(fs, capacity=capacity, macs=args.macs)

@@ -14,7 +14,12 @@ _ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 #: sizing, the flow (yosys and nextpnr options) and the board top.
 NETLIST_SOURCES = ("crema_hw/gateware", "crema_hw/spec.py", "crema_hw/widths.py",
                    "crema_hw/rom.py", "crema_hw/system.py", "crema_hw/flow.py",
-                   "crema_hw/scene", "boards")
+                   "crema_hw/scene", "boards",
+                   # the streaming engine's cull table (ROM contents) and the embedded
+                   # scenes a default build holds
+                   "crema_hw/model/stream.py", "crema_hw/scenes/default.toml",
+                   "crema_hw/scenes/trefoil.obj", "crema_hw/scenes/torus.toml",
+                   "crema_hw/scenes/torus.obj")
 
 
 def commit():

@@ -365,7 +365,6 @@ def main(argv=None):
     from crema_hw import model
     from crema_hw.frames import add_frame_args, check_frame_args, write_frame
     from crema_hw.scene import load_scene
-    from crema_hw.system import design_for_scene
     p = argparse.ArgumentParser(
         prog="python -m sim.frame",
         description="Simulate the whole machine (the gateware the bitstream is built from: ray "
@@ -377,9 +376,10 @@ def main(argv=None):
                         "(default cxxrtl)")
     p.add_argument("--macs", type=int, choices=(1, 3), default=1,
                    help="MACs per nano processor: 1 (K = 15) or 3 (K = 5) (default 1)")
-    p.add_argument("--geometry", choices=("grid", "stream"), default="grid",
-                   help="geometry engine: the CREMA grid or the streaming engine (the "
-                        "build's --engine) (default grid)")
+    p.add_argument("--geometry", choices=("auto", "grid", "stream"), default="auto",
+                   help="geometry engine, as the build's --engine: the CREMA grid, the "
+                        "streaming engine, or auto: the grid where the scene fits it on "
+                        "the 85F (default auto)")
     p.add_argument("--units", type=int, default=None,
                    help="ray units of the streaming engine, a power of two (default 16)")
     args = p.parse_args(argv)
@@ -390,14 +390,10 @@ def main(argv=None):
     if args.engine == "pysim" and fs.camera.width * fs.camera.height > 64 * 32:
         progress("note: pysim is slow (about 100 simulated cycles a second for the default "
                  "grid); consider --engine cxxrtl or a smaller --width/--height")
-    if args.geometry == "grid" and args.units is not None:
-        raise CremaError("--units sizes the streaming engine; add --geometry stream")
-    if args.geometry == "stream":
-        from crema_hw.system import STREAM_UNITS
-        design = design_for_scene(fs, macs=args.macs, engine="stream",
-                                  units=args.units or STREAM_UNITS)
-    else:
-        design = design_for_scene(fs, macs=args.macs)
+    from crema_hw.build import choose_design
+    design = choose_design(fs, argparse.Namespace(macs=args.macs, variant="85F",
+                                                  engine=args.geometry, units=args.units),
+                           None)
     res = simulate(design, engine=args.engine)
     rgb = model.unpack_pixel(res["pixels"])
     if not np.array_equal(rgb, res["dvi"]):

@@ -9,6 +9,7 @@ import pytest
 
 from boards.pll import plan_pll
 from boards.ulx3s import VARIANTS, ULX3STop, platform_for
+from conftest import TORUS
 
 
 def test_pll_plans_exact_clocks():
@@ -69,12 +70,16 @@ def test_raytracer_bitstream_end_to_end(raytracer_build):
     assert rep["timing_met"] is True
     assert rep["device"] == "LFE5U-85F"
     for key in ("target_mhz", "fmax_mhz", "utilisation", "slots", "triangles", "coord_bits",
-                "dir_bits", "clocks_per_ray", "rays_per_s", "fps", "width", "height"):
+                "dir_bits", "clocks_per_ray", "rays_per_s", "fps", "width", "height",
+                "engine", "units", "frame_clocks", "tests_per_s"):
         assert key in rep, key
     for k in ("lut", "ff", "dsp", "ebr"):
         assert 0 < rep["utilisation"][k]["used"] <= rep["utilisation"][k]["available"]
-    assert rep["slots"] == 24 and rep["clocks_per_ray"] == 15
-    assert rep["rays_per_s"] == round(min(rep["fmax_mhz"], rep["target_mhz"]) * 1e6 / 15)
+    # the default scene (1,152 triangles) does not fit the grid: the streaming engine
+    assert rep["engine"] == "stream" and rep["slots"] == 576 and rep["units"] == 16
+    assert rep["scene_triangles"] == 1152 and rep["culled"] is True
+    fps = min(rep["fmax_mhz"], rep["target_mhz"]) * 1e6 / rep["frame_clocks"]
+    assert rep["fps"] == round(fps, 2) and rep["rays_per_s"] == round(fps * 256 * 128)
     assert len((out / "top.bit").read_bytes()) > 100_000
     assert "[place and route" in r.stderr       # progress was shown
     assert "Mrays/s" in r.stdout
@@ -86,14 +91,16 @@ def test_rom_swap_round_trip_and_refusals(raytracer_build, tmp_path):
     out, r = raytracer_build
     assert r.returncode == 0
     bit = out / "top.bit"
-    # the default torus turned and lit differently: another scene of the same size
-    src = open(default_scene_path()).read().replace("rotate = [0.0, 0.0, 22.5]",
-                                                    "rotate = [0.0, 0.0, 5.0]")
-    src = src.replace('path = "torus.obj"', f'path = "{os.path.dirname(default_scene_path())}/torus.obj"')
+    # the default knot lit from elsewhere and painted another colour: a scene of the same
+    # size and widths (its ROM brings its own cull table)
+    src = open(default_scene_path()).read()
+    src = src.replace('path = "trefoil.obj"',
+                      f'path = "{os.path.dirname(default_scene_path())}/trefoil.obj"')
+    src = src.replace("[-0.4, -0.6, 1.0]", "[0.5, -0.3, 1.0]")
     turned = tmp_path / "turned.toml"
-    turned.write_text(src.replace("[-0.4, -0.6, 1.0]", "[0.5, -0.3, 1.0]"))
-    big = write_scene(tmp_path, star_mesh(2, subdivisions=1), width=4, height=4,
-                      coord_bits=10, dir_bits=10, name="big")        # 80 triangles
+    turned.write_text(src.replace("[[235, 150, 60]]", "[[90, 160, 230]]"))
+    big = write_scene(tmp_path, star_mesh(2, subdivisions=3), width=4, height=4,
+                      coord_bits=10, dir_bits=10, name="big")        # 1,280 triangles
     run = lambda *a: subprocess.run([sys.executable, "-m", "tools.rom", *a],
                                     capture_output=True, text=True)
     swapped = tmp_path / "swapped.bit"
@@ -106,7 +113,7 @@ def test_rom_swap_round_trip_and_refusals(raytracer_build, tmp_path):
     assert r2.returncode == 0, r2.stderr
     assert back.read_bytes() == bit.read_bytes()           # round trip: the same bitstream
     r3 = run("--swap", str(bit), big, "-o", str(tmp_path / "no.bit"))
-    assert r3.returncode != 0 and "needs 40 slots" in r3.stderr
+    assert r3.returncode != 0 and "needs 640 slots" in r3.stderr
     assert "Traceback" not in r3.stderr and not (tmp_path / "no.bit").exists()
     # a bitstream whose sidecars claim a ROM it does not hold (here: the original's
     # sidecars beside the swapped bitstream), swapped to those very words: the new image
@@ -125,7 +132,8 @@ def test_design_too_big_is_refused_before_synthesis(tmp_path):
     out = tmp_path / "b"
     r = subprocess.run([sys.executable, "-m", "crema_hw.build", "--board", "ulx3s",
                         "--variant", "12F", "--slots", "24", "--coord-bits", "10",
-                        "--dir-bits", "10", "--out", str(out)], capture_output=True, text=True)
+                        "--dir-bits", "10", "--scene", TORUS, "--engine", "grid",
+                        "--out", str(out)], capture_output=True, text=True)
     assert r.returncode != 0 and "Traceback" not in r.stderr
     err = r.stderr.strip().splitlines()[-1]
     assert "does not fit ULX3S-12F" in err and "slots fit" in err and "85F" in err
@@ -134,13 +142,15 @@ def test_design_too_big_is_refused_before_synthesis(tmp_path):
 
 def test_fit_estimate_against_the_fresh_build(raytracer_build):
     """The refusal's estimate, against what this run's synthesis and placement used: the
-    multipliers and block RAMs exactly, the LUTs as a bound within 15%."""
+    multipliers exactly; block RAMs and LUTs as bounds (within 5 blocks: yosys packs the
+    large ROM's parity bits; LUTs within 15%)."""
     from crema_hw.resources import estimate
     from crema_hw.scene import load_scene
     from crema_hw.system import design_for_scene
     out, r = raytracer_build
     assert r.returncode == 0
     used = json.loads((out / "report.json").read_text())["utilisation"]
-    est = estimate(design_for_scene(load_scene(None)))
-    assert est["dsp"] == used["dsp"]["used"] and est["ebr"] == used["ebr"]["used"]
+    est = estimate(design_for_scene(load_scene(None), engine="stream"))
+    assert est["dsp"] == used["dsp"]["used"]
+    assert used["ebr"]["used"] <= est["ebr"] <= used["ebr"]["used"] + 5
     assert used["lut"]["used"] <= est["lut"] <= 1.15 * used["lut"]["used"]

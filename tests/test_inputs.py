@@ -260,15 +260,13 @@ def test_truncated_bitstream_is_named_as_such(tmp_path):
     bit = tmp_path / "top.bit"
     bit.write_bytes(b"\xff\x00crema\x00\xff\xff\xbd\xb3" + bytes(200))
     write_sidecars(str(bit), BuiltDesign.from_design(d), d.words)
-    from crema_hw.scene import default_scene_path
-    msg = one_line_error(run("tools.rom", "--swap", str(bit), default_scene_path(), "-o",
+    msg = one_line_error(run("tools.rom", "--swap", str(bit), TORUS, "-o",
                              str(tmp_path / "o.bit")))
     assert "not a complete ECP5 bitstream" in msg
     assert not (tmp_path / "o.bit").exists()
     bit.write_bytes(b"not a bitstream")
     assert "not an ECP5 bitstream" in one_line_error(
-        run("tools.rom", "--swap", str(bit), default_scene_path(), "-o",
-            str(tmp_path / "o.bit")))
+        run("tools.rom", "--swap", str(bit), TORUS, "-o", str(tmp_path / "o.bit")))
 
 
 @pytest.mark.parametrize("args,needle", [
@@ -322,7 +320,7 @@ def test_help_of_every_command_documents_every_option():
 
 def fit(**kw):
     from crema_hw.build import build_engine
-    a = dict(slots=None, coord_bits=None, dir_bits=None, scene=None, macs=1, variant="85F",
+    a = dict(slots=None, coord_bits=None, dir_bits=None, scene=TORUS, macs=1, variant="85F",
              ray_mhz=50.0, engine="grid", units=None)
     a.update(kw)
     try:
@@ -377,7 +375,7 @@ def test_a_scene_too_big_for_both_engines_names_what_fits_for_each(tmp_path):
 
 @pytest.mark.parametrize("args,needle", [
     (["--engine", "stream", "--units", "12"], "--units must be a power of two"),
-    (["--engine", "grid", "--units", "8"], "does not apply to --engine grid"),
+    (["--engine", "grid", "--units", "8"], "does not apply to the grid engine"),
     (["--engine", "stream", "--macs", "3"], "one MAC per ray unit"),
 ])
 def test_engine_option_refusals(args, needle):

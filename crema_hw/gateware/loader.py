@@ -173,10 +173,11 @@ class SceneLoader(wiring.Component):
         crc = Signal(32)
         crc_next = Signal(32)
         reg_mask, word_mask = crc32_masks()
-        # the CRC takes the ROM word one clock after it leaves the block RAMs (their output
-        # multiplexer and the CRC's XOR trees are timed apart)
+        # the check takes the ROM word one clock after it leaves the block RAMs (their
+        # output multiplexer and the CRC's XOR trees and compares are timed apart)
         crc_word = Signal(32)
         crc_pend = Signal()
+        crc_index = Signal.like(chk_index)
         m.d.comb += crc_next.eq(Cat(
             (crc & reg_mask[i]).xor() ^ (crc_word & word_mask[i]).xor() for i in range(32)))
         idx = Signal(range(len(cam_fields) + 2))
@@ -206,17 +207,18 @@ class SceneLoader(wiring.Component):
                 # the whole image, one word a clock: the magic, version and format tag,
                 # and the CRC-32 register (the last word is the CRC of all before it)
                 m.d.comb += rd.addr.eq(Mux(chk_addr < self.depth, chk_addr, 0))
-                m.d.sync += [crc_word.eq(rd.data), crc_pend.eq(chk_pend)]
-                with m.If(crc_pend):
-                    m.d.sync += crc.eq(crc_next)
+                m.d.sync += [crc_word.eq(rd.data), crc_pend.eq(chk_pend),
+                             crc_index.eq(chk_index)]
                 with m.If(chk_pend):
                     m.d.sync += chk_index.eq(chk_index + 1)
-                    with m.If((chk_index == 0) & (rd.data != MAGIC)):
+                with m.If(crc_pend):
+                    m.d.sync += crc.eq(crc_next)
+                    with m.If((crc_index == 0) & (crc_word != MAGIC)):
                         m.d.sync += chk_format.eq(0)
-                    with m.If((chk_index == 1) & (rd.data != VERSION)):
+                    with m.If((crc_index == 1) & (crc_word != VERSION)):
                         m.d.sync += chk_format.eq(0)
-                    with m.If((chk_index == header_index("format_tag"))
-                              & (rd.data != self.tag)):
+                    with m.If((crc_index == header_index("format_tag"))
+                              & (crc_word != self.tag)):
                         m.d.sync += chk_tag.eq(0)
                 m.d.sync += [chk_pend.eq(chk_addr < self.depth),
                              chk_addr.eq(chk_addr + 1)]

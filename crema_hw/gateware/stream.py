@@ -16,8 +16,8 @@ from .setup import SLOT_STRIDE, SlotSetup, meta_layout
 
 __all__ = ["StreamEngine", "MAX_CLUSTERS"]
 
-#: Clusters a cull-table row names at most (two 32-bit ROM words).
-MAX_CLUSTERS = 64
+#: Clusters a cull-table row names at most (four 32-bit ROM words).
+MAX_CLUSTERS = 128
 
 
 class StreamEngine(wiring.Component):
@@ -159,19 +159,26 @@ class StreamEngine(wiring.Component):
         m.submodules.cull = cull = Memory(shape=self.n_clusters, depth=len(rows), init=rows)
         c_rd = cull.read_port()
         c_wr = cull.write_port()
-        # the cull table from the load bus (crema_hw.rom: rows of one or two words, cluster
-        # 0 in bit 0 of a row's first word); a row is written when its last word arrives
+        # the cull table from the load bus (crema_hw.rom: rows of row_words words, cluster
+        # 0 in bit 0 of a row's first word, word 0 first); a row is written when its last
+        # word arrives
+        wpr = self.row_words
+        low = [Signal(32, name=f"cull_low{k}") for k in range(wpr - 1)]
+        part = Signal(range(wpr))
+        row = Signal.like(c_wr.addr)
         with m.If(load.cull_en):
-            if self.row_words == 1:
-                m.d.comb += [c_wr.en.eq(1), c_wr.addr.eq(load.cull_addr),
-                             c_wr.data.eq(load.data)]
-            else:
-                low = Signal(32)
-                with m.If(load.cull_addr[0]):
-                    m.d.comb += [c_wr.en.eq(1), c_wr.addr.eq(load.cull_addr >> 1),
-                                 c_wr.data.eq(Cat(low, load.data))]
-                with m.Else():
-                    m.d.sync += low.eq(load.data)
+            first = load.cull_addr == 0
+            p = Mux(first, 0, part)
+            r = Mux(first, 0, row)
+            for k in range(wpr - 1):
+                with m.If(p == k):
+                    m.d.sync += low[k].eq(load.data)
+            with m.If(p == wpr - 1):
+                m.d.comb += [c_wr.en.eq(1), c_wr.addr.eq(r),
+                             c_wr.data.eq(Cat(*low, load.data))]
+                m.d.sync += [part.eq(0), row.eq(r + 1)]
+            with m.Else():
+                m.d.sync += [part.eq(p + 1), row.eq(r)]
 
         # ------------------------------------------------------- load and setup
         ld_en = Signal()

@@ -19,6 +19,49 @@ from .sweeps import (EMBREE_CALL, PROTOTYPE_RAYS, SA_SLOTS, embree_version, pare
                      pnr_sweep, software_scaling, speed_accuracy, stability)
 
 
+def stream_record():
+    """The default build's record when it measured the streaming engine at the current
+    netlist (its fmax is the ray clock of the stream columns), else None."""
+    import json
+    from crema_hw.provenance import netlist_digest
+    path = os.path.join(RESULTS, "default-build.json")
+    if not os.path.exists(path):
+        return None
+    with open(path) as f:
+        rec = json.load(f)
+    if rec.get("engine") != "stream" or rec.get("netlist") != netlist_digest():
+        return None
+    return rec
+
+
+def stream_crossover(sw):
+    """The smallest triangle count at which the streaming engine's modeled rays/s falls
+    below Embree's (None: never in the sweep, or not measured)."""
+    for r in sorted(sw, key=lambda r: r["triangles"]):
+        if r.get("stream_rays_per_s") and r.get("embree_rays_per_s") and \
+                r["stream_rays_per_s"] < r["embree_rays_per_s"]:
+            return r["triangles"]
+    return None
+
+
+def stream_note(rec, crossover):
+    if rec is None:
+        return ("The streaming engine's columns are empty: `docs/results/default-build.json` "
+                "is not a streaming-engine record at the current netlist.")
+    return (f"`stream_rays_per_s` (modeled, no board): the streaming engine with "
+            f"{rec['units']} ray units at {rec['fmax_mhz']} MHz, the fmax nextpnr reported for "
+            f"the default build (`docs/results/default-build.json`, commit {rec['commit']}: "
+            f"{rec['scene_triangles']} triangles); the engine's logic does not grow with the "
+            "triangle count (its tables do), but only that one size was placed, so the other "
+            "sizes' clock is an assumption, not a measurement. Clocks per frame come from "
+            "each scene's own cull table (`Design.frame_clocks`, checked against CXXRTL "
+            "frames); `stream_cull_share` is the share of (tile, cluster) pairs streamed. "
+            + ("It falls below Embree (serial, this machine) from "
+               f"{crossover} triangles." if crossover else
+               "It stays above Embree (serial, this machine) over the sweep."
+               if crossover is None else ""))
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(prog="python -m tools.bench", description="Measure speed against accuracy, cost against scene size and stability; "
                                 "write docs/results.md with its charts and tables.")
@@ -45,7 +88,9 @@ def main(argv=None):
     with tempfile.TemporaryDirectory() as tmp:
         scenes = bench_scenes(tmp, args.quick)
         sa = speed_accuracy(scenes, records, args.quick)
-    sw = software_scaling(args.quick)
+    stream_rec = stream_record()
+    sw = software_scaling(args.quick, stream=None if stream_rec is None else
+                          (stream_rec["fmax_mhz"], stream_rec["units"]))
     # the scaling sweep: 8-bit grids, exact compare (other configurations are the
     # speed/accuracy sweep's fmax records); grids that do not fit stay in the table
     sweep = sorted((r for r in records if (r["coord_bits"], r["dir_bits"],
@@ -73,7 +118,12 @@ def main(argv=None):
     scaling_rows += [dict(kind="software (this machine)", triangles=r["triangles"],
                           model_rays_per_s=r["model_rays_per_s"],
                           embree_rays_per_s=r["embree_rays_per_s"], camera=r["camera"],
-                          hit_share=r.get("hit_share")) for r in sw]
+                          hit_share=r.get("hit_share"),
+                          stream_rays_per_s=r.get("stream_rays_per_s"),
+                          stream_fits_85f=r.get("stream_fits_85f"),
+                          stream_cull_share=r.get("stream_cull_share"),
+                          stream_tests_per_s=r.get("stream_tests_per_s")) for r in sw]
+    crossover = stream_crossover(sw)
     st = stability(args.quick)
     write_csv(os.path.join(out, "speed_accuracy.csv"), sa)
     write_csv(os.path.join(out, "scaling.csv"), scaling_rows)
@@ -120,7 +170,9 @@ def main(argv=None):
           "",
           table([r for r in scaling_rows if r["kind"].startswith("software")],
                 ["triangles", "model_rays_per_s", "embree_rays_per_s", "camera",
-                 "hit_share"]), "",
+                 "hit_share", "stream_rays_per_s", "stream_fits_85f", "stream_cull_share",
+                 "stream_tests_per_s"]), "",
+          stream_note(stream_rec, crossover), "",
           f"Software baseline ({embree_version() or 'embreex not installed'}): {EMBREE_CALL} "
           "`hit_share` is the share of the rays that hit the mesh. The golden model is the "
           "bit-exact numpy twin of the hardware, not a fast renderer.", "",

@@ -81,7 +81,22 @@ def charts(sa, sw, hw, st, out):
     if rs:
         ax.plot([r["triangles"] for r in rs], [r["fmax_mhz"] * 1e6 / r["clocks_per_ray"]
                                                for r in rs], "s-",
-                label="CREMA-HW modeled (LFE5U-85F, 1 MAC)")
+                label="CREMA grid modeled (LFE5U-85F, 1 MAC)")
+    st_rows = [r for r in sw if r.get("stream_rays_per_s")]
+    if st_rows:
+        fit = [r for r in st_rows if r["stream_fits_85f"] == "yes"]
+        ax.plot([r["triangles"] for r in fit], [r["stream_rays_per_s"] for r in fit], "D-",
+                label="streaming engine modeled (LFE5U-85F, default build's fmax)")
+        over = [r for r in st_rows if r["stream_fits_85f"] != "yes"]
+        if over:
+            ax.plot([r["triangles"] for r in over], [r["stream_rays_per_s"] for r in over],
+                    "Dx", mfc="none", label="streaming engine: does not fit the 85F")
+        for r in sorted(st_rows, key=lambda r: r["triangles"]):
+            if r.get("embree_rays_per_s") and r["stream_rays_per_s"] < r["embree_rays_per_s"]:
+                ax.axvline(r["triangles"], color="grey", ls="--", lw=0.8)
+                ax.annotate("crossover", (r["triangles"], r["embree_rays_per_s"]),
+                            fontsize=7)
+                break
     ax.axhline(PROTOTYPE_RAYS, color="k", ls=":", label="paper's prototype 0.44 Mrays/s")
     ax.set_xscale("log")
     ax.set_yscale("log")

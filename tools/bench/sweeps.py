@@ -103,13 +103,34 @@ def pareto(rows):
 
 # --------------------------------------------------------------------------- 2. scaling
 
-def software_scaling(quick):
-    """Golden model and Embree rays/s against triangle count on this machine."""
+def stream_modeled(fs, fmax_mhz, units):
+    """The streaming engine's modeled rays/s on a scene at a measured ray clock: the
+    design's frame clocks (its cull table, ``Design.frame_clocks``) at ``fmax_mhz``, and
+    whether the design fits the LFE5U-85F (``crema_hw.resources``)."""
+    from crema_hw.errors import CremaError
+    from crema_hw.resources import check_fits
+    from crema_hw.system import design_for_scene
+    d = design_for_scene(fs, engine="stream", units=units)
+    try:
+        check_fits(d, "85F")
+        fits = True
+    except CremaError:
+        fits = False
+    return dict(stream_rays_per_s=round(fmax_mhz * 1e6 * d.pixels / d.frame_clocks),
+                stream_fits_85f="yes" if fits else "does not fit the 85F",
+                stream_cull_share=round(float(d.masks.mean()), 3),
+                stream_tests_per_s=round(fmax_mhz * 1e6 * d.tests_per_frame / d.frame_clocks))
+
+
+def software_scaling(quick, stream=None):
+    """Golden model and Embree rays/s against triangle count on this machine; with
+    ``stream=(fmax_mhz, units)`` also the streaming engine's modeled rays/s on the same
+    scenes (:func:`stream_modeled`)."""
     import trimesh
     from crema_hw import model
     from crema_hw.scene import load_scene, quantise
     rows = []
-    counts = [16, 64, 256] if quick else [16, 64, 256, 1024, 4096]
+    counts = [16, 64, 256] if quick else [16, 64, 256, 1024, 2048, 4096]
     with tempfile.TemporaryDirectory() as tmp:
         for n in counts:
             sub = max(1, math.ceil(math.log(max(n, 20) / 20, 4)))
@@ -138,6 +159,8 @@ def software_scaling(quick):
                 row["hit_share"] = round(float(np.isfinite(tnear).mean()), 3)
             else:
                 row["embree_rays_per_s"] = None
+            if stream is not None:
+                row.update(stream_modeled(fs, *stream))
             rows.append(row)
             progress(f"[bench] software {n} triangles: model {row['model_rays_per_s']} rays/s")
     return rows
