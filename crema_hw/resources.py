@@ -101,13 +101,15 @@ def estimate(design):
 
 #: LUTs of one ray unit of the streaming engine: ``UNIT_LUT + UNIT_LUT_PER_BIT * b``
 #: (its MAC's accumulator, the sums and flags of eq. 2, the selector, the two rays and the
-#: output chain). Fitted to nextpnr on LFE5U-85F (``docs/design.md``, Streaming engine).
-UNIT_LUT = 150
-UNIT_LUT_PER_BIT = 22
-#: Fixed logic of the streaming engine: setup unit, stream control, cull-row priority
-#: encoder (per cluster), besides :data:`LUT_FIXED`.
-STREAM_LUT_FIXED = 1500
-STREAM_LUT_PER_CLUSTER = 12
+#: output chain all grow with the datapath). Fitted, rounded up, to nextpnr on LFE5U-85F:
+#: 16 units at b = 29 took 21,342 LUTs in all, 32 units at b = 35 took 44,775
+#: (``docs/design.md``, Streaming engine).
+UNIT_LUT = 30
+UNIT_LUT_PER_BIT = 36
+#: Fixed logic of the streaming engine besides :data:`LUT_FIXED` (setup unit, stream
+#: control), and the cull row's priority encoder per cluster.
+STREAM_LUT_FIXED = 1300
+STREAM_LUT_PER_CLUSTER = 6
 
 #: Modes of an ECP5 DP16KD block RAM as (depth, width) (the 512 x 36 mode is pseudo dual
 #: port, which is how a one-write one-read table uses it).

@@ -90,6 +90,10 @@ def scene_file(tmp_path, replace=None, extra=""):
     ({"mesh": 'path = "m.obj"\ntransform = { scale = -1 }'}, "",
      ["[mesh] transform values must be a positive number"]),
     ({"mesh": 'path = "m.obj"\nup = "w"'}, "", ["[mesh] up must be one of 'x', 'y', 'z'"]),
+    ({"mesh": 'path = "m.obj"\nknot = {}'}, "", ["[mesh] takes a path or a generated knot"]),
+    ({"mesh": 'up = "z"'}, "", ["[mesh] takes a path or a generated knot"]),
+    ({"mesh": 'knot = { segments = 4 }'}, "", ["[mesh] knot must be a table { segments"]),
+    ({"mesh": 'knot = { segments = 80, twist = 2 }'}, "", ["[mesh] knot must be a table"]),
 ])
 def test_scene_schema_refuses_with_one_line(tmp_path, replace, extra, needles):
     path = scene_file(tmp_path, replace, extra)
@@ -104,6 +108,16 @@ def test_scene_schema_refuses_with_one_line(tmp_path, replace, extra, needles):
 def test_a_good_scene_file_passes(tmp_path):
     fs = load_scene(scene_file(tmp_path))
     assert fs.camera.fov == 50.0 and fs.coord_bits == 10
+
+
+def test_a_generated_knot_scene_is_the_generator_s_mesh(tmp_path):
+    from crema_hw.meshes import trefoil_knot
+    fs = load_scene(scene_file(tmp_path, {"mesh": "knot = { segments = 20, sides = 4 }"}))
+    assert len(fs.faces) == 160
+    assert np.array_equal(fs.faces, trefoil_knot(segments=20, sides=4).faces)
+    big = load_scene(os.path.join(os.path.dirname(__file__), "..", "crema_hw", "scenes",
+                                  "knot4000.toml"))
+    assert len(big.faces) == 4000
 
 
 @pytest.mark.parametrize("tool", ["crema_hw.model", "crema_hw.reference", "tools.rom"])

@@ -121,6 +121,20 @@ def box(v):
         raise _Bad("two corners [[x0, y0, z0], [x1, y1, z1]] of finite numbers") from None
 
 
+def knot(v):
+    """``[mesh] knot``: the generated trefoil knot (:func:`crema_hw.meshes.trefoil_knot`),
+    a table of ``segments`` (8..4096, default 72) and ``sides`` (3..64, default 8)."""
+    need = "a table { segments = 8..4096, sides = 3..64 }"
+    if not isinstance(v, dict) or set(v) - {"segments", "sides"}:
+        raise _Bad(need)
+    out = {"segments": v.get("segments", 72), "sides": v.get("sides", 8)}
+    for key, (lo, hi) in (("segments", (8, 4096)), ("sides", (3, 64))):
+        x = out[key]
+        if not isinstance(x, int) or isinstance(x, bool) or not lo <= x <= hi:
+            raise _Bad(need)
+    return out
+
+
 #: ``[mesh] transform`` as a table (applied in this order: rotate, scale, translate).
 TRANSFORM = {"rotate": vec3(), "scale": None, "translate": vec3()}
 
@@ -141,7 +155,8 @@ def _scale(v):
 
 #: The scene file: every section, every key, what each needs. Anything else is refused.
 SCHEMA = {
-    "mesh": {"path": string, "transform": "transform", "up": choice("x", "y", "z")},
+    "mesh": {"path": string, "knot": knot, "transform": "transform",
+             "up": choice("x", "y", "z")},
     "camera": {"eye": vec3(), "target": vec3(), "up": vec3(nonzero=True),
                "fov": number(0, 179, lo_open=True, hi_open=True, unit=" (degrees)"),
                "width": integer(1, 4096), "height": integer(1, 4096), "box": box},
@@ -274,11 +289,19 @@ def load_scene(path=None, *, width=None, height=None, coord_bits=None, dir_bits=
                 raise _unknown(source, name, list(SCHEMA), "section")
         sec = {name: _section(doc, name, source) for name in SCHEMA}
         mesh_doc = sec["mesh"]
-        if "path" not in mesh_doc:
-            raise CremaError(f"{source}: [mesh] path is required")
-        mesh_path = os.path.join(os.path.dirname(os.path.abspath(path)), mesh_doc["path"])
-        vertices, faces, colors = load_mesh(mesh_path,
-                                            f"{source}: [mesh] path {mesh_doc['path']}")
+        if ("path" in mesh_doc) == ("knot" in mesh_doc):
+            raise CremaError(f"{source}: [mesh] takes a path or a generated knot (one of "
+                             f"them)")
+        if "knot" in mesh_doc:
+            from ..meshes import trefoil_knot
+            generated = trefoil_knot(**mesh_doc["knot"])
+            vertices = np.asarray(generated.vertices, float)
+            faces = np.asarray(generated.faces, np.int64)
+            colors = None
+        else:
+            mesh_path = os.path.join(os.path.dirname(os.path.abspath(path)), mesh_doc["path"])
+            vertices, faces, colors = load_mesh(mesh_path,
+                                                f"{source}: [mesh] path {mesh_doc['path']}")
         m = mesh_doc.get("transform", np.eye(4))
         vertices = vertices @ m[:3, :3].T + m[:3, 3]
         if not np.all(np.isfinite(vertices)):
