@@ -80,8 +80,8 @@ class ECP5PLL(Elaboratable):
 
     ``domains`` lists clock domain names, primary first; ``plan`` their dividers. The
     parent defines the domains (:meth:`clock_domains` makes them) and this module drives
-    their clocks; each domain's reset is held until the PLL reports lock. ``locked`` is
-    exposed for LEDs.
+    their clocks; each domain's reset is held until the PLL reports lock and reaches the
+    domain through a DCCA (a global network). ``locked`` is exposed for LEDs.
     """
 
     _OUTS = ("CLKOP", "CLKOS", "CLKOS2", "CLKOS3")
@@ -100,7 +100,7 @@ class ECP5PLL(Elaboratable):
         return [ClockDomain(name) for name in self.domain_names]
 
     def elaborate(self, platform):
-        from amaranth import ClockSignal
+        from amaranth import ClockDomain, ResetSignal
         from amaranth.lib.cdc import ResetSynchronizer
         m = Module()
         p = self.plan
@@ -133,5 +133,15 @@ class ECP5PLL(Elaboratable):
             m.d.comb += ClockSignal(name).eq(clk)
             if platform is not None:
                 platform.add_clock_constraint(clk, f * 1e6)
-            m.submodules[f"rst_{name}"] = ResetSynchronizer(~self.locked, domain=name)
+            # the synchronised reset reaches the domain's flip-flops through a DCCA, so it
+            # rides a global network instead of fabric routing (nextpnr promotes clocks
+            # only; the ray tracer's reset reaches thousands of flip-flops)
+            local = f"{name}_rs"
+            m.domains += ClockDomain(local, local=True)
+            m.d.comb += ClockSignal(local).eq(clk)
+            m.submodules[f"rst_{name}"] = ResetSynchronizer(~self.locked, domain=local)
+            rst = Signal(name=f"rst_{name}_global")
+            m.submodules[f"rst_{name}_dcc"] = Instance("DCCA", i_CLKI=ResetSignal(local),
+                                                       i_CE=1, o_CLKO=rst)
+            m.d.comb += ResetSignal(name).eq(rst)
         return m

@@ -130,7 +130,8 @@ def gateware_hash():
 def _record_base(slots, macs, variant, coord_bits, dir_bits, grid, widths, target):
     from crema_hw.flow import DEVICE_RESOURCES
     res = DEVICE_RESOURCES[variant]
-    return dict(device=res["device"], slots=slots, triangles=2 * slots, macs_per_np=macs,
+    return dict(engine="grid", device=res["device"], slots=slots, triangles=2 * slots,
+                macs_per_np=macs,
                 coord_bits=coord_bits, dir_bits=dir_bits,
                 compare_bits=grid.compare_bits or "exact", clocks_per_ray=grid.clocks_per_ray,
                 latency_clocks=grid.latency, target_mhz=target, widths=widths.as_dict(),

@@ -99,7 +99,8 @@ def main(argv=None):
     hw = [dict(r, rays_per_s=round(r["fmax_mhz"] * 1e6 / r["clocks_per_ray"]),
                fps=round(r["fmax_mhz"] * 1e6 / r["clocks_per_ray"] / (256 * 128), 2))
           for r in placed(sweep)]
-    scaling_rows = [dict(kind="hardware (nextpnr)", device=r["device"], slots=r["slots"],
+    scaling_rows = [dict(kind="hardware (nextpnr)", engine=r.get("engine", "grid"),
+                         device=r["device"], slots=r["slots"],
                          triangles=r["triangles"], macs_per_np=r["macs_per_np"],
                          fits={True: "yes", False: "no"}.get(r.get("fits", True), "not routed"),
                          lut=r["lut"], ff=r["ff"], dsp=r["dsp"], ebr=r["ebr"],
@@ -164,7 +165,8 @@ def main(argv=None):
           "largest fit is planned from straight lines through the placed records (LUTs and "
           "multipliers against slots) within that budget.", "",
           table([r for r in scaling_rows if r["kind"].startswith("hardware")],
-                ["device", "slots", "triangles", "macs_per_np", "fits", "lut", "ff", "dsp",
+                ["engine", "device", "slots", "triangles", "macs_per_np", "fits", "lut", "ff",
+                 "dsp",
                  "ebr", "fmax_mhz", "clocks_per_ray", "latency_clocks", "rays_per_s",
                  "fps_256x128", "gateware", "note"]),
           "",
