@@ -98,13 +98,13 @@ class Design:
         cull-table row; checked against simulated frames)."""
         if self.engine != "stream":
             return self.pixels * self.clocks_per_ray
-        eng = self.engine_component(1)
-        n_tiles = self.pixels // self.units
-        if self.masks is None:
-            rows = np.full(n_tiles, eng.n_clusters)
-        else:
-            rows = self.masks.sum(axis=1)
-        return int(sum(eng.tile_clocks(int(r)) for r in rows)) + eng.drain + self.units
+        from .gateware.rayunit import RayUnit
+        from .gateware.stream import tile_clocks
+        w = self.config.widths
+        counts = np.bincount(self.masks.sum(axis=1))
+        return (int(sum(int(n) * tile_clocks(w, self.units, self.cluster, c)
+                        for c, n in enumerate(counts) if n))
+                + RayUnit.drain_for(w) + self.units)
 
     @property
     def tests_per_frame(self):

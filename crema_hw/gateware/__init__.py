@@ -12,6 +12,10 @@ module           class                                          golden twin (cre
                                                                 pair_choice, nano_processor
 ``selector``     :class:`Selector`, :class:`SelectorTree`       selector, tree_reduce
 ``grid``         :class:`Grid`, :class:`GridTiming`             trace
+``setup``        :class:`SlotSetup` (streaming engine)          frame_setup
+``rayunit``      :class:`RayUnit`, ``fan_out``                  stream.stream_reduce
+``stream``       :class:`StreamEngine`                          stream.trace_stream,
+                                                                stream.cull_masks
 ``shader``       :class:`Shader`                                shade, pack_pixel
 ``framebuffer``  :class:`FrameBuffer`                           (frame of pack_pixel words)
 ``video``        :class:`VideoPipeline`, :class:`VGATiming`,    tmds_encode, pattern_pixel,
@@ -20,8 +24,8 @@ module           class                                          golden twin (cre
                  :class:`TestPattern`, :class:`DVIPHY`
 ===============  =============================================  ============================
 
-Data flows one way, as in Figure 1: loader -> ray generator -> grid -> shader -> frame
-buffer -> video; the connections are the signatures of :mod:`.records`.
+Data flows one way, as in Figure 1: loader -> ray generator -> grid (or streaming engine)
+-> shader -> frame buffer -> video; the connections are the signatures of :mod:`.records`.
 """
 
 from .records import hit_layout

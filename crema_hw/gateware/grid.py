@@ -215,7 +215,8 @@ class Grid(wiring.Component):
             "data": load.data.shape(), "setup": 1}))
         m.d.comb += [bus.start.eq(take), bus.d.eq(rays.payload.d), bus.word.eq(load.word),
                      bus.data.eq(load.data), bus.setup.eq(load.setup)]
-        leaves = fan_out(m, bus, n, branching=BROADCAST_BRANCHING, name="bcast")
+        leaves = fan_out(m, bus, n, branching=BROADCAST_BRANCHING, name="bcast",
+                         platform=platform)
         ld_en = []
         for i in range(n):
             chain = [Signal(name=f"ld_en{i}_{s}") for s in range(depth)]

@@ -61,22 +61,44 @@ def chain_layout(widths, tag_width):
                               "tag": tag_width})
 
 
-def fan_out(m, source, n_leaves, *, branching=4, name="fan"):
+def fan_out(m, source, n_leaves, *, branching=4, name="fan", platform=None):
     """A registered fan-out tree: ``n_leaves`` copies of ``source``, each behind the same
     number of flip-flop stages (:func:`fan_out_depth`), no flip-flop driving more than
-    ``branching`` others. The copies are marked ``keep`` so that synthesis does not merge
-    them back into one high-fanout net. Returns the list of leaf signals."""
+    ``branching`` others. Returns the list of leaf signals.
+
+    Synthesis merges flip-flops with the same input (yosys ``opt_merge``; a ``keep`` on the
+    wire does not stop it), which would fold the tree back into one high-fanout net. On an
+    ECP5 platform the copies are therefore ECP5 flip-flops instantiated directly
+    (``TRELLIS_FF``, which ``opt_merge`` leaves alone); elsewhere (simulation) plain
+    registers."""
+    ecp5 = getattr(platform, "family", None) == "ecp5"
     level = [source]
     depth = fan_out_depth(n_leaves, branching)
     for s in range(depth):
         width = min(n_leaves, branching ** (s + 1))
         nxt = []
         for i in range(width):
-            r = Signal.like(source, name=f"{name}{s}_{i}", attrs={"keep": 1})
-            m.d.sync += r.eq(level[i * len(level) // width])
+            r = Signal.like(source, name=f"{name}{s}_{i}")
+            d = level[i * len(level) // width]
+            if ecp5:
+                _ecp5_register(m, d, r, f"{name}{s}_{i}")
+            else:
+                m.d.sync += r.eq(d)
             nxt.append(r)
         level = nxt
     return [level[i * len(level) // n_leaves] for i in range(n_leaves)]
+
+
+def _ecp5_register(m, d, q, name):
+    """``q <= d`` in the ``sync`` domain as one TRELLIS_FF per bit (no reset, no enable:
+    the configuration the ECP5 techmap gives a plain flip-flop)."""
+    from amaranth import ClockSignal, Instance, Value
+    dv, qv = Value.cast(d), Value.cast(q)
+    for b in range(len(qv)):
+        m.submodules[f"{name}_ff{b}"] = Instance(
+            "TRELLIS_FF", p_GSR="DISABLED", p_CEMUX="1", p_CLKMUX="CLK", p_LSRMUX="LSR",
+            p_REGSET="RESET", p_SRMODE="LSR_OVER_CE", i_CLK=ClockSignal("sync"), i_LSR=0,
+            i_DI=dv[b], o_Q=qv[b])
 
 
 def fan_out_depth(n_leaves, branching=4):

@@ -14,10 +14,18 @@ from .rayunit import (CLOCKS_PER_SLOT, META_DELAY, RayUnit, bus_layout, fan_out,
 from .records import SceneLoadSignature, hit_stream, ray_stream
 from .setup import SLOT_STRIDE, SlotSetup, meta_layout
 
-__all__ = ["StreamEngine", "MAX_CLUSTERS"]
+__all__ = ["StreamEngine", "MAX_CLUSTERS", "tile_clocks"]
 
 #: Clusters a cull-table row names at most (four 32-bit ROM words).
 MAX_CLUSTERS = 128
+
+
+def tile_clocks(widths, units, cluster, clusters):
+    """Clocks of a tile whose cull row names ``clusters`` clusters, in stream order: the
+    row's read, per cluster a pick and its slots' words, the drain, the swap; at least
+    ``units + 1`` (the output chain and the next tile's rays)."""
+    body = 3 + clusters * (1 + cluster * CLOCKS_PER_SLOT) + 1 + RayUnit.drain_for(widths) + 1
+    return max(body, units + 1)
 
 
 class StreamEngine(wiring.Component):
@@ -131,11 +139,9 @@ class StreamEngine(wiring.Component):
         return max(w.coord, w.id + 1, 2)
 
     def tile_clocks(self, clusters):
-        """Clocks of a tile whose cull row names ``clusters`` clusters (stream order:
-        mask read, per cluster a pick and its slots, the drain, the swap); at least
-        ``units + 1`` (the output chain and the next tile's rays)."""
-        body = 3 + clusters * (1 + self.cluster * CLOCKS_PER_SLOT) + 1 + self._drain + 1
-        return max(body, self.units + 1)
+        """Clocks of a tile whose cull row names ``clusters`` clusters
+        (:func:`tile_clocks`)."""
+        return tile_clocks(self.config.widths, self.units, self.cluster, clusters)
 
     def elaborate(self, platform):
         m = Module()
@@ -292,7 +298,7 @@ class StreamEngine(wiring.Component):
                      src.meta.eq(mt_rd.data)]
 
         # ------------------------------------------------------- the units
-        leaves = fan_out(m, src, U, branching=self.branching, name="bus")
+        leaves = fan_out(m, src, U, branching=self.branching, name="bus", platform=platform)
         units = []
         for i in range(U):
             u = RayUnit(w, i, U, self.tag_width)
