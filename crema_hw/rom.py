@@ -14,8 +14,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from .errors import CremaError, atomic_write
-from .spec import (SLOT_COORD_WORDS, SLOT_FOLD, SLOT_ID1, SLOT_ID2, SLOT_WORDS, cull_scramble,
-                   slot_folds)
+from .spec import SLOT_COORD_WORDS, SLOT_FOLD, SLOT_ID1, SLOT_ID2, SLOT_WORDS, slot_folds
 from .widths import Widths
 
 __all__ = ["MAGIC", "VERSION", "HEADER_FIELDS", "SLOT_WORDS", "RomImage", "rom_from_scene",
@@ -96,8 +95,7 @@ def cull_row_words(n_clusters):
 
 
 def cull_words(cull):
-    """The cull table as words, row by row, 32 clusters a word (cluster 0 in bit 0), before
-    :func:`~crema_hw.spec.cull_scramble` (which :func:`encode` applies)."""
+    """The cull table as ROM words, row by row, 32 clusters a word (cluster 0 in bit 0)."""
     rows, n = cull.shape
     wpr = cull_row_words(n)
     out = []
@@ -185,8 +183,7 @@ def encode(rom, total=None):
         words += [int(v) & 0xFFFFFFFF for v in ids]
         words.append(int(fold) & 0xFFFFFFFF)
     if rom.cull is not None:
-        at = len(words)
-        words += [w ^ cull_scramble(at + i) for i, w in enumerate(cull_words(rom.cull))]
+        words += cull_words(rom.cull)
     for front, back in rom.colors:
         words.append(int(front) | (int(back) << 16))
     if total is not None:
@@ -227,7 +224,7 @@ def decode(words):
         n_clusters = ns // h["cull_cluster"] if h["cull_cluster"] else 0
         if n_clusters < 1 or cull_row_words(n_clusters) != wpr:
             raise CremaError("scene ROM's cull table does not match its slots")
-        cw = [w ^ cull_scramble(cull_at + i) for i, w in enumerate(words[cull_at:tri_at])]
+        cw = words[cull_at:tri_at]
         cull = np.array([[(cw[r * wpr + c // 32] >> (c % 32)) & 1 for c in range(n_clusters)]
                          for r in range(rows)], bool)
     tri = np.array(words[tri_at:expect - 1], np.int64)

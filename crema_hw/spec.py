@@ -18,8 +18,7 @@ import numpy as np
 __all__ = ["EDGES", "SLOT_RECORD", "SLOT_WORDS", "SLOT_COORD_WORDS", "SLOT_ID1", "SLOT_ID2",
            "SLOT_FOLD", "EMPTY_SLOT", "slot_word", "slot_folds", "tree_shape", "TMDS_CONTROL",
            "PATTERN_BARS", "crc32_step", "crc32_masks", "CRC32_RESIDUE", "ROM_OK",
-           "ROM_BAD_FORMAT", "ROM_OTHER_DESIGN", "ROM_CORRUPT", "ERROR_PIXEL",
-           "CULL_SCRAMBLE_ROTATIONS", "cull_scramble"]
+           "ROM_BAD_FORMAT", "ROM_OTHER_DESIGN", "ROM_CORRUPT", "ERROR_PIXEL"]
 
 #: The five edges of a slot (two triangles ABC and CBD sharing the edge BC), as vertex
 #: index pairs in the order AB, BC, CA, BD, DC. Triangle 1 uses edges 0, 1, 2; triangle 2
@@ -138,22 +137,3 @@ ROM_OK, ROM_BAD_FORMAT, ROM_OTHER_DESIGN, ROM_CORRUPT = 0, 1, 2, 3
 #: The frame-buffer word of the error screen shown instead of a frame when the scene ROM
 #: is refused (plain red, RGB565).
 ERROR_PIXEL = 0xF800
-
-
-#: The cull table's words are stored XORed with :func:`cull_scramble` of their ROM address,
-#: so that no two block RAMs of a ROM image hold the same contents even where the table has
-#: long runs of equal rows (tiles of background): ``ecpbram`` must find every block of an
-#: image unambiguously to swap it. The rotations put every address bit into every 9-bit
-#: lane of a word (the narrowest lane a block RAM mode takes).
-CULL_SCRAMBLE_ROTATIONS = (0, 9, 18, 27)
-
-
-def cull_scramble(addr):
-    """The 32-bit pattern XORed onto the cull-table word at ROM address ``addr``: the XOR
-    of ``addr`` rotated left by each of :data:`CULL_SCRAMBLE_ROTATIONS` (linear over
-    GF(2), a few XOR gates a bit in the loader)."""
-    a = int(addr) & 0xFFFFFFFF
-    out = 0
-    for r in CULL_SCRAMBLE_ROTATIONS:
-        out ^= ((a << r) | (a >> (32 - r))) & 0xFFFFFFFF if r else a
-    return out

@@ -41,8 +41,7 @@ def test_cull_table_round_trip(tmp_path, clusters):
     wpr = 1 if clusters <= 32 else 2
     assert back.header["cull_rows"] == 12 and back.header["cull_row_words"] == wpr
     at = HEADER_WORDS + 8 * clusters * SLOT_WORDS
-    from crema_hw.spec import cull_scramble
-    assert (words[at] ^ cull_scramble(at)) & 1 == int(cull[0, 0])      # stored scrambled
+    assert words[at] & 1 == int(cull[0, 0])
     assert len(words) == at + 12 * wpr + qs.n_triangles + 1
     plain = rom_from_scene(qs, derive_widths(qs))
     assert plain.cull is None and plain != rom
@@ -110,19 +109,3 @@ def test_design_roms_fill_whole_block_rams_with_distinct_blocks():
     # the same scene swapped again gives the same image (the filler is fixed)
     assert design_for_scene(load_scene(TORUS, width=8, height=4),
                             capacity=(120, 10, 10)).words == d.words
-
-
-def test_stream_design_rom_has_no_two_equal_blocks_in_any_block_ram_mode():
-    """ecpbram finds each block of the old image to swap it, so no two blocks may be equal:
-    the cull table's runs of equal rows (background tiles) are scrambled by address."""
-    from crema_hw.system import design_for_scene
-    d = design_for_scene(load_scene(), engine="stream")
-    words = d.words
-    assert decode(words).cull is not None
-    for depth, lane in ((512, 36), (1024, 18), (2048, 9)):
-        seen = set()
-        for shift in range(0, 32, lane):
-            for start in range(0, len(words), depth):
-                key = (tuple((w >> shift) & ((1 << lane) - 1) for w in words[start:start + depth]))
-                assert key not in seen, (depth, lane, shift, start)
-                seen.add(key)

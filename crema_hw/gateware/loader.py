@@ -10,7 +10,7 @@ from amaranth.lib.wiring import In, Out
 
 from ..rom import HEADER_FIELDS, HEADER_WORDS, MAGIC, VERSION
 from ..spec import (CRC32_RESIDUE, EMPTY_SLOT, ROM_BAD_FORMAT, ROM_CORRUPT, ROM_OTHER_DESIGN,
-                    CULL_SCRAMBLE_ROTATIONS, SLOT_WORDS, crc32_masks)
+                    SLOT_WORDS, crc32_masks)
 from .records import (CameraSignature, ColourReadSignature, SceneLoadSignature,
                       ShadingSignature, vec3)
 
@@ -313,15 +313,9 @@ class SceneLoader(wiring.Component):
             with m.Else():
                 m.d.comb += load.data.eq(0)
 
-        # the cull words are stored scrambled by their address (crema_hw.spec.cull_scramble)
-        cull_rom_addr = Signal(32)
-        m.d.comb += cull_rom_addr.eq(self.cull_table + cull_pend_i)
-        scramble = Signal(32)
-        m.d.comb += scramble.eq(functools.reduce(operator.xor, [
-            cull_rom_addr.rotate_left(r) for r in CULL_SCRAMBLE_ROTATIONS]))
         with m.If(cull_pend):
             m.d.comb += [load.cull_en.eq(1), load.cull_addr.eq(cull_pend_i),
-                         load.data.eq(rd.data ^ scramble)]
+                         load.data.eq(rd.data)]
 
         # the triangle table for the shader, on the second read port
         col = self.colours
