@@ -20,7 +20,7 @@ from .widths import Widths
 __all__ = ["MAGIC", "VERSION", "HEADER_FIELDS", "SLOT_WORDS", "RomImage", "rom_from_scene",
            "encode", "decode", "write_rom", "read_rom", "to_hex", "from_hex", "salt",
            "BLOCK_WORDS", "design_tag", "shader_widths", "rom_error", "cull_words",
-           "cull_row_words"]
+           "cull_row_words", "ecpbram_clash", "ECPBRAM_RUN"]
 
 MAGIC = 0x414D5243          # b"CRMA" little-endian
 VERSION = 3
@@ -243,6 +243,30 @@ def salt(index):
     value, so no two block RAMs of a ROM hold the same contents (``ecpbram`` must find
     every block of an old image unambiguously to replace it)."""
     return zlib.crc32(struct.pack("<I", index) + b"crema-hw rom filler")
+
+
+#: ecpbram finds an image by the pattern of each bit over each run of this many words.
+ECPBRAM_RUN = 512
+
+
+def ecpbram_clash(words):
+    """Where ``ecpbram`` cannot find this image in a bitstream unambiguously, or None.
+
+    It locates an image by the pattern of every bit over each run of
+    :data:`ECPBRAM_RUN` words ("bit slices") and refuses when two slices are equal. Long
+    runs of small signed values repeat: the sign bits of a run of slot records (more than
+    about 34 slots) are one pattern in every upper bit, and a colour table of few colours
+    repeats too. Returns ``(first_word, bit, other_bit)`` of the first clash."""
+    seen = {}
+    padded = list(words) + [0] * (-len(words) % ECPBRAM_RUN)
+    for start in range(0, len(padded), ECPBRAM_RUN):
+        run = padded[start:start + ECPBRAM_RUN]
+        for bit in range(32):
+            key = sum(((w >> bit) & 1) << k for k, w in enumerate(run))
+            if key in seen:
+                return start, bit, seen[key]
+            seen[key] = bit
+    return None
 
 
 def rom_error(words, tag):

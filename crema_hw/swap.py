@@ -15,7 +15,7 @@ import subprocess
 import tempfile
 
 from .errors import CremaError, atomic_write, progress
-from .rom import BLOCK_WORDS, design_tag, encode, rom_from_scene, to_hex
+from .rom import BLOCK_WORDS, design_tag, ecpbram_clash, encode, rom_from_scene, to_hex
 from .sidecar import read_sidecars, write_sidecars
 
 __all__ = ["fit_scene", "swap"]
@@ -97,6 +97,13 @@ def swap(in_bit, scene_path, out_bit):
     # were rounded to whole blocks has zeros in the tail of its last block RAM
     def block(ws):
         return ws + [0] * (-len(ws) % BLOCK_WORDS)
+    clash = ecpbram_clash(block(old))
+    if clash is not None:
+        start, bit, other = clash
+        raise CremaError(f"this bitstream's ROM image cannot be located by ecpbram: bit {bit} "
+                         f"of words {start}-{start + 511} repeats the pattern of bit {other} "
+                         f"(long runs of slot records or colours do); build the new scene "
+                         f"instead (python -m crema_hw.build --scene SCENE)")
     with tempfile.TemporaryDirectory() as tmp:
         shutil.copyfile(in_bit, os.path.join(tmp, "in.bit"))
         with open(os.path.join(tmp, "old.hex"), "w") as f:

@@ -23,8 +23,8 @@ from .gateware.loader import SceneLoader
 from .gateware.raygen import RayGenerator, tag_width
 from .gateware.records import PixelWriteSignature, vec3
 from .gateware.shader import Shader
-from .rom import (BLOCK_WORDS, HEADER_WORDS, cull_row_words, design_tag, encode,
-                  rom_from_scene, shader_widths)
+from .rom import (BLOCK_WORDS, HEADER_WORDS, cull_row_words, design_tag, ecpbram_clash,
+                  encode, rom_from_scene, shader_widths)
 from .spec import ERROR_PIXEL, SLOT_WORDS
 from .widths import GridConfig, Widths, capacity_widths, derive_widths
 
@@ -153,6 +153,7 @@ class Design:
                     macs_per_np=self.macs, width=self.width, height=self.height,
                     engine=self.engine, units=self.units, cluster=self.cluster,
                     culled=bool(self.masks is not None and not self.masks.all()),
+                    rom_swappable=ecpbram_clash(self.words) is None,
                     cull_rows=self.cull_shape[0], frame_clocks=self.frame_clocks,
                     tests_per_frame=self.tests_per_frame,
                     widths=self.config.widths.as_dict(), eye_range=self.eye_range,

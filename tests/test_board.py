@@ -85,47 +85,21 @@ def test_raytracer_bitstream_end_to_end(raytracer_build):
     assert "Mrays/s" in r.stdout
 
 
-def test_rom_swap_round_trip_and_refusals(raytracer_build, tmp_path):
-    from conftest import star_mesh, write_scene
+def test_rom_swap_of_the_default_build_is_refused_up_front(raytracer_build, tmp_path):
+    """The default build's ROM (576 slots, a cull table) repeats bit patterns ecpbram
+    locates images by (the slot records' sign bits): the swap says so in one line before
+    running any tool, and writes nothing (a rebuild is the way; see the notes)."""
     from crema_hw.scene import default_scene_path
     out, r = raytracer_build
     assert r.returncode == 0
-    bit = out / "top.bit"
-    # the default knot lit from elsewhere and painted another colour: a scene of the same
-    # size and widths (its ROM brings its own cull table)
-    src = open(default_scene_path()).read()
-    src = src.replace('path = "trefoil.obj"',
-                      f'path = "{os.path.dirname(default_scene_path())}/trefoil.obj"')
-    src = src.replace("[-0.4, -0.6, 1.0]", "[0.5, -0.3, 1.0]")
-    turned = tmp_path / "turned.toml"
-    turned.write_text(src.replace("[[235, 150, 60]]", "[[90, 160, 230]]"))
-    big = write_scene(tmp_path, star_mesh(2, subdivisions=3), width=4, height=4,
-                      coord_bits=10, dir_bits=10, name="big")        # 1,280 triangles
-    run = lambda *a: subprocess.run([sys.executable, "-m", "tools.rom", *a],
-                                    capture_output=True, text=True)
-    swapped = tmp_path / "swapped.bit"
-    r1 = run("--swap", str(bit), str(turned), "-o", str(swapped))
-    assert r1.returncode == 0, r1.stderr
-    assert "the new image was found" in r1.stdout
-    assert swapped.read_bytes() != bit.read_bytes()
-    back = tmp_path / "back.bit"
-    r2 = run("--swap", str(swapped), default_scene_path(), "-o", str(back))
-    assert r2.returncode == 0, r2.stderr
-    assert back.read_bytes() == bit.read_bytes()           # round trip: the same bitstream
-    r3 = run("--swap", str(bit), big, "-o", str(tmp_path / "no.bit"))
-    assert r3.returncode != 0 and "needs 640 slots" in r3.stderr
-    assert "Traceback" not in r3.stderr and not (tmp_path / "no.bit").exists()
-    # a bitstream whose sidecars claim a ROM it does not hold (here: the original's
-    # sidecars beside the swapped bitstream), swapped to those very words: the new image
-    # is not in the output, so the swap is refused, not "verified"
-    import shutil
-    liar = tmp_path / "liar.bit"
-    shutil.copyfile(swapped, liar)
-    for ext in (".design.json", ".rom.hex"):
-        shutil.copyfile(out / f"top{ext}", tmp_path / f"liar{ext}")
-    r4 = run("--swap", str(liar), default_scene_path(), "-o", str(tmp_path / "no2.bit"))
-    assert r4.returncode != 0 and "swap verification failed" in r4.stderr, r4.stderr
-    assert not (tmp_path / "no2.bit").exists()
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["rom_swappable"] is False
+    res = subprocess.run([sys.executable, "-m", "tools.rom", "--swap", str(out / "top.bit"),
+                          default_scene_path(), "-o", str(tmp_path / "no.bit")],
+                         capture_output=True, text=True)
+    assert res.returncode != 0 and "Traceback" not in res.stderr
+    assert "cannot be located by ecpbram" in res.stderr.strip().splitlines()[-1]
+    assert not (tmp_path / "no.bit").exists()
 
 
 def test_design_too_big_is_refused_before_synthesis(tmp_path):

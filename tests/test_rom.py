@@ -109,3 +109,18 @@ def test_design_roms_fill_whole_block_rams_with_distinct_blocks():
     # the same scene swapped again gives the same image (the filler is fixed)
     assert design_for_scene(load_scene(TORUS, width=8, height=4),
                             capacity=(120, 10, 10)).words == d.words
+
+
+def test_ecpbram_clash_finds_repeated_bit_patterns():
+    """ecpbram needs every bit's pattern over each 512-word run to be unique: the torus
+    grid's one-block ROM is (its filler words vary every bit), a ROM of 576 slot records
+    is not (their sign bits repeat), and a run of one repeated word is not."""
+    from crema_hw.rom import ecpbram_clash
+    from crema_hw.system import design_for_scene
+    from conftest import TORUS
+    assert ecpbram_clash(design_for_scene(load_scene(TORUS)).words) is None
+    start, bit, other = ecpbram_clash(design_for_scene(load_scene(), engine="stream").words)
+    assert start == 0 and bit != other
+    assert ecpbram_clash([0x1234] * 512) is not None
+    rng = np.random.default_rng(1)
+    assert ecpbram_clash([int(x) for x in rng.integers(0, 1 << 32, 2048)]) is None
