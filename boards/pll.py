@@ -80,18 +80,20 @@ class ECP5PLL(Elaboratable):
 
     ``domains`` lists clock domain names, primary first; ``plan`` their dividers. The
     parent defines the domains (:meth:`clock_domains` makes them) and this module drives
-    their clocks; each domain's reset is held until the PLL reports lock and reaches the
-    domain through a DCCA (a global network). ``locked`` is exposed for LEDs.
+    their clocks; each domain's reset is held until the PLL reports lock; the resets of
+    ``global_resets`` (the ray tracer's large ``sync`` domain) reach their flip-flops through
+    a DCCA (a global network). ``locked`` is exposed for LEDs.
     """
 
     _OUTS = ("CLKOP", "CLKOS", "CLKOS2", "CLKOS3")
 
-    def __init__(self, clk_in, plan, domains):
+    def __init__(self, clk_in, plan, domains, *, global_resets=("sync",)):
         if len(domains) != 1 + len(plan.secondary_divs):
             raise ValueError("one domain per PLL output")
         self.clk_in = clk_in
         self.plan = plan
         self.domain_names = tuple(domains)
+        self.global_resets = tuple(global_resets)
         self.locked = Signal()
 
     def clock_domains(self):
@@ -133,6 +135,9 @@ class ECP5PLL(Elaboratable):
             m.d.comb += ClockSignal(name).eq(clk)
             if platform is not None:
                 platform.add_clock_constraint(clk, f * 1e6)
+            if name not in self.global_resets:
+                m.submodules[f"rst_{name}"] = ResetSynchronizer(~self.locked, domain=name)
+                continue
             # the synchronised reset reaches the domain's flip-flops through a DCCA, so it
             # rides a global network instead of fabric routing (nextpnr promotes clocks
             # only; the ray tracer's reset reaches thousands of flip-flops)

@@ -62,10 +62,9 @@ def grid_multipliers(widths, n_slots, *, macs=1, compare_bits=None):
     """Multipliers of a grid, from the operand widths the gateware gives its MACs: every
     nano processor's MACs and every selector's MAC (its eq. 3 limb plan)."""
     from .gateware.grid import GridTiming
-    from .gateware.nano import NanoProcessor
-    np_ = NanoProcessor(widths, macs=macs)
-    # the MAC negates operand a in front of the multiplier: one bit more
-    per_np = macs * multiplier_tiles(np_.mac_a_width + 1, np_.mac_b_width)
+    # the MAC negates operand a in front of the multiplier: one bit more (the operand
+    # widths of NanoProcessor.mac_a_width / mac_b_width, without building one)
+    per_np = macs * multiplier_tiles(max(widths.xp, widths.e) + 1, max(widths.xp, widths.d))
     limbs = GridTiming.plan(n_slots, widths, macs=macs, compare_bits=compare_bits).limbs
     # a selector's MAC takes limbs of a on one port and of b on the other; a limb is never
     # wider than its operand, and yosys trims the constant-zero top of a wider port
