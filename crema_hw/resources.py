@@ -74,14 +74,18 @@ def grid_multipliers(widths, n_slots, *, macs=1, compare_bits=None):
     return n_slots * per_np + (n_slots - 1) * per_selector
 
 
-def multipliers(design):
-    """Multipliers of a design: its grid (:func:`grid_multipliers`) and the shader's two
-    depth products."""
+def shader_multipliers(design):
+    """Multipliers of the shader's two depth products (``a * M`` and ``O * b``)."""
     w = design.config.widths
-    shader = (multiplier_tiles(w.a + 2, design.m_width + 1)
-              + multiplier_tiles(design.o_width + 2, w.b + 1))
-    return grid_multipliers(w, design.config.n_slots, macs=design.macs,
-                            compare_bits=design.compare_bits) + shader
+    return (multiplier_tiles(w.a + 2, design.m_width + 1)
+            + multiplier_tiles(design.o_width + 2, w.b + 1))
+
+
+def multipliers(design):
+    """Multipliers of a design: its grid (:func:`grid_multipliers`) and the shader's
+    (:func:`shader_multipliers`)."""
+    return grid_multipliers(design.config.widths, design.config.n_slots, macs=design.macs,
+                            compare_bits=design.compare_bits) + shader_multipliers(design)
 
 
 def estimate(design):
@@ -143,9 +147,7 @@ def stream_multipliers(design):
     unit = (multiplier_tiles(w.e + 1, w.d)
             + multiplier_tiles(min(limbs.la, w.a), min(limbs.lb, w.b)))
     setup = multiplier_tiles(max(w.xp, w.e) + 1, w.xp)
-    shader = (multiplier_tiles(w.a + 2, design.m_width + 1)
-              + multiplier_tiles(design.o_width + 2, w.b + 1))
-    return design.units * unit + setup + shader
+    return design.units * unit + setup + shader_multipliers(design)
 
 
 def stream_estimate(design):

@@ -39,6 +39,15 @@ async def load_slot(ctx, dut, words, slot=None):
     ctx.set(dut.load.en, 0)
 
 
+async def load_slots_and_setup(ctx, dut, slots, ids, eye):
+    """Load every slot record onto an engine's load bus (a Grid's or a StreamEngine's),
+    then run its per-frame setup for ``eye``; returns the setup's cycles."""
+    folds = slot_folds(slots)
+    for si in range(len(slots)):
+        await load_slot(ctx, dut, slot_words(slots[si], ids[si], folds[si]), slot=si)
+    return await setup_and_wait(ctx, dut, eye)
+
+
 def _setup_port(dut):
     """The ``(eye, setup, busy)`` members: a Grid has them on its load bus, a
     NanoProcessor beside it."""

@@ -3,7 +3,6 @@
 import dataclasses
 
 import numpy as np
-import pytest
 
 from crema_hw import model
 from crema_hw.gateware import StreamEngine
@@ -12,7 +11,7 @@ from crema_hw.scene import load_scene, quantise
 from crema_hw.widths import GridConfig, derive_widths
 
 from conftest import star_mesh, write_scene
-from simutil import load_slot, model_records, read_hit, run, same, setup_and_wait, slot_words
+from simutil import load_slots_and_setup, model_records, read_hit, run, same
 
 
 def run_stream(widths, frames, *, units, cluster, masks=None, tag_width=12):
@@ -24,10 +23,7 @@ def run_stream(widths, frames, *, units, cluster, masks=None, tag_width=12):
 
     async def tb(ctx):
         for slots, ids, eye, rays in frames:
-            folds = model.slot_folds(slots)
-            for si in range(len(slots)):
-                await load_slot(ctx, dut, slot_words(slots[si], ids[si], folds[si]), slot=si)
-            assert await setup_and_wait(ctx, dut, eye) == dut.setup_cycles
+            assert await load_slots_and_setup(ctx, dut, slots, ids, eye) == dut.setup_cycles
             got, k, cyc = [], 0, 0
             while len(got) < len(rays):
                 send = k < len(rays)

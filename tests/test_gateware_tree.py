@@ -9,7 +9,7 @@ from crema_hw.gateware import Grid, Selector, SelectorTree
 from crema_hw.gateware.selector import plan_limbs
 from crema_hw.scene import load_scene, quantise
 from crema_hw.widths import GridConfig, derive_widths
-from simutil import load_slot, model_records, read_hit, run, same, slot_words, setup_and_wait
+from simutil import load_slots_and_setup, model_records, read_hit, run, same
 from conftest import star_mesh, write_scene
 
 AW, BW, IW = 33, 35, 7
@@ -120,10 +120,7 @@ def run_grid(qs, widths, frames, *, macs=1, compare_bits=None, gaps=0):
 
     async def tb(ctx):
         for slots, ids, eye, rays in frames:
-            folds = model.slot_folds(slots)
-            for si in range(len(slots)):
-                await load_slot(ctx, dut, slot_words(slots[si], ids[si], folds[si]), slot=si)
-            assert await setup_and_wait(ctx, dut, eye) == dut.setup_cycles
+            assert await load_slots_and_setup(ctx, dut, slots, ids, eye) == dut.setup_cycles
             got, k, cyc, accepted = [], 0, 0, {}
             wait = 0
             while len(got) < len(rays):
