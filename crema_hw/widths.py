@@ -34,8 +34,8 @@ import numpy as np
 from .errors import CremaError
 from .spec import EDGES
 
-__all__ = ["Widths", "GridConfig", "signed_width", "derive_widths", "capacity_widths",
-           "direction_box"]
+__all__ = ["Widths", "ShadowWidths", "GridConfig", "signed_width", "derive_widths",
+           "derive_shadow_widths", "capacity_widths", "direction_box"]
 
 #: Largest width the golden model keeps in int64 (eq. 3 products use split arithmetic).
 MODEL_INT64_BITS = 63
@@ -170,13 +170,31 @@ def derive_widths(qscene):
 
     Raises :class:`CremaError` when a width exceeds what the model keeps exact.
     """
-    v = qscene.slots.astype(np.int64)                       # (S, 4, 3)
     if qscene.eye_box is not None:
         plo, phi = (np.asarray(b, np.int64) for b in qscene.eye_box)
         plo = np.minimum(plo, qscene.eye)
         phi = np.maximum(phi, qscene.eye)
     else:
         plo = phi = qscene.eye.astype(np.int64)
+    widths, _, _ = _origin_widths(qscene.slots, plo, phi, direction_box(qscene),
+                                  qscene.id_bits)
+    _check_model(widths, "")
+    return widths
+
+
+def _check_model(widths, what):
+    too_wide = {k: w for k, w in widths.as_dict().items()
+                if k != "cmp" and w > MODEL_INT64_BITS}
+    if too_wide:
+        raise CremaError(f"{what}widths {too_wide} exceed {MODEL_INT64_BITS} bits; lower "
+                         f"coord_bits or dir_bits")
+
+
+def _origin_widths(slots, plo, phi, dbox, id_bits):
+    """Widths of one per-frame setup (origin in the box ``plo..phi``) and of the rays that
+    leave it with directions in ``dbox = (lo, hi)``; also the largest ``|a|`` and ``|b|``
+    of a triangle (for eq. 3 and the shadow compare)."""
+    v = np.asarray(slots, np.int64)                         # (S, 4, 3)
     xp = _I(v - phi, v - plo)                               # X' = X - P
     coord = signed_width(min(v.min(), plo.min()), max(v.max(), phi.max()))
     edges, eprods = [], []
@@ -196,7 +214,7 @@ def derive_widths(qscene):
     a_final = [a_parts[2], a_parts[5]]
     a_w = max(p.width() for p in a_final)
     a_acc_w = max(a_prod_w, max(p.width() for p in a_parts))
-    dlo, dhi = direction_box(qscene)
+    dlo, dhi = dbox
     d = [_I(np.int64(dlo[c]), np.int64(dhi[c])) for c in range(3)]
     d_w = max(signed_width(dlo[c], dhi[c]) for c in range(3))
     s_parts, s_prods = [], []
@@ -230,13 +248,84 @@ def derive_widths(qscene):
     cmp_w = signed_width(0, amax * bmax)
     widths = Widths(coord=coord, xp=xp.width(), e_prod=e_prod_w, e=e_w, a_acc=a_acc_w,
                     a=a_w, d=d_w, s_prod=s_prod_w, s_acc=s_acc_w, s=s_w,
-                    b=max(b_w, s_w), cmp=cmp_w, id=qscene.id_bits)
-    too_wide = {k: w for k, w in widths.as_dict().items()
-                if k != "cmp" and w > MODEL_INT64_BITS}
-    if too_wide:
-        raise CremaError(f"widths {too_wide} exceed {MODEL_INT64_BITS} bits; lower coord_bits "
-                         f"or dir_bits")
-    return widths
+                    b=max(b_w, s_w), cmp=cmp_w, id=id_bits)
+    return widths, amax, bmax
+
+
+@dataclass(frozen=True)
+class ShadowWidths:
+    """Signed widths of the shadow pass (:mod:`crema_hw.model.shadow`).
+
+    Members
+    -------
+    light : Widths
+        The light's per-frame setup (``xp``, ``e``, ``a``: eq. 1 and 2 with ``L`` as the
+        origin) and the shadow rays' edge volumes and denominators (``d`` is the width of
+        the shadow direction ``Ds``; ``s``, ``b``); its ``cmp`` is eq. 3 between two shadow
+        hits, which the any-hit test never forms.
+    ds_term : int
+        The two products of a shadow direction's component, ``b (P - L)_c`` and
+        ``a D_c``.
+    compare : int
+        The shadow compare's product ``a' b`` (light numerator times primary denominator),
+        set against ``b'`` (``light.b`` wide).
+    """
+    light: Widths
+    ds_term: int
+    compare: int
+
+    def as_dict(self):
+        return {"light": self.light.as_dict(), "ds_term": self.ds_term,
+                "compare": self.compare}
+
+
+def derive_shadow_widths(qscene):
+    """Derive :class:`ShadowWidths` for a scene with shadows (``qscene.light`` set).
+
+    A shadow direction is ``Ds = b (X - L)`` with ``0 < b <= max |b|`` of the primary pass
+    and ``X`` on a triangle, so inside the slots' bounding box: its interval is
+    ``[0, bmax] * [vmin - L, vmax - L]`` per component. The light's setup is the primary
+    setup's derivation with ``L`` as the origin. Raises :class:`CremaError` when a width
+    exceeds what the golden model keeps exact.
+    """
+    if qscene.light is None:
+        raise ValueError("the scene casts no shadows")
+    v = np.asarray(qscene.slots, np.int64)
+    if qscene.eye_box is not None:
+        plo, phi = (np.asarray(b, np.int64) for b in qscene.eye_box)
+        plo, phi = np.minimum(plo, qscene.eye), np.maximum(phi, qscene.eye)
+    else:
+        plo = phi = qscene.eye.astype(np.int64)
+    primary, amax, bmax = _origin_widths(v, plo, phi, direction_box(qscene), qscene.id_bits)
+    lpos = np.asarray(qscene.light, np.int64)
+    used = v[(np.asarray(qscene.slot_ids) >= 0).any(axis=1)].reshape(-1, 3)
+    if len(used) == 0:
+        used = v.reshape(-1, 3)
+    vlo, vhi = used.min(axis=0), used.max(axis=0)
+    b = _I(np.int64(0), np.int64(bmax))
+    ds = [b * _I(np.int64(vlo[c] - lpos[c]), np.int64(vhi[c] - lpos[c])) for c in range(3)]
+    dbox = (tuple(int(x.lo) for x in ds), tuple(int(x.hi) for x in ds))
+    dlo, dhi = direction_box(qscene)
+    a = _I(np.int64(0), np.int64(amax))
+    terms = [b * _I(np.int64(plo[c] - lpos[c]), np.int64(phi[c] - lpos[c])) for c in range(3)]
+    terms += [a * _I(np.int64(dlo[c]), np.int64(dhi[c])) for c in range(3)]
+    light, amax_l, _ = _origin_widths(v, lpos, lpos, dbox, qscene.id_bits)
+    out = ShadowWidths(light=light, ds_term=max(t.width() for t in terms),
+                       compare=signed_width(0, amax_l * bmax))
+    # what the model's arithmetic holds (crema_hw.model.shadow): int64 for the setup and
+    # the directions, two limbs for the edge volumes, which multiply a direction
+    # (|Ds| < 2^62) by an edge term (|E| < 2^31)
+    from .model.shadow import WIDE_BITS
+    limits = {"xp": MODEL_INT64_BITS, "e_prod": MODEL_INT64_BITS, "e": 32,
+              "a_acc": MODEL_INT64_BITS, "a": MODEL_INT64_BITS, "d": MODEL_INT64_BITS,
+              "s_prod": WIDE_BITS, "s_acc": WIDE_BITS, "s": WIDE_BITS, "b": WIDE_BITS}
+    over = {k: getattr(light, k) for k, lim in limits.items() if getattr(light, k) > lim}
+    if out.ds_term > MODEL_INT64_BITS:
+        over["ds_term"] = out.ds_term
+    if over:
+        raise CremaError(f"shadows need wider values than the model holds ({over}); lower "
+                         f"coord_bits or dir_bits, or set [shading] shadows = false")
+    return out
 
 
 def capacity_widths(coord_bits, dir_bits, id_bits):

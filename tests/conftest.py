@@ -17,7 +17,8 @@ def star_mesh(seed, subdivisions=1, bumpiness=0.35):
 
 
 def write_scene(tmp_path, mesh, *, eye=(0.4, -3.5, 1.6), target=(0, 0, 0), width=48,
-                height=32, coord_bits=12, dir_bits=12, extra="", name="scene"):
+                height=32, coord_bits=12, dir_bits=12, extra="", name="scene",
+                light="direction = [0.3, -0.5, 1.0]"):
     mesh_path = os.path.join(tmp_path, f"{name}.obj")
     mesh.export(mesh_path)
     toml = os.path.join(tmp_path, f"{name}.toml")
@@ -32,13 +33,24 @@ fov = 50.0
 width = {width}
 height = {height}
 [light]
-direction = [0.3, -0.5, 1.0]
+{light}
 [precision]
 coord_bits = {coord_bits}
 dir_bits = {dir_bits}
 {extra}
 """)
     return toml
+
+
+def box_on_plane(size=1.0, ground=2.0, lift=0.0):
+    """A closed axis-aligned box standing (``lift`` above) on a square ground plane of two
+    triangles: the contact-shadow scene."""
+    box = trimesh.creation.box(extents=(size, size, size))
+    box.apply_translation((0, 0, size / 2 + lift))
+    g = ground
+    plane = trimesh.Trimesh(np.array([[-g, -g, 0], [g, -g, 0], [g, g, 0], [-g, g, 0]], float),
+                            np.array([[0, 1, 2], [0, 2, 3]]), process=False)
+    return trimesh.util.concatenate([box, plane])
 
 
 #: The torus scene (48 triangles, 24 slots): the small scene the CREMA grid holds, for the

@@ -58,3 +58,39 @@ def slot_triangles(slots, ids):
         if t2 >= 0:
             out[t2] = (c, b, d)
     return out
+
+
+def _hit_param(p, d, tri):
+    """Exact parameter of the closed triangle's hit by ``p + t d`` (any rationals), or
+    None when the line misses it or lies in its plane."""
+    a, b, c = ([Fraction(v) for v in x] for x in tri)
+    e1, e2 = _sub(b, a), _sub(c, a)
+    pv = _cross(d, e2)
+    det = _dot(e1, pv)
+    if det == 0:
+        return None
+    tv = _sub(p, a)
+    u = _dot(tv, pv) / det
+    qv = _cross(tv, e1)
+    v = _dot(d, qv) / det
+    if u >= 0 and v >= 0 and u + v <= 1:
+        return _dot(e2, qv) / det
+    return None
+
+
+def hit_point(p, d, a, b):
+    """The exact point ``P + (a/b) D`` of a hit record."""
+    t = Fraction(int(a), int(b))
+    return [Fraction(int(p[i])) + t * int(d[i]) for i in range(3)]
+
+
+def segment_blocked(light, x, triangles):
+    """Some triangle of ``{id: (A, B, C)}`` meets the open segment from ``light`` to the
+    point ``x`` (rationals) strictly between its ends: ``x`` is in shadow."""
+    p = [Fraction(int(v)) for v in light]
+    d = _sub(x, p)
+    for tri in triangles.values():
+        t = _hit_param(p, d, tri)
+        if t is not None and 0 < t < 1:
+            return True
+    return False

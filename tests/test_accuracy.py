@@ -10,7 +10,7 @@ from conftest import star_mesh, write_scene
 
 def check(fs, qs, min_agree=0.99):
     frame = model.render(qs)
-    ids64, d64 = reference.render_float64(fs)
+    ids64, d64, _ = reference.render_float64(fs)
     diff, rel_max, rel_mean = accuracy.compare(frame.ids, frame.depth, ids64, d64)
     assert 1 - diff >= min_agree
     dis, ok = accuracy.explain(fs, qs, frame.ids, ids64, d64, frame.depth)
@@ -28,7 +28,7 @@ def test_embedded_scenes_agree_with_float64(which, min_agree, torus_scene, defau
     # stretched by the obliquity of the surface
     from crema_hw.scene import float_ray_directions
     frame = model.render(qs)
-    ids64, d64 = reference.render_float64(fs)
+    ids64, d64, _ = reference.render_float64(fs)
     same = (frame.ids == ids64) & (ids64 >= 0)
     off, slope = accuracy.tolerance(fs, qs)
     d = float_ray_directions(fs.camera)[same.reshape(-1)]
@@ -55,7 +55,7 @@ def test_coarse_precision_disagreements_are_still_explained(tmp_path):
                                 dir_bits=7, width=64, height=48))
     qs = quantise(fs)
     frame = model.render(qs)
-    ids64, d64 = reference.render_float64(fs)
+    ids64, d64, _ = reference.render_float64(fs)
     dis, ok = accuracy.explain(fs, qs, frame.ids, ids64, d64, frame.depth)
     assert dis.sum() > 0          # coarse enough to differ somewhere
     assert ok.all()
@@ -64,7 +64,7 @@ def test_coarse_precision_disagreements_are_still_explained(tmp_path):
 def test_explain_rejects_an_unjustified_difference(default_scene):
     fs, qs = default_scene
     frame = model.render(qs)
-    ids64, d64 = reference.render_float64(fs)
+    ids64, d64, _ = reference.render_float64(fs)
     fake = frame.ids.copy()
     from crema_hw.scene import float_ray_directions
     hits = np.flatnonzero(ids64.reshape(-1) >= 0)

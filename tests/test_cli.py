@@ -73,3 +73,32 @@ def test_reference_cli(tmp_path):
     assert ids.shape == (16, 32) and ((ids < 0) == np.isinf(depth)).all()
     assert (ids >= 0).sum() > 50 and np.mean(ids == model_ids) > 0.95
     assert f"{int((ids >= 0).sum())} pixels hit" in r.stdout
+
+
+def test_model_and_reference_write_lit_flags_of_a_shadow_scene(tmp_path):
+    """Both renderers' --ids files carry ``lit``: hit and not in shadow; with a point light
+    the box shadows part of the ground in both, and the picture shows it."""
+    from conftest import box_on_plane
+    scene = write_scene(tmp_path, box_on_plane(), light="position = [-1.5, 1.0, 3.0]",
+                        eye=(3, -4, 3), target=(0, 0, 0.3), width=48, height=32,
+                        coord_bits=10, dir_bits=10)
+    lits = {}
+    for prog in ("crema_hw.model", "crema_hw.reference"):
+        npz = tmp_path / f"{prog}.npz"
+        r = run(prog, scene, "--out", str(tmp_path / f"{prog}.png"), "--ids", str(npz))
+        assert r.returncode == 0, r.stderr
+        with np.load(npz) as z:
+            ids, lit = z["ids"], z["lit"]
+        assert lit.dtype == bool and lit.shape == ids.shape == (32, 48)
+        assert not lit[ids < 0].any()
+        shadow = (ids >= 0) & ~lit
+        assert shadow.sum() > 20
+        assert f"{int(shadow.sum())} in shadow" in r.stdout
+        rgb = np.asarray(Image.open(tmp_path / f"{prog}.png").convert("RGB")).astype(int)
+        # a shadowed ground pixel is darker than a lit one of the same triangle
+        both = [t for t in np.unique(ids[shadow]) if (lit & (ids == t)).any()]
+        assert both, "no triangle is partly in shadow"
+        g = ids == both[0]
+        assert rgb[g & shadow].sum(axis=1).max() < rgb[g & lit].sum(axis=1).min()
+        lits[prog] = lit
+    assert np.mean(lits["crema_hw.model"] == lits["crema_hw.reference"]) > 0.95

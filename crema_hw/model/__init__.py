@@ -16,6 +16,8 @@ function                    hardware module                  paper
 :func:`selector`            Selector                         eq. 3
 :func:`tree_reduce`         SelectorTree                     eq. 3, log2 stages
 :func:`shade`               Shader                           depth / one light
+:func:`shadow_directions`   ray unit, shadow pass            ``Ds = b (P - L) + a D``
+:func:`trace_shadows`       StreamEngine, shadow pass        eq. 1-3 from the light
 :func:`pack_pixel`          frame buffer word (RGB565)
 ==========================  ===============================  =========================
 
@@ -25,7 +27,8 @@ the scene pipeline accepts (``crema_hw.widths.MODEL_INT64_BITS``). The eq. 3 pro
 (split 31-bit arithmetic), and the depth shader's ``a * M`` uses Python integers.
 
 Modules: :mod:`.nano` (the nano processor), :mod:`.select` (selectors, tree), :mod:`.render`
-(camera, whole grid, shader, frame), :mod:`.video` (TMDS, test pattern). Every name is
+(camera, whole grid, shader, frame), :mod:`.shadow` (shadow rays from the point light),
+:mod:`.video` (TMDS, test pattern). Every name is
 also available from ``crema_hw.model`` itself. Render a frame with
 ``python -m crema_hw.model [SCENE] --out frame.png [--ids frame.npz]`` (:mod:`.__main__`).
 """
@@ -35,6 +38,7 @@ from .nano import (denominators, edge_volumes, frame_setup, hit_flags, nano_proc
 from .render import (Frame, depth_from_hits, pack_pixel, ray_directions, render, shade,
                      trace, unpack_pixel)
 from .select import Hit, closer, narrow, nearest, selector, tree_reduce, tree_shape, wide_mul
+from .shadow import lit_flags, occluded_by, shadow_directions, trace_shadows
 from .video import PATTERN_BARS, TMDS_CONTROL, pattern_pixel, tmds_decode, tmds_encode
 
 __all__ = ["Hit", "frame_setup", "ray_directions", "edge_volumes", "denominators",
@@ -42,4 +46,4 @@ __all__ = ["Hit", "frame_setup", "ray_directions", "edge_volumes", "denominators
            "narrow", "nano_processor", "selector", "tree_reduce", "tree_shape", "nearest",
            "trace", "shade", "pack_pixel", "unpack_pixel", "render", "Frame",
            "depth_from_hits", "tmds_encode", "tmds_decode", "pattern_pixel", "TMDS_CONTROL",
-           "PATTERN_BARS"]
+           "PATTERN_BARS", "shadow_directions", "occluded_by", "trace_shadows", "lit_flags"]

@@ -38,14 +38,16 @@ def main(argv=None):
     t0 = time.perf_counter()
     frame = render(qs, compare_bits=args.compare_bits)
     dt = time.perf_counter() - t0
-    write_frame(args.out, frame.rgb, args.ids, frame.ids, frame.depth)
+    write_frame(args.out, frame.rgb, args.ids, frame.ids, frame.depth, frame.lit)
     if fs.framing:
         print(fs.framing)
     print(qs.summary())
     print(f"widths: {widths.as_dict()}")
     print(f"rendered {qs.width}x{qs.height} in {dt:.2f} s "
           f"({qs.width * qs.height / dt / 1e6:.2f} Mrays/s, "
-          f"{np.count_nonzero(frame.ids >= 0)} pixels hit) -> {args.out}")
+          f"{np.count_nonzero(frame.ids >= 0)} pixels hit"
+          + (f", {np.count_nonzero((frame.ids >= 0) & ~frame.lit)} in shadow" if qs.shadows
+             else "") + f") -> {args.out}")
     return 0
 
 

@@ -10,6 +10,7 @@ from ..errors import progress
 from ..spec import slot_folds
 from .nano import edge_volumes, frame_setup, nano_processor
 from .select import Hit, nearest, tree_reduce
+from .shadow import lit_flags
 
 __all__ = ["ray_directions", "trace", "shade", "pack_pixel", "unpack_pixel",
            "depth_from_hits", "Frame", "render"]
@@ -53,13 +54,16 @@ def trace(slots, ids, eye, d, *, compare_bits=None, chunk=None, mirror_tree=Fals
     return Hit(*(np.concatenate(f) for f in zip(*parts)))
 
 
-def shade(hit, colors, background, mode="diffuse", depth_params=(1, 0, 0)):
+def shade(hit, colors, background, mode="diffuse", depth_params=(1, 0, 0), lit=None,
+          dark_colors=None):
     """The Shader: RGB888 (R, 3) uint8 per hit record.
 
     ``diffuse``: the triangle's precomputed lit colour for the side the ray met
     (``colors[id, back]``; one directional or point light, ambient + Lambert, flat).
     ``depth``: grey ``255 - clamp(((a*M)//b - O) >> g, 0, 255)`` with ``(M, O, g)`` from the
     scene, i.e. linear in view depth, near = bright.
+    With shadows, ``lit`` (R,) bool and ``dark_colors`` (T, 2, 3): a hit that is not lit
+    takes ``dark_colors[id, back]`` (ambient plus diffuse times lit, with lit = 0 or 1).
     """
     n = hit.valid.shape[0]
     out = np.empty((n, 3), np.uint8)
@@ -74,7 +78,12 @@ def shade(hit, colors, background, mode="diffuse", depth_params=(1, 0, 0)):
         grey = (255 - code).astype(np.uint8)
         out[v] = grey[:, None]
     else:
-        out[v] = colors[hit.id[v], hit.back[v].astype(np.int64)]
+        side = hit.back.astype(np.int64)
+        pick = colors[hit.id[v], side[v]]
+        if lit is not None:
+            dark = np.asarray(lit, bool)[v] == 0
+            pick[dark] = dark_colors[hit.id[v][dark], side[v][dark]]
+        out[v] = pick
     return out
 
 
@@ -105,21 +114,27 @@ def depth_from_hits(hit, d, qscene):
 
 class Frame(NamedTuple):
     """A rendered frame: triangle ids (-1 background), depth (inf background), the frame
-    buffer words (RGB565) and their RGB888 view, all H x W."""
+    buffer words (RGB565) and their RGB888 view, and ``lit`` (hit and not in shadow), all
+    H x W."""
     ids: np.ndarray
     depth: np.ndarray
     pixels: np.ndarray
     rgb: np.ndarray
     hit: Hit
+    lit: np.ndarray
 
 
 def render(qscene, *, compare_bits=None, mirror_tree=False):
-    """Render a :class:`~crema_hw.scene.QuantisedScene` exactly as the hardware would."""
+    """Render a :class:`~crema_hw.scene.QuantisedScene` exactly as the hardware would
+    (with its shadows, :mod:`.shadow`, when the scene casts them)."""
     d = ray_directions(qscene.rays)
     hit = trace(qscene.slots, qscene.slot_ids, qscene.eye, d, compare_bits=compare_bits,
                 mirror_tree=mirror_tree)
     h, w = qscene.height, qscene.width
-    rgb = shade(hit, qscene.colors, qscene.background, qscene.shading, qscene.depth_params)
+    lit = lit_flags(qscene, hit, d)
+    rgb = shade(hit, qscene.colors, qscene.background, qscene.shading, qscene.depth_params,
+                lit if qscene.shadows else None, qscene.dark_colors)
     pixels = pack_pixel(rgb)
     return Frame(hit.id.reshape(h, w), depth_from_hits(hit, d, qscene).reshape(h, w),
-                 pixels.reshape(h, w), unpack_pixel(pixels).reshape(h, w, 3), hit)
+                 pixels.reshape(h, w), unpack_pixel(pixels).reshape(h, w, 3), hit,
+                 lit.reshape(h, w))

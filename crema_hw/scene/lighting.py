@@ -2,7 +2,7 @@
 
 import numpy as np
 
-__all__ = ["lit_colors"]
+__all__ = ["lit_colors", "dark_colors"]
 
 
 def lit_colors(scene, tri_float, normals):
@@ -25,3 +25,11 @@ def lit_colors(scene, tri_float, normals):
         inten = scene.ambient + (1.0 - scene.ambient) * lam
         out[:, side, :] = np.clip(np.rint(base * inten[:, None]), 0, 255).astype(np.uint8)
     return out
+
+
+def dark_colors(scene):
+    """(T, 2, 3) colours of points in shadow: the ambient term alone, both sides (the
+    diffuse term of a shadowed point is zero)."""
+    base = scene.face_colors.astype(float)
+    dark = np.clip(np.rint(base * scene.ambient), 0, 255).astype(np.uint8)
+    return np.repeat(dark[:, None, :], 2, axis=1)

@@ -5,7 +5,7 @@ import numpy as np
 
 from ..errors import CremaError, progress
 from .camera import camera_basis, pixel_affine
-from .lighting import lit_colors
+from .lighting import dark_colors, lit_colors
 from .pairing import pair_triangles
 from .records import Quantisation, QuantisedScene, RayBasis
 from .schema import MAX_COORD_BITS
@@ -20,6 +20,8 @@ def _bounds_points(scene):
     pts = [scene.vertices, np.asarray(scene.camera.eye)[None, :]]
     if scene.camera.box is not None:
         pts.append(np.asarray(scene.camera.box))
+    if scene.shadows:                   # the light is the shadow rays' origin: on the grid
+        pts.append(np.asarray(scene.light_pos, float)[None, :])
     return np.vstack(pts)
 
 
@@ -119,9 +121,13 @@ def quantise(scene, *, n_slots=None):
     normals = np.where(nn > 0, normals / np.where(nn > 0, nn, 1), 0)
     colors = lit_colors(scene, tri_float, normals)
     depth_params = _depth_params(scene, quant, rays, eye)
+    light = dark = None
+    if scene.shadows:
+        light = quant.to_grid(np.asarray(scene.light_pos, float)).astype(np.int64)
+        dark = dark_colors(scene)
     return QuantisedScene(slots, slot_ids, eye, rays, quant, colors, tuple(scene.background),
                           scene.shading, depth_params, nf, int(len(kept_ids)), dropped,
-                          scene, eye_box)
+                          scene, eye_box, light, dark)
 
 
 def _depth_params(scene, quant, rays, eye):

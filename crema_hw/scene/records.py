@@ -27,6 +27,7 @@ class FloatScene:
     dir_bits: int = 12
     source: str = "<memory>"
     framing: str = None           # how a framing camera was chosen (None: the file's camera)
+    shadows: bool = False         # hard shadows from the point light ``light_pos``
 
     @property
     def triangles(self):
@@ -92,6 +93,9 @@ class QuantisedScene:
     colors : (T, 2, 3) uint8
         Per triangle id: lit colour when the ray meets the slot normal head-on (b < 0)
         and from behind (b > 0).
+    light : (3,) int64 or None
+        With shadows, the point light ``L`` on the grid (the shared origin of the shadow
+        rays); ``dark_colors`` (T, 2, 3) are then the colours of points in shadow.
     """
     slots: np.ndarray
     slot_ids: np.ndarray
@@ -107,6 +111,13 @@ class QuantisedScene:
     dropped: int               # degenerate triangles dropped
     float_scene: FloatScene = field(repr=False, default=None)
     eye_box: tuple = None      # grid-unit box the eye may move in, or None
+    light: np.ndarray = None   # (3,) int64: the point light on the grid (shadows), or None
+    dark_colors: np.ndarray = None  # (T, 2, 3) uint8: the colours in shadow (ambient only)
+
+    @property
+    def shadows(self):
+        """The scene casts hard shadows from its point light :attr:`light`."""
+        return self.light is not None
 
     @property
     def n_slots(self):

@@ -77,6 +77,13 @@ def choice(*options):
     return check
 
 
+def boolean(v):
+    """``true`` or ``false`` (not 0 or 1)."""
+    if not isinstance(v, bool):
+        raise _Bad("true or false")
+    return v
+
+
 def string(v):
     if not isinstance(v, str) or not v:
         raise _Bad("a non-empty string")
@@ -161,7 +168,8 @@ SCHEMA = {
                "fov": number(0, 179, lo_open=True, hi_open=True, unit=" (degrees)"),
                "width": integer(1, 4096), "height": integer(1, 4096), "box": box},
     "light": {"direction": vec3(nonzero=True), "position": vec3()},
-    "shading": {"mode": choice("diffuse", "depth"), "ambient": number(0, 1)},
+    "shading": {"mode": choice("diffuse", "depth"), "ambient": number(0, 1),
+                "shadows": boolean},
     "materials": {"palette": palette, "color": rgb, "background": rgb},
     "precision": {"coord_bits": integer(MIN_BITS, MAX_COORD_BITS),
                   "dir_bits": integer(MIN_BITS, MAX_DIR_BITS)},
@@ -321,6 +329,14 @@ def load_scene(path=None, *, width=None, height=None, coord_bits=None, dir_bits=
             light_dir = light["direction"] / np.linalg.norm(light["direction"])
         shading = sec["shading"].get("mode", "diffuse" if doc.get("light") else "depth")
         ambient = sec["shading"].get("ambient", 0.18)
+        # hard shadows need a point light (the shared origin of the shadow rays); they are
+        # on by default where there is one and the shading is diffuse
+        shadows = sec["shading"].get("shadows", light_pos is not None and shading == "diffuse")
+        if shadows and light_pos is None:
+            raise CremaError(f"{source}: [shading] shadows = true needs a point light "
+                             f"([light] position); a directional light casts no shadows here")
+        if shadows and shading != "diffuse":
+            raise CremaError(f"{source}: [shading] shadows = true needs mode = \"diffuse\"")
         mat = sec["materials"]
         if "palette" in mat and "color" in mat:
             raise CremaError(f"{source}: [materials] takes palette or color, not both")
@@ -340,6 +356,7 @@ def load_scene(path=None, *, width=None, height=None, coord_bits=None, dir_bits=
         light_dir = np.array([-0.4, -0.6, 1.0]) / np.linalg.norm([-0.4, -0.6, 1.0])
         light_pos = None
         shading, ambient, background = "diffuse", 0.18, (20, 24, 48)
+        shadows = False
         if colors is None:
             colors = np.full((len(faces), 3), 200, np.uint8)
         cb, db = 12, 12
@@ -352,7 +369,7 @@ def load_scene(path=None, *, width=None, height=None, coord_bits=None, dir_bits=
     db = dir_bits if dir_bits is not None else db
     check_bits(cb, db)
     return FloatScene(vertices, faces, camera, light_dir, light_pos, shading, ambient,
-                      colors, background, cb, db, source, framing)
+                      colors, background, cb, db, source, framing, bool(shadows))
 
 
 def check_bits(coord_bits, dir_bits, *, prefix="--"):

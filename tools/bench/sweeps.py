@@ -58,7 +58,7 @@ def speed_accuracy(scenes, records, quick):
         configs = configs[:3] + configs[3:5]
     rows = []
     for name, fs in scenes.items():
-        ids64, d64 = reference.render_float64(fs)
+        ids64, d64, _ = reference.render_float64(fs)
         for cb, db, cmp_bits, macs in configs:
             fsc = type(fs)(**{**fs.__dict__, "coord_bits": cb, "dir_bits": db})
             d = design_for_scene(fsc, macs=macs, compare_bits=cmp_bits)
