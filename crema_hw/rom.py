@@ -3,7 +3,8 @@
 Every field is a little-endian 32-bit word, so the binary and its ``.hex`` form (one
 8-digit hex word per line, ``$readmemh`` style, the same words ecpbram replaces) are two
 spellings of one word list. Layout: header, slots, cull table (the streaming engine's;
-empty for a grid), triangle table, filler, CRC-32 (the last word). The header's ``format_tag`` names the design the image was made for
+empty for a grid), triangle table, with shadows the dark table (after fillers, at the
+header's ``dark_at``), filler, CRC-32 (the last word). The header's ``format_tag`` names the design the image was made for
 (:func:`design_tag`); the loader checks the tag and the CRC before it traces anything.
 """
 
@@ -23,7 +24,7 @@ __all__ = ["MAGIC", "VERSION", "HEADER_FIELDS", "SLOT_WORDS", "RomImage", "rom_f
            "cull_row_words", "ecpbram_clash", "ECPBRAM_RUN"]
 
 MAGIC = 0x414D5243          # b"CRMA" little-endian
-VERSION = 3
+VERSION = 4
 #: Header fields in order; each is one 32-bit word ("s" signed, "u" unsigned).
 HEADER_FIELDS = (
     ("magic", "u"), ("version", "u"), ("format_tag", "u"), ("header_words", "u"),
@@ -37,6 +38,7 @@ HEADER_FIELDS = (
     ("d0_x", "s"), ("d0_y", "s"), ("d0_z", "s"),
     ("du_x", "s"), ("du_y", "s"), ("du_z", "s"),
     ("dv_x", "s"), ("dv_y", "s"), ("dv_z", "s"),
+    ("shadows", "u"), ("light_x", "s"), ("light_y", "s"), ("light_z", "s"), ("dark_at", "u"),
 ) + tuple((f"w_{f.name}", "u") for f in fields(Widths))
 HEADER_WORDS = len(HEADER_FIELDS)
 SHADING_CODES = {"diffuse": 0, "depth": 1}
@@ -61,6 +63,8 @@ class RomImage:
     folds : (S,) int64, fold sign of each slot
     cull : (rows, clusters) bool or None, the streaming engine's cull table (tile ``t``
         tests cluster ``c`` where ``cull[t, c]``); None for a grid's image
+    dark : (T,) int64 or None, with shadows: the RGB565 colour of each triangle in shadow
+        (the dark table, at word ``header["dark_at"]``)
     """
     header: dict
     slots: np.ndarray
@@ -68,6 +72,7 @@ class RomImage:
     colors: np.ndarray
     folds: np.ndarray
     cull: object = None
+    dark: object = None
 
     @property
     def widths(self):
@@ -86,7 +91,9 @@ class RomImage:
                 and np.array_equal(self.colors, other.colors)
                 and np.array_equal(self.folds, other.folds)
                 and (self.cull is None) == (other.cull is None)
-                and (self.cull is None or np.array_equal(self.cull, other.cull)))
+                and (self.cull is None or np.array_equal(self.cull, other.cull))
+                and (self.dark is None) == (other.dark is None)
+                and (self.dark is None or np.array_equal(self.dark, other.dark)))
 
 
 def cull_row_words(n_clusters):
@@ -112,11 +119,12 @@ def shader_widths(depth_params):
 
 
 def design_tag(*, slots, widths, width, height, frac_bits, rom_words, m_width, o_width,
-               cull=(0, 0, 0, 0)):
+               cull=(0, 0, 0, 0), shadow=None):
     """The format tag of a design: a CRC-32 of everything a ROM image must agree with to be
     traced by that design's gateware (the format version, the grid's slots and datapath
     widths, the frame size and ray generator, the ROM size, the shader's constants, and the
-    shape of the streaming engine's cull table ``(rows, row words, units, cluster)``)."""
+    shape of the streaming engine's cull table ``(rows, row words, units, cluster)``, and
+    the shadow pass's widths where the design casts shadows)."""
     w = widths.as_dict() if hasattr(widths, "as_dict") else dict(widths)
     text = (f"crema-hw rom v{VERSION}; slots {slots}; widths "
             + ",".join(f"{k}={w[k]}" for k in sorted(w))
@@ -124,20 +132,28 @@ def design_tag(*, slots, widths, width, height, frac_bits, rom_words, m_width, o
               f"shader {m_width},{o_width}")
     if tuple(cull) != (0, 0, 0, 0):
         text += "; cull " + ",".join(str(int(v)) for v in cull)
+    if shadow is not None:
+        sd = shadow.as_dict()
+        light = sd.pop("light")
+        text += ("; shadow " + ",".join(f"{k}={light[k]}" for k in sorted(light)) + ";"
+                 + ",".join(f"{k}={sd[k]}" for k in sorted(sd)))
     return zlib.crc32(text.encode())
 
 
-def rom_from_scene(qscene, widths, *, tag=None, cull=None, units=0, cluster=0):
+def rom_from_scene(qscene, widths, *, tag=None, cull=None, units=0, cluster=0,
+                   triangle_capacity=None):
     """Build the :class:`RomImage` of a quantised scene and its derived widths. ``tag`` is
     the :func:`design_tag` of the design the image is for (default: a design sized to
     this image alone, as ``tools.rom`` writes it). ``cull`` is a streaming engine's cull
     table (tiles x clusters) for tiles of ``units`` rays and clusters of ``cluster``
-    slots."""
+    slots. With shadows the dark table follows a triangle table of ``triangle_capacity``
+    entries (default: the scene's triangles)."""
     m, o, g = qscene.depth_params
     if m >= 1 << 64 or not (0 <= o < 1 << 64):
         raise CremaError("depth shading parameters do not fit the ROM header")
     r = qscene.rays
-    for v in (*qscene.eye, *r.d0, *r.du, *r.dv):
+    light = qscene.light if qscene.shadows else (0, 0, 0)
+    for v in (*qscene.eye, *r.d0, *r.du, *r.dv, *light):
         if not -(1 << 31) <= int(v) < 1 << 31:
             raise CremaError("camera parameters do not fit 32-bit ROM words; lower dir_bits")
     shape = (0, 0, 0, 0)
@@ -146,11 +162,16 @@ def rom_from_scene(qscene, widths, *, tag=None, cull=None, units=0, cluster=0):
         shape = (cull.shape[0], cull_row_words(cull.shape[1]), units, cluster)
     if tag is None:
         mw, ow = shader_widths(qscene.depth_params)
+        shadow = None
+        if qscene.shadows:
+            from .widths import derive_shadow_widths
+            shadow = derive_shadow_widths(qscene)
         tag = design_tag(slots=qscene.n_slots, widths=widths, width=r.width, height=r.height,
                          frac_bits=r.frac_bits,
                          rom_words=HEADER_WORDS + qscene.n_slots * SLOT_WORDS
-                         + shape[0] * shape[1] + qscene.n_triangles + 1, m_width=mw,
-                         o_width=ow, cull=shape)
+                         + shape[0] * shape[1] + qscene.n_triangles
+                         * (2 if qscene.shadows else 1) + 1, m_width=mw,
+                         o_width=ow, cull=shape, shadow=shadow)
     h = dict(magic=MAGIC, version=VERSION, format_tag=tag, header_words=HEADER_WORDS,
              n_slots=qscene.n_slots,
              n_triangles=qscene.n_triangles, cull_rows=shape[0], cull_row_words=shape[1],
@@ -159,15 +180,24 @@ def rom_from_scene(qscene, widths, *, tag=None, cull=None, units=0, cluster=0):
              height=r.height, shading=SHADING_CODES[qscene.shading],
              background=_rgb565(qscene.background),
              depth_m_lo=m & 0xFFFFFFFF, depth_m_hi=m >> 32, depth_o_lo=o & 0xFFFFFFFF,
-             depth_o_hi=o >> 32, depth_g=g)
+             depth_o_hi=o >> 32, depth_g=g, shadows=int(qscene.shadows), dark_at=0)
+    dark = None
+    if qscene.shadows:
+        cap = qscene.n_triangles if triangle_capacity is None else triangle_capacity
+        if cap < qscene.n_triangles:
+            raise CremaError(f"{qscene.n_triangles} triangles, the triangle table holds {cap}")
+        h["dark_at"] = (HEADER_WORDS + qscene.n_slots * SLOT_WORDS + shape[0] * shape[1]
+                        + cap)
+        dark = np.array([_rgb565(c[0]) for c in qscene.dark_colors], np.int64)
     for axis, i in zip("xyz", range(3)):
         h[f"eye_{axis}"] = int(qscene.eye[i])
+        h[f"light_{axis}"] = int(light[i])
         h[f"d0_{axis}"], h[f"du_{axis}"], h[f"dv_{axis}"] = r.d0[i], r.du[i], r.dv[i]
     for f in fields(Widths):
         h[f"w_{f.name}"] = getattr(widths, f.name)
     cols = np.array([[_rgb565(c[0]), _rgb565(c[1])] for c in qscene.colors], np.int64)
     return RomImage(h, qscene.slots.copy(), qscene.slot_ids.copy(), cols.reshape(-1, 2),
-                    slot_folds(qscene.slots), None if cull is None else cull.copy())
+                    slot_folds(qscene.slots), None if cull is None else cull.copy(), dark)
 
 
 def encode(rom, total=None):
@@ -186,6 +216,12 @@ def encode(rom, total=None):
         words += cull_words(rom.cull)
     for front, back in rom.colors:
         words.append(int(front) | (int(back) << 16))
+    if rom.dark is not None:            # the dark table at its address (fillers before it)
+        at = int(rom.header["dark_at"])
+        if at < len(words):
+            raise CremaError("scene ROM's dark table overlaps its triangle table")
+        words += [salt(i) for i in range(len(words), at)]
+        words += [int(c) for c in rom.dark]
     if total is not None:
         if len(words) + 1 > total:
             raise CremaError(f"scene ROM needs {len(words) + 1} words, the design has {total}")
@@ -229,8 +265,14 @@ def decode(words):
                          for r in range(rows)], bool)
     tri = np.array(words[tri_at:expect - 1], np.int64)
     colors = np.stack([tri & 0xFFFF, tri >> 16], axis=-1).reshape(nt, 2)
+    dark = None
+    if h["shadows"]:
+        at = h["dark_at"]
+        if at < expect - 1 or at + nt + 1 > len(words):
+            raise CremaError("scene ROM's dark table lies outside the image")
+        dark = np.array(words[at:at + nt], np.int64)
     return RomImage(h, body[:, :SLOT_COORD_WORDS].reshape(ns, 4, 3),
-                    body[:, [SLOT_ID1, SLOT_ID2]], colors, body[:, SLOT_FOLD], cull)
+                    body[:, [SLOT_ID1, SLOT_ID2]], colors, body[:, SLOT_FOLD], cull, dark)
 
 
 #: Words of one block RAM as the ROM is mapped (512 x 36); ROM sizes in a design are

@@ -185,6 +185,9 @@ def design_for_scene(fscene, *, n_slots=None, capacity=None, macs=1, compare_bit
     from .scene import quantise
     if engine not in ("grid", "stream"):
         raise CremaError(f"engine must be 'grid' or 'stream', not {engine!r}")
+    if fscene.shadows:
+        raise CremaError(f"{fscene.source}: the gateware casts no shadows yet; set [shading] "
+                         f"shadows = false to build this scene")
     if capacity is not None:
         n_slots, cb, db = capacity
         if cb != fscene.coord_bits or db != fscene.dir_bits:

@@ -269,20 +269,24 @@ class ShadowWidths:
     compare : int
         The shadow compare's product ``a' b`` (light numerator times primary denominator),
         set against ``b'`` (``light.b`` wide).
+    pl : int
+        A component of ``P - L`` (eye minus light).
     """
     light: Widths
     ds_term: int
     compare: int
+    pl: int
 
     def as_dict(self):
         return {"light": self.light.as_dict(), "ds_term": self.ds_term,
-                "compare": self.compare}
+                "compare": self.compare, "pl": self.pl}
 
 
 def derive_shadow_widths(qscene):
     """Derive :class:`ShadowWidths` for a scene with shadows (``qscene.light`` set).
 
-    A shadow direction is ``Ds = b (X - L)`` with ``0 < b <= max |b|`` of the primary pass
+    With ``qscene.light_box`` the light may move within that box (like the eye within
+    ``eye_box``). A shadow direction is ``Ds = b (X - L)`` with ``0 < b <= max |b|`` of the primary pass
     and ``X`` on a triangle, so inside the slots' bounding box: its interval is
     ``[0, bmax] * [vmin - L, vmax - L]`` per component. The light's setup is the primary
     setup's derivation with ``L`` as the origin. Raises :class:`CremaError` when a width
@@ -298,20 +302,26 @@ def derive_shadow_widths(qscene):
         plo = phi = qscene.eye.astype(np.int64)
     primary, amax, bmax = _origin_widths(v, plo, phi, direction_box(qscene), qscene.id_bits)
     lpos = np.asarray(qscene.light, np.int64)
+    llo = lhi = lpos
+    if getattr(qscene, "light_box", None) is not None:
+        llo, lhi = (np.asarray(b, np.int64) for b in qscene.light_box)
+        llo, lhi = np.minimum(llo, lpos), np.maximum(lhi, lpos)
     used = v[(np.asarray(qscene.slot_ids) >= 0).any(axis=1)].reshape(-1, 3)
     if len(used) == 0:
         used = v.reshape(-1, 3)
     vlo, vhi = used.min(axis=0), used.max(axis=0)
     b = _I(np.int64(0), np.int64(bmax))
-    ds = [b * _I(np.int64(vlo[c] - lpos[c]), np.int64(vhi[c] - lpos[c])) for c in range(3)]
+    ds = [b * _I(np.int64(vlo[c] - lhi[c]), np.int64(vhi[c] - llo[c])) for c in range(3)]
     dbox = (tuple(int(x.lo) for x in ds), tuple(int(x.hi) for x in ds))
     dlo, dhi = direction_box(qscene)
     a = _I(np.int64(0), np.int64(amax))
-    terms = [b * _I(np.int64(plo[c] - lpos[c]), np.int64(phi[c] - lpos[c])) for c in range(3)]
+    terms = [b * _I(np.int64(plo[c] - lhi[c]), np.int64(phi[c] - llo[c])) for c in range(3)]
     terms += [a * _I(np.int64(dlo[c]), np.int64(dhi[c])) for c in range(3)]
-    light, amax_l, _ = _origin_widths(v, lpos, lpos, dbox, qscene.id_bits)
+    light, amax_l, _ = _origin_widths(v, llo, lhi, dbox, qscene.id_bits)
+    pl = max(_I(np.int64(plo[c] - lhi[c]), np.int64(phi[c] - llo[c])).width()
+             for c in range(3))
     out = ShadowWidths(light=light, ds_term=max(t.width() for t in terms),
-                       compare=signed_width(0, amax_l * bmax))
+                       compare=signed_width(0, amax_l * bmax), pl=pl)
     # what the model's arithmetic holds (crema_hw.model.shadow): int64 for the setup and
     # the directions, two limbs for the edge volumes, which multiply a direction
     # (|Ds| < 2^62) by an edge term (|E| < 2^31)

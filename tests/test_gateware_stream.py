@@ -14,15 +14,22 @@ from conftest import star_mesh, write_scene
 from simutil import load_slots_and_setup, model_records, read_hit, run, same
 
 
-def run_stream(widths, frames, *, units, cluster, masks=None, tag_width=12):
-    """frames: list of (slots, ids, eye, rays); rays are whole tiles, tags their index."""
+def run_stream(widths, frames, *, units, cluster, masks=None, tag_width=12, shadow=None,
+               light=None, shadows_on=None):
+    """frames: list of (slots, ids, eye, rays); rays are whole tiles, tags their index.
+    With ``shadow`` widths, ``light`` is the point light and ``shadows_on[f]`` says whether
+    frame ``f`` casts shadows; each result then carries its ``lit`` flag."""
     n = len(frames[0][0])
     dut = StreamEngine(GridConfig(n, widths, 12, 12), units=units, cluster=cluster,
-                       masks=masks, tag_width=tag_width)
+                       masks=masks, tag_width=tag_width, shadow=shadow)
     results = []
 
     async def tb(ctx):
-        for slots, ids, eye, rays in frames:
+        for f, (slots, ids, eye, rays) in enumerate(frames):
+            if shadow is not None:
+                for c in range(3):
+                    ctx.set(dut.load.light[c], int(light[c]))
+                ctx.set(dut.load.shadows, int(shadows_on[f]))
             assert await load_slots_and_setup(ctx, dut, slots, ids, eye) == dut.setup_cycles
             got, k, cyc = [], 0, 0
             while len(got) < len(rays):
@@ -34,7 +41,8 @@ def run_stream(widths, frames, *, units, cluster, masks=None, tag_width=12):
                     ctx.set(dut.rays.payload.tag, k)
                 if ctx.get(dut.hits.valid):
                     got.append((ctx.get(dut.hits.payload.tag),
-                                read_hit(ctx, dut.hits.payload.hit)))
+                                read_hit(ctx, dut.hits.payload.hit),
+                                bool(ctx.get(dut.hits.payload.lit))))
                 if send and ctx.get(dut.rays.ready):
                     k += 1
                 await ctx.tick()
@@ -54,7 +62,7 @@ def check(widths, frames, **kw):
     for (slots, ids, eye, rays), (got, _) in zip(frames, results):
         want = model_records(model.trace(slots, ids, eye, rays))
         assert [g[0] for g in got] == list(range(len(rays)))
-        for (tag, hw), wm in zip(got, want):
+        for (tag, hw, _), wm in zip(got, want):
             assert same(hw, wm), (tag, hw, wm)
     return dut, results
 
@@ -100,3 +108,39 @@ def assert_model_twin(slots, ids, eye, rays, masks, units, cluster):
     for f, g in zip(got, want):
         assert (f[want.valid] == g[want.valid]).all()
     assert (got.valid == want.valid).all()
+
+
+def test_stream_shadows_equal_the_model(tmp_path):
+    """The shadow pass (the light's tables, Ds formed in every unit, the strict compare):
+    every hit record and lit flag equals the model's, a frame with shadows and a frame
+    without (lit = hit), and the tile's clocks are what :func:`tile_clocks` says."""
+    import trimesh
+    from crema_hw.model.shadow import shadow_directions, trace_shadows
+    from crema_hw.widths import derive_shadow_widths
+    from conftest import box_on_plane
+    mesh = trimesh.util.concatenate([star_mesh(5, subdivisions=0).apply_translation(
+        (0, 0, 1.3)), box_on_plane(size=0.01, ground=2.0)])
+    fs = load_scene(write_scene(tmp_path, mesh, width=8, height=4, eye=(1.0, -2.5, 2.0),
+                                target=(0.3, -0.2, 0.0), coord_bits=8, dir_bits=8,
+                                light="position = [-0.7, 0.4, 3.0]"))
+    qs = quantise(fs, n_slots=16)
+    w, sw = derive_widths(qs), derive_shadow_widths(qs)
+    rays = model.ray_directions(qs.rays)
+    frame = (qs.slots, qs.slot_ids, qs.eye, rays)
+    dut, res = run_stream(w, [frame, frame], units=4, cluster=4, shadow=sw, light=qs.light,
+                          shadows_on=[True, False])
+    hit = model.trace(qs.slots, qs.slot_ids, qs.eye, rays)
+    ds = shadow_directions(hit, rays, qs.eye, qs.light)
+    lit = hit.valid & ~trace_shadows(qs.slots, qs.slot_ids, qs.light, ds,
+                                     np.where(hit.valid, hit.b, 0))
+    want = model_records(hit)
+    assert 2 <= (hit.valid & ~lit).sum() <= hit.valid.sum() - 2     # shadows to see
+    for f, on in enumerate((True, False)):
+        got, cyc = res[f]
+        assert [g[0] for g in got] == list(range(len(rays)))
+        for (tag, hw, hw_lit), wm in zip(got, want):
+            assert same(hw, wm), (tag, hw, wm)
+            assert hw_lit == (bool(lit[tag]) if on else bool(hit.valid[tag])), tag
+        tiles = len(rays) // 4
+        bound = tiles * dut.tile_clocks(dut.n_clusters, shadows=on) + 2 * 4 + 20
+        assert 0.95 * bound < cyc <= bound

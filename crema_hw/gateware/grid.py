@@ -256,6 +256,7 @@ class Grid(wiring.Component):
                 m.d.sync += [tags[i].eq(tags[i - 1]), vals[i].eq(vals[i - 1])]
         out_phase = T % K
         stage = (T - 1) // K
-        m.d.comb += [hits.payload.hit.eq(tree.out), hits.payload.tag.eq(tags[stage]),
+        m.d.comb += [hits.payload.hit.eq(tree.out), hits.payload.lit.eq(tree.out.valid),
+                     hits.payload.tag.eq(tags[stage]),
                      hits.valid.eq((phase == out_phase) & vals[stage])]
         return m

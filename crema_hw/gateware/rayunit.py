@@ -8,15 +8,15 @@ from amaranth import Module, Mux, Signal, signed
 from amaranth.lib import data, wiring
 from amaranth.lib.wiring import In, Out
 
-from ..widths import Widths
+from ..widths import ShadowWidths, Widths
 from .mac import MAC
 from .nano import build_denominators, build_hit_rule, build_pair_choice, ray_program
 from .records import hit_layout, vec3
 from .selector import Selector, plan_limbs
 from .setup import meta_layout
 
-__all__ = ["RayUnit", "bus_layout", "chain_layout", "fan_out", "CLOCKS_PER_SLOT",
-           "META_DELAY"]
+__all__ = ["RayUnit", "bus_layout", "chain_layout", "fan_out", "unit_widths",
+           "CLOCKS_PER_SLOT", "META_DELAY", "PREP_STEPS"]
 
 #: Clocks per slot in a ray unit: the fifteen products ``D[c] * E[k][c]`` of eq. 1 on one
 #: MAC, one edge-term component per clock (the order of ``ray_program(1)``).
@@ -30,8 +30,24 @@ META_DELAY = 12
 #: Register stages of the ray unit's MAC (operands registered).
 MAC_PIPELINE = 2
 
+#: Bus clocks of a shadow pass's preparation: per component ``c`` of the shadow
+#: direction, ``a D_c`` and then ``+ b (P - L)_c`` on the unit's MAC.
+PREP_STEPS = 6
 
-def bus_layout(widths, n_units, tag_width):
+
+def unit_widths(widths, shadow=None):
+    """The datapath widths of a ray unit: the primary pass's, widened to the shadow pass's
+    (the light's setup and the shadow rays' edge volumes and denominators, ``d`` being
+    the shadow direction's width) when the design casts shadows."""
+    if shadow is None:
+        return widths
+    if not isinstance(shadow, ShadowWidths):
+        raise TypeError("shadow must be a crema_hw.widths.ShadowWidths or None")
+    return Widths(**{k: max(getattr(widths, k), getattr(shadow.light, k))
+                     for k in widths.as_dict()})
+
+
+def bus_layout(widths, n_units, tag_width, shadow=None):
     """What the stream carries to every ray unit, one value per clock.
 
     Members
@@ -45,19 +61,32 @@ def bus_layout(widths, n_units, tag_width):
     ray_unit : which unit
     ray_d : vec3 of signed ``widths.d``, ray_tag : ``tag_width``
     swap : 1, every unit emits its result and takes its next ray
+    latch : 1, (shadows) every unit keeps its nearest hit as the primary result and turns
+        to the shadow pass
+    prep, prep_term : 1, (shadows) a step of the shadow direction: component ``c``, term
+        ``a D_c`` (``prep_term`` 0) or ``b (P - L)_c`` with ``(P - L)_c`` on ``e`` (1)
+
+    With ``shadow`` (:class:`~crema_hw.widths.ShadowWidths`) the edge terms and metadata
+    are :func:`unit_widths` wide (the light's tables stream on the same bus).
     """
+    uw = unit_widths(widths, shadow)
     return data.StructLayout({
-        "word": 1, "e": signed(widths.e), "k": range(5), "c": range(3),
-        "meta": meta_layout(widths),
+        "word": 1, "e": signed(max(uw.e, _pl_width(shadow))), "k": range(5), "c": range(3),
+        "meta": meta_layout(uw),
         "ray_we": 1, "ray_unit": range(max(2, n_units)), "ray_d": vec3(signed(widths.d)),
-        "ray_tag": tag_width, "swap": 1,
+        "ray_tag": tag_width, "swap": 1, "latch": 1, "prep": 1, "prep_term": 1,
     })
 
 
+def _pl_width(shadow):
+    return 1 if shadow is None else shadow.pl
+
+
 def chain_layout(widths, tag_width):
-    """A result on the output chain: ``valid`` (a ray), its ``hit`` and ``tag``."""
+    """A result on the output chain: ``valid`` (a ray), its ``hit``, ``lit`` (a hit that
+    is not in shadow) and ``tag``."""
     w = widths
-    return data.StructLayout({"valid": 1, "hit": hit_layout(w.a, w.b, w.id),
+    return data.StructLayout({"valid": 1, "hit": hit_layout(w.a, w.b, w.id), "lit": 1,
                               "tag": tag_width})
 
 
@@ -121,8 +150,16 @@ class RayUnit(wiring.Component):
     output chain and takes its next ray (written earlier through ``ray_we``); the chain
     then moves one unit a clock towards unit 0, which is the engine's output.
 
+    With shadows (``shadow`` given), ``latch`` keeps the nearest hit ``(a, b)`` as the
+    primary result; six ``prep`` steps form the shadow direction
+    ``Ds = a D + b (P - L)`` on the same MAC; the light's slot tables then stream past
+    and the selector compares each candidate with the hit point's record ``(1, b)``
+    (``t = 1/b``) strictly (``strict``): a candidate nearer than it shadows the point.
+    The result on the chain is the primary hit with ``lit`` = hit and not shadowed.
+
     Golden twin: :func:`crema_hw.model.stream.stream_reduce` over
-    :func:`crema_hw.model.nano_processor`.
+    :func:`crema_hw.model.nano_processor`; shadows: :func:`crema_hw.model.shadow_directions`
+    and :func:`crema_hw.model.occluded_by`.
 
     Parameters
     ----------
@@ -130,6 +167,7 @@ class RayUnit(wiring.Component):
     index : int
         The unit's number (the ``ray_unit`` it answers to).
     n_units, tag_width : int
+    shadow : ShadowWidths or None
 
     Members
     -------
@@ -139,18 +177,20 @@ class RayUnit(wiring.Component):
     chain_out : Out(chain_layout)
     """
 
-    def __init__(self, widths, index, n_units, tag_width):
+    def __init__(self, widths, index, n_units, tag_width, shadow=None):
         if not isinstance(widths, Widths):
             raise TypeError("widths must be a crema_hw.widths.Widths")
         if not 0 <= index < n_units:
             raise ValueError(f"unit index {index} outside 0..{n_units - 1}")
         self.widths = widths
+        self.shadow = shadow
+        self.uw = unit_widths(widths, shadow)
         self.index = index
         self.n_units = n_units
         self.tag_width = tag_width
-        self.limbs = plan_limbs(widths.a, widths.b, CLOCKS_PER_SLOT)
+        self.limbs = plan_limbs(self.uw.a, self.uw.b, CLOCKS_PER_SLOT)
         super().__init__({
-            "bus": In(bus_layout(widths, n_units, tag_width)),
+            "bus": In(bus_layout(widths, n_units, tag_width, shadow)),
             "chain_in": In(chain_layout(widths, tag_width)),
             "chain_out": Out(chain_layout(widths, tag_width)),
         })
@@ -169,19 +209,29 @@ class RayUnit(wiring.Component):
         return (last + d - 2, last + d - 1)
 
     @staticmethod
-    def drain_for(widths):
-        """Clocks from the last word of a tile's last slot until ``swap`` may arrive: the
-        candidate, then the selector's decision (eq. 3 limb plan at these widths)."""
-        return RayUnit.candidate_delay() + plan_limbs(widths.a, widths.b,
-                                                      CLOCKS_PER_SLOT).latency
+    def drain_for(widths, shadow=None):
+        """Clocks from the last word of a tile's last slot until ``swap`` (or ``latch``)
+        may arrive: the candidate, then the selector's decision (eq. 3 limb plan at the
+        unit's widths) and its registered outcome."""
+        uw = unit_widths(widths, shadow)
+        return RayUnit.candidate_delay() + plan_limbs(uw.a, uw.b,
+                                                      CLOCKS_PER_SLOT).latency + 1
 
     @property
     def drain(self):
-        return self.drain_for(self.widths)
+        return self.drain_for(self.widths, self.shadow)
+
+    @staticmethod
+    def prep_settle():
+        """Clocks after the last ``prep`` step until the shadow direction is complete (the
+        MAC's latency and the register of ``Ds``)."""
+        return MAC_PIPELINE + 2
 
     def elaborate(self, platform):
         m = Module()
         w = self.widths
+        uw = self.uw
+        sw = self.shadow
         bus = self.bus
         assert META_DELAY <= self.meta_window()[0]
         assert self.meta_window()[1] < META_DELAY + CLOCKS_PER_SLOT
@@ -196,18 +246,53 @@ class RayUnit(wiring.Component):
         with m.If(bus.ray_we & (bus.ray_unit == self.index)):
             m.d.sync += [nxt_d.eq(bus.ray_d), nxt_tag.eq(bus.ray_tag), nxt_valid.eq(1)]
 
-        # eq. 1 on one MAC: D[c] * E[k][c], accumulated over c
+        # eq. 1 on one MAC: D[c] * E[k][c], accumulated over c (the shadow pass: Ds[c])
         p = SimpleNamespace()
-        mac = MAC(w.e, w.d, max(w.s_acc, w.s_prod), pipeline=MAC_PIPELINE)
+        if sw is None:
+            a_w, b_w = uw.e, w.d
+            acc_w = max(uw.s_acc, uw.s_prod)
+        else:
+            a_w = max(uw.e, w.d, sw.pl)
+            b_w = max(uw.d, w.a + 1, w.b + 1)
+            acc_w = max(uw.s_acc, uw.s_prod, sw.ds_term, uw.d)
+        mac = MAC(a_w, b_w, acc_w, pipeline=MAC_PIPELINE)
         m.submodules.mac = mac
         p.macs = [mac]
-        d_sel = Signal(signed(w.d))
+        shadow_mode = Signal()            # after ``latch``: the light's tables stream
+        ds = Signal(vec3(signed(uw.d))) if sw is not None else None
+        d_sel = Signal(signed(uw.d))
         with m.Switch(bus.c):
             for c in range(3):
                 with m.Case(c):
-                    m.d.comb += d_sel.eq(cur_d[c])
+                    if sw is None:
+                        m.d.comb += d_sel.eq(cur_d[c])
+                    else:
+                        m.d.comb += d_sel.eq(Mux(shadow_mode, ds[c], cur_d[c]))
         m.d.comb += [mac.a.eq(bus.e), mac.b.eq(d_sel), mac.valid.eq(bus.word),
                      mac.base.eq(Mux(bus.c == 0, MAC.ZERO, MAC.SELF))]
+        prim = Signal(hit_layout(w.a, w.b, w.id))      # the primary result (shadows)
+        if sw is not None:
+            # Ds[c] = a D[c] + b (P - L)[c]: two products per component, (P - L)[c] on e
+            dc = Signal(signed(w.d))
+            with m.Switch(bus.c):
+                for c in range(3):
+                    with m.Case(c):
+                        m.d.comb += dc.eq(cur_d[c])
+            with m.If(bus.prep):
+                m.d.comb += [mac.a.eq(Mux(bus.prep_term, bus.e, dc)),
+                             mac.b.eq(Mux(bus.prep_term, prim.b, prim.a)), mac.valid.eq(1),
+                             mac.base.eq(Mux(bus.prep_term, MAC.SELF, MAC.ZERO))]
+            lat = mac.latency
+            pv = [Signal(name=f"prep_done{i}") for i in range(lat)]
+            pc = [Signal(range(3), name=f"prep_c{i}") for i in range(lat)]
+            m.d.sync += [pv[0].eq(bus.prep & bus.prep_term), pc[0].eq(bus.c)]
+            for i in range(1, lat):
+                m.d.sync += [pv[i].eq(pv[i - 1]), pc[i].eq(pc[i - 1])]
+            with m.If(pv[-1]):
+                with m.Switch(pc[-1]):
+                    for c in range(3):
+                        with m.Case(c):
+                            m.d.sync += ds[c].eq(mac.acc)
         lat = mac.latency
         p.rtag_valid = [Signal(name=f"rtv{i}") for i in range(lat)]
         p.rtag_k = [Signal(range(5), name=f"rtk{i}") for i in range(lat)]
@@ -224,28 +309,45 @@ class RayUnit(wiring.Component):
         p.id1, p.id2 = meta.id1, meta.id2
         p.has1, p.has2 = meta.has1, meta.has2
         p.fold_pos, p.fold_neg = meta.fold_pos, meta.fold_neg
-        build_denominators(m, p, w)
+        build_denominators(m, p, uw)
         build_hit_rule(m, p)
-        cand = Signal(hit_layout(w.a, w.b, w.id))
+        cand = Signal(hit_layout(uw.a, uw.b, uw.id))
         cand_stb = Signal()
         build_pair_choice(m, p, cand, cand_stb)
 
-        # eq. 3: the running nearest hit, the selector's output fed back
-        sel = Selector(w.a, w.b, w.id, cycles=CLOCKS_PER_SLOT)
+        # eq. 3: the running nearest hit, the selector's output fed back; in the shadow
+        # pass, each candidate against the hit point's record (1, b), ties to the point
+        sel = Selector(uw.a, uw.b, uw.id, cycles=CLOCKS_PER_SLOT)
         m.submodules.sel = sel
         fresh = Signal(init=1)      # no candidate yet in this tile
+        point = Signal(hit_layout(uw.a, uw.b, uw.id))
+        m.d.comb += [point.valid.eq(prim.valid), point.a.eq(1), point.b.eq(prim.b)]
         m.d.comb += [sel.tick.eq(cand_stb), sel.right.eq(cand),
-                     sel.left.eq(Mux(fresh, 0, sel.out))]
+                     sel.left.eq(Mux(shadow_mode, point, Mux(fresh, 0, sel.out))),
+                     sel.strict.eq(shadow_mode)]
         with m.If(cand_stb):
             m.d.sync += fresh.eq(0)
+        occluded = Signal()
+        if sw is not None:
+            with m.If(sel.decided & shadow_mode & sel.right_won):
+                m.d.sync += occluded.eq(1)
+            with m.If(bus.latch):
+                # field by field: the unit's records are wider than the primary result's
+                m.d.sync += [prim.valid.eq(~fresh & sel.out.valid), prim.back.eq(sel.out.back),
+                             prim.id.eq(sel.out.id), prim.a.eq(sel.out.a),
+                             prim.b.eq(sel.out.b), shadow_mode.eq(1), occluded.eq(0),
+                             fresh.eq(1)]
 
         # swap: the result onto the chain, the next ray in
         with m.If(bus.swap):
+            result = prim if sw is not None else Mux(fresh, 0, sel.out)
             m.d.sync += [self.chain_out.valid.eq(cur_valid),
-                         self.chain_out.hit.eq(Mux(fresh, 0, sel.out)),
+                         self.chain_out.hit.eq(result),
+                         self.chain_out.lit.eq(prim.valid & ~occluded if sw is not None
+                                               else ~fresh & sel.out.valid),
                          self.chain_out.tag.eq(cur_tag),
                          cur_d.eq(nxt_d), cur_tag.eq(nxt_tag), cur_valid.eq(nxt_valid),
-                         nxt_valid.eq(0), fresh.eq(1)]
+                         nxt_valid.eq(0), fresh.eq(1), shadow_mode.eq(0)]
         with m.Else():
             m.d.sync += self.chain_out.eq(self.chain_in)
         return m

@@ -70,8 +70,10 @@ def ray_layout(d_width, tag_width):
 
 
 def result_layout(a_width, b_width, id_width, tag_width):
-    """The nearest hit of a ray (``hit``, a :func:`hit_layout`) and the ray's ``tag``."""
-    return data.StructLayout({"hit": hit_layout(a_width, b_width, id_width),
+    """The nearest hit of a ray (``hit``, a :func:`hit_layout`), ``lit`` (the hit point is
+    not in shadow; equal to ``hit.valid`` where no shadows are cast) and the ray's
+    ``tag``."""
+    return data.StructLayout({"hit": hit_layout(a_width, b_width, id_width), "lit": 1,
                               "tag": tag_width})
 
 
@@ -111,6 +113,11 @@ class SceneLoadSignature(wiring.Signature):
         Word ``cull_addr`` of the streaming engine's cull table is on ``data`` (a grid
         ignores it).
     cull_addr : Out(range(cull_words))
+    light : Out(vec3(signed(coord_width)))
+        The point light L, the origin of the shadow rays' setup (a design without
+        shadows ignores it).
+    shadows : Out(1)
+        Cast shadows in this frame (the board's toggle; a design without them ignores it).
     """
 
     def __init__(self, n_slots, coord_width, cull_words=0):
@@ -121,6 +128,7 @@ class SceneLoadSignature(wiring.Signature):
             "word": Out(range(SLOT_WORDS)), "data": Out(signed(32)),
             "eye": Out(vec3(signed(coord_width))), "setup": Out(1), "busy": In(1),
             "cull_en": Out(1), "cull_addr": Out(range(max(2, cull_words))),
+            "light": Out(vec3(signed(coord_width))), "shadows": Out(1),
         })
 
 

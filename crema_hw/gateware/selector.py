@@ -106,8 +106,15 @@ class Selector(wiring.Component):
     tick : In(1)
         Latch ``left`` and ``right`` this cycle and start comparing.
     left, right : In(hit_layout)
+    strict : In(1)
+        Latched with the records: an exact tie goes to ``left`` whatever the ids (the
+        shadow test: an occluder must lie strictly before the hit point).
     out : Out(hit_layout)
         The nearer record, :attr:`latency` cycles after ``tick``.
+    right_won : Out(1)
+        With ``out``: ``right`` is valid and strictly nearer (or nearer by the id rule).
+    decided : Out(1)
+        Pulses when ``out`` and ``right_won`` take a decision.
     """
 
     def __init__(self, a_width, b_width, id_width, *, cycles, compare_bits=None):
@@ -123,7 +130,8 @@ class Selector(wiring.Component):
         self.na, self.nb, self.la, self.lb, self.mac_latency = self.limbs
         layout = hit_layout(a_width, b_width, id_width)
         super().__init__({"tick": In(1), "left": In(layout), "right": In(layout),
-                          "out": Out(layout)})
+                          "strict": In(1), "out": Out(layout), "right_won": Out(1),
+                          "decided": Out(1)})
 
     @property
     def steps(self):
@@ -163,8 +171,9 @@ class Selector(wiring.Component):
         m.submodules.mac = mac
         l = Signal(layout)
         r = Signal(layout)
+        strict = Signal()
         with m.If(self.tick):
-            m.d.sync += [l.eq(self.left), r.eq(self.right)]
+            m.d.sync += [l.eq(self.left), r.eq(self.right), strict.eq(self.strict)]
         if self.compare_bits is None:
             la_op, lb_op, ra_op, rb_op = l.a, l.b, r.a, r.b
         else:
@@ -214,10 +223,12 @@ class Selector(wiring.Component):
         diff = mac.acc
         left_wins = Signal()
         m.d.comb += left_wins.eq(l.valid & (~r.valid | (diff < 0) |
-                                            ((diff == 0) & (l.id < r.id))))
+                                            ((diff == 0) & (strict | (l.id < r.id)))))
+        m.d.sync += self.decided.eq(finish)
         with m.If(finish):
             m.d.sync += self.out.eq(Mux(left_wins, l, r))
             m.d.sync += self.out.valid.eq(l.valid | r.valid)
+            m.d.sync += self.right_won.eq(r.valid & ~left_wins)
         return m
 
 

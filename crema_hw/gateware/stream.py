@@ -9,9 +9,9 @@ from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
 from ..widths import GridConfig
-from .rayunit import (CLOCKS_PER_SLOT, META_DELAY, RayUnit, bus_layout, fan_out,
-                      fan_out_depth)
-from .records import SceneLoadSignature, hit_stream, ray_stream
+from .rayunit import (CLOCKS_PER_SLOT, META_DELAY, PREP_STEPS, RayUnit, bus_layout,
+                      fan_out, fan_out_depth, unit_widths)
+from .records import SceneLoadSignature, hit_stream, ray_stream, vec3
 from .setup import SLOT_STRIDE, SlotSetup, meta_layout
 
 __all__ = ["StreamEngine", "MAX_CLUSTERS", "tile_clocks"]
@@ -20,11 +20,19 @@ __all__ = ["StreamEngine", "MAX_CLUSTERS", "tile_clocks"]
 MAX_CLUSTERS = 128
 
 
-def tile_clocks(widths, units, cluster, clusters):
+def tile_clocks(widths, units, cluster, clusters, shadow=None, shadow_clusters=0):
     """Clocks of a tile whose cull row names ``clusters`` clusters, in stream order: the
     row's read, per cluster a pick and its slots' words, the drain, the swap; at least
-    ``units + 1`` (the output chain and the next tile's rays)."""
-    body = 3 + clusters * (1 + cluster * CLOCKS_PER_SLOT) + 1 + RayUnit.drain_for(widths) + 1
+    ``units + 1`` (the output chain and the next tile's rays). With shadows (``shadow``
+    given) the primary pass's drain is followed by the latch, the six preparation steps
+    and their settling, and the shadow pass over ``shadow_clusters`` clusters (every
+    cluster of the table when the frame casts shadows, none when it does not)."""
+    drain = RayUnit.drain_for(widths, shadow)
+    body = 3 + clusters * (1 + cluster * CLOCKS_PER_SLOT) + 1 + drain + 1
+    if shadow is not None:
+        body += 1 + PREP_STEPS + RayUnit.prep_settle()
+        if shadow_clusters:
+            body += shadow_clusters * (1 + cluster * CLOCKS_PER_SLOT) + drain
     return max(body, units + 1)
 
 
@@ -61,6 +69,10 @@ class StreamEngine(wiring.Component):
     masks : bool array (tiles, clusters) or None
         The cull table; None streams every cluster for every tile.
     tag_width : int
+    shadow : ShadowWidths or None
+        Cast shadows from ``load.light``: the setup fills a second pair of slot tables for
+        the light, and every tile (while ``load.shadows`` is high) gets a shadow pass over
+        every cluster after its primary pass (:class:`RayUnit`); ``hits.payload.lit``.
 
     Members
     -------
@@ -69,7 +81,8 @@ class StreamEngine(wiring.Component):
     hits : Out(hit_stream(a, b, id, tag_width))
     """
 
-    def __init__(self, config, *, units, cluster, masks=None, tag_width=16, branching=4):
+    def __init__(self, config, *, units, cluster, masks=None, tag_width=16, branching=4,
+                 shadow=None):
         if not isinstance(config, GridConfig):
             raise TypeError("config must be a crema_hw.widths.GridConfig")
         if units < 1 or units & (units - 1):
@@ -99,8 +112,9 @@ class StreamEngine(wiring.Component):
         self.cull_words = masks.shape[0] * self.row_words
         self.tag_width = tag_width
         self.branching = branching
+        self.shadow = shadow
         w = config.widths
-        self._drain = RayUnit.drain_for(w)
+        self._drain = RayUnit.drain_for(w, shadow)
         super().__init__({
             "load": In(SceneLoadSignature(config.n_slots, w.coord, self.cull_words)),
             "rays": In(ray_stream(w.d, tag_width)),
@@ -128,9 +142,15 @@ class StreamEngine(wiring.Component):
         return self._drain
 
     @property
+    def tables(self):
+        """Pairs of slot tables: the eye's, and the light's with shadows."""
+        return 1 if self.shadow is None else 2
+
+    @property
     def setup_cycles(self):
-        """Clocks of the per-frame setup (:attr:`SlotSetup.setup_cycles`)."""
-        return SlotSetup.cycles_for(self.n_slots)
+        """Clocks of the per-frame setup (:attr:`SlotSetup.setup_cycles` per table, and one
+        clock between the eye's and the light's)."""
+        return self.tables * SlotSetup.cycles_for(self.n_slots) + (self.tables - 1)
 
     @property
     def vert_width(self):
@@ -138,10 +158,11 @@ class StreamEngine(wiring.Component):
         w = self.config.widths
         return max(w.coord, w.id + 1, 2)
 
-    def tile_clocks(self, clusters):
+    def tile_clocks(self, clusters, shadows=True):
         """Clocks of a tile whose cull row names ``clusters`` clusters
-        (:func:`tile_clocks`)."""
-        return tile_clocks(self.config.widths, self.units, self.cluster, clusters)
+        (:func:`tile_clocks`; ``shadows``: the frame casts them)."""
+        return tile_clocks(self.config.widths, self.units, self.cluster, clusters,
+                           self.shadow, self.n_clusters if shadows else 0)
 
     def elaborate(self, platform):
         m = Module()
@@ -154,11 +175,13 @@ class StreamEngine(wiring.Component):
                                           depth=S * SLOT_STRIDE, init=[])
         v_wr = vert.write_port()
         v_rd = vert.read_port()
-        m.submodules.etab = etab = Memory(shape=signed(w.e),
-                                          depth=S * SLOT_STRIDE, init=[])
+        uw = unit_widths(w, self.shadow)
+        T = self.tables
+        m.submodules.etab = etab = Memory(shape=signed(uw.e),
+                                          depth=T * S * SLOT_STRIDE, init=[])
         e_wr = etab.write_port()
         e_rd = etab.read_port()
-        m.submodules.mtab = mtab = Memory(shape=meta_layout(w), depth=S, init=[])
+        m.submodules.mtab = mtab = Memory(shape=meta_layout(uw), depth=T * S, init=[])
         mt_wr = mtab.write_port()
         mt_rd = mtab.read_port()
         rows = [sum(1 << int(c) for c in np.flatnonzero(row)) for row in self.masks]
@@ -193,17 +216,29 @@ class StreamEngine(wiring.Component):
         m.d.sync += [ld_en.eq(load.en), ld_addr.eq(load.slot * SLOT_STRIDE + load.word),
                      ld_data.eq(load.data)]
         m.d.comb += [v_wr.en.eq(ld_en), v_wr.addr.eq(ld_addr), v_wr.data.eq(ld_data)]
-        m.submodules.setup = su = SlotSetup(w, S, self.vert_width)
-        m.d.comb += [su.start.eq(load.setup), su.eye.eq(load.eye),
+        m.submodules.setup = su = SlotSetup(uw, S, self.vert_width)
+        # the eye's tables, then (shadows) the light's in the second half
+        half = Signal()
+        second = Signal()
+        start2 = Signal()       # registered: su.busy already depends on su.start
+        if self.shadow is not None:
+            m.d.sync += start2.eq(second & ~su.busy & ~load.setup & ~start2)
+            with m.If(load.setup):
+                m.d.sync += [half.eq(0), second.eq(1)]
+            with m.Elif(start2):
+                m.d.sync += [half.eq(1), second.eq(0)]
+        m.d.comb += [su.start.eq(load.setup | start2),
+                     su.eye.eq(Mux(half | start2, load.light, load.eye)),
                      v_rd.addr.eq(su.vert_addr), su.vert_data.eq(v_rd.data),
-                     e_wr.addr.eq(su.e_addr), e_wr.data.eq(su.e_data), e_wr.en.eq(su.e_en),
-                     mt_wr.addr.eq(su.meta_addr), mt_wr.data.eq(su.meta_data),
-                     mt_wr.en.eq(su.meta_en)]
+                     e_wr.addr.eq(su.e_addr + Mux(half, S * SLOT_STRIDE, 0)),
+                     e_wr.data.eq(su.e_data), e_wr.en.eq(su.e_en),
+                     mt_wr.addr.eq(su.meta_addr + Mux(half, S, 0)),
+                     mt_wr.data.eq(su.meta_data), mt_wr.en.eq(su.meta_en)]
         busy = Signal()
-        m.d.comb += [busy.eq(su.busy | load.setup), load.busy.eq(busy)]
+        m.d.comb += [busy.eq(su.busy | load.setup | second), load.busy.eq(busy)]
 
         # ------------------------------------------------------- the stream's source
-        src = Signal(bus_layout(w, U, self.tag_width))
+        src = Signal(bus_layout(w, U, self.tag_width, self.shadow))
         drain = self.drain
         nload = Signal(range(U + 1))       # rays written for the next tile
         ntile = Signal.like(c_rd.addr)
@@ -219,6 +254,11 @@ class StreamEngine(wiring.Component):
         c = Signal(range(3))
         issue = Signal()
         swap = Signal()
+        light_pass = Signal()              # the light's tables stream (shadow pass)
+        latch = Signal()
+        prep = Signal()
+        pstep = Signal(range(PREP_STEPS))
+        settle = Signal(range(RayUnit.prep_settle() + 1))
         shift = (U - 1).bit_length()
         m.d.comb += c_rd.addr.eq(ctile)
 
@@ -246,7 +286,7 @@ class StreamEngine(wiring.Component):
                 with m.If(can_swap):
                     m.d.comb += swap.eq(1)
                     m.d.sync += [ccount.eq(nload != 0), ctile.eq(ntile), nload.eq(0),
-                                 since_swap.eq(0)]
+                                 since_swap.eq(0), light_pass.eq(0)]
                     with m.If(nload != 0):
                         m.next = "MASK"
             with m.State("MASK"):          # the cull row is read at ctile
@@ -256,7 +296,10 @@ class StreamEngine(wiring.Component):
                 m.next = "PICK"
             with m.State("PICK"):
                 with m.If(pending == 0):
-                    m.next = "IDLE"
+                    m.next = "SDRAIN" if self.shadow is not None else "IDLE"
+                    if self.shadow is not None:
+                        with m.If(light_pass):
+                            m.next = "IDLE"
                 with m.Else():
                     low = Signal(range(self.n_clusters))
                     for i in reversed(range(self.n_clusters)):
@@ -276,21 +319,54 @@ class StreamEngine(wiring.Component):
                     m.d.sync += [step.eq(0), k.eq(0), c.eq(0), j.eq(j + 1)]
                     with m.If(j == C - 1):
                         m.next = "PICK"
+            if self.shadow is not None:
+                with m.State("SDRAIN"):    # the primary pass's last decision
+                    with m.If(since_word >= drain):
+                        m.d.comb += latch.eq(1)
+                        m.d.sync += pstep.eq(0)
+                        m.next = "PREP"
+                with m.State("PREP"):      # Ds = a D + b (P - L), two steps a component
+                    m.d.comb += prep.eq(1)
+                    m.d.sync += pstep.eq(pstep + 1)
+                    with m.If(pstep == PREP_STEPS - 1):
+                        m.d.sync += settle.eq(0)
+                        m.next = "SETTLE"
+                with m.State("SETTLE"):
+                    m.d.sync += settle.eq(settle + 1)
+                    with m.If(settle == RayUnit.prep_settle() - 1):
+                        with m.If(load.shadows):
+                            m.d.sync += [pending.eq((1 << self.n_clusters) - 1),
+                                         light_pass.eq(1)]
+                            m.next = "PICK"
+                        with m.Else():
+                            m.next = "IDLE"
         # ``since_word`` is reset by the last word, so IDLE's swap waits for the drain
 
         # edge-term words: read this clock, on the bus the next (with their k and c)
-        slot = Signal(range(S))
-        m.d.comb += [slot.eq(base + j), e_rd.addr.eq(slot * SLOT_STRIDE + step)]
+        slot = Signal(range(T * S))
+        m.d.comb += [slot.eq(base + j + Mux(light_pass, S, 0)),
+                     e_rd.addr.eq(slot * SLOT_STRIDE + step)]
         word_r = Signal()
         k_r = Signal.like(k)
         c_r = Signal.like(c)
         m.d.sync += [word_r.eq(issue), k_r.eq(k), c_r.eq(c)]
         m.d.comb += [src.word.eq(word_r), src.e.eq(e_rd.data), src.k.eq(k_r), src.c.eq(c_r),
                      src.swap.eq(swap)]
+        if self.shadow is not None:
+            # the preparation steps: component pstep // 2, term pstep % 2, (P - L)[c] on e
+            pl = Signal(vec3(signed(self.shadow.pl)))
+            m.d.sync += [pl[c].eq(load.eye[c] - load.light[c]) for c in range(3)]
+            m.d.comb += [src.latch.eq(latch), src.prep.eq(prep), src.prep_term.eq(pstep[0])]
+            with m.If(prep):
+                m.d.comb += src.c.eq(pstep >> 1)
+                with m.Switch(pstep >> 1):
+                    for c in range(3):
+                        with m.Case(c):
+                            m.d.comb += src.e.eq(pl[c])
         # metadata: read META_DELAY clocks after the slot's first word was read, so it is
         # on the bus META_DELAY clocks after that word, and held until the next slot's
         req = [Signal(name=f"meta_req{i}") for i in range(META_DELAY)]
-        req_slot = [Signal(range(S), name=f"meta_slot{i}") for i in range(META_DELAY)]
+        req_slot = [Signal(range(T * S), name=f"meta_slot{i}") for i in range(META_DELAY)]
         m.d.sync += [req[0].eq(issue & (step == 0)), req_slot[0].eq(slot)]
         for i in range(1, META_DELAY):
             m.d.sync += [req[i].eq(req[i - 1]), req_slot[i].eq(req_slot[i - 1])]
@@ -301,7 +377,7 @@ class StreamEngine(wiring.Component):
         leaves = fan_out(m, src, U, branching=self.branching, name="bus", platform=platform)
         units = []
         for i in range(U):
-            u = RayUnit(w, i, U, self.tag_width)
+            u = RayUnit(w, i, U, self.tag_width, self.shadow)
             m.submodules[f"unit{i}"] = u
             m.d.comb += u.bus.eq(leaves[i])
             units.append(u)
@@ -309,5 +385,5 @@ class StreamEngine(wiring.Component):
             m.d.comb += units[i].chain_in.eq(units[i + 1].chain_out)
         out = units[0].chain_out
         m.d.comb += [hits.valid.eq(out.valid), hits.payload.hit.eq(out.hit),
-                     hits.payload.tag.eq(out.tag)]
+                     hits.payload.lit.eq(out.lit), hits.payload.tag.eq(out.tag)]
         return m

@@ -113,6 +113,7 @@ class QuantisedScene:
     eye_box: tuple = None      # grid-unit box the eye may move in, or None
     light: np.ndarray = None   # (3,) int64: the point light on the grid (shadows), or None
     dark_colors: np.ndarray = None  # (T, 2, 3) uint8: the colours in shadow (ambient only)
+    light_box: tuple = None    # grid-unit box the light may move in, or None
 
     @property
     def shadows(self):
