@@ -100,9 +100,10 @@ class ULX3STop(Elaboratable):
             # a refused scene ROM: LED 7 on, LEDs 5 and 6 the code (crema_hw.spec.ROM_*)
             m.d.comb += [leds[5].eq(eng.error[0]), leds[6].eq(eng.error[1]),
                          leds[7].eq(eng.error != 0)]
-            names = ("button_up", "button_down", "button_left", "button_right", "button_fire")
-            for i, name in enumerate(names):
-                b = io.Buffer("i", platform.request(name, 0, dir="-"))
+            names = (("button_up", 0), ("button_down", 0), ("button_left", 0),
+                     ("button_right", 0), ("button_fire", 0), ("button_fire", 1))
+            for i, (name, number) in enumerate(names):
+                b = io.Buffer("i", platform.request(name, number, dir="-"))
                 m.submodules[f"btn{i}"] = b
                 m.d.comb += eng.buttons[i].eq(b.i)
         return m

@@ -48,8 +48,8 @@ def build_engine(args):
 def choose_design(fs, args, capacity):
     """The design for ``--engine``: the grid or the streaming engine, as asked; ``auto``
     (default) takes the grid where the scene fits it (the paper's engine, constant time
-    per ray) and the streaming engine otherwise. Too big for both: refused, naming what
-    fits for each engine."""
+    per ray) and the streaming engine otherwise (and always where the scene casts
+    shadows). Too big for both: refused, naming what fits for each engine."""
     from .resources import check_fits
     from .system import STREAM_UNITS, design_for_scene
     skip = getattr(args, "no_fit_check", False)
@@ -59,6 +59,8 @@ def choose_design(fs, args, capacity):
         raise CremaError("--units sizes the streaming engine; it does not apply to the "
                          "grid engine")
     refusals = []
+    if engine == "auto" and fs.shadows:
+        engine = "stream"           # only the streaming engine casts shadows
     if engine in ("auto", "grid"):
         design = design_for_scene(fs, capacity=capacity, macs=args.macs)
         try:

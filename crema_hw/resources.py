@@ -127,26 +127,35 @@ def memory_ebr(depth, width):
 def stream_memories(design):
     """Block RAMs of the streaming engine's tables: vertices, edge terms, slot metadata,
     the cull table."""
+    from .gateware.rayunit import unit_widths
     from .gateware.setup import SLOT_STRIDE, meta_layout
     w = design.config.widths
+    uw = unit_widths(w, design.shadow)
+    t = 2 if design.shadow is not None else 1      # the light's tables beside the eye's
     s = design.config.n_slots
     vert = max(w.coord, w.id + 1, 2)
     tiles = 1 if design.masks is None else design.masks.shape[0]
-    return (memory_ebr(s * SLOT_STRIDE, vert) + memory_ebr(s * SLOT_STRIDE, w.e)
-            + memory_ebr(s, meta_layout(w).size)
+    return (memory_ebr(s * SLOT_STRIDE, vert) + memory_ebr(t * s * SLOT_STRIDE, uw.e)
+            + memory_ebr(t * s, meta_layout(uw).size)
             + memory_ebr(tiles, s // design.cluster))
 
 
 def stream_multipliers(design):
     """Multipliers of the streaming engine: each ray unit's MAC (``E[k][c] * D[c]``) and
     its selector's MAC (eq. 3 limbs), the setup unit's MAC, the shader's two."""
-    from .gateware.rayunit import CLOCKS_PER_SLOT
+    from .gateware.rayunit import CLOCKS_PER_SLOT, unit_widths
     from .gateware.selector import plan_limbs
     w = design.config.widths
+    sw = design.shadow
+    uw = unit_widths(w, sw)
     limbs = plan_limbs(w.a, w.b, CLOCKS_PER_SLOT)
-    unit = (multiplier_tiles(w.e + 1, w.d)
-            + multiplier_tiles(min(limbs.la, w.a), min(limbs.lb, w.b)))
-    setup = multiplier_tiles(max(w.xp, w.e) + 1, w.xp)
+    if sw is None:
+        mac = multiplier_tiles(w.e + 1, w.d)
+    else:       # the MAC also forms the shadow direction; one limb MAC compares (RayUnit)
+        mac = (multiplier_tiles(max(uw.e, w.d, sw.pl) + 1, max(uw.d, w.a + 1, w.b + 1))
+               + multiplier_tiles(18, 18))
+    unit = mac + multiplier_tiles(min(limbs.la, w.a), min(limbs.lb, w.b))
+    setup = multiplier_tiles(max(uw.xp, uw.e) + 1, uw.xp)
     return design.units * unit + setup + shader_multipliers(design)
 
 
@@ -154,8 +163,10 @@ def stream_estimate(design):
     """LUTs, multipliers and block RAMs of a streaming-engine design."""
     w = design.config.widths
     n_clusters = design.config.n_slots // design.cluster
+    from .gateware.rayunit import unit_widths
+    uw = unit_widths(w, design.shadow)
     lut = (LUT_FIXED + STREAM_LUT_FIXED + STREAM_LUT_PER_CLUSTER * n_clusters
-           + design.units * (UNIT_LUT + UNIT_LUT_PER_BIT * w.b))
+           + design.units * (UNIT_LUT + UNIT_LUT_PER_BIT * uw.b))
     ebr = _ebr(len(design.words), design.width * design.height) + stream_memories(design)
     return {"lut": int(lut), "dsp": stream_multipliers(design), "ebr": ebr}
 

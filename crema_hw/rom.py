@@ -21,7 +21,7 @@ from .widths import Widths
 __all__ = ["MAGIC", "VERSION", "HEADER_FIELDS", "SLOT_WORDS", "RomImage", "rom_from_scene",
            "encode", "decode", "write_rom", "read_rom", "to_hex", "from_hex", "salt",
            "BLOCK_WORDS", "design_tag", "shader_widths", "rom_error", "cull_words",
-           "cull_row_words", "ecpbram_clash", "ECPBRAM_RUN"]
+           "cull_row_words", "ecpbram_clash", "ECPBRAM_RUN", "header_field"]
 
 MAGIC = 0x414D5243          # b"CRMA" little-endian
 VERSION = 4
@@ -228,6 +228,14 @@ def encode(rom, total=None):
         words += [salt(i) for i in range(len(words), total - 1)]
     crc = zlib.crc32(struct.pack(f"<{len(words)}I", *words))
     return words + [crc]
+
+
+def header_field(words, name):
+    """One header field of a ROM word list (signed fields sign-extended)."""
+    for i, (n, kind) in enumerate(HEADER_FIELDS):
+        if n == name:
+            return _signed(int(words[i])) if kind == "s" else int(words[i])
+    raise KeyError(name)
 
 
 def _signed(v):

@@ -53,6 +53,8 @@ class Design:
         slot-table stream, :class:`~crema_hw.gateware.StreamEngine`)
     units, cluster : the streaming engine's ray units and slots per cluster (0 for a grid)
     masks : the streaming engine's cull table (tiles x clusters), None for no culling
+    shadow : the shadow pass's widths (:class:`~crema_hw.widths.ShadowWidths`) where the
+        design casts shadows (streaming engine only), else None
     """
     qscene: object
     config: GridConfig
@@ -67,6 +69,12 @@ class Design:
     units: int = 0
     cluster: int = 0
     masks: object = None
+    shadow: object = None
+
+    @property
+    def shadows(self):
+        """The design casts shadows from the scene's point light."""
+        return self.shadow is not None
 
     @property
     def timing(self):
@@ -87,7 +95,7 @@ class Design:
         :class:`StreamEngine`)."""
         if self.engine == "stream":
             return StreamEngine(self.config, units=self.units, cluster=self.cluster,
-                                masks=self.masks, tag_width=tag_width)
+                                masks=self.masks, tag_width=tag_width, shadow=self.shadow)
         return Grid(self.config, macs=self.macs, compare_bits=self.compare_bits,
                     tag_width=tag_width)
 
@@ -95,16 +103,25 @@ class Design:
     def frame_clocks(self):
         """Modeled clocks of one frame's rays (after the setup): the grid's K per ray, or
         the streaming engine's tiles (:meth:`StreamEngine.tile_clocks` of each tile's
-        cull-table row; checked against simulated frames)."""
+        cull-table row, with the shadow pass where the design casts shadows; checked
+        against simulated frames)."""
+        return self.frame_clocks_with(shadows=self.shadows)
+
+    def frame_clocks_with(self, *, shadows):
+        """:attr:`frame_clocks` of a frame with or without its shadow pass (the board's
+        toggle); the same for a design that casts no shadows."""
         if self.engine != "stream":
             return self.pixels * self.clocks_per_ray
         from .gateware.rayunit import RayUnit
         from .gateware.stream import tile_clocks
         w = self.config.widths
+        n_clusters = self.config.n_slots // self.cluster
         counts = np.bincount(self.masks.sum(axis=1))
-        return (int(sum(int(n) * tile_clocks(w, self.units, self.cluster, c)
+        shadow_clusters = n_clusters if shadows and self.shadows else 0
+        return (int(sum(int(n) * tile_clocks(w, self.units, self.cluster, c, self.shadow,
+                                             shadow_clusters)
                         for c, n in enumerate(counts) if n))
-                + RayUnit.drain_for(w) + self.units)
+                + RayUnit.drain_for(w, self.shadow) + self.units)
 
     @property
     def tests_per_frame(self):
@@ -114,7 +131,10 @@ class Design:
         n_tiles = self.pixels // self.units
         cl = (np.full(n_tiles, self.config.n_slots // self.cluster) if self.masks is None
               else self.masks.sum(axis=1))
-        return int(2 * self.units * self.cluster * cl.sum())
+        tests = int(2 * self.units * self.cluster * cl.sum())
+        if self.shadows:            # the shadow pass tests every slot
+            tests += 2 * self.pixels * self.config.n_slots
+        return tests
 
     @property
     def pixels(self):
@@ -140,8 +160,23 @@ class Design:
     @property
     def triangle_capacity(self):
         rows, wpr, _, _ = self.cull_shape
+        if self.shadows:
+            return self.dark_table - self.colour_table
         return (len(self.words) - HEADER_WORDS - self.config.n_slots * SLOT_WORDS
                 - rows * wpr - 1)
+
+    @property
+    def colour_table(self):
+        rows, wpr, _, _ = self.cull_shape
+        return HEADER_WORDS + self.config.n_slots * SLOT_WORDS + rows * wpr
+
+    @property
+    def dark_table(self):
+        """Word address of the dark table (shadows), else None."""
+        if not self.shadows:
+            return None
+        from .rom import header_field
+        return header_field(self.words, "dark_at")
 
     def facts(self):
         """The report fields that describe the design."""
@@ -152,6 +187,9 @@ class Design:
                     dir_bits=self.config.dir_bits, clocks_per_ray=self.clocks_per_ray,
                     macs_per_np=self.macs, width=self.width, height=self.height,
                     engine=self.engine, units=self.units, cluster=self.cluster,
+                    shadows=self.shadows,
+                    shadow_widths=self.shadow.as_dict() if self.shadows else None,
+                    frame_clocks_without_shadows=self.frame_clocks_with(shadows=False),
                     culled=bool(self.masks is not None and not self.masks.all()),
                     rom_swappable=ecpbram_clash(self.words) is None,
                     cull_rows=self.cull_shape[0], frame_clocks=self.frame_clocks,
@@ -185,9 +223,12 @@ def design_for_scene(fscene, *, n_slots=None, capacity=None, macs=1, compare_bit
     from .scene import quantise
     if engine not in ("grid", "stream"):
         raise CremaError(f"engine must be 'grid' or 'stream', not {engine!r}")
-    if fscene.shadows:
-        raise CremaError(f"{fscene.source}: the gateware casts no shadows yet; set [shading] "
-                         f"shadows = false to build this scene")
+    if fscene.shadows and engine != "stream":
+        raise CremaError(f"{fscene.source}: shadows are cast by the streaming engine only "
+                         f"(--engine stream, or [shading] shadows = false for the grid)")
+    if fscene.shadows and capacity is not None:
+        raise CremaError("a capacity design casts no shadows (its scene may be replaced); "
+                         "build the scene itself")
     if capacity is not None:
         n_slots, cb, db = capacity
         if cb != fscene.coord_bits or db != fscene.dir_bits:
@@ -219,6 +260,16 @@ def design_for_scene(fscene, *, n_slots=None, capacity=None, macs=1, compare_bit
     lo = np.clip(qs.eye - rng, -lim, lim)
     hi = np.clip(qs.eye + rng, -lim, lim)
     qbox = dataclasses.replace(qs, eye_box=(tuple(int(v) for v in lo), tuple(int(v) for v in hi)))
+    shadow = None
+    if qs.shadows:
+        # the light moves within the same range as the eye (the board's buttons)
+        llo = np.clip(qs.light - rng, -lim, lim)
+        lhi = np.clip(qs.light + rng, -lim, lim)
+        qs = dataclasses.replace(qs, light_box=(tuple(int(v) for v in llo),
+                                                tuple(int(v) for v in lhi)))
+        qbox = dataclasses.replace(qbox, light_box=qs.light_box)
+        from .widths import derive_shadow_widths
+        shadow = derive_shadow_widths(qbox)
     if capacity is not None:
         widths = capacity_widths(fscene.coord_bits, fscene.dir_bits, qs.id_bits)
     else:
@@ -245,24 +296,27 @@ def design_for_scene(fscene, *, n_slots=None, capacity=None, macs=1, compare_bit
             lo, hi = qbox.eye_box
             masks = cull_masks(qs.slots, qs.slot_ids, lo, hi, qs.rays, units, cluster)
         shape = (masks.shape[0], cull_row_words(n_clusters), units, cluster)
-    total = rom_capacity(qs.n_slots, max(qs.n_triangles, 2 * qs.n_slots),
-                         shape[0] * shape[1])
+    tri_cap = max(qs.n_triangles, 2 * qs.n_slots)
+    total = rom_capacity(qs.n_slots, tri_cap, shape[0] * shape[1], dark=qs.shadows)
     tag = design_tag(slots=qs.n_slots, widths=widths, width=qs.width, height=qs.height,
                      frac_bits=qs.rays.frac_bits, rom_words=total, m_width=m_width,
-                     o_width=o_width, cull=shape)
+                     o_width=o_width, cull=shape, shadow=shadow)
     words = encode(rom_from_scene(qs, widths, tag=tag, cull=masks, units=units if masks
-                                  is not None else 0, cluster=cluster or 0), total=total)
+                                  is not None else 0, cluster=cluster or 0,
+                                  triangle_capacity=tri_cap), total=total)
     if engine == "grid":
         return Design(qs, config, macs, compare_bits, m_width, o_width, rng, words, tag)
     return Design(qs, config, macs, compare_bits, m_width, o_width, rng, words, tag,
-                  engine="stream", units=units, cluster=cluster, masks=masks)
+                  engine="stream", units=units, cluster=cluster, masks=masks, shadow=shadow)
 
 
-def rom_capacity(n_slots, n_triangles, cull_words=0):
-    """Words of the scene ROM in a design: header, slots, cull table, triangle table, CRC,
-    rounded up to whole block RAMs. Images of smaller scenes are padded with fixed filler
-    words (:func:`crema_hw.rom.salt`), so any scene that fits can be swapped in."""
-    need = HEADER_WORDS + n_slots * SLOT_WORDS + cull_words + n_triangles + 1
+def rom_capacity(n_slots, n_triangles, cull_words=0, dark=False):
+    """Words of the scene ROM in a design: header, slots, cull table, triangle table (and
+    with shadows the dark table, as long), CRC, rounded up to whole block RAMs. Images of
+    smaller scenes are padded with fixed filler words (:func:`crema_hw.rom.salt`), so any
+    scene that fits can be swapped in."""
+    need = (HEADER_WORDS + n_slots * SLOT_WORDS + cull_words
+            + n_triangles * (2 if dark else 1) + 1)
     return -(-need // BLOCK_WORDS) * BLOCK_WORDS
 
 
@@ -272,11 +326,15 @@ class RayTracer(wiring.Component):
 
     It renders frame after frame. The buttons (up, down, left, right, fire) move the eye
     along z and x by a step per frame within the design's camera range (fire: back to the
-    ROM's eye); a move re-runs the per-frame setup of every nano processor.
+    ROM's eye and light); a move re-runs the per-frame setup of every nano processor. In a
+    design with shadows the second fire button (``buttons[5]``) steps through three
+    modes, one step per press: the arrows move the eye (shadows on, the start), the
+    arrows move the light (shadows on, within the same range), the arrows move the eye
+    with shadows off (the shadow pass skipped).
 
     Members
     -------
-    buttons : In(5)
+    buttons : In(6)
     pixels : Out(PixelWriteSignature)
         Frame-buffer writes, one per ray (to :class:`~crema_hw.gateware.FrameBuffer`).
     frame_done : Out(1)
@@ -286,7 +344,9 @@ class RayTracer(wiring.Component):
     error : Out(2)
         The scene ROM was refused (``crema_hw.spec.ROM_*``, 0 = good): the frame buffer
         then shows the plain error screen (every pixel ``ERROR_PIXEL``) instead of a frame.
-    eye_offset : Out(vec3)
+    eye_offset, light_offset : Out(vec3)
+    mode : Out(2)
+        The second fire button's mode (0: eye, shadows on; 1: light; 2: shadows off).
     """
 
     def __init__(self, design):
@@ -296,10 +356,12 @@ class RayTracer(wiring.Component):
         self.grid = d.engine_component(tag_width(d.pixels))
         rows, wpr, _, _ = d.cull_shape
         self.loader = SceneLoader(d.words, d.config.n_slots, w.coord, tag=d.tag, id_width=w.id,
-                                  m_width=d.m_width, o_width=d.o_width, cull_words=rows * wpr)
-        super().__init__({"buttons": In(5), "pixels": Out(PixelWriteSignature(tag_width(d.pixels))),
+                                  m_width=d.m_width, o_width=d.o_width, cull_words=rows * wpr,
+                                  dark_table=d.dark_table)
+        super().__init__({"buttons": In(6), "pixels": Out(PixelWriteSignature(tag_width(d.pixels))),
                           "frame_done": Out(1), "frames": Out(16), "error": Out(2),
-                          "eye_offset": Out(vec3(signed(w.coord)))})
+                          "eye_offset": Out(vec3(signed(w.coord))),
+                          "light_offset": Out(vec3(signed(w.coord))), "mode": Out(2)})
 
     @property
     def clocks_per_ray(self):
@@ -314,7 +376,8 @@ class RayTracer(wiring.Component):
         m.submodules.loader = ld = self.loader
         m.submodules.raygen = rg = RayGenerator(d.width, d.height, qs.rays.frac_bits, w.d)
         m.submodules.shader = sh = Shader(w.a, w.b, w.id, tag_width(d.pixels),
-                                          m_width=d.m_width, o_width=d.o_width)
+                                          m_width=d.m_width, o_width=d.o_width,
+                                          shadows=d.shadows)
         # Figure 1, one direction: ROM -> camera -> grid -> shader -> frame buffer
         wiring.connect(m, ld.load, grid.load)
         wiring.connect(m, ld.camera, rg.camera)
@@ -333,12 +396,14 @@ class RayTracer(wiring.Component):
             m.d.comb += [self.pixels.en.eq(sh.pixels.en), self.pixels.addr.eq(sh.pixels.addr),
                          self.pixels.data.eq(sh.pixels.data)]
         m.d.comb += self.error.eq(ld.error)
-        m.d.comb += ld.eye_offset.eq(self.eye_offset)
+        m.d.comb += [ld.eye_offset.eq(self.eye_offset), ld.light_offset.eq(self.light_offset),
+                     ld.shadows_on.eq(self.mode != 2)]
         last_pixel = d.pixels - 1
 
         # camera control: buttons sampled once per frame
-        btn = Signal(5)
+        btn = Signal(6)
         m.d.sync += btn.eq(self.buttons)
+        fire2_seen = Signal()       # the second fire button's level at the last frame end
         step = max(1, d.eye_range // 16)
         with m.FSM():
             with m.State("BOOT"):
@@ -363,19 +428,30 @@ class RayTracer(wiring.Component):
                     m.d.sync += self.frames.eq(self.frames + 1)
                     m.next = "CAMERA"
             with m.State("CAMERA"):
-                offs = [self.eye_offset[c] for c in range(3)]
+                light_mode = self.mode == 1 if d.shadows else 0
+                moved = [Mux(light_mode, self.light_offset[c], self.eye_offset[c])
+                         for c in range(3)]
                 new = [Signal(signed(w.coord), name=f"new_off{c}") for c in range(3)]
                 # x: left/right, z: down/up
                 for c, (minus, plus) in ((0, (2, 3)), (2, (1, 0))):
-                    nxt = offs[c] + Mux(btn[plus], step, 0) - Mux(btn[minus], step, 0)
+                    nxt = moved[c] + Mux(btn[plus], step, 0) - Mux(btn[minus], step, 0)
                     m.d.comb += new[c].eq(Mux(nxt > d.eye_range, d.eye_range,
                                               Mux(nxt < -d.eye_range, -d.eye_range, nxt)))
-                m.d.comb += new[1].eq(offs[1])
+                m.d.comb += new[1].eq(moved[1])
+                press2 = btn[5] & ~fire2_seen if d.shadows else 0
+                m.d.sync += fire2_seen.eq(btn[5])
                 with m.If(btn[4]):
-                    m.d.sync += [o.eq(0) for o in offs]
+                    m.d.sync += [o.eq(0) for o in self.eye_offset]
+                    m.d.sync += [o.eq(0) for o in self.light_offset]
+                    m.next = "RELOAD"
+                with m.Elif(press2):
+                    m.d.sync += self.mode.eq(Mux(self.mode == 2, 0, self.mode + 1))
                     m.next = "RELOAD"
                 with m.Elif(btn[:4].any()):
-                    m.d.sync += [o.eq(n) for o, n in zip(offs, new)]
+                    with m.If(light_mode):
+                        m.d.sync += [o.eq(n) for o, n in zip(self.light_offset, new)]
+                    with m.Else():
+                        m.d.sync += [o.eq(n) for o, n in zip(self.eye_offset, new)]
                     m.next = "RELOAD"
                 with m.Else():
                     m.d.comb += rg.start.eq(1)

@@ -398,15 +398,15 @@ def main(argv=None):
     rgb = model.unpack_pixel(res["pixels"])
     if not np.array_equal(rgb, res["dvi"]):
         raise CremaError("the DVI-decoded picture differs from the frame buffer")
-    ids = depth = None
+    ids = depth = lit = None
     if args.ids:
         # the hardware keeps no ids; the npz comes from the golden model of the same
         # design, after checking that the model's frame equals the simulated one
         fr = model.render(design.qscene)
         if not np.array_equal(fr.pixels, res["pixels"]):
             raise CremaError("simulated frame differs from the golden model")
-        ids, depth = fr.ids, fr.depth
-    write_frame(args.out, rgb, args.ids, ids, depth)
+        ids, depth, lit = fr.ids, fr.depth, fr.lit
+    write_frame(args.out, rgb, args.ids, ids, depth, lit)
     st = res["stats"]
     n = design.width * design.height
     engine = (f"K = {design.clocks_per_ray}" if design.engine == "grid" else

@@ -176,3 +176,73 @@ def test_loader_reaches_setup_after_load_cycles():
     sim.add_testbench(tb)
     sim.run()
     assert seen["n"] == ld.load_cycles
+
+
+def shadow_scene(tmp_path, width=16, height=8, **kw):
+    """A bumpy star over a ground plane, lit by a point light: cast shadows on the
+    ground."""
+    import trimesh
+    from conftest import box_on_plane
+    mesh = trimesh.util.concatenate([star_mesh(5, subdivisions=0).apply_translation(
+        (0, 0, 1.3)), box_on_plane(size=0.01, ground=2.0)])
+    return load_scene(write_scene(tmp_path, mesh, width=width, height=height,
+                                  eye=(1.0, -2.5, 2.0), target=(0.3, -0.2, 0.0),
+                                  coord_bits=kw.pop("coord_bits", 9),
+                                  dir_bits=kw.pop("dir_bits", 9),
+                                  light="position = [-0.7, 0.4, 3.0]", name="shadow", **kw))
+
+
+def test_pysim_shadow_frame_equals_the_model(tmp_path):
+    """Shadows in the whole machine (ROM light and dark table, the engine's shadow pass,
+    the shader's dark colours): the frame is the model's, and some of it is in shadow."""
+    design = design_for_scene(shadow_scene(tmp_path), engine="stream", units=8)
+    assert design.shadows
+    res, want = check_frame(design, "pysim")
+    shadowed = (want.ids >= 0) & ~want.lit
+    assert shadowed.sum() >= 10 and ((want.ids >= 0) & want.lit).sum() >= 10
+
+
+def test_second_fire_button_moves_the_light_and_toggles_shadows(tmp_path):
+    """The second fire button steps through its modes: in mode 1 the arrows move the light
+    (the frame is the model's with the moved light); in mode 2 the frame is the model's
+    without shadows (lit = hit)."""
+    design = design_for_scene(shadow_scene(tmp_path, width=8, height=4), engine="stream",
+                              units=8, eye_range=0.5)
+    rt = RayTracer(design)
+    frames = []
+    # per frame: the buttons held while it renders (sampled when it ends)
+    plan = [0b100000, 0b001000, 0b100000, 0]
+
+    async def tb(ctx):
+        n = 0
+        fb = [0] * 32
+        for held in plan:
+            ctx.set(rt.buttons, held)
+            while True:
+                if ctx.get(rt.pixels.en):
+                    fb[ctx.get(rt.pixels.addr)] = ctx.get(rt.pixels.data)
+                if ctx.get(rt.frame_done):
+                    break
+                await ctx.tick()
+                n += 1
+                assert n < 400_000
+            await ctx.tick()
+            await ctx.tick()
+            frames.append((list(fb), int(ctx.get(rt.mode)),
+                           [ctx.get(rt.light_offset[c]) for c in range(3)],
+                           [ctx.get(rt.eye_offset[c]) for c in range(3)]))
+    sim = Simulator(rt)
+    sim.add_clock(1e-8)
+    sim.add_testbench(tb)
+    sim.run()
+    qs = design.qscene
+    modes = [f[1] for f in frames]
+    assert modes == [1, 1, 2, 2]
+    assert frames[1][2][0] > 0 and frames[1][3] == [0, 0, 0]   # the light moved, not the eye
+    # frame 2 rendered in mode 1 with the moved light
+    moved = dataclasses.replace(qs, light=qs.light + np.array(frames[1][2]))
+    assert np.array_equal(np.reshape(frames[2][0], (4, 8)), model.render(moved).pixels)
+    # frame 3 rendered in mode 2: no shadows
+    plain = dataclasses.replace(moved, light=None)
+    assert np.array_equal(np.reshape(frames[3][0], (4, 8)), model.render(plain).pixels)
+    assert not np.array_equal(model.render(moved).pixels, model.render(plain).pixels)

@@ -23,7 +23,8 @@ CAMERA_FIELDS = ([(f"eye_{a}", "eye", i) for i, a in enumerate("xyz")]
                  + [("shading", "shading", None), ("background", "background", None),
                     ("depth_m_lo", "depth_m", 0), ("depth_m_hi", "depth_m", 1),
                     ("depth_o_lo", "depth_o", 0), ("depth_o_hi", "depth_o", 1),
-                    ("depth_g", "depth_g", None)])
+                    ("depth_g", "depth_g", None), ("shadows", "shadows", None)]
+                 + [(f"light_{a}", "light", i) for i, a in enumerate("xyz")])
 
 
 def header_index(name):
@@ -66,11 +67,18 @@ class SceneLoader(wiring.Component):
     cull_words : int
         Words of the streaming engine's cull table, which follows the slots in the ROM and
         goes to the engine on the load bus (``cull_en``) before the setup; 0 for a grid.
+    dark_table : int or None
+        With shadows, the word address of the dark table (the colours in shadow), which
+        ends the triangle table; the shader reads it with ``colours.dark``.
 
     Members
     -------
     start : In(1)
     eye_offset : In(vec3(signed(coord_width)))
+    light_offset : In(vec3(signed(coord_width)))
+        Moves the light from the ROM's position (like ``eye_offset``).
+    shadows_on : In(1)
+        Cast shadows (ANDed with the ROM's ``shadows`` flag onto ``load.shadows``).
     done : Out(1)
         The scene is loaded and set up (cleared by ``start``).
     error : Out(2)
@@ -88,13 +96,14 @@ class SceneLoader(wiring.Component):
     """
 
     def __init__(self, words, n_slots, coord_width, *, tag, id_width=16, m_width=64,
-                 o_width=64, cull_words=0):
+                 o_width=64, cull_words=0, dark_table=None):
         if n_slots < 1:
             raise ValueError(f"the grid needs at least one slot, not {n_slots!r}")
         if not 0 <= tag < 1 << 32:
             raise ValueError(f"the format tag must be a 32-bit word, not {tag!r}")
         self.tag = tag
         self.cull_words = cull_words
+        self.dark_table = dark_table
         self.words = list(words)
         self.n_slots = n_slots
         self.coord_width = coord_width
@@ -103,7 +112,9 @@ class SceneLoader(wiring.Component):
         self._rd = self.rom.read_port()
         self._aux = self.rom.read_port()
         super().__init__({
-            "start": In(1), "eye_offset": In(vec3(signed(coord_width))), "done": Out(1),
+            "start": In(1), "eye_offset": In(vec3(signed(coord_width))),
+            "light_offset": In(vec3(signed(coord_width))), "shadows_on": In(1),
+            "done": Out(1),
             "error": Out(2),
             "load": Out(SceneLoadSignature(n_slots, coord_width, cull_words)),
             "camera": Out(CameraSignature()),
@@ -124,8 +135,10 @@ class SceneLoader(wiring.Component):
 
     @property
     def triangle_capacity(self):
-        """Triangle ids the ROM has colours for (the table ends before the CRC word)."""
-        return self.depth - self.colour_table - 1
+        """Triangle ids the ROM has colours for (the table ends before the dark table or
+        the CRC word)."""
+        end = self.dark_table if self.dark_table is not None else self.depth - 1
+        return end - self.colour_table
 
     @property
     def check_cycles(self):
@@ -150,8 +163,10 @@ class SceneLoader(wiring.Component):
         rom_slots = Signal(32)
         cam_fields = CAMERA_FIELDS
         eye_rom = [Signal(signed(32), name=f"eye_rom{c}") for c in range(3)]
+        light_rom = [Signal(signed(32), name=f"light_rom{c}") for c in range(3)]
         for c in range(3):
-            m.d.comb += load.eye[c].eq(eye_rom[c] + self.eye_offset[c])
+            m.d.comb += [load.eye[c].eq(eye_rom[c] + self.eye_offset[c]),
+                         load.light[c].eq(light_rom[c] + self.light_offset[c])]
         # the header's camera and shading words, as the ROM holds them (the outputs take
         # the widths their consumers need)
         header = {"d0": self.camera.d0, "du": self.camera.du, "dv": self.camera.dv,
@@ -159,7 +174,9 @@ class SceneLoader(wiring.Component):
                   "background": Signal(16, name="background_word"),
                   "depth_m": Signal(64, name="depth_m_word"),
                   "depth_o": Signal(64, name="depth_o_word"),
-                  "depth_g": Signal(6, name="depth_g_word")}
+                  "depth_g": Signal(6, name="depth_g_word"),
+                  "shadows": Signal(1, name="shadows_word")}
+        m.d.comb += load.shadows.eq(header["shadows"] & self.shadows_on)
         sh = self.shading
         m.d.comb += [sh.depth_mode.eq(header["shading"]), sh.background.eq(header["background"]),
                      sh.depth_m.eq(header["depth_m"]), sh.depth_o.eq(header["depth_o"]),
@@ -251,6 +268,8 @@ class SceneLoader(wiring.Component):
                         with m.Case(i):
                             if target == "eye":
                                 m.d.sync += eye_rom[c].eq(rd.data)
+                            elif target == "light":
+                                m.d.sync += light_rom[c].eq(rd.data)
                             elif c is None:
                                 m.d.sync += header[target].eq(rd.data)
                             elif target in ("depth_m", "depth_o"):
@@ -320,6 +339,11 @@ class SceneLoader(wiring.Component):
         # the triangle table for the shader, on the second read port
         col = self.colours
         cap = self.triangle_capacity
-        m.d.comb += [self._aux.addr.eq(self.colour_table + Mux(col.addr < cap, col.addr, 0)),
-                     col.data.eq(self._aux.data)]
+        index = Mux(col.addr < cap, col.addr, 0)
+        if self.dark_table is None:
+            m.d.comb += self._aux.addr.eq(self.colour_table + index)
+        else:
+            m.d.comb += self._aux.addr.eq(Mux(col.dark, self.dark_table, self.colour_table)
+                                          + index)
+        m.d.comb += col.data.eq(self._aux.data)
         return m

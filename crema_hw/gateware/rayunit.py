@@ -12,7 +12,7 @@ from ..widths import ShadowWidths, Widths
 from .mac import MAC
 from .nano import build_denominators, build_hit_rule, build_pair_choice, ray_program
 from .records import hit_layout, vec3
-from .selector import Selector, plan_limbs
+from .selector import Selector, ShadowCompare, plan_limbs
 from .setup import meta_layout
 
 __all__ = ["RayUnit", "bus_layout", "chain_layout", "fan_out", "unit_widths",
@@ -153,8 +153,9 @@ class RayUnit(wiring.Component):
     With shadows (``shadow`` given), ``latch`` keeps the nearest hit ``(a, b)`` as the
     primary result; six ``prep`` steps form the shadow direction
     ``Ds = a D + b (P - L)`` on the same MAC; the light's slot tables then stream past
-    and the selector compares each candidate with the hit point's record ``(1, b)``
-    (``t = 1/b``) strictly (``strict``): a candidate nearer than it shadows the point.
+    and each candidate is compared with the hit point's record ``(1, b)``
+    (``t = 1/b``) strictly (:class:`ShadowCompare`, ``a' b < b'``): a candidate nearer
+    than it shadows the point.
     The result on the chain is the primary hit with ``lit`` = hit and not shadowed.
 
     Golden twin: :func:`crema_hw.model.stream.stream_reduce` over
@@ -188,7 +189,7 @@ class RayUnit(wiring.Component):
         self.index = index
         self.n_units = n_units
         self.tag_width = tag_width
-        self.limbs = plan_limbs(self.uw.a, self.uw.b, CLOCKS_PER_SLOT)
+        self.limbs = plan_limbs(widths.a, widths.b, CLOCKS_PER_SLOT)
         super().__init__({
             "bus": In(bus_layout(widths, n_units, tag_width, shadow)),
             "chain_in": In(chain_layout(widths, tag_width)),
@@ -213,9 +214,12 @@ class RayUnit(wiring.Component):
         """Clocks from the last word of a tile's last slot until ``swap`` (or ``latch``)
         may arrive: the candidate, then the selector's decision (eq. 3 limb plan at the
         unit's widths) and its registered outcome."""
-        uw = unit_widths(widths, shadow)
-        return RayUnit.candidate_delay() + plan_limbs(uw.a, uw.b,
-                                                      CLOCKS_PER_SLOT).latency + 1
+        decide = plan_limbs(widths.a, widths.b, CLOCKS_PER_SLOT).latency
+        if shadow is not None:
+            uw = unit_widths(widths, shadow)
+            decide = max(decide, ShadowCompare(uw.a, widths.b, uw.b,
+                                               cycles=CLOCKS_PER_SLOT).latency)
+        return RayUnit.candidate_delay() + decide + 1
 
     @property
     def drain(self):
@@ -315,21 +319,26 @@ class RayUnit(wiring.Component):
         cand_stb = Signal()
         build_pair_choice(m, p, cand, cand_stb)
 
-        # eq. 3: the running nearest hit, the selector's output fed back; in the shadow
-        # pass, each candidate against the hit point's record (1, b), ties to the point
-        sel = Selector(uw.a, uw.b, uw.id, cycles=CLOCKS_PER_SLOT)
+        # eq. 3: the running nearest hit, the selector's output fed back (at the primary
+        # widths: the candidates of the primary pass fit them)
+        sel = Selector(w.a, w.b, w.id, cycles=CLOCKS_PER_SLOT)
         m.submodules.sel = sel
         fresh = Signal(init=1)      # no candidate yet in this tile
-        point = Signal(hit_layout(uw.a, uw.b, uw.id))
-        m.d.comb += [point.valid.eq(prim.valid), point.a.eq(1), point.b.eq(prim.b)]
-        m.d.comb += [sel.tick.eq(cand_stb), sel.right.eq(cand),
-                     sel.left.eq(Mux(shadow_mode, point, Mux(fresh, 0, sel.out))),
-                     sel.strict.eq(shadow_mode)]
+        m.d.comb += [sel.tick.eq(cand_stb & ~shadow_mode),
+                     sel.right.valid.eq(cand.valid), sel.right.back.eq(cand.back),
+                     sel.right.id.eq(cand.id), sel.right.a.eq(cand.a), sel.right.b.eq(cand.b),
+                     sel.left.eq(Mux(fresh, 0, sel.out))]
         with m.If(cand_stb):
             m.d.sync += fresh.eq(0)
         occluded = Signal()
         if sw is not None:
-            with m.If(sel.decided & shadow_mode & sel.right_won):
+            # the shadow pass: each candidate against the hit point, a' b < b' (strict)
+            cmp = ShadowCompare(uw.a, w.b, uw.b, cycles=CLOCKS_PER_SLOT)
+            m.submodules.shadow_cmp = cmp
+            m.d.comb += [cmp.tick.eq(cand_stb & shadow_mode),
+                         cmp.valid.eq(cand.valid & prim.valid), cmp.a.eq(cand.a),
+                         cmp.b.eq(prim.b), cmp.c.eq(cand.b)]
+            with m.If(cmp.decided & cmp.closer):
                 m.d.sync += occluded.eq(1)
             with m.If(bus.latch):
                 # field by field: the unit's records are wider than the primary result's

@@ -189,12 +189,14 @@ class ColourReadSignature(wiring.Signature):
     -------
     addr : Out(id_width)
         Triangle id.
+    dark : Out(1)
+        Read the dark table (the colour in shadow, bits 0-15) instead.
     data : In(32)
         One clock later: front colour in bits 0-15, back colour in bits 16-31.
     """
 
     def __init__(self, id_width):
-        super().__init__({"addr": Out(id_width), "data": In(32)})
+        super().__init__({"addr": Out(id_width), "dark": Out(1), "data": In(32)})
 
 
 class PixelWriteSignature(wiring.Signature):

@@ -11,8 +11,8 @@ from ..spec import tree_shape
 from .mac import MAC
 from .records import hit_layout
 
-__all__ = ["Selector", "SelectorTree", "LimbPlan", "plan_limbs", "selector_latency",
-           "tree_latency", "MIN_CYCLES"]
+__all__ = ["Selector", "SelectorTree", "ShadowCompare", "LimbPlan", "plan_limbs",
+           "selector_latency", "tree_latency", "MIN_CYCLES"]
 
 
 #: Latency of the selector's MAC (operand and product registers, then the accumulator).
@@ -106,15 +106,8 @@ class Selector(wiring.Component):
     tick : In(1)
         Latch ``left`` and ``right`` this cycle and start comparing.
     left, right : In(hit_layout)
-    strict : In(1)
-        Latched with the records: an exact tie goes to ``left`` whatever the ids (the
-        shadow test: an occluder must lie strictly before the hit point).
     out : Out(hit_layout)
         The nearer record, :attr:`latency` cycles after ``tick``.
-    right_won : Out(1)
-        With ``out``: ``right`` is valid and strictly nearer (or nearer by the id rule).
-    decided : Out(1)
-        Pulses when ``out`` and ``right_won`` take a decision.
     """
 
     def __init__(self, a_width, b_width, id_width, *, cycles, compare_bits=None):
@@ -130,8 +123,7 @@ class Selector(wiring.Component):
         self.na, self.nb, self.la, self.lb, self.mac_latency = self.limbs
         layout = hit_layout(a_width, b_width, id_width)
         super().__init__({"tick": In(1), "left": In(layout), "right": In(layout),
-                          "strict": In(1), "out": Out(layout), "right_won": Out(1),
-                          "decided": Out(1)})
+                          "out": Out(layout)})
 
     @property
     def steps(self):
@@ -171,9 +163,8 @@ class Selector(wiring.Component):
         m.submodules.mac = mac
         l = Signal(layout)
         r = Signal(layout)
-        strict = Signal()
         with m.If(self.tick):
-            m.d.sync += [l.eq(self.left), r.eq(self.right), strict.eq(self.strict)]
+            m.d.sync += [l.eq(self.left), r.eq(self.right)]
         if self.compare_bits is None:
             la_op, lb_op, ra_op, rb_op = l.a, l.b, r.a, r.b
         else:
@@ -223,12 +214,120 @@ class Selector(wiring.Component):
         diff = mac.acc
         left_wins = Signal()
         m.d.comb += left_wins.eq(l.valid & (~r.valid | (diff < 0) |
-                                            ((diff == 0) & (strict | (l.id < r.id)))))
-        m.d.sync += self.decided.eq(finish)
+                                            ((diff == 0) & (l.id < r.id))))
         with m.If(finish):
             m.d.sync += self.out.eq(Mux(left_wins, l, r))
             m.d.sync += self.out.valid.eq(l.valid | r.valid)
-            m.d.sync += self.right_won.eq(r.valid & ~left_wins)
+        return m
+
+
+class ShadowCompare(wiring.Component):
+    """Eq. 3 against a hit point: is a shadow ray's hit ``t' = a'/b'`` strictly nearer
+    than ``1/b``, the hit point's parameter on its shadow ray? ``a' b < b'``, no division.
+
+    The one product ``a' b`` runs limb by limb on a :class:`MAC` (unsigned limbs of at
+    most 18 bits, in Horner's order) within ``cycles`` clocks; ``b'`` is compared with it
+    when it is complete. A :class:`Selector` would form two products at the widest widths
+    of both records; this compare forms one at the widths it needs.
+
+    Golden twin: the strict compare of :func:`crema_hw.model.occluded_by`.
+
+    Parameters
+    ----------
+    a_width : int
+        Width of the candidate's ``a'`` (sign-normalised, non-negative).
+    b_width : int
+        Width of the hit point's ``b`` (the primary denominator).
+    c_width : int
+        Width of the candidate's ``b'``.
+    cycles : int
+        Clocks per candidate available.
+
+    Members
+    -------
+    tick : In(1)
+        Latch the operands and start.
+    valid : In(1)
+        The candidate and the hit point both exist (latched with the operands).
+    a, b, c : In
+        ``a'``, ``b``, ``b'``.
+    closer : Out(1)
+        ``valid & (a' b < b')``, registered :attr:`latency` clocks after ``tick``.
+    decided : Out(1)
+        Pulses when ``closer`` takes a decision.
+    """
+
+    LIMB = 18
+
+    def __init__(self, a_width, b_width, c_width, *, cycles):
+        self.a_width, self.b_width, self.c_width = a_width, b_width, c_width
+        self.na = -(-a_width // self.LIMB)
+        self.nb = -(-b_width // self.LIMB)
+        if self.latency > cycles:
+            raise ValueError(f"the shadow compare needs {self.latency} clocks, the design "
+                             f"has {cycles}")
+        self.cycles = cycles
+        super().__init__({"tick": In(1), "valid": In(1), "a": In(a_width), "b": In(b_width),
+                          "c": In(c_width), "closer": Out(1), "decided": Out(1)})
+
+    @property
+    def steps(self):
+        return self.na * self.nb
+
+    @property
+    def latency(self):
+        """Clocks from ``tick`` to the decision: latch, the limb products, the MAC's
+        latency, the output register."""
+        return self.steps + SELECTOR_MAC_LATENCY + 1
+
+    def elaborate(self, platform):
+        m = Module()
+        limb = self.LIMB
+        acc_w = self.a_width + self.b_width + 2
+        mac = MAC(limb, limb, acc_w, signed_operands=False, acc_shift=limb, sub_at="acc",
+                  pipeline=SELECTOR_MAC_LATENCY - 1)
+        m.submodules.mac = mac
+        a = Signal(self.a_width)
+        b = Signal(self.b_width)
+        c = Signal(self.c_width)
+        valid = Signal()
+        with m.If(self.tick):
+            m.d.sync += [a.eq(self.a), b.eq(self.b), c.eq(self.c), valid.eq(self.valid)]
+
+        def limb_of(v, width, i):
+            return v[i * limb:min((i + 1) * limb, width)]
+        program = []
+        prev_k = None
+        for k in range(self.na + self.nb - 2, -1, -1):
+            for i in range(self.na):
+                j = k - i
+                if not 0 <= j < self.nb:
+                    continue
+                base = (MAC.ZERO if prev_k is None else MAC.SHIFT if k != prev_k
+                        else MAC.SELF)
+                prev_k = k
+                program.append((limb_of(a, self.a_width, i), limb_of(b, self.b_width, j),
+                                base))
+        step = Signal(range(len(program) + 1))
+        run = Signal()
+        with m.If(self.tick):
+            m.d.sync += [run.eq(1), step.eq(0)]
+        with m.Elif(run):
+            m.d.sync += step.eq(step + 1)
+            with m.If(step == len(program) - 1):
+                m.d.sync += run.eq(0)
+        with m.If(run):
+            with m.Switch(step):
+                for n, (x, y, base) in enumerate(program):
+                    with m.Case(n):
+                        m.d.comb += [mac.a.eq(x), mac.b.eq(y), mac.valid.eq(1),
+                                     mac.base.eq(base)]
+        done = Signal(mac.latency + 1)
+        m.d.sync += done.eq(Cat(run & (step == len(program) - 1), done[:-1]))
+        finish = done[mac.latency - 1]
+        m.d.sync += self.decided.eq(finish)
+        with m.If(finish):
+            m.d.sync += self.closer.eq(valid & (mac.acc < c))
         return m
 
 

@@ -20,6 +20,8 @@ class Shader(wiring.Component):
       restoring steps divide ``r`` by ``b << g`` (``floor((q - O) / 2^g)`` equals
       ``floor(r / (b 2^g))`` for ``q = floor(a*M/b)``);
     * no hit: the background word.
+    * with ``shadows``: a hit that is not ``lit`` takes its triangle's colour in shadow
+      from the dark table (``colours.dark``; ambient only, the same on both sides).
 
     Golden twin: :func:`crema_hw.model.shade` followed by :func:`~crema_hw.model.pack_pixel`.
 
@@ -39,7 +41,9 @@ class Shader(wiring.Component):
     #: Largest depth shift ``g`` the shader accepts.
     G_MAX = 16
 
-    def __init__(self, a_width, b_width, id_width, tag_width, *, m_width=24, o_width=48):
+    def __init__(self, a_width, b_width, id_width, tag_width, *, m_width=24, o_width=48,
+                 shadows=False):
+        self.shadows = shadows
         self.a_width, self.b_width, self.id_width = a_width, b_width, id_width
         self.tag_width, self.m_width, self.o_width = tag_width, m_width, o_width
         super().__init__({
@@ -67,6 +71,10 @@ class Shader(wiring.Component):
         m.d.comb += [mac_a.a.eq(rec.a), mac_a.b.eq(prm.depth_m), mac_a.valid.eq(1),
                      mac_b.a.eq(prm.depth_o), mac_b.b.eq(rec.b), mac_b.valid.eq(1),
                      col.addr.eq(Mux(rec.valid, rec.id, 0))]
+        dark = Signal()
+        if self.shadows:
+            m.d.comb += col.dark.eq(rec.valid & ~self.hits.payload.lit)
+            m.d.sync += dark.eq(col.dark)
         n_stages = self.latency
         valid = [Signal(name=f"v{i}") for i in range(n_stages)]
         tags = [Signal(self.tag_width, name=f"t{i}") for i in range(n_stages)]
@@ -79,7 +87,7 @@ class Shader(wiring.Component):
             m.d.sync += [valid[i].eq(valid[i - 1]), tags[i].eq(tags[i - 1]),
                          hit[i].eq(hit[i - 1])]
         # colour word arrives one clock after the address
-        m.d.comb += word[0].eq(Mux(back, col.data[16:32], col.data[0:16]))
+        m.d.comb += word[0].eq(Mux(back & ~dark, col.data[16:32], col.data[0:16]))
         m.d.sync += word[1].eq(Mux(hit[0], word[0], prm.background))
         for i in range(2, n_stages):
             m.d.sync += word[i].eq(word[i - 1])
