@@ -271,3 +271,27 @@ def test_shadow_widths_hold_every_value(tmp_path):
     assert signed_width(a.min(), a.max()) <= sw.light.a
     s = edge_volumes(e, ds)
     assert signed_width(s.min(), s.max()) <= sw.light.s
+
+
+def test_ground_plane_section(tmp_path):
+    """[ground] adds two triangles under the mesh, perpendicular to the camera's up, in
+    its colour; the shipped shadow scene casts the knot's shadow onto it."""
+    mesh = star_mesh(2, subdivisions=0)
+    path = write_scene(tmp_path, mesh, light="position = [0.0, 0.0, 3.0]",
+                       extra="[ground]\ngap = 0.1\ncolor = [10, 20, 30]\n")
+    fs = load_scene(path)
+    n = len(mesh.faces)
+    assert len(fs.faces) == n + 2
+    ground = fs.vertices[fs.faces[n:]].reshape(-1, 3)
+    assert np.allclose(ground[:, 2], mesh.vertices[:, 2].min() - 0.1)
+    assert (fs.face_colors[n:] == [10, 20, 30]).all()
+    path = write_scene(tmp_path, mesh, extra="[ground]\nsize = -1\n", name="bad")
+    with pytest.raises(CremaError, match="size"):
+        load_scene(path)
+    from crema_hw.scene.schema import default_scene_path
+    import os
+    fs = load_scene(os.path.join(os.path.dirname(default_scene_path()), "shadows.toml"),
+                    width=64, height=32)
+    frame = model.render(quantise(fs))
+    on_ground = frame.ids >= len(fs.faces) - 2
+    assert (on_ground & ~frame.lit).sum() > 20 and (on_ground & frame.lit).sum() > 20

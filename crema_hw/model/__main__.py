@@ -44,7 +44,7 @@ def main(argv=None):
     print(qs.summary())
     print(f"widths: {widths.as_dict()}")
     print(f"rendered {qs.width}x{qs.height} in {dt:.2f} s "
-          f"({qs.width * qs.height / dt / 1e6:.2f} Mrays/s, "
+          f"({qs.width * qs.height / dt / 1e6:.3g} Mrays/s, "
           f"{np.count_nonzero(frame.ids >= 0)} pixels hit"
           + (f", {np.count_nonzero((frame.ids >= 0) & ~frame.lit)} in shadow" if qs.shadows
              else "") + f") -> {args.out}")

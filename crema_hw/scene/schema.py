@@ -171,6 +171,7 @@ SCHEMA = {
     "shading": {"mode": choice("diffuse", "depth"), "ambient": number(0, 1),
                 "shadows": boolean},
     "materials": {"palette": palette, "color": rgb, "background": rgb},
+    "ground": {"size": number(0, lo_open=True), "gap": number(0), "color": rgb},
     "precision": {"coord_bits": integer(MIN_BITS, MAX_COORD_BITS),
                   "dir_bits": integer(MIN_BITS, MAX_DIR_BITS)},
 }
@@ -345,6 +346,9 @@ def load_scene(path=None, *, width=None, height=None, coord_bits=None, dir_bits=
             colors = pal[np.arange(len(faces)) % len(pal)]
         colors = np.asarray(colors).astype(np.uint8)
         background = tuple(mat.get("background", (20, 24, 48)))
+        if "ground" in doc:
+            vertices, faces, colors = _with_ground(vertices, faces, colors, camera.up,
+                                                   sec["ground"])
         cb = sec["precision"].get("coord_bits", 12)
         db = sec["precision"].get("dir_bits", 12)
     else:
@@ -370,6 +374,31 @@ def load_scene(path=None, *, width=None, height=None, coord_bits=None, dir_bits=
     check_bits(cb, db)
     return FloatScene(vertices, faces, camera, light_dir, light_pos, shading, ambient,
                       colors, background, cb, db, source, framing, bool(shadows))
+
+
+def _with_ground(vertices, faces, colors, up, ground):
+    """The mesh with a ground plane of two triangles appended: a square perpendicular to
+    the camera's ``up``, ``gap`` below the mesh's lowest point (default 0: touching it, so
+    contact shadows show), ``size`` its half side (default 1.5 times the mesh's largest
+    half extent across ``up``), in ``color`` (default light grey)."""
+    u = np.asarray(up, float) / np.linalg.norm(up)
+    helper = np.eye(3)[int(np.argmin(np.abs(u)))]
+    e1 = np.cross(helper, u)
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(u, e1)                       # e1 x e2 = u: the plane faces up
+    lo, hi = vertices.min(axis=0), vertices.max(axis=0)
+    c = lo / 2 + hi / 2
+    rel = vertices - c
+    half = ground.get("size", 1.5 * float(max(np.abs(rel @ e1).max(), np.abs(rel @ e2).max())))
+    base = float((vertices @ u).min()) - ground.get("gap", 0.0)
+    centre = c - (float(c @ u) - base) * u
+    corners = np.array([centre + half * (sx * e1 + sy * e2)
+                        for sx, sy in ((-1, -1), (1, -1), (1, 1), (-1, 1))])
+    n = len(vertices)
+    faces = np.vstack([faces, np.array([[n, n + 1, n + 2], [n, n + 2, n + 3]], np.int64)])
+    col = np.asarray(ground.get("color", (190, 190, 190)), np.uint8)
+    colors = np.vstack([colors, np.stack([col, col])])
+    return np.vstack([vertices, corners]), faces, colors
 
 
 def check_bits(coord_bits, dir_bits, *, prefix="--"):
