@@ -217,8 +217,7 @@ class RayUnit(wiring.Component):
         decide = plan_limbs(widths.a, widths.b, CLOCKS_PER_SLOT).latency
         if shadow is not None:
             uw = unit_widths(widths, shadow)
-            decide = max(decide, ShadowCompare(uw.a, widths.b, uw.b,
-                                               cycles=CLOCKS_PER_SLOT).latency)
+            decide = max(decide, ShadowCompare.latency_for(uw.a, widths.b))
         return RayUnit.candidate_delay() + decide + 1
 
     @property

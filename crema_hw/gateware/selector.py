@@ -274,11 +274,15 @@ class ShadowCompare(wiring.Component):
     def steps(self):
         return self.na * self.nb
 
-    @property
-    def latency(self):
+    @classmethod
+    def latency_for(cls, a_width, b_width):
         """Clocks from ``tick`` to the decision: latch, the limb products, the MAC's
         latency, the output register."""
-        return self.steps + SELECTOR_MAC_LATENCY + 1
+        return -(-a_width // cls.LIMB) * -(-b_width // cls.LIMB) + SELECTOR_MAC_LATENCY + 1
+
+    @property
+    def latency(self):
+        return self.latency_for(self.a_width, self.b_width)
 
     def elaborate(self, platform):
         m = Module()
