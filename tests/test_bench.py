@@ -10,7 +10,8 @@ def test_bench_quick_writes_results_and_charts(tmp_path):
                        capture_output=True, text=True)
     assert r.returncode == 0, r.stderr[-2000:]
     md = (tmp_path / "results.md").read_text()
-    for section in ("Speed against accuracy", "Cost against scene size", "Stability"):
+    for section in ("Speed against accuracy", "Cost against scene size", "Stability",
+                    "Shadow stability"):
         assert section in md
     res = tmp_path / "results"
     cols = {
@@ -53,3 +54,18 @@ def test_fmax_for_prefers_the_configuration_placed_and_skips_unfit():
     fmax, r, exact = fmax_for(recs, 1, 23, config=(9, 9, None))  # none placed: nearest b
     assert (fmax, r["slots"], exact) == (80.0, 8, False)
     assert fmax_for(recs, 3, 30) == (None, None, False)
+
+
+def test_shadow_stability_sweep_counts_failures_of_each_method():
+    """The shadow sweep: the exact integer test leaks no light and has no acne; a float
+    shadow ray with no epsilon shows acne (so the sweep can tell methods apart)."""
+    from tools.bench.sweeps import SHADOW_EXACT, shadow_stability
+    rows = shadow_stability(True)
+    exact = [r for r in rows if r["method"] == SHADOW_EXACT]
+    assert exact and all(r["failures"] == 0 and r["rays"] > 40 for r in exact)
+    cases = {r["case"] for r in exact}
+    assert {"leak: shared edge", "leak: shared vertex",
+            "acne: convex, facing the light"} <= cases
+    no_eps = [r for r in rows if r["method"] == "float64 shadow ray, eps 0"
+              and r["case"].startswith("acne")]
+    assert no_eps and all(r["failures"] > 0 for r in no_eps)

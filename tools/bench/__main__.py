@@ -16,7 +16,8 @@ from .records import RESULTS, load_records, placed
 from .report import table
 from .scenes import bench_scenes
 from .sweeps import (EMBREE_CALL, PROTOTYPE_RAYS, SA_SLOTS, embree_version, pareto,
-                     pnr_sweep, software_scaling, speed_accuracy, stability)
+                     pnr_sweep, shadow_stability, software_scaling, speed_accuracy,
+                     stability)
 
 
 def stream_record():
@@ -126,6 +127,8 @@ def main(argv=None):
                           stream_tests_per_s=r.get("stream_tests_per_s")) for r in sw]
     crossover = stream_crossover(sw)
     st = stability(args.quick)
+    shs = shadow_stability(args.quick)
+    write_csv(os.path.join(out, "shadow_stability.csv"), shs)
     write_csv(os.path.join(out, "speed_accuracy.csv"), sa)
     write_csv(os.path.join(out, "scaling.csv"), scaling_rows)
     write_csv(os.path.join(out, "stability.csv"), st)
@@ -193,6 +196,22 @@ def main(argv=None):
           "",
           "![stability](results/stability.png)", "",
           table(st, ["offset", "scale", "target", "method", "rays", "leaks", "leak_share"]),
+          "",
+          "## Shadow stability",
+          "",
+          "Shadow rays where methods fail, the scene moved away from the origin by `offset`. "
+          "*Leak*: a shadow ray from the light aimed exactly through a shared edge "
+          "(midpoint) or vertex of a closed occluder (a 320-face icosphere) to a point "
+          "beyond it must be stopped; a failure lets light through. *Acne*: every visible "
+          "point of a convex mesh whose triangle faces the light must be lit; a failure "
+          "shadows it by its own surface. The integer test is this design's "
+          "(`crema_hw.model.shadow`: from the light, strict `a' b < b'`, no epsilon); the "
+          "float tests cast from the hit point toward the light and count hits at "
+          "`eps < t < 1`, `eps` relative to the scene's diagonal (1e-4 is the usual fixed "
+          "shadow epsilon, 0 none), with the primary hit from float Moller-Trumbore in the "
+          "same precision.",
+          "",
+          table(shs, ["case", "offset", "method", "rays", "failures", "share"]),
           ""]
     with atomic_write(os.path.join(args.out, "results.md"), "w") as f:
         f.write("\n".join(md))

@@ -287,3 +287,128 @@ def stability(quick):
     return rows
 
 
+
+
+# --------------------------------------------------------------------------- 4. shadow stability
+
+#: The float shadow tests: (label, dtype, shadow epsilon relative to the scene's diagonal).
+#: The ray starts at the hit point and runs toward the light; a hit at ``eps < t < 1``
+#: shadows it (``crema_hw.reference.shadow_float(mode="epsilon")``'s rule, at these
+#: epsilons: 0 is no epsilon at all, 1e-4 the usual fixed one).
+SHADOW_VARIANTS = (("float64 shadow ray, eps 0", np.float64, 0.0),
+                   ("float64 shadow ray, eps 1e-4", np.float64, 1e-4),
+                   ("float32 shadow ray, eps 0", np.float32, 0.0),
+                   ("float32 shadow ray, eps 1e-4", np.float32, 1e-4))
+SHADOW_EXACT = "integer (this design)"
+
+
+def _float_shadowed(x, light, tris, dtype, eps):
+    """Per point ``x`` (float64 rows): a triangle at ``eps' < t < 1`` on the ray from ``x``
+    toward ``light`` (``eps'`` = ``eps`` times the diagonal over the ray's length)."""
+    from crema_hw.reference import FLOAT32_EPS_DET, intersect_mt
+    flat = np.asarray(tris, float).reshape(-1, 3)
+    diag = float(np.linalg.norm(flat.max(axis=0) - flat.min(axis=0)))
+    d = np.asarray(light, float)[None] - x
+    lo = eps * diag / np.maximum(np.linalg.norm(d, axis=1), 1e-300)
+    f32 = dtype == np.float32
+    t = intersect_mt(x.astype(dtype), d.astype(dtype), np.asarray(tris, dtype), dtype,
+                     FLOAT32_EPS_DET if f32 else 0.0, 0.0, relative=f32)
+    return ((t > lo[:, None]) & (t < 1.0)).any(axis=1)
+
+
+def shadow_stability(quick):
+    """Shadow rays where methods fail: light leaks through the shared edges and vertices
+    of a closed occluder, and acne (self-shadowing) on a convex mesh facing the light;
+    the exact integer test against float shadow rays with and without the usual epsilon,
+    at growing offsets of the scene from the origin."""
+    import trimesh
+    from crema_hw import model
+    from crema_hw.model.shadow import trace_shadows
+    from crema_hw.reference import intersect_mt
+    from crema_hw.scene import load_scene, quantise
+    from crema_hw.scene.pairing import pair_triangles
+    rows = []
+    offsets = [0.0, 1e3] if quick else [0.0, 1e2, 1e3, 1e4, 1e5]
+    ico = trimesh.creation.icosphere(subdivisions=2)
+    with tempfile.TemporaryDirectory() as tmp:
+        for offset in offsets:
+            # leaks: rays from the light through every shared edge (midpoint) and vertex
+            # of a closed occluder, ending beyond it: each must be stopped
+            fsc = load_scene(_write_mesh(tmp, ico.vertices + offset, ico.faces), width=8,
+                             height=4, coord_bits=14, dir_bits=14)
+            qs = quantise(fsc)
+            qv = qs.quant.to_grid(fsc.vertices).astype(np.int64)
+            faces = fsc.faces
+            light = qs.quant.to_grid(np.array([0.3, 0.2, 4.0]) + offset).astype(np.int64)
+            edges = sorted({tuple(sorted(e)) for f in faces
+                            for e in ((f[0], f[1]), (f[1], f[2]), (f[2], f[0]))})
+            edges = edges[: 150 if quick else 480]
+            aims = ([(qv[a] + qv[b], "shared edge") for a, b in edges]
+                    + [(2 * qv[a], "shared vertex") for a in range(len(qv))
+                       if (2 * qv[a] - 2 * light)[2] < 0][: 60 if quick else 240])
+            # X = 2 Q - L (Q the aimed point, doubled to stay integral): Ds = X - L
+            ds = np.array([2 * q2 - 4 * light for q2, _ in aims])
+            kinds = np.array([k for _, k in aims])
+            blocked = {SHADOW_EXACT: trace_shadows(qs.slots, qs.slot_ids, light, ds,
+                                                   np.ones(len(ds), np.int64))}
+            fv = qs.quant.to_scene(qv)
+            fl = qs.quant.to_scene(light)
+            x = fl[None] + ds.astype(np.float64) / qs.quant.scale
+            for label, dtype, eps in SHADOW_VARIANTS:
+                blocked[label] = _float_shadowed(x, fl, fv[faces], dtype, eps)
+            for kind in ("shared edge", "shared vertex"):
+                sel = kinds == kind
+                for method, b in blocked.items():
+                    n = int(sel.sum())
+                    rows.append(dict(case=f"leak: {kind}", offset=offset, method=method,
+                                     rays=n, failures=int((~b[sel]).sum()),
+                                     share=round(float((~b[sel]).mean()), 5)))
+            # acne: a convex mesh, eye and light outside; every hit on a triangle that
+            # faces the light must be lit
+            fsa = load_scene(_write_mesh(tmp, ico.vertices + offset, ico.faces, "acne"),
+                             width=48 if quick else 96, height=32 if quick else 64,
+                             coord_bits=14, dir_bits=14)
+            fsa.light_pos = np.array([-3.0, -2.0, 2.0]) + offset
+            fsa.shadows = True
+            fsa.light_dir = None
+            qa = quantise(fsa)
+            frame = model.render(qa)
+            verts = qa.quant.to_grid(fsa.vertices).astype(np.int64)
+            tri = verts[fsa.faces]
+            n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+            outward = np.sign(((tri[:, 0] - verts.mean(axis=0).round().astype(np.int64))
+                               * n).sum(axis=1))
+            facing = outward * ((qa.light[None] - tri[:, 0]) * n).sum(axis=1) > 0
+            ids = frame.ids.ravel()
+            seen = (ids >= 0) & facing[np.maximum(ids, 0)]
+            acne = {SHADOW_EXACT: ~frame.lit.ravel()[seen]}
+            cam = fsa.camera
+            from crema_hw.scene import float_ray_directions
+            dirs = float_ray_directions(cam)[seen]
+            fverts = fsa.vertices[fsa.faces]
+            for label, dtype, eps in SHADOW_VARIANTS:
+                f32 = dtype == np.float32
+                t = intersect_mt(np.asarray(cam.eye, dtype), dirs.astype(dtype),
+                                 fverts.astype(dtype), dtype, 1e-7 if f32 else 0.0, 0.0,
+                                 relative=f32)
+                k = np.argmin(t, axis=1)
+                tk = t[np.arange(len(k)), k]
+                ok = np.isfinite(tk)
+                x = (np.asarray(cam.eye, dtype)[None] + (tk[:, None] * dirs).astype(dtype)
+                     ).astype(np.float64)
+                sh = np.zeros(len(k), bool)
+                sh[ok] = _float_shadowed(x[ok], fsa.light_pos, fverts, dtype, eps)
+                acne[label] = sh
+            for method, a in acne.items():
+                rows.append(dict(case="acne: convex, facing the light", offset=offset,
+                                 method=method, rays=int(len(a)), failures=int(a.sum()),
+                                 share=round(float(a.mean()), 5)))
+            progress(f"[bench] shadow stability offset {offset:g}")
+    return rows
+
+
+def _write_mesh(tmp, vertices, faces, name="occluder"):
+    import trimesh
+    p = os.path.join(tmp, f"{name}.obj")
+    trimesh.Trimesh(vertices, faces, process=False).export(p)
+    return p
