@@ -102,3 +102,26 @@ def test_model_and_reference_write_lit_flags_of_a_shadow_scene(tmp_path):
         assert rgb[g & shadow].sum(axis=1).max() < rgb[g & lit].sum(axis=1).min()
         lits[prog] = lit
     assert np.mean(lits["crema_hw.model"] == lits["crema_hw.reference"]) > 0.95
+
+
+def test_sim_frame_writes_the_lit_flags_of_a_shadow_scene(tmp_path):
+    """sim.frame on a shadow scene: the simulated picture is the golden model's and its
+    --ids file carries the model's lit flags (checked against the simulated frame)."""
+    import trimesh
+    from conftest import box_on_plane
+    from crema_hw import model
+    from crema_hw.scene import load_scene, quantise
+    mesh = trimesh.util.concatenate([star_mesh(5, subdivisions=0).apply_translation(
+        (0, 0, 1.3)), box_on_plane(size=0.01, ground=2.0)])
+    scene = write_scene(tmp_path, mesh, width=8, height=4, eye=(1.0, -2.5, 2.0),
+                        target=(0.3, -0.2, 0.0), coord_bits=9, dir_bits=9,
+                        light="position = [-0.7, 0.4, 3.0]")
+    r = run("sim.frame", scene, "--engine", "pysim", "--out", str(tmp_path / "s.png"),
+            "--ids", str(tmp_path / "s.npz"))
+    assert r.returncode == 0, r.stderr
+    want = model.render(quantise(load_scene(scene)))
+    got = np.asarray(Image.open(tmp_path / "s.png").convert("RGB"))
+    assert np.array_equal(got, want.rgb)
+    with np.load(tmp_path / "s.npz") as z:
+        assert np.array_equal(z["lit"], want.lit) and np.array_equal(z["ids"], want.ids)
+    assert ((want.ids >= 0) & ~want.lit).any()

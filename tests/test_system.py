@@ -246,3 +246,18 @@ def test_second_fire_button_moves_the_light_and_toggles_shadows(tmp_path):
     plain = dataclasses.replace(moved, light=None)
     assert np.array_equal(np.reshape(frames[3][0], (4, 8)), model.render(plain).pixels)
     assert not np.array_equal(model.render(moved).pixels, model.render(plain).pixels)
+
+
+def test_cxxrtl_shadow_frame_equals_the_model_within_its_clocks(tmp_path):
+    """A CXXRTL frame with shadows (16 ray units, every tile's shadow pass) is the model's
+    bit for bit, and takes no more clocks than modeled, nor 5 % fewer."""
+    design = design_for_scene(shadow_scene(tmp_path, width=64, height=32), engine="stream",
+                              units=16)
+    assert design.shadows
+    res, want = check_frame(design, "cxxrtl", mode=capture_mode(64, 32))
+    assert ((want.ids >= 0) & ~want.lit).sum() > 100
+    frame = res["stats"]["frame_cycles"]
+    rt = RayTracer(design)
+    budget = design.frame_clocks + rt.grid.setup_cycles
+    load = rt.loader.load_cycles
+    assert 0.95 * budget < frame - load <= budget

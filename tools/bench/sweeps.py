@@ -326,7 +326,6 @@ def shadow_stability(quick):
     from crema_hw.model.shadow import trace_shadows
     from crema_hw.reference import intersect_mt
     from crema_hw.scene import load_scene, quantise
-    from crema_hw.scene.pairing import pair_triangles
     rows = []
     offsets = [0.0, 1e3] if quick else [0.0, 1e2, 1e3, 1e4, 1e5]
     ico = trimesh.creation.icosphere(subdivisions=2)
