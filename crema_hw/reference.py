@@ -168,7 +168,6 @@ def render_float32(fscene):
 
 
 def main(argv=None):
-    from .errors import CremaError
     from .frames import add_frame_args, check_frame_args, write_frame
     from .scene import load_scene
     p = argparse.ArgumentParser(

@@ -1,7 +1,6 @@
 """The ULX3S board top, the PLL plan, and one real bitstream through the open flow."""
 
 import json
-import os
 import subprocess
 import sys
 

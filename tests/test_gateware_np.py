@@ -6,7 +6,7 @@ from hypothesis import given, settings, strategies as st, HealthCheck
 
 from crema_hw import model
 from crema_hw.gateware import MAC, NanoProcessor
-from crema_hw.widths import Widths, capacity_widths
+from crema_hw.widths import capacity_widths
 from simutil import load_slot, model_records, read_hit, run, same, slot_words, setup_and_wait
 
 

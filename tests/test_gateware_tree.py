@@ -2,10 +2,10 @@
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st, HealthCheck
+from hypothesis import given, settings, strategies as st
 
 from crema_hw import model
-from crema_hw.gateware import Grid, Selector, SelectorTree
+from crema_hw.gateware import Grid, SelectorTree
 from crema_hw.gateware.selector import plan_limbs
 from crema_hw.scene import load_scene, quantise
 from crema_hw.widths import GridConfig, derive_widths

@@ -5,8 +5,7 @@ from fractions import Fraction
 
 import numpy as np
 import pytest
-import trimesh
-from hypothesis import given, settings, strategies as st, HealthCheck
+from hypothesis import given, settings, strategies as st
 
 from crema_hw import model
 from crema_hw.scene import load_scene, quantise

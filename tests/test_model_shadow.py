@@ -12,8 +12,7 @@ import oracle
 from conftest import box_on_plane, star_mesh, write_scene
 from crema_hw import model, reference
 from crema_hw.errors import CremaError
-from crema_hw.model.shadow import (lit_flags, occluded_by, shadow_directions,
-                                   trace_shadows)
+from crema_hw.model.shadow import occluded_by, shadow_directions, trace_shadows
 from crema_hw.model import edge_volumes, frame_setup
 from crema_hw.scene import load_scene, quantise
 from crema_hw.widths import derive_shadow_widths

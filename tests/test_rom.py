@@ -1,4 +1,3 @@
-import struct
 import subprocess
 import sys
 

@@ -8,7 +8,7 @@ import pytest
 from amaranth.sim import Simulator
 
 from crema_hw import model
-from crema_hw.scene import load_scene, quantise
+from crema_hw.scene import load_scene
 from crema_hw.system import RayTracer, design_for_scene
 from conftest import TORUS, star_mesh, write_scene
 from sim.frame import capture_mode, simulate

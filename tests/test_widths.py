@@ -3,7 +3,6 @@
 import itertools
 
 import numpy as np
-import trimesh
 from hypothesis import given, settings, strategies as st
 
 from crema_hw import model
@@ -28,7 +27,7 @@ def intermediates(qs, d):
     """Every value the datapath forms for rays ``d``, grouped by width name."""
     xp = qs.slots - qs.eye
     out = {"xp": xp}
-    prods, es = [], []
+    prods = []
     for i, j in EDGES:
         x, y = xp[:, i], xp[:, j]
         p = [x[:, 1] * y[:, 2], x[:, 2] * y[:, 1], x[:, 2] * y[:, 0], x[:, 0] * y[:, 2],

@@ -239,7 +239,6 @@ def stability(quick):
                 fs = load_scene(p, width=8, height=4, coord_bits=14, dir_bits=14)
                 qs = quantise(fs)
                 # adversarial targets on the quantised mesh, doubled to stay integral
-                tris = qs.slots
                 targets, kinds = [], []
                 faces = qs.float_scene.faces
                 qv = qs.quant.to_grid(fs.vertices).astype(np.int64)
