@@ -21,22 +21,8 @@ def _dot(a, b):
 
 def hit_t(p, d, tri):
     """Exact ray parameter t of the hit of ray p + t d with the closed triangle, or None."""
-    a, b, c = ([int(v) for v in x] for x in tri)
-    p = [int(v) for v in p]
-    d = [int(v) for v in d]
-    e1, e2 = _sub(b, a), _sub(c, a)
-    pv = _cross(d, e2)
-    det = _dot(e1, pv)
-    if det == 0:
-        return None
-    tv = _sub(p, a)
-    u = Fraction(_dot(tv, pv), det)
-    qv = _cross(tv, e1)
-    v = Fraction(_dot(d, qv), det)
-    t = Fraction(_dot(e2, qv), det)
-    if u >= 0 and v >= 0 and u + v <= 1 and t > 0:
-        return t
-    return None
+    t = _hit_param([Fraction(int(v)) for v in p], [Fraction(int(v)) for v in d], tri)
+    return t if t is not None and t > 0 else None
 
 
 def nearest(p, d, triangles):
