@@ -76,6 +76,19 @@ def test_stream_engine_takes_its_cull_table_from_the_rom(tmp_path, subdivisions,
     assert res["stats"]["frame_cycles"] < res_all["stats"]["frame_cycles"]
 
 
+async def render_into(ctx, rt, fb, n, limit):
+    """Tick a RayTracer until ``frame_done``, writing its pixels into ``fb``; ``n`` clocks
+    so far, at most ``limit`` in all. Returns the clocks so far."""
+    while True:
+        if ctx.get(rt.pixels.en):
+            fb[ctx.get(rt.pixels.addr)] = ctx.get(rt.pixels.data)
+        if ctx.get(rt.frame_done):
+            return n
+        await ctx.tick()
+        n += 1
+        assert n < limit
+
+
 @pytest.mark.parametrize("engine", ["grid", "stream"])
 def test_camera_move_reruns_setup_and_matches_model(engine):
     design = design_for_scene(load_scene(TORUS, width=16, height=8), eye_range=0.5,
@@ -88,14 +101,7 @@ def test_camera_move_reruns_setup_and_matches_model(engine):
         fb = [0] * 128
         ctx.set(rt.buttons, 0b01000)        # "right": move the eye along +x
         for frame in range(2):
-            while True:
-                if ctx.get(rt.pixels.en):
-                    fb[ctx.get(rt.pixels.addr)] = ctx.get(rt.pixels.data)
-                if ctx.get(rt.frame_done):
-                    break
-                await ctx.tick()
-                n += 1
-                assert n < 200_000
+            n = await render_into(ctx, rt, fb, n, 200_000)
             await ctx.tick()
             frames.append((list(fb), [ctx.get(rt.eye_offset[c]) for c in range(3)]))
             if frame == 0:
@@ -218,14 +224,7 @@ def test_second_fire_button_moves_the_light_and_toggles_shadows(tmp_path):
         fb = [0] * 32
         for held in plan:
             ctx.set(rt.buttons, held)
-            while True:
-                if ctx.get(rt.pixels.en):
-                    fb[ctx.get(rt.pixels.addr)] = ctx.get(rt.pixels.data)
-                if ctx.get(rt.frame_done):
-                    break
-                await ctx.tick()
-                n += 1
-                assert n < 400_000
+            n = await render_into(ctx, rt, fb, n, 400_000)
             await ctx.tick()
             await ctx.tick()
             frames.append((list(fb), int(ctx.get(rt.mode)),
