@@ -15,6 +15,7 @@ import shutil
 import subprocess
 
 from .errors import CremaError, atomic_write, progress, run_cli
+from .flow import ROUTERS
 
 __all__ = ["main", "build", "build_engine"]
 
@@ -147,8 +148,10 @@ def build(args):
         raise CremaError(f"--out {args.out}: cannot create the folder ({exc.strerror})") \
             from None
     work = os.path.join(out, "work")
-    result = run_flow(top, platform_for(args.variant), work, seed=args.seed)
+    result = run_flow(top, platform_for(args.variant), work, seed=args.seed,
+                      router=args.router)
     rep = _report(result, top, args.variant, extra)
+    rep["nextpnr"] = {"router": args.router, "seed": args.seed}
     bit = os.path.join(out, "top.bit")
     shutil.copyfile(result["bitstream"], bit + ".tmp")
     os.replace(bit + ".tmp", bit)
@@ -234,6 +237,9 @@ def main(argv=None):
                    help="output folder for top.bit, report.json and the sidecars "
                         "(default build/ulx3s)")
     p.add_argument("--seed", type=int, default=1, help="nextpnr placement seed (default 1)")
+    p.add_argument("--router", default="router2", choices=ROUTERS,
+                   help="nextpnr router (router1, nextpnr's own default, may converge "
+                        "where router2 stalls) (default router2)")
     p.add_argument("--program", action="store_true",
                    help="program the board with openFPGALoader after the build")
     p.add_argument("--record", metavar="FILE.json",
