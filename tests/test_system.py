@@ -184,6 +184,44 @@ def test_loader_reaches_setup_after_load_cycles():
     assert seen["n"] == ld.load_cycles
 
 
+def test_loader_holds_the_moved_eye_and_light_inside_the_coordinate_range():
+    """An offset that would carry the eye or the light past the coordinate range stops
+    them at its edge (the design's boxes are clipped there); a wrapped coordinate would
+    put the eye on the far side of the scene. Within the range the offset adds exactly."""
+    from crema_hw.gateware.loader import SceneLoader
+    d = design_for_scene(load_scene(TORUS, width=8, height=4))
+    cw = d.config.widths.coord
+    lim = (1 << (cw - 1)) - 1
+    ld = SceneLoader(d.words, d.config.n_slots, cw, tag=d.tag)
+    eye = [int(v) for v in d.qscene.eye]
+    cases = [(0, 0, 0), (lim, -lim, 3), (-lim, lim, -3), (1, -1, 0)]
+    seen = []
+
+    async def tb(ctx):
+        ctx.set(ld.start, 1)
+        await ctx.tick()
+        ctx.set(ld.start, 0)
+        for _ in range(ld.load_cycles + 2):       # the ROM's eye into its registers
+            await ctx.tick()
+        for off in cases:
+            for c in range(3):
+                ctx.set(ld.eye_offset[c], off[c])
+                ctx.set(ld.light_offset[c], -off[c])
+            await ctx.delay(1e-9)
+            seen.append(([ctx.get(ld.load.eye[c]) for c in range(3)],
+                         [ctx.get(ld.load.light[c]) for c in range(3)]))
+    sim = Simulator(ld)
+    sim.add_clock(1e-8)
+    sim.add_testbench(tb)
+    sim.run()
+    clamp = lambda v: max(-lim, min(lim, v))      # noqa: E731
+    for off, (e, li) in zip(cases, seen):
+        assert e == [clamp(eye[c] + off[c]) for c in range(3)]
+        assert li == [clamp(-off[c]) for c in range(3)]      # no light: the ROM holds 0
+    # the cases do reach past both edges
+    assert any(abs(eye[c] + off[c]) > lim for off in cases for c in range(3))
+
+
 def shadow_scene(tmp_path, width=16, height=8, **kw):
     """A bumpy star over a ground plane, lit by a point light: cast shadows on the
     ground."""

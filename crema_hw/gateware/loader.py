@@ -164,9 +164,16 @@ class SceneLoader(wiring.Component):
         cam_fields = CAMERA_FIELDS
         eye_rom = [Signal(signed(32), name=f"eye_rom{c}") for c in range(3)]
         light_rom = [Signal(signed(32), name=f"light_rom{c}") for c in range(3)]
+        # the moved eye and light, held inside the coordinate range (the design's eye and
+        # light boxes are clipped to it, crema_hw.system.design_for_scene): an offset that
+        # would carry them past it stops at its edge instead of wrapping around
+        lim = (1 << (self.coord_width - 1)) - 1
         for c in range(3):
-            m.d.comb += [load.eye[c].eq(eye_rom[c] + self.eye_offset[c]),
-                         load.light[c].eq(light_rom[c] + self.light_offset[c])]
+            for name, rom, off, out in (("eye", eye_rom, self.eye_offset, load.eye),
+                                        ("light", light_rom, self.light_offset, load.light)):
+                pos = Signal(signed(34), name=f"{name}_moved{c}")
+                m.d.comb += [pos.eq(rom[c] + off[c]),
+                             out[c].eq(Mux(pos > lim, lim, Mux(pos < -lim, -lim, pos)))]
         # the header's camera and shading words, as the ROM holds them (the outputs take
         # the widths their consumers need)
         header = {"d0": self.camera.d0, "du": self.camera.du, "dv": self.camera.dv,
