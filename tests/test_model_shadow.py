@@ -292,5 +292,33 @@ def test_ground_plane_section(tmp_path):
     fs = load_scene(os.path.join(os.path.dirname(default_scene_path()), "shadows.toml"),
                     width=64, height=32)
     frame = model.render(quantise(fs))
-    on_ground = frame.ids >= len(fs.faces) - 2
+    n_ground = 2 * 4 * 4                  # the shipped scene's ground: 4 x 4 cells
+    on_ground = frame.ids >= len(fs.faces) - n_ground
     assert (on_ground & ~frame.lit).sum() > 20 and (on_ground & frame.lit).sum() > 20
+
+
+def test_ground_cells_change_ids_not_pixels(tmp_path):
+    """``cells = n`` makes the ground of n x n squares (2 n^2 triangles, one plane over
+    the same square): what is hit and what is lit are those of the two-triangle ground;
+    the ids of the ground pixels are the cells' own, and their colours (flat shading
+    towards the point light from each triangle's centre) differ only on the ground."""
+    mesh = star_mesh(3, subdivisions=0)
+    frames = {}
+    for cells in (1, 5):
+        path = write_scene(tmp_path, mesh, light="position = [0.6, -0.4, 3.0]",
+                           width=48, height=32, name=f"cells{cells}",
+                           extra=f"[ground]\ngap = 0.05\ncells = {cells}\n")
+        fs = load_scene(path)
+        assert len(fs.faces) == len(mesh.faces) + 2 * cells * cells
+        frames[cells] = model.render(quantise(fs))
+    one, five = frames[1], frames[5]
+    assert np.array_equal(one.lit, five.lit)
+    on_ground = one.ids >= len(mesh.faces)
+    assert np.array_equal(on_ground, five.ids >= len(mesh.faces))
+    assert np.array_equal(one.ids[~on_ground], five.ids[~on_ground])
+    assert np.array_equal(one.pixels[~on_ground], five.pixels[~on_ground])
+    assert on_ground.sum() > 200 and (on_ground & ~one.lit).sum() > 20
+    assert len(np.unique(five.ids[on_ground])) > 10       # many cells are seen
+    path = write_scene(tmp_path, mesh, extra="[ground]\ncells = 0\n", name="bad")
+    with pytest.raises(CremaError, match="cells"):
+        load_scene(path)

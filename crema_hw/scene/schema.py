@@ -171,7 +171,8 @@ SCHEMA = {
     "shading": {"mode": choice("diffuse", "depth"), "ambient": number(0, 1),
                 "shadows": boolean},
     "materials": {"palette": palette, "color": rgb, "background": rgb},
-    "ground": {"size": number(0, lo_open=True), "gap": number(0), "color": rgb},
+    "ground": {"size": number(0, lo_open=True), "gap": number(0), "color": rgb,
+               "cells": integer(1, 64)},
     "precision": {"coord_bits": integer(MIN_BITS, MAX_COORD_BITS),
                   "dir_bits": integer(MIN_BITS, MAX_DIR_BITS)},
 }
@@ -377,10 +378,13 @@ def load_scene(path=None, *, width=None, height=None, coord_bits=None, dir_bits=
 
 
 def _with_ground(vertices, faces, colors, up, ground):
-    """The mesh with a ground plane of two triangles appended: a square perpendicular to
-    the camera's ``up``, ``gap`` below the mesh's lowest point (default 0: touching it, so
-    contact shadows show), ``size`` its half side (default 1.5 times the mesh's largest
-    half extent across ``up``), in ``color`` (default light grey)."""
+    """The mesh with a ground plane appended: a square perpendicular to the camera's
+    ``up``, ``gap`` below the mesh's lowest point (default 0: touching it, so contact
+    shadows show), ``size`` its half side (default 1.5 times the mesh's largest half
+    extent across ``up``), in ``color`` (default light grey), made of ``cells`` x ``cells``
+    squares of two triangles each (default 1). Small cells give the streaming engine's
+    shadow pass small cluster boxes to cull with (:func:`crema_hw.model.stream.shadow_masks`);
+    the image is the same."""
     u = np.asarray(up, float) / np.linalg.norm(up)
     helper = np.eye(3)[int(np.argmin(np.abs(u)))]
     e1 = np.cross(helper, u)
@@ -392,13 +396,20 @@ def _with_ground(vertices, faces, colors, up, ground):
     half = ground.get("size", 1.5 * float(max(np.abs(rel @ e1).max(), np.abs(rel @ e2).max())))
     base = float((vertices @ u).min()) - ground.get("gap", 0.0)
     centre = c - (float(c @ u) - base) * u
-    corners = np.array([centre + half * (sx * e1 + sy * e2)
-                        for sx, sy in ((-1, -1), (1, -1), (1, 1), (-1, 1))])
+    n_cells = ground.get("cells", 1)
+    steps = np.linspace(-1.0, 1.0, n_cells + 1)
+    grid = np.array([centre + half * (sx * e1 + sy * e2) for sy in steps for sx in steps])
     n = len(vertices)
-    faces = np.vstack([faces, np.array([[n, n + 1, n + 2], [n, n + 2, n + 3]], np.int64)])
+    quads = []
+    for j in range(n_cells):
+        for i in range(n_cells):
+            k = n + j * (n_cells + 1) + i
+            a, b, c_, d = k, k + 1, k + n_cells + 2, k + n_cells + 1
+            quads += [[a, b, c_], [a, c_, d]]
+    faces = np.vstack([faces, np.array(quads, np.int64)])
     col = np.asarray(ground.get("color", (190, 190, 190)), np.uint8)
-    colors = np.vstack([colors, np.stack([col, col])])
-    return np.vstack([vertices, corners]), faces, colors
+    colors = np.vstack([colors, np.tile(col, (len(quads), 1))])
+    return np.vstack([vertices, grid]), faces, colors
 
 
 def check_bits(coord_bits, dir_bits, *, prefix="--"):
