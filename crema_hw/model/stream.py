@@ -7,7 +7,8 @@ the slot tables of the *clusters* (``cluster`` consecutive slots in a spatial or
 the tile's mask names stream past every unit; each unit folds the candidates into its
 running nearest hit with eq. 3, one slot after another.
 
-Culling changes no pixel (:func:`cull_masks`): a cluster is left out of a tile only when a
+Culling changes no pixel (:func:`cull_masks`; the shadow pass's :func:`shadow_table` and
+:func:`shadow_masks`): a cluster is left out of a tile only when a
 plane through the eye proves that no ray of the tile can meet any of its triangles, for
 every eye of the design's eye box, in exact integer arithmetic on the quantised directions
 themselves (truncation included). The nearest hit under eq. 3 with the id tie-break is a
@@ -23,7 +24,8 @@ from .select import Hit, selector
 from ..spec import slot_folds
 
 __all__ = ["cluster_order", "tile_directions", "tile_planes", "cull_masks", "stream_reduce",
-           "trace_stream", "PLANE_MARGINS"]
+           "trace_stream", "PLANE_MARGINS", "cluster_boxes", "shadow_table", "hit_clusters",
+           "shadow_masks", "trace_shadows_stream"]
 
 #: Pixel margins tried for a tile's side planes, nearest first: a side plane passes
 #: through the eye and the row (or column) ``margin`` pixels outside the tile; the first
@@ -206,3 +208,112 @@ def trace_stream(slots, ids, eye, d, masks, units, cluster):
         out = nano_processor(s, a[sel], ids[sel], fold[sel])
         parts.append(stream_reduce(out))
     return Hit(*(np.concatenate(f) for f in zip(*parts)))
+
+
+# ----------------------------------------------------------------- the shadow pass's cull
+
+def cluster_boxes(slots, ids, cluster):
+    """Integer bounding boxes of the clusters: ``(lo, hi, used)``, ``lo`` and ``hi``
+    (n_clusters, 3) over the vertices of each cluster's used slots, ``used`` (n_clusters,)
+    False for a cluster of empty slots (its box is then meaningless)."""
+    v = np.asarray(slots, np.int64)
+    n_clusters = -(-len(v) // cluster)
+    pad = n_clusters * cluster - len(v)
+    live = (np.asarray(ids) >= 0).any(axis=1)
+    verts = np.concatenate([v, np.zeros((pad, 4, 3), np.int64)]).reshape(n_clusters, -1, 3)
+    live = np.repeat(np.concatenate([live, np.zeros(pad, bool)]).reshape(n_clusters, cluster),
+                     4, axis=1)[..., None]
+    big = np.int64(1) << 62
+    lo = np.where(live, verts, big).min(axis=1)
+    hi = np.where(live, verts, -big).max(axis=1)
+    return lo, hi, live[..., 0].any(axis=1)
+
+
+def shadow_table(slots, ids, cluster, light_lo, light_hi):
+    """Which clusters can shadow a point of which: bool (n_clusters, n_clusters), row
+    ``h`` True at ``c`` unless no triangle of cluster ``c`` can lie between any light of
+    the box ``[light_lo, light_hi]`` and any point of cluster ``h``.
+
+    The argument: a hit point ``X`` lies in its (closed) triangle, so in the box ``H`` of
+    its cluster; the light ``L`` lies in the light box ``A``. A triangle that shadows
+    ``X`` is met by the shadow ray at ``Y = L + t' Ds`` with ``0 < t' < 1/b``, a point of
+    the segment from ``L`` to ``X``, so ``Y`` lies in the convex hull of ``A`` and ``H``;
+    and ``Y`` lies in the triangle, so in the box ``C`` of its cluster. The hull is the set
+    of ``(1 - s) a + s h`` (``a`` in A, ``h`` in H, ``0 <= s <= 1``), which for a fixed
+    ``s`` is the box from ``(1 - s) A_lo + s H_lo`` to ``(1 - s) A_hi + s H_hi``; it meets
+    ``C`` at that ``s`` when on every axis ``(1 - s) A_lo + s H_lo <= C_hi`` and
+    ``(1 - s) A_hi + s H_hi >= C_lo``, six linear conditions ``k s <= m`` on one unknown.
+    They have a common solution in ``[0, 1]`` exactly when every lower bound ``m_i / k_i``
+    (``k_i < 0``) is at most every upper bound ``m_j / k_j`` (``k_j > 0``), with
+    ``0 <= s <= 1`` as two more conditions and every ``k = 0`` condition holding:
+    ``m_i k_j >= m_j k_i``, in exact integers. A cluster the table leaves out of row ``h``
+    meets no such segment, so it cannot shadow any point of ``h``: leaving it out of the
+    shadow pass of a ray that hit ``h`` changes no lit flag. Empty clusters shadow nothing
+    and receive nothing (their rows and columns are False).
+    """
+    lo, hi, used = cluster_boxes(slots, ids, cluster)
+    lo = np.where(used[:, None], lo, 0)
+    hi = np.where(used[:, None], hi, 0)
+    alo = np.asarray(light_lo, np.int64)
+    ahi = np.asarray(light_hi, np.int64)
+    n = len(lo)
+    H_lo, H_hi = lo[:, None, :], hi[:, None, :]          # receiver h (rows)
+    C_lo, C_hi = lo[None, :, :], hi[None, :, :]          # blocker c (columns)
+    shape = (n, n, 3)
+    # (1 - s) A_lo + s H_lo <= C_hi  ->  s (H_lo - A_lo) <= C_hi - A_lo
+    # (1 - s) A_hi + s H_hi >= C_lo  ->  s (A_hi - H_hi) <= A_hi - C_lo
+    k = np.concatenate([np.broadcast_to(H_lo - alo, shape), np.broadcast_to(ahi - H_hi, shape)],
+                       axis=-1)
+    m = np.concatenate([np.broadcast_to(C_hi - alo, shape), np.broadcast_to(ahi - C_lo, shape)],
+                       axis=-1)
+    ones = np.ones((n, n, 1), np.int64)
+    k = np.concatenate([k, -ones, ones], axis=-1)        # -s <= 0, s <= 1
+    m = np.concatenate([m, 0 * ones, ones], axis=-1)
+    ok = ((k != 0) | (m >= 0)).all(axis=-1)
+    ki, mi = k[..., :, None], m[..., :, None]            # lower bounds (k_i < 0)
+    kj, mj = k[..., None, :], m[..., None, :]            # upper bounds (k_j > 0)
+    pair = (ki < 0) & (kj > 0)
+    ok &= (~pair | (mi * kj >= mj * ki)).all(axis=(-2, -1))
+    return ok & used[:, None] & used[None, :]
+
+
+def hit_clusters(hit, ids, cluster):
+    """The cluster of each ray's nearest hit (its triangle's slot over ``cluster``), -1
+    for a miss."""
+    ids = np.asarray(ids, np.int64)
+    n_ids = int(ids.max(initial=-1)) + 1
+    where = np.full(max(n_ids, 1), -1, np.int64)
+    slot = np.repeat(np.arange(len(ids)), 2)
+    flat = ids.reshape(-1)
+    where[flat[flat >= 0]] = slot[flat >= 0] // cluster
+    valid = np.asarray(hit.valid, bool)
+    return np.where(valid, where[np.where(valid, hit.id, 0)], -1)
+
+
+def shadow_masks(table, clusters, units):
+    """The shadow pass's clusters per tile: bool (tiles, n_clusters), the union of the
+    :func:`shadow_table` rows of the clusters the tile's rays hit (``clusters`` from
+    :func:`hit_clusters`, raster order, whole tiles); empty for a tile with no hit."""
+    table = np.asarray(table, bool)
+    hc = np.asarray(clusters, np.int64).reshape(-1, units)
+    rows = np.concatenate([table, np.zeros((1, table.shape[1]), bool)])   # -1: no row
+    return rows[np.where(hc >= 0, hc, len(table))].any(axis=1)
+
+
+def trace_shadows_stream(slots, ids, light, ds, b_hit, masks, units, cluster):
+    """The streaming engine's shadow pass: per tile, the slots of the clusters its
+    shadow mask names (:func:`shadow_masks`), each shadow ray's any-hit among them. Equal
+    to :func:`crema_hw.model.trace_shadows` when the masks come from the table of a light
+    box holding ``light`` (tested)."""
+    from .shadow import _wide_edge_volumes, occluded_by
+    e, a = frame_setup(slots, light)
+    ids = np.asarray(ids, np.int64)
+    ds = np.asarray(ds, np.int64).reshape(-1, units, 3)
+    bh = np.asarray(b_hit, np.int64).reshape(-1, units)
+    out = np.zeros(ds.shape[:2], bool)
+    for t in range(ds.shape[0]):
+        sel = np.flatnonzero(np.repeat(masks[t], cluster)[:len(slots)])
+        if len(sel):
+            s = _wide_edge_volumes(e[sel], ds[t])
+            out[t] = occluded_by(s, a[sel], bh[t], ids[sel]).any(axis=-1)
+    return out.reshape(-1)
