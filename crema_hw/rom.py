@@ -24,7 +24,7 @@ __all__ = ["MAGIC", "VERSION", "HEADER_FIELDS", "SLOT_WORDS", "RomImage", "rom_f
            "cull_row_words", "ecpbram_clash", "ECPBRAM_RUN", "header_field"]
 
 MAGIC = 0x414D5243          # b"CRMA" little-endian
-VERSION = 4
+VERSION = 5
 #: Header fields in order; each is one 32-bit word ("s" signed, "u" unsigned).
 HEADER_FIELDS = (
     ("magic", "u"), ("version", "u"), ("format_tag", "u"), ("header_words", "u"),
@@ -39,6 +39,7 @@ HEADER_FIELDS = (
     ("du_x", "s"), ("du_y", "s"), ("du_z", "s"),
     ("dv_x", "s"), ("dv_y", "s"), ("dv_z", "s"),
     ("shadows", "u"), ("light_x", "s"), ("light_y", "s"), ("light_z", "s"), ("dark_at", "u"),
+    ("shadow_rows", "u"),
 ) + tuple((f"w_{f.name}", "u") for f in fields(Widths))
 HEADER_WORDS = len(HEADER_FIELDS)
 SHADING_CODES = {"diffuse": 0, "depth": 1}
@@ -62,7 +63,9 @@ class RomImage:
     colors : (T, 2) int64, RGB565 words for the front (b < 0) and back (b > 0) side
     folds : (S,) int64, fold sign of each slot
     cull : (rows, clusters) bool or None, the streaming engine's cull table (tile ``t``
-        tests cluster ``c`` where ``cull[t, c]``); None for a grid's image
+        tests cluster ``c`` where ``cull[t, c]``), then with shadows the ``shadow_rows``
+        rows of the shadow table (row ``h``: the clusters that can shadow a point of
+        cluster ``h``); None for a grid's image
     dark : (T,) int64 or None, with shadows: the RGB565 colour of each triangle in shadow
         (the dark table, at word ``header["dark_at"]``)
     """
@@ -141,13 +144,14 @@ def design_tag(*, slots, widths, width, height, frac_bits, rom_words, m_width, o
 
 
 def rom_from_scene(qscene, widths, *, tag=None, cull=None, units=0, cluster=0,
-                   triangle_capacity=None):
+                   triangle_capacity=None, shadow_table=None):
     """Build the :class:`RomImage` of a quantised scene and its derived widths. ``tag`` is
     the :func:`design_tag` of the design the image is for (default: a design sized to
     this image alone, as ``tools.rom`` writes it). ``cull`` is a streaming engine's cull
     table (tiles x clusters) for tiles of ``units`` rays and clusters of ``cluster``
-    slots. With shadows the dark table follows a triangle table of ``triangle_capacity``
-    entries (default: the scene's triangles)."""
+    slots; ``shadow_table`` (clusters x clusters, the shadow pass's cull) follows its rows
+    in the same table (``shadow_rows`` of them). With shadows the dark table follows a
+    triangle table of ``triangle_capacity`` entries (default: the scene's triangles)."""
     m, o, g = qscene.depth_params
     if m >= 1 << 64 or not (0 <= o < 1 << 64):
         raise CremaError("depth shading parameters do not fit the ROM header")
@@ -157,9 +161,18 @@ def rom_from_scene(qscene, widths, *, tag=None, cull=None, units=0, cluster=0,
         if not -(1 << 31) <= int(v) < 1 << 31:
             raise CremaError("camera parameters do not fit 32-bit ROM words; lower dir_bits")
     shape = (0, 0, 0, 0)
+    shadow_rows = 0
     if cull is not None:
         cull = np.asarray(cull, bool)
+        if shadow_table is not None:
+            shadow_table = np.asarray(shadow_table, bool)
+            if shadow_table.shape != (cull.shape[1], cull.shape[1]):
+                raise CremaError("the shadow table must have a row per cluster")
+            shadow_rows = cull.shape[1]
+            cull = np.concatenate([cull, shadow_table])
         shape = (cull.shape[0], cull_row_words(cull.shape[1]), units, cluster)
+    elif shadow_table is not None:
+        raise CremaError("a shadow table needs a cull table")
     if tag is None:
         mw, ow = shader_widths(qscene.depth_params)
         shadow = None
@@ -180,7 +193,8 @@ def rom_from_scene(qscene, widths, *, tag=None, cull=None, units=0, cluster=0,
              height=r.height, shading=SHADING_CODES[qscene.shading],
              background=_rgb565(qscene.background),
              depth_m_lo=m & 0xFFFFFFFF, depth_m_hi=m >> 32, depth_o_lo=o & 0xFFFFFFFF,
-             depth_o_hi=o >> 32, depth_g=g, shadows=int(qscene.shadows), dark_at=0)
+             depth_o_hi=o >> 32, depth_g=g, shadows=int(qscene.shadows), dark_at=0,
+             shadow_rows=shadow_rows)
     dark = None
     if qscene.shadows:
         cap = qscene.n_triangles if triangle_capacity is None else triangle_capacity
@@ -271,6 +285,11 @@ def decode(words):
         cw = words[cull_at:tri_at]
         cull = np.array([[(cw[r * wpr + c // 32] >> (c % 32)) & 1 for c in range(n_clusters)]
                          for r in range(rows)], bool)
+        if h["shadow_rows"] not in (0, n_clusters) or h["shadow_rows"] >= rows \
+                or (h["shadow_rows"] and not h["shadows"]):
+            raise CremaError("scene ROM's shadow table does not match its clusters")
+    elif h["shadow_rows"]:
+        raise CremaError("scene ROM's shadow table does not match its clusters")
     tri = np.array(words[tri_at:expect - 1], np.int64)
     colors = np.stack([tri & 0xFFFF, tri >> 16], axis=-1).reshape(nt, 2)
     dark = None

@@ -9,6 +9,7 @@ it to a scene (or builds a capacity design) and is shared by the bitstream build
 """
 
 import dataclasses
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -55,6 +56,8 @@ class Design:
     masks : the streaming engine's cull table (tiles x clusters), None for no culling
     shadow : the shadow pass's widths (:class:`~crema_hw.widths.ShadowWidths`) where the
         design casts shadows (streaming engine only), else None
+    shadow_table : the shadow pass's cull (clusters x clusters,
+        :func:`crema_hw.model.stream.shadow_table` for the light box), None without shadows
     """
     qscene: object
     config: GridConfig
@@ -70,6 +73,7 @@ class Design:
     cluster: int = 0
     masks: object = None
     shadow: object = None
+    shadow_table: object = None
 
     @property
     def shadows(self):
@@ -95,7 +99,8 @@ class Design:
         :class:`StreamEngine`)."""
         if self.engine == "stream":
             return StreamEngine(self.config, units=self.units, cluster=self.cluster,
-                                masks=self.masks, tag_width=tag_width, shadow=self.shadow)
+                                masks=self.masks, tag_width=tag_width, shadow=self.shadow,
+                                shadow_table=self.shadow_table)
         return Grid(self.config, macs=self.macs, compare_bits=self.compare_bits,
                     tag_width=tag_width)
 
@@ -109,19 +114,39 @@ class Design:
 
     def frame_clocks_with(self, *, shadows):
         """:attr:`frame_clocks` of a frame with or without its shadow pass (the board's
-        toggle); the same for a design that casts no shadows."""
+        toggle); the same for a design that casts no shadows. The shadow pass of a tile
+        streams the clusters of its shadow mask, which depends on what the tile's rays hit:
+        they are those of the ROM's eye and light (:attr:`shadow_clusters`)."""
         if self.engine != "stream":
             return self.pixels * self.clocks_per_ray
         from .gateware.rayunit import RayUnit
         from .gateware.stream import tile_clocks
         w = self.config.widths
-        n_clusters = self.config.n_slots // self.cluster
-        counts = np.bincount(self.masks.sum(axis=1))
-        shadow_clusters = n_clusters if shadows and self.shadows else 0
-        return (int(sum(int(n) * tile_clocks(w, self.units, self.cluster, c, self.shadow,
-                                             shadow_clusters)
-                        for c, n in enumerate(counts) if n))
+        prim = self.masks.sum(axis=1)
+        shade = (self.shadow_clusters if shadows and self.shadows
+                 else np.zeros(len(prim), np.int64))
+        pairs, counts = np.unique(np.stack([prim, shade], axis=1), axis=0,
+                                  return_counts=True)
+        return (int(sum(int(n) * tile_clocks(w, self.units, self.cluster, int(c), self.shadow,
+                                             int(sc))
+                        for (c, sc), n in zip(pairs, counts)))
                 + RayUnit.drain_for(w, self.shadow) + self.units)
+
+    @functools.cached_property
+    def shadow_clusters(self):
+        """Clusters each tile's shadow pass streams for the ROM's eye and light: the
+        :func:`~crema_hw.model.stream.shadow_masks` of the model's primary hits (zeros
+        without shadows)."""
+        n_tiles = self.pixels // max(1, self.units)
+        if not self.shadows:
+            return np.zeros(n_tiles, np.int64)
+        from . import model
+        from .model.stream import hit_clusters, shadow_masks
+        qs = self.qscene
+        hit = model.trace(qs.slots, qs.slot_ids, qs.eye, model.ray_directions(qs.rays))
+        masks = shadow_masks(self.shadow_table, hit_clusters(hit, qs.slot_ids, self.cluster),
+                             self.units)
+        return masks.sum(axis=1).astype(np.int64)
 
     @property
     def tests_per_frame(self):
@@ -132,8 +157,8 @@ class Design:
         cl = (np.full(n_tiles, self.config.n_slots // self.cluster) if self.masks is None
               else self.masks.sum(axis=1))
         tests = int(2 * self.units * self.cluster * cl.sum())
-        if self.shadows:            # the shadow pass tests every slot
-            tests += 2 * self.pixels * self.config.n_slots
+        if self.shadows:            # the shadow pass: the slots of each tile's shadow mask
+            tests += int(2 * self.units * self.cluster * self.shadow_clusters.sum())
         return tests
 
     @property
@@ -151,11 +176,11 @@ class Design:
     @property
     def cull_shape(self):
         """``(rows, row words, units, cluster)`` of the cull table in the ROM (zeros for
-        a grid)."""
+        a grid); its rows are the tiles' and (shadows) the shadow table's."""
         if self.masks is None:
             return (0, 0, 0, 0)
-        return (self.masks.shape[0], cull_row_words(self.masks.shape[1]), self.units,
-                self.cluster)
+        rows = self.masks.shape[0] + (0 if self.shadow_table is None else self.masks.shape[1])
+        return (rows, cull_row_words(self.masks.shape[1]), self.units, self.cluster)
 
     @property
     def triangle_capacity(self):
@@ -296,6 +321,13 @@ def design_for_scene(fscene, *, n_slots=None, capacity=None, macs=1, compare_bit
             lo, hi = qbox.eye_box
             masks = cull_masks(qs.slots, qs.slot_ids, lo, hi, qs.rays, units, cluster)
         shape = (masks.shape[0], cull_row_words(n_clusters), units, cluster)
+    table = None
+    if shadow is not None:
+        from .model.stream import shadow_table
+        # the light may move within its box (clamped to it by the loader)
+        table = shadow_table(qs.slots, qs.slot_ids, cluster, *qs.light_box) if cull else \
+            np.ones((n_clusters, n_clusters), bool)
+        shape = (shape[0] + n_clusters, *shape[1:])
     tri_cap = max(qs.n_triangles, 2 * qs.n_slots)
     total = rom_capacity(qs.n_slots, tri_cap, shape[0] * shape[1], dark=qs.shadows)
     tag = design_tag(slots=qs.n_slots, widths=widths, width=qs.width, height=qs.height,
@@ -303,11 +335,12 @@ def design_for_scene(fscene, *, n_slots=None, capacity=None, macs=1, compare_bit
                      o_width=o_width, cull=shape, shadow=shadow)
     words = encode(rom_from_scene(qs, widths, tag=tag, cull=masks, units=units if masks
                                   is not None else 0, cluster=cluster or 0,
-                                  triangle_capacity=tri_cap), total=total)
+                                  triangle_capacity=tri_cap, shadow_table=table), total=total)
     if engine == "grid":
         return Design(qs, config, macs, compare_bits, m_width, o_width, rng, words, tag)
     return Design(qs, config, macs, compare_bits, m_width, o_width, rng, words, tag,
-                  engine="stream", units=units, cluster=cluster, masks=masks, shadow=shadow)
+                  engine="stream", units=units, cluster=cluster, masks=masks, shadow=shadow,
+                  shadow_table=table)
 
 
 def rom_capacity(n_slots, n_triangles, cull_words=0, dark=False):

@@ -3,6 +3,7 @@
 import dataclasses
 
 import numpy as np
+import pytest
 
 from crema_hw import model
 from crema_hw.gateware import StreamEngine
@@ -15,13 +16,14 @@ from simutil import load_slots_and_setup, model_records, read_hit, run, same
 
 
 def run_stream(widths, frames, *, units, cluster, masks=None, tag_width=12, shadow=None,
-               light=None, shadows_on=None):
+               light=None, shadows_on=None, shadow_table=None):
     """frames: list of (slots, ids, eye, rays); rays are whole tiles, tags their index.
     With ``shadow`` widths, ``light`` is the point light and ``shadows_on[f]`` says whether
     frame ``f`` casts shadows; each result then carries its ``lit`` flag."""
     n = len(frames[0][0])
     dut = StreamEngine(GridConfig(n, widths, 12, 12), units=units, cluster=cluster,
-                       masks=masks, tag_width=tag_width, shadow=shadow)
+                       masks=masks, tag_width=tag_width, shadow=shadow,
+                       shadow_table=shadow_table)
     results = []
 
     async def tb(ctx):
@@ -110,10 +112,14 @@ def assert_model_twin(slots, ids, eye, rays, masks, units, cluster):
     assert (got.valid == want.valid).all()
 
 
-def test_stream_shadows_equal_the_model(tmp_path):
-    """The shadow pass (the light's tables, Ds formed in every unit, the strict compare):
-    every hit record and lit flag equals the model's, a frame with shadows and a frame
-    without (lit = hit), and the tile's clocks are what :func:`tile_clocks` says."""
+@pytest.mark.parametrize("culled", [False, True])
+def test_stream_shadows_equal_the_model(tmp_path, culled):
+    """The shadow pass (the light's tables, Ds formed in every unit, the strict compare,
+    and with ``culled`` the shadow table: the probe chain, the triangle-to-cluster table,
+    the tile's mask): every hit record and lit flag equals the model's, a frame with
+    shadows and a frame without (lit = hit), and the frame's clocks are what
+    :func:`tile_clocks` says for each tile's shadow mask."""
+    from crema_hw.model.stream import hit_clusters, shadow_masks, shadow_table
     import trimesh
     from crema_hw.model.shadow import shadow_directions, trace_shadows
     from crema_hw.widths import derive_shadow_widths
@@ -127,9 +133,14 @@ def test_stream_shadows_equal_the_model(tmp_path):
     w, sw = derive_widths(qs), derive_shadow_widths(qs)
     rays = model.ray_directions(qs.rays)
     frame = (qs.slots, qs.slot_ids, qs.eye, rays)
-    dut, res = run_stream(w, [frame, frame], units=4, cluster=4, shadow=sw, light=qs.light,
-                          shadows_on=[True, False])
+    table = shadow_table(qs.slots, qs.slot_ids, 2, qs.light, qs.light) if culled else None
+    dut, res = run_stream(w, [frame, frame], units=4, cluster=2, shadow=sw, light=qs.light,
+                          shadows_on=[True, False], shadow_table=table)
     hit = model.trace(qs.slots, qs.slot_ids, qs.eye, rays)
+    smask = shadow_masks(np.ones((8, 8), bool) if table is None else table,
+                         hit_clusters(hit, qs.slot_ids, 2), 4)
+    if culled:
+        assert 0 < smask.sum() < 0.8 * smask.size        # the table leaves clusters out
     ds = shadow_directions(hit, rays, qs.eye, qs.light)
     lit = hit.valid & ~trace_shadows(qs.slots, qs.slot_ids, qs.light, ds,
                                      np.where(hit.valid, hit.b, 0))
@@ -141,6 +152,6 @@ def test_stream_shadows_equal_the_model(tmp_path):
         for (tag, hw, hw_lit), wm in zip(got, want):
             assert same(hw, wm), (tag, hw, wm)
             assert hw_lit == (bool(lit[tag]) if on else bool(hit.valid[tag])), tag
-        tiles = len(rays) // 4
-        bound = tiles * dut.tile_clocks(dut.n_clusters, shadows=on) + 2 * 4 + 20
+        bound = sum(dut.tile_clocks(dut.n_clusters, int(n) if on else 0)
+                    for n in smask.sum(axis=1)) + 2 * 4 + 20
         assert 0.95 * bound < cyc <= bound

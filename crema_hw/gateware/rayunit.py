@@ -4,7 +4,7 @@ units."""
 
 from types import SimpleNamespace
 
-from amaranth import Module, Mux, Signal, signed
+from amaranth import Module, Mux, Signal, signed, unsigned
 from amaranth.lib import data, wiring
 from amaranth.lib.wiring import In, Out
 
@@ -15,7 +15,7 @@ from .records import hit_layout, vec3
 from .selector import Selector, ShadowCompare, plan_limbs
 from .setup import meta_layout
 
-__all__ = ["RayUnit", "bus_layout", "chain_layout", "fan_out", "unit_widths",
+__all__ = ["RayUnit", "bus_layout", "chain_layout", "probe_layout", "fan_out", "unit_widths",
            "CLOCKS_PER_SLOT", "META_DELAY", "PREP_STEPS"]
 
 #: Clocks per slot in a ray unit: the fifteen products ``D[c] * E[k][c]`` of eq. 1 on one
@@ -88,6 +88,13 @@ def chain_layout(widths, tag_width):
     w = widths
     return data.StructLayout({"valid": 1, "hit": hit_layout(w.a, w.b, w.id), "lit": 1,
                               "tag": tag_width})
+
+
+def probe_layout(widths):
+    """A record on the probe chain (shadows): ``hit`` (the unit's primary ray hit) and the
+    ``id`` of the triangle it hit, from which the engine looks up the cluster whose
+    shadow-table row the tile's shadow pass needs."""
+    return data.StructLayout({"hit": 1, "id": unsigned(widths.id)})
 
 
 def fan_out(m, source, n_leaves, *, branching=4, name="fan", platform=None):
@@ -176,6 +183,9 @@ class RayUnit(wiring.Component):
     chain_in : In(chain_layout)
         The record of the unit after this one (nothing for the last).
     chain_out : Out(chain_layout)
+    probe_in, probe_out : In, Out(probe_layout) (shadows)
+        The probe chain: on ``latch`` each unit puts its primary hit's triangle on it;
+        it then moves one unit a clock towards unit 0, like the output chain.
     """
 
     def __init__(self, widths, index, n_units, tag_width, shadow=None):
@@ -190,11 +200,15 @@ class RayUnit(wiring.Component):
         self.n_units = n_units
         self.tag_width = tag_width
         self.limbs = plan_limbs(widths.a, widths.b, CLOCKS_PER_SLOT)
-        super().__init__({
+        members = {
             "bus": In(bus_layout(widths, n_units, tag_width, shadow)),
             "chain_in": In(chain_layout(widths, tag_width)),
             "chain_out": Out(chain_layout(widths, tag_width)),
-        })
+        }
+        if shadow is not None:
+            members.update(probe_in=In(probe_layout(widths)),
+                           probe_out=Out(probe_layout(widths)))
+        super().__init__(members)
 
     @staticmethod
     def candidate_delay():
@@ -344,7 +358,11 @@ class RayUnit(wiring.Component):
                 m.d.sync += [prim.valid.eq(~fresh & sel.out.valid), prim.back.eq(sel.out.back),
                              prim.id.eq(sel.out.id), prim.a.eq(sel.out.a),
                              prim.b.eq(sel.out.b), shadow_mode.eq(1), occluded.eq(0),
-                             fresh.eq(1)]
+                             fresh.eq(1),
+                             self.probe_out.hit.eq(~fresh & sel.out.valid),
+                             self.probe_out.id.eq(sel.out.id)]
+            with m.Else():
+                m.d.sync += self.probe_out.eq(self.probe_in)
 
         # swap: the result onto the chain, the next ray in
         with m.If(bus.swap):

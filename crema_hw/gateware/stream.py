@@ -8,29 +8,39 @@ from amaranth.lib import wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
+from ..spec import SLOT_ID1, SLOT_ID2
 from ..widths import GridConfig
 from .rayunit import (CLOCKS_PER_SLOT, META_DELAY, PREP_STEPS, RayUnit, bus_layout,
                       fan_out, fan_out_depth, unit_widths)
 from .records import SceneLoadSignature, hit_stream, ray_stream, vec3
 from .setup import SLOT_STRIDE, SlotSetup, meta_layout
 
-__all__ = ["StreamEngine", "MAX_CLUSTERS", "tile_clocks"]
+__all__ = ["StreamEngine", "MAX_CLUSTERS", "tile_clocks", "gather_clocks"]
 
 #: Clusters a cull-table row names at most (four 32-bit ROM words).
 MAX_CLUSTERS = 128
 
 
-def tile_clocks(widths, units, cluster, clusters, shadow=None, shadow_clusters=0):
+def gather_clocks(units, branching=4):
+    """Clocks from a tile's ``latch`` until its shadow mask is complete: the bus's
+    fan-out to the units, the probe chain (one unit a clock), the cluster lookup of the
+    hit triangle and the read of its shadow-table row, and the OR into the mask."""
+    return fan_out_depth(units, branching) + units + 3
+
+
+def tile_clocks(widths, units, cluster, clusters, shadow=None, shadow_clusters=0,
+                branching=4):
     """Clocks of a tile whose cull row names ``clusters`` clusters, in stream order: the
     row's read, per cluster a pick and its slots' words, the drain, the swap; at least
     ``units + 1`` (the output chain and the next tile's rays). With shadows (``shadow``
     given) the primary pass's drain is followed by the latch, the six preparation steps
-    and their settling, and the shadow pass over ``shadow_clusters`` clusters (every
-    cluster of the table when the frame casts shadows, none when it does not)."""
+    and their settling, or the gathering of the tile's shadow mask where that is longer
+    (:func:`gather_clocks`), and the shadow pass over the ``shadow_clusters`` clusters of
+    that mask (none for a tile without a hit, or a frame without shadows)."""
     drain = RayUnit.drain_for(widths, shadow)
     body = 3 + clusters * (1 + cluster * CLOCKS_PER_SLOT) + 1 + drain + 1
     if shadow is not None:
-        body += 1 + PREP_STEPS + RayUnit.prep_settle()
+        body += max(1 + PREP_STEPS + RayUnit.prep_settle(), gather_clocks(units, branching))
         if shadow_clusters:
             body += shadow_clusters * (1 + cluster * CLOCKS_PER_SLOT) + drain
     return max(body, units + 1)
@@ -71,8 +81,15 @@ class StreamEngine(wiring.Component):
     tag_width : int
     shadow : ShadowWidths or None
         Cast shadows from ``load.light``: the setup fills a second pair of slot tables for
-        the light, and every tile (while ``load.shadows`` is high) gets a shadow pass over
-        every cluster after its primary pass (:class:`RayUnit`); ``hits.payload.lit``.
+        the light, and every tile (while ``load.shadows`` is high) gets a shadow pass after
+        its primary pass (:class:`RayUnit`); ``hits.payload.lit``.
+    shadow_table : bool array (clusters, clusters) or None
+        With shadows, which clusters can shadow a point of which
+        (:func:`crema_hw.model.stream.shadow_table`); None: every cluster every point. Its
+        rows follow the tiles' rows in the cull memory (and in the ROM). On ``latch`` the
+        units' hit triangles come back on the probe chain; a triangle-to-cluster table
+        (written as the slot records load) names their clusters, and the tile's shadow
+        pass streams the union of those clusters' rows (none for a tile without a hit).
 
     Members
     -------
@@ -82,7 +99,7 @@ class StreamEngine(wiring.Component):
     """
 
     def __init__(self, config, *, units, cluster, masks=None, tag_width=16, branching=4,
-                 shadow=None):
+                 shadow=None, shadow_table=None):
         if not isinstance(config, GridConfig):
             raise TypeError("config must be a crema_hw.widths.GridConfig")
         if units < 1 or units & (units - 1):
@@ -108,8 +125,19 @@ class StreamEngine(wiring.Component):
             raise ValueError(f"{self.n_clusters} clusters; the cull table holds at most "
                              f"{MAX_CLUSTERS} (use larger clusters)")
         self.masks = masks
+        self.tile_rows = masks.shape[0]
+        table = None
+        if shadow is not None:
+            nc = self.n_clusters
+            table = (np.ones((nc, nc), bool) if shadow_table is None
+                     else np.asarray(shadow_table, bool))
+            if table.shape != (nc, nc):
+                raise ValueError(f"shadow_table must be {nc} x {nc}, not {table.shape}")
+        elif shadow_table is not None:
+            raise ValueError("shadow_table needs shadow widths")
+        self.shadow_table = table
         self.row_words = -(-self.n_clusters // 32)
-        self.cull_words = masks.shape[0] * self.row_words
+        self.cull_words = self.cull_rows * self.row_words
         self.tag_width = tag_width
         self.branching = branching
         self.shadow = shadow
@@ -125,6 +153,16 @@ class StreamEngine(wiring.Component):
     @property
     def n_slots(self):
         return self.config.n_slots
+
+    @property
+    def cull_rows(self):
+        """Rows of the cull memory: one per tile, then (shadows) one per cluster."""
+        return self.tile_rows + (0 if self.shadow_table is None else self.n_clusters)
+
+    @property
+    def gather_clocks(self):
+        """Clocks from ``latch`` until the tile's shadow mask is complete."""
+        return gather_clocks(self.units, self.branching)
 
     @property
     def clocks_per_slot(self):
@@ -158,11 +196,11 @@ class StreamEngine(wiring.Component):
         w = self.config.widths
         return max(w.coord, w.id + 1, 2)
 
-    def tile_clocks(self, clusters, shadows=True):
-        """Clocks of a tile whose cull row names ``clusters`` clusters
-        (:func:`tile_clocks`; ``shadows``: the frame casts them)."""
+    def tile_clocks(self, clusters, shadow_clusters=0):
+        """Clocks of a tile whose cull row names ``clusters`` clusters and whose shadow
+        mask ``shadow_clusters`` (:func:`tile_clocks`)."""
         return tile_clocks(self.config.widths, self.units, self.cluster, clusters,
-                           self.shadow, self.n_clusters if shadows else 0)
+                           self.shadow, shadow_clusters, self.branching)
 
     def elaborate(self, platform):
         m = Module()
@@ -184,7 +222,9 @@ class StreamEngine(wiring.Component):
         m.submodules.mtab = mtab = Memory(shape=meta_layout(uw), depth=T * S, init=[])
         mt_wr = mtab.write_port()
         mt_rd = mtab.read_port()
-        rows = [sum(1 << int(c) for c in np.flatnonzero(row)) for row in self.masks]
+        table = self.masks if self.shadow_table is None else np.concatenate(
+            [self.masks, self.shadow_table])
+        rows = [sum(1 << int(c) for c in np.flatnonzero(row)) for row in table]
         m.submodules.cull = cull = Memory(shape=self.n_clusters, depth=len(rows), init=rows)
         c_rd = cull.read_port()
         c_wr = cull.write_port()
@@ -216,6 +256,17 @@ class StreamEngine(wiring.Component):
         m.d.sync += [ld_en.eq(load.en), ld_addr.eq(load.slot * SLOT_STRIDE + load.word),
                      ld_data.eq(load.data)]
         m.d.comb += [v_wr.en.eq(ld_en), v_wr.addr.eq(ld_addr), v_wr.data.eq(ld_data)]
+        if self.shadow is not None:
+            # which cluster holds each triangle, written as the slot records load (one
+            # entry per id the id width can name, so every address is in range)
+            m.submodules.t2c = t2c = Memory(shape=range(max(2, self.n_clusters)),
+                                            depth=1 << w.id, init=[])
+            t2c_wr = t2c.write_port()
+            t2c_rd = t2c.read_port()
+            cl_shift = C.bit_length() - 1
+            m.d.comb += [t2c_wr.en.eq(load.en & ((load.word == SLOT_ID1) |
+                                                 (load.word == SLOT_ID2)) & (load.data >= 0)),
+                         t2c_wr.addr.eq(load.data), t2c_wr.data.eq(load.slot >> cl_shift)]
         m.submodules.setup = su = SlotSetup(uw, S, self.vert_width)
         # the eye's tables, then (shadows) the light's in the second half
         half = Signal()
@@ -259,6 +310,7 @@ class StreamEngine(wiring.Component):
         prep = Signal()
         pstep = Signal(range(PREP_STEPS))
         settle = Signal(range(RayUnit.prep_settle() + 1))
+        gather = Signal(range(self.gather_clocks + 1))
         shift = (U - 1).bit_length()
         m.d.comb += c_rd.addr.eq(ctile)
 
@@ -277,7 +329,8 @@ class StreamEngine(wiring.Component):
             m.d.sync += nload.eq(nload + 1)
             with m.If(nload == 0):
                 tile = rays.payload.tag >> shift
-                m.d.sync += ntile.eq(Mux(tile < len(rows), tile, 0) if len(rows) > 1 else 0)
+                m.d.sync += ntile.eq(Mux(tile < self.tile_rows, tile, 0)
+                                     if self.tile_rows > 1 else 0)
 
         can_swap = (since_swap >= U) & (since_word >= drain) & ((nload == U) | (nload == 0)) \
             & (ccount | (nload != 0)) & ~busy
@@ -323,7 +376,7 @@ class StreamEngine(wiring.Component):
                 with m.State("SDRAIN"):    # the primary pass's last decision
                     with m.If(since_word >= drain):
                         m.d.comb += latch.eq(1)
-                        m.d.sync += pstep.eq(0)
+                        m.d.sync += [pstep.eq(0), gather.eq(0)]
                         m.next = "PREP"
                 with m.State("PREP"):      # Ds = a D + b (P - L), two steps a component
                     m.d.comb += prep.eq(1)
@@ -331,16 +384,20 @@ class StreamEngine(wiring.Component):
                     with m.If(pstep == PREP_STEPS - 1):
                         m.d.sync += settle.eq(0)
                         m.next = "SETTLE"
-                with m.State("SETTLE"):
-                    m.d.sync += settle.eq(settle + 1)
-                    with m.If(settle == RayUnit.prep_settle() - 1):
+                with m.State("SETTLE"):    # Ds settles; the shadow mask gathers
+                    with m.If(settle < RayUnit.prep_settle() - 1):
+                        m.d.sync += settle.eq(settle + 1)
+                    with m.If((settle >= RayUnit.prep_settle() - 1)
+                              & (gather >= self.gather_clocks - 2)):
                         with m.If(load.shadows):
-                            m.d.sync += [pending.eq((1 << self.n_clusters) - 1),
-                                         light_pass.eq(1)]
+                            m.d.sync += light_pass.eq(1)
                             m.next = "PICK"
                         with m.Else():
                             m.next = "IDLE"
         # ``since_word`` is reset by the last word, so IDLE's swap waits for the drain
+        if self.shadow is not None:
+            with m.If(gather < self.gather_clocks):
+                m.d.sync += gather.eq(gather + 1)
 
         # edge-term words: read this clock, on the bus the next (with their k and c)
         slot = Signal(range(T * S))
@@ -383,6 +440,21 @@ class StreamEngine(wiring.Component):
             units.append(u)
         for i in range(U - 1):
             m.d.comb += units[i].chain_in.eq(units[i + 1].chain_out)
+        if self.shadow is not None:
+            # the shadow mask: each hit triangle from the probe chain, its cluster, that
+            # cluster's shadow-table row, ORed into ``pending`` (empty after the primary
+            # pass); the row read borrows the cull memory's port, free until the next tile
+            for i in range(U - 1):
+                m.d.comb += units[i].probe_in.eq(units[i + 1].probe_out)
+            probe = units[0].probe_out
+            got_cl = Signal()
+            got_row = Signal()
+            m.d.comb += t2c_rd.addr.eq(probe.id)
+            m.d.sync += [got_cl.eq(probe.hit), got_row.eq(got_cl)]
+            with m.If(got_cl):
+                m.d.comb += c_rd.addr.eq(self.tile_rows + t2c_rd.data)
+            with m.If(got_row):
+                m.d.sync += pending.eq(pending | c_rd.data)
         out = units[0].chain_out
         m.d.comb += [hits.valid.eq(out.valid), hits.payload.hit.eq(out.hit),
                      hits.payload.lit.eq(out.lit), hits.payload.tag.eq(out.tag)]
