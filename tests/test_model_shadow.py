@@ -292,7 +292,7 @@ def test_ground_plane_section(tmp_path):
     fs = load_scene(os.path.join(os.path.dirname(default_scene_path()), "shadows.toml"),
                     width=64, height=32)
     frame = model.render(quantise(fs))
-    n_ground = 2 * 4 * 4                  # the shipped scene's ground: 4 x 4 cells
+    n_ground = 2 * 2 * 2                  # the shipped scene's ground: 2 x 2 cells
     on_ground = frame.ids >= len(fs.faces) - n_ground
     assert (on_ground & ~frame.lit).sum() > 20 and (on_ground & frame.lit).sum() > 20
 
