@@ -15,11 +15,12 @@ _ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 NETLIST_SOURCES = ("crema_hw/gateware", "crema_hw/spec.py", "crema_hw/widths.py",
                    "crema_hw/rom.py", "crema_hw/system.py", "crema_hw/flow.py",
                    "crema_hw/scene", "boards",
-                   # the streaming engine's cull table (ROM contents) and the embedded
-                   # scenes a default build holds
+                   # the streaming engine's cull tables (ROM contents) and the shipped
+                   # scenes the records build
                    "crema_hw/model/stream.py", "crema_hw/scenes/default.toml",
                    "crema_hw/scenes/trefoil.obj", "crema_hw/scenes/torus.toml",
-                   "crema_hw/scenes/torus.obj")
+                   "crema_hw/scenes/torus.obj", "crema_hw/scenes/shadows.toml",
+                   "crema_hw/scenes/knot4000.toml", "crema_hw/meshes.py")
 
 
 def commit():

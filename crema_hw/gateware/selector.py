@@ -80,6 +80,52 @@ def tree_latency(n, cycles, limbs):
     return (len(tree_shape(n)) - 1) * cycles + limbs.latency
 
 
+def limb_program(products, na, nb, limb):
+    """The MAC steps of a sum of limb products in Horner's order: ``products`` are
+    ``(x, x_width, y, y_width)`` of unsigned operands, the first added and the others
+    subtracted (``sub``), each split into ``na`` and ``nb`` limbs of ``limb`` bits. Limb
+    level ``k = i + j`` runs from the top; the accumulator shifts left by one limb when the
+    level drops (``MAC.SHIFT``). Returns ``(x_limb, y_limb, sub, base)`` per step."""
+    def limb_of(v, width, i):
+        return v[i * limb:min((i + 1) * limb, width)]
+    program = []
+    prev_k = None
+    for k in range(na + nb - 2, -1, -1):
+        for sub, (x, xw, y, yw) in enumerate(products):
+            for i in range(na):
+                j = k - i
+                if not 0 <= j < nb:
+                    continue
+                base = (MAC.ZERO if prev_k is None else MAC.SHIFT if k != prev_k
+                        else MAC.SELF)
+                prev_k = k
+                program.append((limb_of(x, xw, i), limb_of(y, yw, j), min(sub, 1), base))
+    return program
+
+
+def run_limb_program(m, mac, program, tick):
+    """Issue ``program`` (:func:`limb_program`) on ``mac``, one step a clock from the clock
+    after ``tick``; returns the signal that is high in the clock the result is in
+    ``mac.acc`` (the last product lands ``mac.latency`` clocks after it issued)."""
+    step = Signal(range(len(program) + 1))
+    run = Signal()
+    with m.If(tick):
+        m.d.sync += [run.eq(1), step.eq(0)]
+    with m.Elif(run):
+        m.d.sync += step.eq(step + 1)
+        with m.If(step == len(program) - 1):
+            m.d.sync += run.eq(0)
+    with m.If(run):
+        with m.Switch(step):
+            for n, (x, y, sub, base) in enumerate(program):
+                with m.Case(n):
+                    m.d.comb += [mac.a.eq(x), mac.b.eq(y), mac.sub.eq(sub),
+                                 mac.valid.eq(1), mac.base.eq(base)]
+    done = Signal(mac.latency + 1)
+    m.d.sync += done.eq(Cat(run & (step == len(program) - 1), done[:-1]))
+    return done[mac.latency - 1]
+
+
 class Selector(wiring.Component):
     """One selector: keeps the nearer of two hit records by eq. 3.
 
@@ -171,46 +217,10 @@ class Selector(wiring.Component):
             la_op, lb_op = self._narrow(m, l, "l")
             ra_op, rb_op = self._narrow(m, r, "r")
 
-        def limb_of(v, width, i):
-            return v[i * limb:min((i + 1) * limb, width)]
-
-        # Horner's order: limb level k = i + j from the top; the accumulator shifts left
-        # by one limb when the level drops. diff = a_l*b_r - a_r*b_l.
-        program = []
-        prev_k = None
-        for k in range(na + nb - 2, -1, -1):
-            for sub, (x, xw, y, yw) in enumerate(((la_op, self.op_a, rb_op, self.op_b),
-                                                  (ra_op, self.op_a, lb_op, self.op_b))):
-                for i in range(na):
-                    j = k - i
-                    if not 0 <= j < nb:
-                        continue
-                    if prev_k is None:
-                        base = MAC.ZERO
-                    elif k != prev_k:
-                        base = MAC.SHIFT
-                    else:
-                        base = MAC.SELF
-                    prev_k = k
-                    program.append((limb_of(x, xw, i), limb_of(y, yw, j), sub, base))
-        step = Signal(range(len(program) + 1))
-        run = Signal()
-        with m.If(self.tick):
-            m.d.sync += [run.eq(1), step.eq(0)]
-        with m.Elif(run):
-            m.d.sync += step.eq(step + 1)
-            with m.If(step == len(program) - 1):
-                m.d.sync += run.eq(0)
-        with m.If(run):
-            with m.Switch(step):
-                for n, (x, y, sub, base) in enumerate(program):
-                    with m.Case(n):
-                        m.d.comb += [mac.a.eq(x), mac.b.eq(y), mac.sub.eq(sub),
-                                     mac.valid.eq(1), mac.base.eq(base)]
-        # the last product lands in acc exactly mac.latency cycles after it issued
-        done = Signal(mac.latency + 1)
-        m.d.sync += done.eq(Cat(run & (step == len(program) - 1), done[:-1]))
-        finish = done[mac.latency - 1]
+        # diff = a_l*b_r - a_r*b_l (the second product subtracted)
+        program = limb_program(((la_op, self.op_a, rb_op, self.op_b),
+                                (ra_op, self.op_a, lb_op, self.op_b)), na, nb, limb)
+        finish = run_limb_program(m, mac, program, self.tick)
         diff = mac.acc
         left_wins = Signal()
         m.d.comb += left_wins.eq(l.valid & (~r.valid | (diff < 0) |
@@ -298,37 +308,8 @@ class ShadowCompare(wiring.Component):
         with m.If(self.tick):
             m.d.sync += [a.eq(self.a), b.eq(self.b), c.eq(self.c), valid.eq(self.valid)]
 
-        def limb_of(v, width, i):
-            return v[i * limb:min((i + 1) * limb, width)]
-        program = []
-        prev_k = None
-        for k in range(self.na + self.nb - 2, -1, -1):
-            for i in range(self.na):
-                j = k - i
-                if not 0 <= j < self.nb:
-                    continue
-                base = (MAC.ZERO if prev_k is None else MAC.SHIFT if k != prev_k
-                        else MAC.SELF)
-                prev_k = k
-                program.append((limb_of(a, self.a_width, i), limb_of(b, self.b_width, j),
-                                base))
-        step = Signal(range(len(program) + 1))
-        run = Signal()
-        with m.If(self.tick):
-            m.d.sync += [run.eq(1), step.eq(0)]
-        with m.Elif(run):
-            m.d.sync += step.eq(step + 1)
-            with m.If(step == len(program) - 1):
-                m.d.sync += run.eq(0)
-        with m.If(run):
-            with m.Switch(step):
-                for n, (x, y, base) in enumerate(program):
-                    with m.Case(n):
-                        m.d.comb += [mac.a.eq(x), mac.b.eq(y), mac.valid.eq(1),
-                                     mac.base.eq(base)]
-        done = Signal(mac.latency + 1)
-        m.d.sync += done.eq(Cat(run & (step == len(program) - 1), done[:-1]))
-        finish = done[mac.latency - 1]
+        program = limb_program(((a, self.a_width, b, self.b_width),), self.na, self.nb, limb)
+        finish = run_limb_program(m, mac, program, self.tick)
         m.d.sync += self.decided.eq(finish)
         with m.If(finish):
             m.d.sync += self.closer.eq(valid & (mac.acc < c))
