@@ -29,31 +29,35 @@ def test_bench_quick_writes_results_and_charts(tmp_path):
     with open(res / "speed_accuracy.csv") as f:
         sa = list(csv.DictReader(f))
     assert len(sa) >= 8 and len({r["scene"] for r in sa}) >= 3
+    # speed only at a grid that holds the scene: the knot does not fit the 85F as a grid
+    knot = [r for r in sa if r["scene"].startswith("default knot")]
+    assert knot and all(r["rays_per_s"] == "" and "does not fit" in r["fmax_source"]
+                        for r in knot)
+    for r in sa:
+        assert r["rays_per_s"] == "" or "placed at this configuration" in r["fmax_source"]
     with open(res / "stability.csv") as f:
         st = list(csv.DictReader(f))
     integer = [r for r in st if r["method"].startswith("integer")]
     assert integer and all(r["leaks"] == "0" for r in integer)
 
 
-def test_fmax_for_prefers_the_configuration_placed_and_skips_unfit():
-    from tools.bench import fmax_for
+def test_fmax_holding_takes_only_a_grid_that_holds_the_scene():
+    """A speed/accuracy row's fmax is a grid at exactly its configuration with at least
+    the scene's slots (the fewest such); no other size or precision stands in."""
+    from tools.bench import fmax_holding
 
-    def rec(slots, cb, fmax, b, fits=True, cmp="exact"):
-        return dict(device="LFE5U-85F", macs_per_np=1, slots=slots, coord_bits=cb,
-                    dir_bits=cb, compare_bits=cmp, fmax_mhz=fmax, fits=fits, widths={"b": b})
-    recs = [rec(8, 8, 80.0, 22), rec(16, 10, 70.0, 30), rec(32, 10, 65.0, 30),
-            rec(64, 10, None, 30, fits=False), rec(16, 10, 72.0, 30, cmp=16)]
-    fmax, r, exact = fmax_for(recs, 1, 30, config=(10, 10, None))
-    assert (fmax, r["slots"], exact) == (65.0, 32, True)       # most slots that fit
-    fmax, r, exact = fmax_for(recs, 1, 30, config=(10, 10, None), slots=16)
-    assert (fmax, r["slots"], exact) == (70.0, 16, True)       # the sweep's slot count
-    fmax, r, exact = fmax_for(recs, 1, 30, config=(11, 11, None))
-    assert r.get("compare_bits") == "exact" and not exact       # nearest: exact compare
-    fmax, r, exact = fmax_for(recs, 1, 30, config=(10, 10, 16))
-    assert (fmax, exact) == (72.0, True)
-    fmax, r, exact = fmax_for(recs, 1, 23, config=(9, 9, None))  # none placed: nearest b
-    assert (fmax, r["slots"], exact) == (80.0, 8, False)
-    assert fmax_for(recs, 3, 30) == (None, None, False)
+    def rec(slots, cb, fmax, fits=True, cmp="exact", macs=1):
+        return dict(device="LFE5U-85F", macs_per_np=macs, slots=slots, coord_bits=cb,
+                    dir_bits=cb, compare_bits=cmp, fmax_mhz=fmax, fits=fits, widths={"b": 30})
+    recs = [rec(8, 10, 80.0), rec(16, 10, 70.0), rec(32, 10, 65.0),
+            rec(64, 10, None, fits=False), rec(16, 10, 72.0, cmp=16), rec(16, 8, 90.0)]
+    assert fmax_holding(recs, 1, (10, 10, None), 14)["fmax_mhz"] == 70.0   # fewest >= 14
+    assert fmax_holding(recs, 1, (10, 10, None), 8)["slots"] == 8
+    assert fmax_holding(recs, 1, (10, 10, None), 20)["slots"] == 32
+    assert fmax_holding(recs, 1, (10, 10, None), 40) is None    # only an unrouted 64
+    assert fmax_holding(recs, 1, (10, 10, 16), 10)["fmax_mhz"] == 72.0
+    assert fmax_holding(recs, 1, (12, 12, None), 4) is None     # no nearest stand-in
+    assert fmax_holding(recs, 3, (10, 10, None), 4) is None
 
 
 def test_shadow_stability_sweep_counts_failures_of_each_method():

@@ -12,6 +12,6 @@ tool), :mod:`.sweeps` (speed/accuracy, software scaling, stability), :mod:`.char
 PNG), :mod:`.report` (the results page); :mod:`.__main__` runs them all.
 """
 
-from .records import RESULTS, fmax_for, load_records, placed
+from .records import RESULTS, fmax_holding, load_records, placed
 
-__all__ = ["RESULTS", "fmax_for", "load_records", "placed"]
+__all__ = ["RESULTS", "fmax_holding", "load_records", "placed"]

@@ -15,7 +15,7 @@ from .charts import charts, write_csv
 from .records import RESULTS, load_records, placed
 from .report import table
 from .scenes import bench_scenes
-from .sweeps import (EMBREE_CALL, PROTOTYPE_RAYS, SA_SLOTS, embree_version, pareto,
+from .sweeps import (EMBREE_CALL, PROTOTYPE_RAYS, embree_version, pareto,
                      pnr_sweep, shadow_stability, software_scaling, speed_accuracy,
                      stability)
 
@@ -88,7 +88,7 @@ def main(argv=None):
     stale = [r for r in records if r.get("gateware") != current]
     with tempfile.TemporaryDirectory() as tmp:
         scenes = bench_scenes(tmp, args.quick)
-        sa = speed_accuracy(scenes, records, args.quick)
+        sa = speed_accuracy(scenes, records, args.quick, current)
     stream_rec = stream_record()
     sw = software_scaling(args.quick, stream=None if stream_rec is None else
                           (stream_rec["fmax_mhz"], stream_rec["units"]))
@@ -141,9 +141,11 @@ def main(argv=None):
           f"{wall:.0f} s on {platform.machine()} ({os.cpu_count()} cores). Modeled hardware "
           "speed = fmax reported by nextpnr-ecp5 for the grid on LFE5U-85F divided by the "
           "clocks per ray K; no board was in the loop. fmax comes from "
-          "`docs/results/grid-ecp5.json`: for each speed/accuracy configuration a "
-          f"{SA_SLOTS}-slot grid placed at exactly that configuration where one was measured "
-          "(else the nearest placed configuration; `fmax_source` in the CSV names which). "
+          "`docs/results/grid-ecp5.json`: each speed/accuracy row is charted at the fmax of "
+          "a grid that holds its scene (the scene's own slot count, or the nearest larger "
+          "one placed, at exactly that configuration); a row whose grid does not fit the "
+          "LFE5U-85F, or was not placed at that size, has no speed (`fmax_source` in the CSV "
+          "says which). "
           "Grid records list the gateware digest and commit they measured. "
           + (f"**{len(stale)} of {len(records)} grid records are stale**: they were measured "
              f"at an earlier gateware digest than the current one ({current}); their "
@@ -154,8 +156,8 @@ def main(argv=None):
           "## 1. Speed against accuracy", "",
           "![speed against accuracy](results/speed_accuracy.png)", "",
           table([dict(r, pareto="yes" if i in front else "") for i, r in enumerate(sa)],
-                ["scene", "coord_bits", "dir_bits", "compare_bits", "macs_per_np",
-                 "clocks_per_ray", "fmax_mhz", "fmax_from", "rays_per_s", "mismatch",
+                ["scene", "slots", "coord_bits", "dir_bits", "compare_bits", "macs_per_np",
+                 "clocks_per_ray", "fmax_mhz", "fmax_source", "rays_per_s", "mismatch",
                  "depth_err_max",
                  "pareto", "default"]), "",
           "## 2. Cost against scene size", "",

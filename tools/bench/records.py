@@ -19,23 +19,14 @@ def placed(records):
     return [r for r in records if r.get("fits", True) and r.get("fmax_mhz")]
 
 
-def fmax_for(records, macs, widths_b, device="LFE5U-85F", config=None, slots=None):
-    """The measured fmax for a configuration ``config = (coord_bits, dir_bits,
-    compare_bits)``: a grid placed at exactly that configuration when there is one (with
-    ``slots`` slots if measured, else the most), else the closest (same MACs per
-    processor, nearest datapath width, exact compare preferred).
-    Returns ``(fmax, record, exact)`` or ``(None, None, False)``."""
-    cands = [r for r in placed(records) if r["macs_per_np"] == macs and r["device"] == device]
-    if not cands:
-        return None, None, False
-    if config is not None:
-        cb, db, cmp_bits = config
-        same = [r for r in cands if (r["coord_bits"], r["dir_bits"],
-                                     r.get("compare_bits", "exact")) == (cb, db, cmp_bits or "exact")]
-        if same:
-            r = max(same, key=lambda r: (r["slots"] == slots, r["slots"]))
-            return r["fmax_mhz"], r, True
-    r = min(cands, key=lambda r: (abs(r["widths"]["b"] - widths_b),
-                                  r.get("compare_bits", "exact") != "exact", -r["slots"]))
-    return r["fmax_mhz"], r, False
-
+def fmax_holding(records, macs, config, slots, device="LFE5U-85F"):
+    """The placed grid that holds a scene of ``slots`` slots at exactly ``config =
+    (coord_bits, dir_bits, compare_bits)`` with ``macs`` MACs per processor: the fewest
+    slots of at least ``slots`` (the scene's own size, or the nearest larger one placed),
+    or None. No other configuration stands in: a grid of another size or precision is not
+    the scene's design."""
+    cb, db, cmp_bits = config
+    cands = [r for r in placed(records) if r["macs_per_np"] == macs and r["device"] == device
+             and (r["coord_bits"], r["dir_bits"], r.get("compare_bits", "exact"))
+             == (cb, db, cmp_bits or "exact") and r["slots"] >= slots]
+    return min(cands, key=lambda r: r["slots"]) if cands else None

@@ -7,11 +7,13 @@ import numpy as np
 
 
 def bench_scenes(tmp, quick):
-    """The default torus, a bumpy sphere of a few hundred triangles, and thin geometry."""
+    """The default scene (the knot), a bumpy sphere of a few hundred triangles, and thin
+    geometry."""
     import trimesh
     from crema_hw.meshes import bumpy_sphere
     from crema_hw.scene import load_scene
-    scenes = {"default torus": load_scene(width=96 if quick else 256, height=48 if quick else 128)}
+    default = load_scene(width=96 if quick else 256, height=48 if quick else 128)
+    scenes = {f"default knot ({len(default.faces)} tris)": default}
     bumpy = bumpy_sphere(seed=1, bumpiness=0.25, subdivisions=2 if quick else 3,
                          triangles=320 if quick else 400)
     p = os.path.join(tmp, "bumpy.obj")

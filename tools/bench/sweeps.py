@@ -9,7 +9,7 @@ import numpy as np
 
 from crema_hw.errors import progress
 
-from .records import fmax_for
+from .records import fmax_holding
 
 #: The paper's Virtex-E prototype: 28 MHz / 64 clocks per ray.
 PROTOTYPE_RAYS = 0.44e6
@@ -21,8 +21,8 @@ SA_CONFIGS = [(8, 8, None, 1), (10, 10, None, 1), (12, 12, None, 1), (10, 10, No
               (10, 10, 16, 1), (10, 10, 10, 1), (8, 10, None, 1), (12, 10, None, 3),
               (14, 14, None, 1)]
 
-#: Slots of the grid placed for each speed/accuracy configuration's fmax (the logic of
-#: one configuration; larger grids add routing, see the scaling sweep).
+#: Slots of the grid placed for each speed/accuracy configuration when no bench scene fits
+#: a grid at it (the logic of one configuration).
 SA_SLOTS = 8
 
 
@@ -34,8 +34,8 @@ PNR_MINUTES = 60
 def pnr_sweep(out):
     """Place and route what the results need (hours on two cores): on the 85F 8, 16, 48
     and 64 slots and the largest that fits, for 1 and 3 MACs (8 bits); on the smaller ULX3S
-    variants 8, 16 and the largest that fits (1 MAC); and an 8-slot grid for every
-    speed/accuracy configuration."""
+    variants 8, 16 and the largest that fits (1 MAC); and for every speed/accuracy
+    configuration a grid of each bench scene's own slot count where it fits the 85F."""
     from tools import grid_ecp5
     common = ["--out", out, "--append", "--pnr-minutes", str(PNR_MINUTES)]
     grid_ecp5.main(["--variant", "85F", "--macs", "1", "--slots", "8", "16", "48", "64",
@@ -44,14 +44,37 @@ def pnr_sweep(out):
                     "--slots", "8", "16", "largest"] + common)
     grid_ecp5.main(["--variant", "85F", "--macs", "3", "--slots", "16", "8", "64",
                     "largest"] + common)
-    for cb, db, cmp_bits, macs in SA_CONFIGS:
-        if (cb, db, cmp_bits) != (8, 8, None):
-            grid_ecp5.main(["--variant", "85F", "--macs", str(macs), "--slots", str(SA_SLOTS),
+    from crema_hw.errors import CremaError
+    from crema_hw.resources import check_fits
+    from crema_hw.system import design_for_scene
+    from .scenes import bench_scenes
+    with tempfile.TemporaryDirectory() as tmp:
+        scenes = bench_scenes(tmp, False)
+        for cb, db, cmp_bits, macs in SA_CONFIGS:
+            sizes = set()
+            for fs in scenes.values():
+                fsc = type(fs)(**{**fs.__dict__, "coord_bits": cb, "dir_bits": db})
+                d = design_for_scene(fsc, macs=macs, compare_bits=cmp_bits)
+                try:
+                    check_fits(d, "85F")
+                    sizes.add(d.config.n_slots)
+                except CremaError:
+                    pass
+            grid_ecp5.main(["--variant", "85F", "--macs", str(macs), "--slots",
+                            *[str(n) for n in sorted(sizes or {SA_SLOTS})],
                             "--coord-bits", str(cb), "--dir-bits", str(db)]
                            + (["--compare-bits", str(cmp_bits)] if cmp_bits else []) + common)
 
-def speed_accuracy(scenes, records, quick):
+def speed_accuracy(scenes, records, quick, current=None):
+    """Accuracy against the float64 reference and modeled speed for every scene at every
+    configuration. Speed is charted only at the fmax of a grid that holds the scene (its
+    own slot count or the nearest larger one placed at exactly that configuration,
+    :func:`~tools.bench.records.fmax_holding`); a configuration whose grid does not fit the
+    LFE5U-85F (``crema_hw.resources``) says so, and one that fits but was not placed at that
+    size has no speed. ``current``: the gateware digest (older records are marked stale)."""
     from crema_hw import accuracy, model, reference
+    from crema_hw.errors import CremaError
+    from crema_hw.resources import check_fits
     from crema_hw.system import design_for_scene
     configs = SA_CONFIGS
     if quick:
@@ -64,19 +87,26 @@ def speed_accuracy(scenes, records, quick):
             d = design_for_scene(fsc, macs=macs, compare_bits=cmp_bits)
             fr = model.render(d.qscene, compare_bits=cmp_bits)
             diff, rmax, rmean = accuracy.compare(fr.ids, fr.depth, ids64, d64)
-            fmax, rec, exact = fmax_for(records, macs, d.config.widths.b,
-                                        config=(cb, db, cmp_bits), slots=SA_SLOTS)
+            n = d.config.n_slots
+            try:
+                check_fits(d, "85F")
+                fits = True
+            except CremaError:
+                fits = False
+            rec = fmax_holding(records, macs, (cb, db, cmp_bits), n) if fits else None
+            fmax = rec["fmax_mhz"] if rec else None
+            stale = rec is not None and current is not None and rec.get("gateware") != current
+            if rec:
+                source = (f"grid of {rec['slots']} slots placed at this configuration"
+                          + (" (stale)" if stale else ""))
+            elif not fits:
+                source = f"does not fit the LFE5U-85F as a grid ({n} slots)"
+            else:
+                source = f"not placed: no grid of {n} or more slots at this configuration"
             k = d.clocks_per_ray
-            rows.append(dict(scene=name, coord_bits=cb, dir_bits=db,
+            rows.append(dict(scene=name, slots=n, coord_bits=cb, dir_bits=db,
                              compare_bits=cmp_bits or "exact", macs_per_np=macs,
-                             clocks_per_ray=k, fmax_mhz=fmax,
-                             fmax_source=(("placed at this configuration, "
-                                           if exact else "nearest placed: ")
-                                          + f"grid {rec['slots']} slots c={rec['coord_bits']} "
-                                          f"d={rec['dir_bits']} b={rec['widths']['b']}"
-                                          if rec else "none measured"),
-                             fmax_from=("this configuration" if exact else "nearest")
-                             if rec else "",
+                             clocks_per_ray=k, fmax_mhz=fmax, fmax_source=source,
                              rays_per_s=round(fmax * 1e6 / k) if fmax else None,
                              mismatch=round(diff, 6), depth_err_max=round(rmax, 6),
                              depth_err_mean=round(rmean, 7),
