@@ -30,11 +30,15 @@ def test_bench_quick_writes_results_and_charts(tmp_path):
         sa = list(csv.DictReader(f))
     assert len(sa) >= 8 and len({r["scene"] for r in sa}) >= 3
     # speed only at a grid that holds the scene: the knot does not fit the 85F as a grid
-    knot = [r for r in sa if r["scene"].startswith("default knot")]
+    grid = [r for r in sa if r["engine"] == "grid"]
+    knot = [r for r in grid if r["scene"].startswith("default knot")]
     assert knot and all(r["rays_per_s"] == "" and "does not fit" in r["fmax_source"]
                         for r in knot)
-    for r in sa:
+    for r in grid:
         assert r["rays_per_s"] == "" or "placed at this configuration" in r["fmax_source"]
+    for r in sa:                 # a streaming-engine row: the default build's clock
+        if r["engine"] == "stream":
+            assert r["coord_bits"] == "10" and "default build" in r["fmax_source"]
     with open(res / "stability.csv") as f:
         st = list(csv.DictReader(f))
     integer = [r for r in st if r["method"].startswith("integer")]

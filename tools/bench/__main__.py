@@ -86,10 +86,12 @@ def main(argv=None):
     from tools.grid_ecp5 import gateware_hash
     current = gateware_hash()
     stale = [r for r in records if r.get("gateware") != current]
+    stream_rec = stream_record()
     with tempfile.TemporaryDirectory() as tmp:
         scenes = bench_scenes(tmp, args.quick)
-        sa = speed_accuracy(scenes, records, args.quick, current)
-    stream_rec = stream_record()
+        sa = speed_accuracy(scenes, records, args.quick, current,
+                            None if stream_rec is None else
+                            (stream_rec["fmax_mhz"], stream_rec["units"]))
     sw = software_scaling(args.quick, stream=None if stream_rec is None else
                           (stream_rec["fmax_mhz"], stream_rec["units"]))
     # the scaling sweep: 8-bit grids, exact compare (other configurations are the
@@ -156,7 +158,8 @@ def main(argv=None):
           "## 1. Speed against accuracy", "",
           "![speed against accuracy](results/speed_accuracy.png)", "",
           table([dict(r, pareto="yes" if i in front else "") for i, r in enumerate(sa)],
-                ["scene", "slots", "coord_bits", "dir_bits", "compare_bits", "macs_per_np",
+                ["scene", "engine", "slots", "coord_bits", "dir_bits", "compare_bits",
+                 "macs_per_np",
                  "clocks_per_ray", "fmax_mhz", "fmax_source", "rays_per_s", "mismatch",
                  "depth_err_max",
                  "pareto", "default"]), "",

@@ -29,17 +29,21 @@ def charts(sa, sw, hw, st, out):
     fig, ax = plt.subplots(figsize=(7, 4.5))
     front = pareto(sa)
     for scene in sorted({r["scene"] for r in sa}):
-        pts = [(r["rays_per_s"], max(r["mismatch"], 1e-5), i) for i, r in enumerate(sa)
-               if r["scene"] == scene and r["rays_per_s"]]
-        if not pts:
-            continue
-        ax.scatter([p[0] / 1e6 for p in pts], [p[1] * 100 for p in pts], label=scene)
-        fr = sorted((p for p in pts if p[2] in front))
-        ax.plot([p[0] / 1e6 for p in fr], [p[1] * 100 for p in fr], "--", alpha=0.5)
+        for engine, marker in (("grid", "o"), ("stream", "^")):
+            pts = [(r["rays_per_s"], max(r["mismatch"], 1e-5), i) for i, r in enumerate(sa)
+                   if r["scene"] == scene and r["rays_per_s"]
+                   and r.get("engine", "grid") == engine]
+            if not pts:
+                continue
+            ax.scatter([p[0] / 1e6 for p in pts], [p[1] * 100 for p in pts], marker=marker,
+                       label=scene + ("" if engine == "grid" else ", streaming engine"))
+            fr = sorted((p for p in pts if p[2] in front))
+            ax.plot([p[0] / 1e6 for p in fr], [p[1] * 100 for p in fr], "--", alpha=0.5)
     for r in sa:
         if r["default"] and r["rays_per_s"]:
             ax.annotate("default", (r["rays_per_s"] / 1e6, max(r["mismatch"], 1e-5) * 100))
-    ax.set_xlabel("modeled Mrays/s on LFE5U-85F (nextpnr fmax / K)")
+    ax.set_xlabel("modeled Mrays/s on LFE5U-85F (nextpnr fmax of a design that holds "
+                  "the scene / clocks per ray)")
     ax.set_ylabel("pixels whose visible triangle differs from float64 (%)")
     ax.set_yscale("log")
     ax.legend(fontsize=8)

@@ -65,13 +65,16 @@ def pnr_sweep(out):
                             "--coord-bits", str(cb), "--dir-bits", str(db)]
                            + (["--compare-bits", str(cmp_bits)] if cmp_bits else []) + common)
 
-def speed_accuracy(scenes, records, quick, current=None):
+def speed_accuracy(scenes, records, quick, current=None, stream=None):
     """Accuracy against the float64 reference and modeled speed for every scene at every
     configuration. Speed is charted only at the fmax of a grid that holds the scene (its
     own slot count or the nearest larger one placed at exactly that configuration,
     :func:`~tools.bench.records.fmax_holding`); a configuration whose grid does not fit the
     LFE5U-85F (``crema_hw.resources``) says so, and one that fits but was not placed at that
-    size has no speed. ``current``: the gateware digest (older records are marked stale)."""
+    size has no speed. ``current``: the gateware digest (older records are marked stale).
+    ``stream = (fmax_mhz, units)``, the default build's (a streaming engine at the current
+    netlist): each scene also gets a row for the streaming engine of that many units at the
+    default precision, its clocks a frame from its own cull table at that fmax."""
     from crema_hw import accuracy, model, reference
     from crema_hw.errors import CremaError
     from crema_hw.resources import check_fits
@@ -104,7 +107,7 @@ def speed_accuracy(scenes, records, quick, current=None):
             else:
                 source = f"not placed: no grid of {n} or more slots at this configuration"
             k = d.clocks_per_ray
-            rows.append(dict(scene=name, slots=n, coord_bits=cb, dir_bits=db,
+            rows.append(dict(scene=name, engine="grid", slots=n, coord_bits=cb, dir_bits=db,
                              compare_bits=cmp_bits or "exact", macs_per_np=macs,
                              clocks_per_ray=k, fmax_mhz=fmax, fmax_source=source,
                              rays_per_s=round(fmax * 1e6 / k) if fmax else None,
@@ -113,6 +116,23 @@ def speed_accuracy(scenes, records, quick, current=None):
                              default=(cb, db, cmp_bits, macs) == (10, 10, None, 1)))
             progress(f"[bench] accuracy {name} c={cb} d={db} cmp={cmp_bits} macs={macs}: "
                      f"{diff:.4%}")
+            if stream is not None and (cb, db, cmp_bits, macs) == (10, 10, None, 1):
+                fmax_s, units = stream
+                sd = design_for_scene(fsc, engine="stream", units=units)
+                try:
+                    check_fits(sd, "85F")
+                    s_fits = True
+                except CremaError:
+                    s_fits = False
+                k = sd.frame_clocks / sd.pixels
+                rows.append(dict(rows[-1], engine="stream", slots=sd.config.n_slots,
+                                 macs_per_np="", clocks_per_ray=round(k, 2),
+                                 fmax_mhz=fmax_s if s_fits else None,
+                                 fmax_source=(f"streaming engine, {units} units: the default "
+                                              "build's fmax (measured on the knot)"
+                                              if s_fits else "does not fit the LFE5U-85F"),
+                                 rays_per_s=round(fmax_s * 1e6 / k) if s_fits else None,
+                                 default=False))
     return rows
 
 
