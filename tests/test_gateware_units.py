@@ -194,3 +194,34 @@ def test_frame_buffer_reader_scales_and_centres(mode, size):
         want = tuple(model.unpack_pixel(np.array([fb[fy * w + fx]], np.uint16))[0]) \
             if inside else (0, 0, 0)
         assert pix == tuple(int(v) for v in want), (x, y)
+
+
+@pytest.mark.parametrize("n_leaves,branching,depth", [(1, 4, 1), (4, 4, 1), (16, 4, 2),
+                                                      (36, 4, 2), (56, 4, 2), (200, 4, 2)])
+def test_fan_out_reaches_every_leaf_within_two_stages(n_leaves, branching, depth):
+    """The registered fan-out tree: at most two flip-flop stages (a three-stage tree of
+    TRELLIS_FFs stops yosys; the tree widens instead), each leaf the source's value that
+    many clocks later, no flip-flop driving more than the widened branching."""
+    from amaranth import Module, Signal
+    from crema_hw.gateware.rayunit import (MAX_FAN_OUT_DEPTH, fan_out, fan_out_branching,
+                                           fan_out_depth)
+    assert fan_out_depth(n_leaves, branching) == depth <= MAX_FAN_OUT_DEPTH
+    b = fan_out_branching(n_leaves, branching)
+    assert b >= branching and b ** depth >= n_leaves
+    assert b == branching or (b - 1) ** MAX_FAN_OUT_DEPTH < n_leaves    # no wider than needed
+    m = Module()
+    src = Signal(8)
+    leaves = fan_out(m, src, n_leaves, branching=branching)
+    seen = []
+
+    async def tb(ctx):
+        for k in range(6):
+            ctx.set(src, 17 * k + 3)
+            await ctx.tick()
+            seen.append([ctx.get(x) for x in leaves])
+    sim = Simulator(m)
+    sim.add_clock(1e-8)
+    sim.add_testbench(tb)
+    sim.run()
+    for k in range(depth - 1, 6):
+        assert seen[k] == [17 * (k - depth + 1) + 3] * n_leaves

@@ -23,7 +23,9 @@ BROADCAST_BRANCHING = 4
 def broadcast_depth(n_slots):
     """Register stages between the grid's inputs and every nano processor: a tree of
     flip-flops, each driving at most :data:`BROADCAST_BRANCHING` others (one stage for up
-    to four slots), so no net of the broadcast crosses the die."""
+    to four slots), widened past 16 slots to stay two stages deep
+    (:func:`~crema_hw.gateware.rayunit.fan_out_branching`), so no net of the broadcast
+    crosses the die."""
     return fan_out_depth(n_slots, BROADCAST_BRANCHING)
 
 

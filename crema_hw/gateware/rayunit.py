@@ -16,7 +16,8 @@ from .selector import Selector, ShadowCompare, plan_limbs
 from .setup import meta_layout
 
 __all__ = ["RayUnit", "bus_layout", "chain_layout", "probe_layout", "fan_out", "unit_widths",
-           "CLOCKS_PER_SLOT", "META_DELAY", "PREP_STEPS"]
+           "fan_out_depth", "fan_out_branching", "CLOCKS_PER_SLOT", "META_DELAY", "PREP_STEPS",
+           "MAX_FAN_OUT_DEPTH"]
 
 #: Clocks per slot in a ray unit: the fifteen products ``D[c] * E[k][c]`` of eq. 1 on one
 #: MAC, one edge-term component per clock (the order of ``ray_program(1)``).
@@ -97,10 +98,28 @@ def probe_layout(widths):
     return data.StructLayout({"hit": 1, "id": unsigned(widths.id)})
 
 
+#: Flip-flop stages of a fan-out tree at most. Yosys 0.70 (``synth_ecp5``) stops on an
+#: internal assertion (``GetSize(conn.first) == GetSize(conn.second)`` in
+#: ABC_OPS_REINTEGRATE) on a grid whose broadcast is a three-stage tree of ``TRELLIS_FF``
+#: instances (36 and 56 slots at branching 4; measured), and synthesises the same grid
+#: with a two-stage tree (branching 8); so the tree widens instead of deepening.
+MAX_FAN_OUT_DEPTH = 2
+
+
+def fan_out_branching(n_leaves, branching=4):
+    """The branching a fan-out tree of ``n_leaves`` uses: ``branching``, widened until
+    :data:`MAX_FAN_OUT_DEPTH` stages reach every leaf."""
+    b = max(2, branching)
+    while b ** MAX_FAN_OUT_DEPTH < n_leaves:
+        b += 1
+    return b
+
+
 def fan_out(m, source, n_leaves, *, branching=4, name="fan", platform=None):
     """A registered fan-out tree: ``n_leaves`` copies of ``source``, each behind the same
     number of flip-flop stages (:func:`fan_out_depth`), no flip-flop driving more than
-    ``branching`` others. Returns the list of leaf signals.
+    :func:`fan_out_branching` others (``branching``, widened so that the tree is at most
+    :data:`MAX_FAN_OUT_DEPTH` stages deep). Returns the list of leaf signals.
 
     Synthesis merges flip-flops with the same input (yosys ``opt_merge``; a ``keep`` on the
     wire does not stop it), which would fold the tree back into one high-fanout net. On an
@@ -110,6 +129,7 @@ def fan_out(m, source, n_leaves, *, branching=4, name="fan", platform=None):
     ecp5 = getattr(platform, "family", None) == "ecp5"
     level = [source]
     depth = fan_out_depth(n_leaves, branching)
+    branching = fan_out_branching(n_leaves, branching)
     for s in range(depth):
         width = min(n_leaves, branching ** (s + 1))
         nxt = []
@@ -138,9 +158,11 @@ def _ecp5_register(m, d, q, name):
 
 
 def fan_out_depth(n_leaves, branching=4):
-    """Register stages of :func:`fan_out` (at least one)."""
+    """Register stages of :func:`fan_out` (at least one, at most
+    :data:`MAX_FAN_OUT_DEPTH`)."""
+    b = fan_out_branching(n_leaves, branching)
     depth = 1
-    while branching ** depth < n_leaves:
+    while b ** depth < n_leaves:
         depth += 1
     return depth
 
