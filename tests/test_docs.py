@@ -1,0 +1,67 @@
+"""The documents say what the code and the records say: the README's build figures are the
+recorded reports' (the tool writes the record, the README quotes it), and the ROM format
+page lists the header the writer writes."""
+
+import json
+import os
+import re
+
+from decimal import ROUND_HALF_UP, Decimal
+
+import pytest
+
+from crema_hw.rom import HEADER_FIELDS, VERSION
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def _text(rel):
+    with open(os.path.join(ROOT, rel)) as f:
+        return f.read()
+
+
+def _one_decimal(x):
+    """``x`` to one decimal as a reader rounds it (30.15 -> 30.2)."""
+    return str(Decimal(str(x)).quantize(Decimal("0.1"), rounding=ROUND_HALF_UP))
+
+
+def _bullet(readme, record):
+    """The README's bullet that quotes ``record``, whitespace folded."""
+    for item in re.split(r"\n(?=\* )", readme):
+        folded = " ".join(item.split())
+        if item.startswith("* ") and f"--record {record}" in folded:
+            return folded
+    raise AssertionError(f"no README bullet quotes {record}")
+
+
+@pytest.mark.parametrize("record", ["docs/results/default-build.json",
+                                    "docs/results/shadow-build.json"])
+def test_readme_quotes_the_recorded_build(record):
+    """Every figure the README gives for a recorded build is the record's: the commit,
+    the LUTs, multipliers and block RAMs, the clocks, the frame's clocks and the modeled
+    frame rate."""
+    with open(os.path.join(ROOT, record)) as f:
+        rec = json.load(f)
+    text = _bullet(_text("README.md"), record)
+    u = rec["utilisation"]
+    want = [f"commit {rec['commit']}", f"{u['lut']['used']:,} LUTs",
+            f"{u['dsp']['used']} of {u['dsp']['available']} multipliers",
+            f"{u['ebr']['used']} of {u['ebr']['available']} block RAMs",
+            f"fmax {rec['fmax_mhz']:.1f} MHz", f"{rec['frame_clocks']:,} clocks a frame",
+            f"{_one_decimal(rec['fps'])} frames/s"]
+    if rec.get("frame_clocks_without_shadows") and rec.get("shadows"):
+        want.append(f"{rec['frame_clocks_without_shadows']:,} without")
+    for w in want:
+        assert w in text, (record, w)
+    assert "modeled" in text
+
+
+def test_rom_format_page_lists_the_header():
+    """docs/rom-format.md names the version, the header's size and every field in order."""
+    page = _text("docs/rom-format.md")
+    assert f"# Scene ROM format (version {VERSION})" in page
+    assert f"`version` is {VERSION}; `header_words` is {len(HEADER_FIELDS)}" in page
+    rows = re.findall(r"^\| (\d+) \| `([a-z_0-9]+)` \| (signed|unsigned) \|$", page, re.M)
+    kinds = {"s": "signed", "u": "unsigned"}
+    assert [(int(i), n, k) for i, n, k in rows] == [
+        (i, name, kinds[kind]) for i, (name, kind) in enumerate(HEADER_FIELDS)]
