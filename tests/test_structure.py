@@ -71,7 +71,7 @@ def test_grid_design_and_timing_agree(macs):
     t = GridTiming.plan(d.config.n_slots, d.config.widths, macs=macs)
     assert grid.timing == t == d.timing
     assert grid.clocks_per_ray == d.clocks_per_ray == t.clocks_per_ray == (15 if macs == 1 else 5)
-    assert t.broadcast == 3                  # 24 slots: a fan-out tree of 4, 16, 24
+    assert t.broadcast == 2                  # 24 slots: a two-stage fan-out tree of 5, 24
     assert grid.latency == t.broadcast + t.nano.latency + t.tree_latency
     assert grid.selector_limbs.latency <= grid.clocks_per_ray
     single = GridTiming.plan(1, d.config.widths, macs=macs)
