@@ -31,6 +31,17 @@ SA_SLOTS = 8
 PNR_MINUTES = 60
 
 
+def fits_85f(design):
+    """The design fits the LFE5U-85F (``crema_hw.resources.check_fits``)."""
+    from crema_hw.errors import CremaError
+    from crema_hw.resources import check_fits
+    try:
+        check_fits(design, "85F")
+    except CremaError:
+        return False
+    return True
+
+
 def pnr_sweep(out):
     """Place and route what the results need (hours on two cores): on the 85F 8, 16, 48
     and 64 slots and the largest that fits, for 1 and 3 MACs (8 bits); on the smaller ULX3S
@@ -44,8 +55,6 @@ def pnr_sweep(out):
                     "--slots", "8", "16", "largest"] + common)
     grid_ecp5.main(["--variant", "85F", "--macs", "3", "--slots", "16", "8", "64",
                     "largest"] + common)
-    from crema_hw.errors import CremaError
-    from crema_hw.resources import check_fits
     from crema_hw.system import design_for_scene
     from .scenes import bench_scenes
     with tempfile.TemporaryDirectory() as tmp:
@@ -55,11 +64,8 @@ def pnr_sweep(out):
             for fs in scenes.values():
                 fsc = type(fs)(**{**fs.__dict__, "coord_bits": cb, "dir_bits": db})
                 d = design_for_scene(fsc, macs=macs, compare_bits=cmp_bits)
-                try:
-                    check_fits(d, "85F")
+                if fits_85f(d):
                     sizes.add(d.config.n_slots)
-                except CremaError:
-                    pass
             grid_ecp5.main(["--variant", "85F", "--macs", str(macs), "--slots",
                             *[str(n) for n in sorted(sizes or {SA_SLOTS})],
                             "--coord-bits", str(cb), "--dir-bits", str(db)]
@@ -76,8 +82,6 @@ def speed_accuracy(scenes, records, quick, current=None, stream=None):
     netlist): each scene also gets a row for the streaming engine of that many units at the
     default precision, its clocks a frame from its own cull table at that fmax."""
     from crema_hw import accuracy, model, reference
-    from crema_hw.errors import CremaError
-    from crema_hw.resources import check_fits
     from crema_hw.system import design_for_scene
     configs = SA_CONFIGS
     if quick:
@@ -91,11 +95,7 @@ def speed_accuracy(scenes, records, quick, current=None, stream=None):
             fr = model.render(d.qscene, compare_bits=cmp_bits)
             diff, rmax, rmean = accuracy.compare(fr.ids, fr.depth, ids64, d64)
             n = d.config.n_slots
-            try:
-                check_fits(d, "85F")
-                fits = True
-            except CremaError:
-                fits = False
+            fits = fits_85f(d)
             rec = fmax_holding(records, macs, (cb, db, cmp_bits), n) if fits else None
             fmax = rec["fmax_mhz"] if rec else None
             stale = rec is not None and current is not None and rec.get("gateware") != current
@@ -119,11 +119,7 @@ def speed_accuracy(scenes, records, quick, current=None, stream=None):
             if stream is not None and (cb, db, cmp_bits, macs) == (10, 10, None, 1):
                 fmax_s, units = stream
                 sd = design_for_scene(fsc, engine="stream", units=units)
-                try:
-                    check_fits(sd, "85F")
-                    s_fits = True
-                except CremaError:
-                    s_fits = False
+                s_fits = fits_85f(sd)
                 k = sd.frame_clocks / sd.pixels
                 rows.append(dict(rows[-1], engine="stream", slots=sd.config.n_slots,
                                  macs_per_np="", clocks_per_ray=round(k, 2),
@@ -157,15 +153,9 @@ def stream_modeled(fs, fmax_mhz, units):
     """The streaming engine's modeled rays/s on a scene at a measured ray clock: the
     design's frame clocks (its cull table, ``Design.frame_clocks``) at ``fmax_mhz``, and
     whether the design fits the LFE5U-85F (``crema_hw.resources``)."""
-    from crema_hw.errors import CremaError
-    from crema_hw.resources import check_fits
     from crema_hw.system import design_for_scene
     d = design_for_scene(fs, engine="stream", units=units)
-    try:
-        check_fits(d, "85F")
-        fits = True
-    except CremaError:
-        fits = False
+    fits = fits_85f(d)
     return dict(stream_rays_per_s=round(fmax_mhz * 1e6 * d.pixels / d.frame_clocks),
                 stream_fits_85f="yes" if fits else "does not fit the 85F",
                 stream_cull_share=round(float(d.masks.mean()), 3),
