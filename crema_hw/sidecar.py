@@ -53,6 +53,9 @@ class BuiltDesign:
     culled : bool
         The built scene's cull table leaves clusters out (a capacity build's names every
         cluster); a swapped scene brings its own table in its ROM image.
+    shadows : bool
+        The design casts shadows (its ROM carries the scene's shadow table and dark table;
+        such a build's scene is not swapped).
     scene : str or None
         The scene now in the ROM (None: the one it was built with).
     scene_triangles : int or None
@@ -75,6 +78,7 @@ class BuiltDesign:
     units: int = 0
     cluster: int = 0
     culled: bool = False
+    shadows: bool = False
     scene: object = None
     scene_triangles: object = None
 
@@ -125,7 +129,7 @@ class BuiltDesign:
                 ok, need = v is None or isinstance(v, str), "a string"
             elif name == "engine":
                 ok, need = v in ("grid", "stream"), "'grid' or 'stream'"
-            elif name == "culled":
+            elif name in ("culled", "shadows"):
                 ok, need = isinstance(v, bool), "true or false"
             elif name == "clocks_per_ray":
                 ok = isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0

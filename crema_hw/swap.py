@@ -9,6 +9,7 @@ words: ``ecpunpack`` -> ``ecpbram`` -> ``ecppack``. The result is unpacked again
 new ROM words are looked up in it to verify the swap.
 """
 
+import dataclasses
 import os
 import shutil
 import subprocess
@@ -26,8 +27,16 @@ def fit_scene(built, scene_path):
     raises CremaError saying what does not fit."""
     from .scene import load_scene
     from .system import design_for_scene
+    if built.shadows:
+        raise CremaError("this build casts shadows: its ROM holds its own scene's shadow "
+                         "table; build the new scene instead (python -m crema_hw.build "
+                         "--scene SCENE)")
     fs = load_scene(scene_path, width=built.width, height=built.height,
                     coord_bits=built.coord_bits, dir_bits=built.dir_bits)
+    if fs.shadows:
+        # a build without a shadow pass shades the point light's scene without shadows
+        progress(f"{scene_path}: the built design casts no shadows; swapped in without them")
+        fs = dataclasses.replace(fs, shadows=False)
     try:
         if built.engine == "stream":
             # the new scene's own cull table goes into the ROM with it

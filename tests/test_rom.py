@@ -123,3 +123,29 @@ def test_ecpbram_clash_finds_repeated_bit_patterns():
     assert ecpbram_clash([0x1234] * 512) is not None
     rng = np.random.default_rng(1)
     assert ecpbram_clash([int(x) for x in rng.integers(0, 1 << 32, 2048)]) is None
+
+
+def test_point_lit_scene_swaps_into_a_stream_build_without_shadows(tmp_path, capsys):
+    """A build without a shadow pass takes a point-lit scene (whose shadows are on by
+    default) with its shadows off: the image carries the tag the built loader expects and
+    no shadow rows. A build that casts shadows refuses any swap in one line."""
+    from crema_hw.rom import header_field
+    from crema_hw.sidecar import BuiltDesign
+    from crema_hw.swap import fit_scene
+    from crema_hw.system import design_for_scene
+    built_scene = load_scene(write_scene(tmp_path, star_mesh(2), name="built", width=16,
+                                         height=8))
+    d = design_for_scene(built_scene, capacity=(48, 12, 12), engine="stream", units=4)
+    built = BuiltDesign.from_design(d)
+    assert not built.shadows
+    lit = write_scene(tmp_path, star_mesh(3), name="lit", width=16, height=8,
+                      light="position = [0.5, -2.0, 3.0]")
+    assert load_scene(lit).shadows
+    words, fitted = fit_scene(built, lit)
+    assert "swapped in without them" in capsys.readouterr().err
+    assert not fitted.shadows
+    assert words[2] == d.tag and len(words) == built.rom_words
+    assert header_field(words, "shadow_rows") == 0 and header_field(words, "shadows") == 0
+    assert header_field(words, "cull_rows") == d.cull_shape[0]
+    with pytest.raises(CremaError, match="this build casts shadows"):
+        fit_scene(built.replace(shadows=True), lit)
