@@ -21,7 +21,7 @@ from .widths import Widths
 __all__ = ["MAGIC", "VERSION", "HEADER_FIELDS", "SLOT_WORDS", "RomImage", "rom_from_scene",
            "encode", "decode", "write_rom", "read_rom", "to_hex", "from_hex", "salt",
            "BLOCK_WORDS", "design_tag", "shader_widths", "rom_error", "cull_words",
-           "cull_row_words", "ecpbram_clash", "ECPBRAM_RUN", "header_field"]
+           "cull_row_words", "cull_table_rows", "ecpbram_clash", "ECPBRAM_RUN", "header_field"]
 
 MAGIC = 0x414D5243          # b"CRMA" little-endian
 VERSION = 5
@@ -102,6 +102,12 @@ class RomImage:
 def cull_row_words(n_clusters):
     """32-bit ROM words per cull-table row (one bit per cluster)."""
     return -(-n_clusters // 32)
+
+
+def cull_table_rows(tiles, clusters, shadows):
+    """Rows of a streaming engine's cull table: one per tile, then with shadows one per
+    cluster (the shadow table's)."""
+    return tiles + (clusters if shadows else 0)
 
 
 def cull_words(cull):

@@ -24,8 +24,8 @@ from .gateware.loader import SceneLoader
 from .gateware.raygen import RayGenerator, tag_width
 from .gateware.records import PixelWriteSignature, vec3
 from .gateware.shader import Shader
-from .rom import (BLOCK_WORDS, HEADER_WORDS, cull_row_words, design_tag, ecpbram_clash,
-                  encode, rom_from_scene, shader_widths)
+from .rom import (BLOCK_WORDS, HEADER_WORDS, cull_row_words, cull_table_rows, design_tag,
+                  ecpbram_clash, encode, rom_from_scene, shader_widths)
 from .spec import ERROR_PIXEL, SLOT_WORDS
 from .widths import GridConfig, Widths, capacity_widths, derive_widths
 
@@ -179,7 +179,7 @@ class Design:
         a grid); its rows are the tiles' and (shadows) the shadow table's."""
         if self.masks is None:
             return (0, 0, 0, 0)
-        rows = self.masks.shape[0] + (0 if self.shadow_table is None else self.masks.shape[1])
+        rows = cull_table_rows(*self.masks.shape, self.shadow_table is not None)
         return (rows, cull_row_words(self.masks.shape[1]), self.units, self.cluster)
 
     @property
@@ -327,7 +327,7 @@ def design_for_scene(fscene, *, n_slots=None, capacity=None, macs=1, compare_bit
         # the light may move within its box (clamped to it by the loader)
         table = shadow_table(qs.slots, qs.slot_ids, cluster, *qs.light_box) if cull else \
             np.ones((n_clusters, n_clusters), bool)
-        shape = (shape[0] + n_clusters, *shape[1:])
+        shape = (cull_table_rows(shape[0], n_clusters, True), *shape[1:])
     tri_cap = max(qs.n_triangles, 2 * qs.n_slots)
     total = rom_capacity(qs.n_slots, tri_cap, shape[0] * shape[1], dark=qs.shadows)
     tag = design_tag(slots=qs.n_slots, widths=widths, width=qs.width, height=qs.height,

@@ -20,29 +20,68 @@ from simutil import load_slot, model_records, read_hit, run, same, slot_words, s
        st.sampled_from([1, 2]))
 def test_mac_accumulates_exactly(ops, pipeline):
     dut = MAC(18, 12, 40, pipeline=pipeline)
+    assert run_mac(dut, ops) == mac_reference(ops)
+
+
+def mac_reference(ops):
+    """The accumulator after each ``(a, b, base, sub)`` operation."""
     want, acc = [], 0
     for a, b, base, sub in ops:
         start = 0 if base == MAC.ZERO else acc
         acc = start - a * b if sub else start + a * b
         want.append(acc)
+    return want
+
+
+def run_mac(dut, ops):
+    """Feed ``ops`` one a clock; the accumulator at each ``done``."""
     got = []
 
     async def tb(ctx):
         for op in ops + [None] * dut.latency:
-            if op is None:
-                ctx.set(dut.valid, 0)
-            else:
+            ctx.set(dut.valid, op is not None)
+            if op is not None:
                 a, b, base, sub = op
                 ctx.set(dut.a, a)
                 ctx.set(dut.b, b)
                 ctx.set(dut.base, base)
                 ctx.set(dut.sub, sub)
-                ctx.set(dut.valid, 1)
             await ctx.tick()
             if ctx.get(dut.done):
                 got.append(ctx.get(dut.acc))
     run(dut, tb)
-    assert got == want
+    return got
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.data(), st.sampled_from([(25, 30), (18, 18), (36, 12), (40, 19)]), st.booleans(),
+       st.sampled_from([1, 2]))
+def test_split_product_mac_accumulates_exactly(data, widths, signed_operands, pipeline):
+    """Partial products of at most 18 x 18 bits, registered and summed: the same results
+    as one product, one clock later; operands at their extremes included."""
+    wa, wb = widths
+    dut = MAC(wa, wb, wa + wb + 8, signed_operands=signed_operands, pipeline=pipeline,
+              split_product=True)
+    assert dut.latency == pipeline + 2
+
+    def operand(w):
+        lo, hi = (-(1 << (w - 1)), (1 << (w - 1)) - 1) if signed_operands else (0, (1 << w) - 1)
+        return st.one_of(st.sampled_from([lo, hi, 0, -1 if signed_operands else 1]),
+                         st.integers(lo, hi))
+    ops = data.draw(st.lists(st.tuples(operand(wa), operand(wb),
+                                       st.sampled_from([MAC.ZERO, MAC.SELF]), st.booleans()),
+                             min_size=1, max_size=8))
+    assert run_mac(dut, ops) == mac_reference(ops)
+
+
+def test_split_product_pieces_fit_one_multiplier_each():
+    for width in range(1, 80):
+        for is_signed in (False, True):
+            pieces = MAC.pieces(width, is_signed)
+            assert sum(w for _, w, _ in pieces) == width
+            assert all(w <= 17 for _, w, s in pieces if not s)
+            assert all(w <= 18 for _, w, s in pieces if s)
+            assert [s for _, _, s in pieces] == [False] * (len(pieces) - 1) + [is_signed]
 
 
 def test_mac_cascade_and_limb_shifts():

@@ -187,7 +187,8 @@ def test_loader_reaches_setup_after_load_cycles():
 def test_loader_holds_the_moved_eye_and_light_inside_the_coordinate_range():
     """An offset that would carry the eye or the light past the coordinate range stops
     them at its edge (the design's boxes are clipped there); a wrapped coordinate would
-    put the eye on the far side of the scene. Within the range the offset adds exactly."""
+    put the eye on the far side of the scene. Within the range the offset adds exactly.
+    The moved eye and light are registered: they follow an offset one clock later."""
     from crema_hw.gateware.loader import SceneLoader
     d = design_for_scene(load_scene(TORUS, width=8, height=4))
     cw = d.config.widths.coord
@@ -207,7 +208,7 @@ def test_loader_holds_the_moved_eye_and_light_inside_the_coordinate_range():
             for c in range(3):
                 ctx.set(ld.eye_offset[c], off[c])
                 ctx.set(ld.light_offset[c], -off[c])
-            await ctx.delay(1e-9)
+            await ctx.tick()
             seen.append(([ctx.get(ld.load.eye[c]) for c in range(3)],
                          [ctx.get(ld.load.light[c]) for c in range(3)]))
     sim = Simulator(ld)

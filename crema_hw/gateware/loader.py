@@ -172,8 +172,10 @@ class SceneLoader(wiring.Component):
             for name, rom, off, out in (("eye", eye_rom, self.eye_offset, load.eye),
                                         ("light", light_rom, self.light_offset, load.light)):
                 pos = Signal(signed(34), name=f"{name}_moved{c}")
-                m.d.comb += [pos.eq(rom[c] + off[c]),
-                             out[c].eq(Mux(pos > lim, lim, Mux(pos < -lim, -lim, pos)))]
+                m.d.comb += pos.eq(rom[c] + off[c])
+                # registered: the offsets change only between frames, and the first use
+                # (the grid's setup) comes after the whole ROM check
+                m.d.sync += out[c].eq(Mux(pos > lim, lim, Mux(pos < -lim, -lim, pos)))
         # the header's camera and shading words, as the ROM holds them (the outputs take
         # the widths their consumers need)
         header = {"d0": self.camera.d0, "du": self.camera.du, "dv": self.camera.dv,

@@ -38,6 +38,11 @@ class MAC(wiring.Component):
         ``"operand"``: ``sub`` negates operand a in front of the multiplier (one more bit
         on a, a plain adder after it); ``"acc"``: the accumulator adds the complement
         (keeps an unsigned 18-bit limb within one MULT18X18D).
+    split_product : bool
+        Form the product from partial products of at most 18 x 18 bits (one MULT18X18D
+        each: 17-bit unsigned pieces, the sign in the top one), each registered, then
+        summed into the product register: one more clock of :attr:`latency`, and no
+        adder behind a multiplier in the same clock (for operands wider than 18 bits).
 
     Members
     -------
@@ -65,7 +70,7 @@ class MAC(wiring.Component):
     ZERO, SELF, CHAIN, SHIFT = 0, 1, 2, 3
 
     def __init__(self, a_width, b_width, acc_width, *, signed_operands=True, pipeline=1,
-                 shifts=(0,), acc_shift=0, sub_at="operand"):
+                 shifts=(0,), acc_shift=0, sub_at="operand", split_product=False):
         for name, w in (("a_width", a_width), ("b_width", b_width), ("acc_width", acc_width)):
             if not isinstance(w, int) or w < 1:
                 raise ValueError(f"{name} must be a positive integer, not {w!r}")
@@ -81,6 +86,7 @@ class MAC(wiring.Component):
         if sub_at not in ("operand", "acc"):
             raise ValueError("sub_at must be 'operand' or 'acc'")
         self.sub_at = sub_at
+        self.split_product = bool(split_product)
         op = signed if signed_operands else unsigned
         super().__init__({
             "a": In(op(a_width)), "b": In(op(b_width)), "valid": In(1), "sub": In(1),
@@ -92,7 +98,24 @@ class MAC(wiring.Component):
     @property
     def latency(self):
         """Cycles from an operation entering to its result in ``acc``."""
-        return self.pipeline + 1
+        return self.pipeline + 1 + (1 if self.split_product else 0)
+
+    #: Width of the low (unsigned) pieces of a split operand: with a sign bit added they
+    #: fit the multiplier's 18-bit signed input.
+    PIECE = 17
+
+    @classmethod
+    def pieces(cls, width, is_signed):
+        """``(offset, width, signed)`` of the pieces of a split operand: unsigned pieces
+        of :attr:`PIECE` bits from the bottom, the rest (at most 18 bits signed, or
+        :attr:`PIECE` unsigned) on top."""
+        out, off = [], 0
+        top = 18 if is_signed else cls.PIECE
+        while width - off > top:
+            out.append((off, cls.PIECE, False))
+            off += cls.PIECE
+        out.append((off, width - off, is_signed))
+        return out
 
     @property
     def product_width(self):
@@ -119,8 +142,28 @@ class MAC(wiring.Component):
             m.d.sync += [a_r.eq(a), b_r.eq(b)] + [r.eq(c) for r, c in zip(ctl_r, ctl)]
             a, b, ctl = a_r, b_r, ctl_r
         prod = Signal(signed(self.product_width + 1))
+        if self.split_product:
+            # partial products, one multiplier each, registered; summed the next clock
+            # (a balanced tree of adds)
+            parts = []
+            for oa, wa, sa in self.pieces(len(a), a.shape().signed):
+                for ob, wb, sb in self.pieces(len(b), b.shape().signed):
+                    pa = a[oa:oa + wa].as_signed() if sa else a[oa:oa + wa]
+                    pb = b[ob:ob + wb].as_signed() if sb else b[ob:ob + wb]
+                    part = Signal(signed(wa + wb + 1), name=f"part_{oa}_{ob}")
+                    m.d.sync += part.eq(pa * pb)
+                    parts.append((part, oa + ob))
+            terms = [p << off for p, off in parts]
+            while len(terms) > 1:
+                terms = [terms[i] + terms[i + 1] if i + 1 < len(terms) else terms[i]
+                         for i in range(0, len(terms), 2)]
+            s_ctl = [Signal.like(c) for c in ctl]
+            m.d.sync += [r.eq(c) for r, c in zip(s_ctl, ctl)]
+            m.d.sync += prod.eq(terms[0])
+            ctl = s_ctl
+        else:
+            m.d.sync += prod.eq(a * b)
         p_ctl = [Signal.like(c) for c in ctl]
-        m.d.sync += prod.eq(a * b)
         m.d.sync += [r.eq(c) for r, c in zip(p_ctl, ctl)]
         valid, base, shift, sub = p_ctl
         shifted = Signal(signed(self.acc_width))

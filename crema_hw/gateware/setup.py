@@ -85,11 +85,13 @@ class SlotSetup(wiring.Component):
             "meta_en": Out(1),
         })
 
-    # the per-slot schedule: read 15 words (data one clock later), one idle clock, the
-    # 36 MAC steps, the MAC's latency, and the metadata write
+    # the per-slot schedule: read 15 words (each in the setup's register two clocks
+    # after its address), the 36 MAC steps, the MAC's latency, and the metadata write
     MAC_PIPELINE = 2
     READ_STEPS = SLOT_WORDS
-    PROGRAM_START = SLOT_WORDS + 1
+    #: Clocks from a vertex word's address to its ``X - P`` in LUT RAM.
+    READ_LATENCY = 2
+    PROGRAM_START = SLOT_WORDS + READ_LATENCY
 
     mac_latency = MAC_PIPELINE + 1
 
@@ -133,9 +135,15 @@ class SlotSetup(wiring.Component):
 
         # phase 1: the slot record, X' = X - P into LUT RAM, ids and fold into registers
         m.d.comb += self.vert_addr.eq(slot * SLOT_STRIDE + Mux(step < self.READ_STEPS, step, 0))
+        # the word one clock after its address (the block RAM), then in a register (the
+        # RAM's slow output stays off the subtractor's path)
         rd_word = Signal(range(SLOT_STRIDE))
         rd_valid = Signal()
-        m.d.sync += [rd_word.eq(step), rd_valid.eq(run & (step < self.READ_STEPS))]
+        issued_word = Signal(range(SLOT_STRIDE))
+        issued = Signal()
+        vert = Signal.like(self.vert_data)
+        m.d.sync += [issued_word.eq(step), issued.eq(run & (step < self.READ_STEPS)),
+                     rd_word.eq(issued_word), rd_valid.eq(issued), vert.eq(self.vert_data)]
         m.submodules.xp = xp_mem = Memory(shape=signed(w.xp), depth=LUT_RAM_DEPTH, init=[])
         xp_wr = xp_mem.write_port()
         xa_rd = xp_mem.read_port(domain="comb")
@@ -145,18 +153,18 @@ class SlotSetup(wiring.Component):
             for n in range(SLOT_COORD_WORDS):
                 with m.Case(n):
                     m.d.comb += eye_c.eq(self.eye[n % 3])
-        m.d.comb += [xp_wr.addr.eq(rd_word), xp_wr.data.eq(self.vert_data - eye_c),
+        m.d.comb += [xp_wr.addr.eq(rd_word), xp_wr.data.eq(vert - eye_c),
                      xp_wr.en.eq(rd_valid & (rd_word < SLOT_COORD_WORDS))]
         meta = Signal(meta_layout(w))
         with m.If(rd_valid):
             with m.Switch(rd_word):
                 with m.Case(SLOT_ID1):
-                    m.d.sync += [meta.id1.eq(self.vert_data), meta.has1.eq(self.vert_data >= 0)]
+                    m.d.sync += [meta.id1.eq(vert), meta.has1.eq(vert >= 0)]
                 with m.Case(SLOT_ID2):
-                    m.d.sync += [meta.id2.eq(self.vert_data), meta.has2.eq(self.vert_data >= 0)]
+                    m.d.sync += [meta.id2.eq(vert), meta.has2.eq(vert >= 0)]
                 with m.Case(SLOT_FOLD):
-                    m.d.sync += [meta.fold_pos.eq(self.vert_data > 0),
-                                 meta.fold_neg.eq(self.vert_data < 0)]
+                    m.d.sync += [meta.fold_pos.eq(vert > 0),
+                                 meta.fold_neg.eq(vert < 0)]
 
         # phase 2: the setup program on the MAC; E is kept in LUT RAM for the a-products
         m.submodules.e = e_mem = Memory(shape=signed(w.e), depth=LUT_RAM_DEPTH, init=[])

@@ -53,10 +53,18 @@ class Shader(wiring.Component):
             "pixels": Out(PixelWriteSignature(tag_width)),
         })
 
+    #: Register stages of the two product MACs: their operands (the ROM's shading
+    #: constants come from across the die), then their split products (the operands are
+    #: wider than one multiplier).
+    MAC_PIPELINE = 2
+
     @property
     def latency(self):
-        """Clocks from a record on ``hits`` to its word on ``pixels``."""
-        return 2 + 1 + 1 + 8 + 1
+        """Clocks from a record on ``hits`` to its word on ``pixels``: the two products
+        (the MACs' latency), the difference, the clamp flags, eight quotient bits, the
+        output register."""
+        return MAC(1, 1, 1, pipeline=self.MAC_PIPELINE, split_product=True).latency \
+            + 1 + 1 + 8 + 1
 
     def elaborate(self, platform):
         m = Module()
@@ -64,9 +72,11 @@ class Shader(wiring.Component):
         rec, tag, in_valid = self.hits.payload.hit, self.hits.payload.tag, self.hits.valid
         prm, col, out = self.params, self.colours, self.pixels
         rw = max(aw + self.m_width, bw + self.o_width, bw + self.G_MAX + 8) + 2
-        # stage 0-1: products a*M and O*b on two MACs (latency 2); colour read in parallel
-        mac_a = MAC(aw + 1, self.m_width + 1, rw)
-        mac_b = MAC(self.o_width + 1, bw + 1, rw)
+        # the products a*M and O*b on two MACs; the colour read in parallel
+        mac_a = MAC(aw + 1, self.m_width + 1, rw, pipeline=self.MAC_PIPELINE,
+                    split_product=True)
+        mac_b = MAC(self.o_width + 1, bw + 1, rw, pipeline=self.MAC_PIPELINE,
+                    split_product=True)
         m.submodules.mac_am, m.submodules.mac_ob = mac_a, mac_b
         m.d.comb += [mac_a.a.eq(rec.a), mac_a.b.eq(prm.depth_m), mac_a.valid.eq(1),
                      mac_b.a.eq(prm.depth_o), mac_b.b.eq(rec.b), mac_b.valid.eq(1),
@@ -91,20 +101,21 @@ class Shader(wiring.Component):
         m.d.sync += word[1].eq(Mux(hit[0], word[0], prm.background))
         for i in range(2, n_stages):
             m.d.sync += word[i].eq(word[i - 1])
-        b_hold = [Signal(bw, name=f"bh{i}") for i in range(2)]
-        m.d.sync += [b_hold[0].eq(rec.b), b_hold[1].eq(b_hold[0])]
-        # stage 2: r = a*M - O*b, divisor B = b << g
+        b_hold = [Signal(bw, name=f"bh{i}") for i in range(mac_a.latency)]
+        m.d.sync += b_hold[0].eq(rec.b)
+        m.d.sync += [b_hold[i].eq(b_hold[i - 1]) for i in range(1, len(b_hold))]
+        # r = a*M - O*b, divisor B = b << g
         r = Signal(signed(rw + 1))
         big_b = Signal(rw)
-        m.d.sync += [r.eq(mac_a.acc - mac_b.acc), big_b.eq(b_hold[1] << prm.depth_g)]
-        # stage 3: negative -> 0, at least 256*B -> 255
+        m.d.sync += [r.eq(mac_a.acc - mac_b.acc), big_b.eq(b_hold[-1] << prm.depth_g)]
+        # negative -> 0, at least 256*B -> 255
         rem = Signal(rw)
         neg = Signal()
         sat = Signal()
         bb = Signal(rw)
         m.d.sync += [rem.eq(r), neg.eq(r < 0), sat.eq((r >= 0) & (r >= (big_b << 8))),
                      bb.eq(big_b)]
-        # stages 4-11: restoring division, one quotient bit per stage, MSB first
+        # eight stages of restoring division, one quotient bit per stage, MSB first
         cur, q, flags = rem, Signal(8, name="q_init"), (neg, sat)
         m.d.comb += q.eq(0)
         for bit in range(7, -1, -1):

@@ -8,6 +8,7 @@ from amaranth.lib import wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
+from ..rom import cull_table_rows
 from ..spec import SLOT_ID1, SLOT_ID2
 from ..widths import GridConfig
 from .rayunit import (CLOCKS_PER_SLOT, META_DELAY, PREP_STEPS, RayUnit, bus_layout,
@@ -157,7 +158,7 @@ class StreamEngine(wiring.Component):
     @property
     def cull_rows(self):
         """Rows of the cull memory: one per tile, then (shadows) one per cluster."""
-        return self.tile_rows + (0 if self.shadow_table is None else self.n_clusters)
+        return cull_table_rows(self.tile_rows, self.n_clusters, self.shadow_table is not None)
 
     @property
     def gather_clocks(self):
@@ -313,6 +314,14 @@ class StreamEngine(wiring.Component):
         gather = Signal(range(self.gather_clocks + 1))
         shift = (U - 1).bit_length()
         m.d.comb += c_rd.addr.eq(ctile)
+        # the lowest pending cluster: its bit isolated by one carry chain, then each bit of
+        # its number an OR over the clusters that have that bit (log depth, not a chain of
+        # one multiplexer per cluster)
+        lowest = Signal(self.n_clusters)
+        low = Signal(range(max(2, self.n_clusters)))
+        m.d.comb += lowest.eq(pending & ~(pending - 1))
+        m.d.comb += low.eq(Cat(*[Cat(*[lowest[i] for i in range(self.n_clusters)
+                                       if i >> b & 1]).any() for b in range(len(low))]))
 
         with m.If(since_swap <= U):
             m.d.sync += since_swap.eq(since_swap + 1)
@@ -354,11 +363,8 @@ class StreamEngine(wiring.Component):
                         with m.If(light_pass):
                             m.next = "IDLE"
                 with m.Else():
-                    low = Signal(range(self.n_clusters))
-                    for i in reversed(range(self.n_clusters)):
-                        with m.If(pending[i]):
-                            m.d.comb += low.eq(i)
-                    m.d.sync += [pending.eq(pending & (pending - 1)), base.eq(low << (C.bit_length() - 1)),
+                    m.d.sync += [pending.eq(pending & ~lowest),
+                                 base.eq(low << (C.bit_length() - 1)),
                                  j.eq(0), step.eq(0), k.eq(0), c.eq(0)]
                     m.next = "STREAM"
             with m.State("STREAM"):
