@@ -434,8 +434,11 @@ class RayTracer(wiring.Component):
         last_pixel = d.pixels - 1
 
         # camera control: buttons sampled once per frame
+        # two registers: the first sits by the pins, the second by this state machine (the
+        # die lies between them)
+        btn_pins = Signal(6)
         btn = Signal(6)
-        m.d.sync += btn.eq(self.buttons)
+        m.d.sync += [btn_pins.eq(self.buttons), btn.eq(btn_pins)]
         fire2_seen = Signal()       # the second fire button's level at the last frame end
         step = max(1, d.eye_range // 16)
         with m.FSM():
