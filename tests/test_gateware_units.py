@@ -6,6 +6,7 @@ from amaranth.sim import Simulator
 
 from crema_hw import model
 from crema_hw.gateware.raygen import RayGenerator
+from crema_hw.gateware.records import COLOUR_READ_LATENCY
 from crema_hw.gateware.shader import Shader
 from crema_hw.gateware.video import MODE_640x480_60, FrameBufferReader, VideoMode
 from crema_hw.model import Hit
@@ -82,10 +83,11 @@ def shader_case(mode, a, b, ids, back, valid, colours, depth_params):
         ctx.set(sh.params.depth_o, o)
         ctx.set(sh.params.depth_g, g)
         ctx.set(sh.params.background, 0x1234)
-        addr_prev = 0
+        asked = [0] * COLOUR_READ_LATENCY
         for cyc in range(n + sh.latency + 4):
-            # the colour table answers one clock after the address, as the ROM port does
-            ctx.set(sh.colours.data, table[addr_prev] if addr_prev < len(table) else 0)
+            # the colour table answers COLOUR_READ_LATENCY clocks after the address, as the
+            # loader's ROM port does
+            ctx.set(sh.colours.data, table[asked[0]] if asked[0] < len(table) else 0)
             if cyc < n:
                 ctx.set(sh.hits.valid, 1)
                 hit = sh.hits.payload.hit
@@ -99,7 +101,7 @@ def shader_case(mode, a, b, ids, back, valid, colours, depth_params):
                 ctx.set(sh.hits.valid, 0)
             if ctx.get(sh.pixels.en):
                 out[ctx.get(sh.pixels.addr)] = ctx.get(sh.pixels.data)
-            addr_prev = ctx.get(sh.colours.addr)
+            asked = asked[1:] + [ctx.get(sh.colours.addr)]
             await ctx.tick()
     simulate(sh, tb)
     return np.array([out[k] for k in range(n)], np.int64)

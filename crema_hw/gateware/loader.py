@@ -345,14 +345,15 @@ class SceneLoader(wiring.Component):
             m.d.comb += [load.cull_en.eq(1), load.cull_addr.eq(cull_pend_i),
                          load.data.eq(rd.data)]
 
-        # the triangle table for the shader, on the second read port
+        # the triangle table for the shader, on the second read port; the word address is
+        # registered here, by the ROM (COLOUR_READ_LATENCY)
         col = self.colours
         cap = self.triangle_capacity
         index = Mux(col.addr < cap, col.addr, 0)
+        aux_addr = Signal.like(self._aux.addr)
         if self.dark_table is None:
-            m.d.comb += self._aux.addr.eq(self.colour_table + index)
+            m.d.sync += aux_addr.eq(self.colour_table + index)
         else:
-            m.d.comb += self._aux.addr.eq(Mux(col.dark, self.dark_table, self.colour_table)
-                                          + index)
-        m.d.comb += col.data.eq(self._aux.data)
+            m.d.sync += aux_addr.eq(Mux(col.dark, self.dark_table, self.colour_table) + index)
+        m.d.comb += [self._aux.addr.eq(aux_addr), col.data.eq(self._aux.data)]
         return m

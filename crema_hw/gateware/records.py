@@ -182,6 +182,11 @@ class ShadingSignature(wiring.Signature):
                           "depth_g": Out(6)})
 
 
+#: Clocks from a colour read's address to its data: the table's address register (the
+#: ROM's block RAMs lie across the die from the shader), then the block RAM.
+COLOUR_READ_LATENCY = 2
+
+
 class ColourReadSignature(wiring.Signature):
     """The shader's read of the triangle table (``Out`` is the shader's side).
 
@@ -192,7 +197,8 @@ class ColourReadSignature(wiring.Signature):
     dark : Out(1)
         Read the dark table (the colour in shadow, bits 0-15) instead.
     data : In(32)
-        One clock later: front colour in bits 0-15, back colour in bits 16-31.
+        :data:`COLOUR_READ_LATENCY` clocks later: front colour in bits 0-15, back colour
+        in bits 16-31.
     """
 
     def __init__(self, id_width):

@@ -5,7 +5,8 @@ from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
 from .mac import MAC
-from .records import ColourReadSignature, PixelWriteSignature, ShadingSignature, hit_stream
+from .records import (COLOUR_READ_LATENCY, ColourReadSignature, PixelWriteSignature,
+                      ShadingSignature, hit_stream)
 
 __all__ = ["Shader"]
 
@@ -81,25 +82,29 @@ class Shader(wiring.Component):
         m.d.comb += [mac_a.a.eq(rec.a), mac_a.b.eq(prm.depth_m), mac_a.valid.eq(1),
                      mac_b.a.eq(prm.depth_o), mac_b.b.eq(rec.b), mac_b.valid.eq(1),
                      col.addr.eq(Mux(rec.valid, rec.id, 0))]
-        dark = Signal()
+        # the record's back flag and dark choice, held until its colour word arrives
+        lat = COLOUR_READ_LATENCY
+        back = [Signal(name=f"back{i}") for i in range(lat)]
+        dark = [Signal(name=f"dark{i}") for i in range(lat)]
+        m.d.sync += back[0].eq(rec.back)
         if self.shadows:
             m.d.comb += col.dark.eq(rec.valid & ~self.hits.payload.lit)
-            m.d.sync += dark.eq(col.dark)
+            m.d.sync += dark[0].eq(col.dark)
+        for i in range(1, lat):
+            m.d.sync += [back[i].eq(back[i - 1]), dark[i].eq(dark[i - 1])]
         n_stages = self.latency
         valid = [Signal(name=f"v{i}") for i in range(n_stages)]
         tags = [Signal(self.tag_width, name=f"t{i}") for i in range(n_stages)]
         word = [Signal(16, name=f"w{i}") for i in range(n_stages)]   # diffuse / bg word
         hit = [Signal(name=f"h{i}") for i in range(n_stages)]
-        back = Signal()
-        m.d.sync += [valid[0].eq(in_valid), tags[0].eq(tag),
-                     hit[0].eq(rec.valid), back.eq(rec.back)]
+        m.d.sync += [valid[0].eq(in_valid), tags[0].eq(tag), hit[0].eq(rec.valid)]
         for i in range(1, n_stages):
             m.d.sync += [valid[i].eq(valid[i - 1]), tags[i].eq(tags[i - 1]),
                          hit[i].eq(hit[i - 1])]
-        # colour word arrives one clock after the address
-        m.d.comb += word[0].eq(Mux(back & ~dark, col.data[16:32], col.data[0:16]))
-        m.d.sync += word[1].eq(Mux(hit[0], word[0], prm.background))
-        for i in range(2, n_stages):
+        # the colour word, COLOUR_READ_LATENCY clocks after its address
+        m.d.comb += word[0].eq(Mux(back[-1] & ~dark[-1], col.data[16:32], col.data[0:16]))
+        m.d.sync += word[lat].eq(Mux(hit[lat - 1], word[0], prm.background))
+        for i in range(lat + 1, n_stages):
             m.d.sync += word[i].eq(word[i - 1])
         b_hold = [Signal(bw, name=f"bh{i}") for i in range(mac_a.latency)]
         m.d.sync += b_hold[0].eq(rec.b)
