@@ -98,7 +98,12 @@ class MAC(wiring.Component):
     @property
     def latency(self):
         """Cycles from an operation entering to its result in ``acc``."""
-        return self.pipeline + 1 + (1 if self.split_product else 0)
+        return self.latency_for(self.pipeline, self.split_product)
+
+    @staticmethod
+    def latency_for(pipeline, split_product=False):
+        """:attr:`latency` of a MAC with these parameters."""
+        return pipeline + 1 + (1 if split_product else 0)
 
     #: Width of the low (unsigned) pieces of a split operand: with a sign bit added they
     #: fit the multiplier's 18-bit signed input.

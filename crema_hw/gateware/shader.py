@@ -64,8 +64,7 @@ class Shader(wiring.Component):
         """Clocks from a record on ``hits`` to its word on ``pixels``: the two products
         (the MACs' latency), the difference, the clamp flags, eight quotient bits, the
         output register."""
-        return MAC(1, 1, 1, pipeline=self.MAC_PIPELINE, split_product=True).latency \
-            + 1 + 1 + 8 + 1
+        return MAC.latency_for(self.MAC_PIPELINE, split_product=True) + 1 + 1 + 8 + 1
 
     def elaborate(self, platform):
         m = Module()
