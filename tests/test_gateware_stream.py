@@ -155,3 +155,32 @@ def test_stream_shadows_equal_the_model(tmp_path, culled):
         bound = sum(dut.tile_clocks(dut.n_clusters, int(n) if on else 0)
                     for n in smask.sum(axis=1)) + 2 * 4 + 20
         assert 0.95 * bound < cyc <= bound
+
+
+@pytest.mark.parametrize("width", [1, 5, 16, 17, 72, 125])
+def test_lowest_set_bit_in_groups(width):
+    """The stream's next cluster: the lowest set bit's one-hot and index, at group edges
+    and at the widths of the shipped scenes (72 and 125 clusters), against Python."""
+    from amaranth import Module, Signal
+    from hypothesis import given, settings, strategies as st
+    from crema_hw.gateware.stream import LOWEST_GROUP, lowest_set
+    m = Module()
+    bits = Signal(width)
+    one_hot, index = lowest_set(m, bits)
+    edges = [1 << k for k in range(width)] + [(1 << width) - 1, 0]
+    edges += [((1 << width) - 1) & ~((1 << k) - 1) for k in range(0, width, LOWEST_GROUP)]
+
+    @settings(max_examples=200, deadline=None)
+    @given(st.one_of(st.sampled_from(edges), st.integers(0, (1 << width) - 1)))
+    def check(v):
+        async def tb(ctx):
+            ctx.set(bits, v)
+            await ctx.delay(1e-9)
+            want = v & -v
+            assert ctx.get(one_hot) == want
+            assert ctx.get(index) == (want.bit_length() - 1 if v else 0)
+        from amaranth.sim import Simulator
+        sim = Simulator(m)
+        sim.add_testbench(tb)
+        sim.run()
+    check()

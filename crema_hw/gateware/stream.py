@@ -47,6 +47,38 @@ def tile_clocks(widths, units, cluster, clusters, shadow=None, shadow_clusters=0
     return max(body, units + 1)
 
 
+#: Bits per group of :func:`lowest_set` (its carry chains are at most this long).
+LOWEST_GROUP = 16
+
+
+def lowest_set(m, bits):
+    """The lowest set bit of ``bits``: ``(one_hot, index)``, combinational, in log depth.
+
+    In groups of :data:`LOWEST_GROUP` bits: each group's lowest bit isolated by a short
+    carry chain (``g & ~(g - 1)``), the first non-empty group the same way over the groups'
+    ``any`` bits, then each bit of the index an OR over the positions that have it (not a
+    chain of one multiplexer per bit). One carry chain over the whole width did the same
+    at 72 bits, but at 125 (the 4,000-triangle scene) yosys 0.70 stopped in ABC's
+    reintegration (a failed width assertion); in groups it synthesises."""
+    n = len(bits)
+    groups = [bits[i:i + LOWEST_GROUP] for i in range(0, n, LOWEST_GROUP)]
+    nonempty = Signal(len(groups), name="lowest_groups")
+    m.d.comb += nonempty.eq(Cat(*[g.any() for g in groups]))
+    first = Signal(len(groups), name="lowest_first")
+    m.d.comb += first.eq(nonempty & ~(nonempty - 1))
+    one_hot = Signal(n, name="lowest_one_hot")
+    parts = []
+    for k, g in enumerate(groups):
+        local = Signal(len(g), name=f"lowest_in{k}")
+        m.d.comb += local.eq(g & ~(g - 1))
+        parts.append(local & first[k].replicate(len(g)))
+    m.d.comb += one_hot.eq(Cat(*parts))
+    index = Signal(range(max(2, n)), name="lowest_index")
+    m.d.comb += index.eq(Cat(*[Cat(*[one_hot[i] for i in range(n) if i >> b & 1]).any()
+                               for b in range(len(index))]))
+    return one_hot, index
+
+
 class StreamEngine(wiring.Component):
     """``units`` ray units and one slot-table stream: the outside of :class:`Grid` (scene
     load bus and per-frame setup, a ray stream in, a nearest-hit stream out in ray order).
@@ -314,14 +346,7 @@ class StreamEngine(wiring.Component):
         gather = Signal(range(self.gather_clocks + 1))
         shift = (U - 1).bit_length()
         m.d.comb += c_rd.addr.eq(ctile)
-        # the lowest pending cluster: its bit isolated by one carry chain, then each bit of
-        # its number an OR over the clusters that have that bit (log depth, not a chain of
-        # one multiplexer per cluster)
-        lowest = Signal(self.n_clusters)
-        low = Signal(range(max(2, self.n_clusters)))
-        m.d.comb += lowest.eq(pending & ~(pending - 1))
-        m.d.comb += low.eq(Cat(*[Cat(*[lowest[i] for i in range(self.n_clusters)
-                                       if i >> b & 1]).any() for b in range(len(low))]))
+        lowest, low = lowest_set(m, pending)
 
         with m.If(since_swap <= U):
             m.d.sync += since_swap.eq(since_swap + 1)
