@@ -15,7 +15,8 @@ class Shader(wiring.Component):
     """Hit record -> RGB565 frame-buffer word, fully pipelined (one record per clock).
 
     * diffuse: the triangle's lit colour for the side the ray met, read from the triangle
-      table of the scene ROM (``colour`` port: address out, word back one clock later);
+      table of the scene ROM (``colours`` port: address out, word back
+      ``COLOUR_READ_LATENCY`` clocks later);
     * depth: ``255 - clamp(((a*M)//b - O) >> g, 0, 255)`` as grey, computed without a
       division: ``r = a*M - O*b`` (two MAC products), ``r < 0`` gives 0, otherwise eight
       restoring steps divide ``r`` by ``b << g`` (``floor((q - O) / 2^g)`` equals
