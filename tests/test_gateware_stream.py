@@ -179,8 +179,5 @@ def test_lowest_set_bit_in_groups(width):
             want = v & -v
             assert ctx.get(one_hot) == want
             assert ctx.get(index) == (want.bit_length() - 1 if v else 0)
-        from amaranth.sim import Simulator
-        sim = Simulator(m)
-        sim.add_testbench(tb)
-        sim.run()
+        run(m, tb)
     check()
