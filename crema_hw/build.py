@@ -46,13 +46,21 @@ def build_engine(args):
     return top, facts
 
 
+def router_for(top):
+    """The nextpnr router of ``--router auto``: router1 for a design that casts shadows
+    (router2 stalled on the 16-unit shadow design, about 12,200 wires overused after 13
+    iterations, where router1 converged), router2 otherwise (the records' router)."""
+    engine = getattr(top, "engine", None)
+    return "router1" if engine is not None and engine.design.shadows else "router2"
+
+
 def choose_design(fs, args, capacity):
     """The design for ``--engine``: the grid or the streaming engine, as asked; ``auto``
     (default) takes the grid where the scene fits it (the paper's engine, constant time
     per ray) and the streaming engine otherwise (and always where the scene casts
     shadows). Too big for both: refused, naming what fits for each engine."""
     from .resources import check_fits
-    from .system import STREAM_UNITS, design_for_scene
+    from .system import design_for_scene
     skip = getattr(args, "no_fit_check", False)
     engine = getattr(args, "engine", None) or "auto"
     units = getattr(args, "units", None)
@@ -73,7 +81,7 @@ def choose_design(fs, args, capacity):
                 raise
             refusals.append(f"grid engine: {exc}")
     design = design_for_scene(fs, capacity=capacity, engine="stream", macs=args.macs,
-                              units=units or STREAM_UNITS)
+                              units=units)
     try:
         if not skip:
             check_fits(design, args.variant)
@@ -148,6 +156,8 @@ def build(args):
         raise CremaError(f"--out {args.out}: cannot create the folder ({exc.strerror})") \
             from None
     work = os.path.join(out, "work")
+    if args.router == "auto":
+        args.router = router_for(top)
     result = run_flow(top, platform_for(args.variant), work, seed=args.seed,
                       router=args.router)
     rep = _report(result, top, args.variant, extra)
@@ -229,7 +239,8 @@ def main(argv=None):
                         "the streaming engine (ray units, slot tables in block RAM), or "
                         "auto: the grid where the scene fits it (default auto)")
     p.add_argument("--units", type=int, default=None,
-                   help="ray units of the streaming engine, a power of two (default 16)")
+                   help="ray units of the streaming engine, a power of two (default: the "
+                        "scene's [engine] units, else 16)")
     p.add_argument("--ray-mhz", type=float, default=50.0,
                    help="ray tracer clock in MHz, 5-200 (default 50: the default design "
                         "meets it, see docs/results.md)")
@@ -237,9 +248,10 @@ def main(argv=None):
                    help="output folder for top.bit, report.json and the sidecars "
                         "(default build/ulx3s)")
     p.add_argument("--seed", type=int, default=1, help="nextpnr placement seed (default 1)")
-    p.add_argument("--router", default="router2", choices=ROUTERS,
-                   help="nextpnr router (router1, nextpnr's own default, may converge "
-                        "where router2 stalls) (default router2)")
+    p.add_argument("--router", default="auto", choices=("auto",) + ROUTERS,
+                   help="nextpnr router: router1 (nextpnr's own default) or router2; auto "
+                        "(default) takes router1 for a design that casts shadows, where "
+                        "router2 stalls, and router2 otherwise")
     p.add_argument("--program", action="store_true",
                    help="program the board with openFPGALoader after the build")
     p.add_argument("--record", metavar="FILE.json",

@@ -5,22 +5,25 @@ import hashlib
 import os
 import subprocess
 
-__all__ = ["commit", "netlist_digest", "tool_versions"]
+__all__ = ["commit", "netlist_digest", "tool_versions", "NETLIST_SOURCES", "DESIGN_SOURCES"]
 
 _ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
-#: Sources whose text decides the netlist: the gateware, the definitions it shares, the
-#: widths derivation, the ROM image (its contents are block-RAM initial values), the design
-#: sizing, the flow (yosys and nextpnr options) and the board top.
+#: Sources whose text decides any netlist the tools measure: the gateware, the definitions
+#: it shares, the widths derivation, the ROM image (its contents are block-RAM initial
+#: values), the scene pipeline, the flow (yosys and nextpnr options) and the board files.
 NETLIST_SOURCES = ("crema_hw/gateware", "crema_hw/spec.py", "crema_hw/widths.py",
-                   "crema_hw/rom.py", "crema_hw/system.py", "crema_hw/flow.py",
-                   "crema_hw/scene", "boards",
-                   # the streaming engine's cull tables (ROM contents) and the shipped
-                   # scenes the records build
-                   "crema_hw/model/stream.py", "crema_hw/scenes/default.toml",
-                   "crema_hw/scenes/trefoil.obj", "crema_hw/scenes/torus.toml",
-                   "crema_hw/scenes/torus.obj", "crema_hw/scenes/shadows.toml",
-                   "crema_hw/scenes/knot4000.toml", "crema_hw/meshes.py")
+                   "crema_hw/rom.py", "crema_hw/flow.py", "crema_hw/scene", "boards")
+
+#: What a whole design built from a scene adds (``python -m crema_hw.build``): the design
+#: sizing and the machine around the engine, the streaming engine's cull and shadow tables
+#: (ROM contents), the shipped scenes and the knot generator. The grid tool's harness
+#: builds its own bench mesh and uses none of these, so its records do not depend on them.
+DESIGN_SOURCES = ("crema_hw/system.py", "crema_hw/model/stream.py", "crema_hw/scenes",
+                  "crema_hw/meshes.py")
+
+#: File kinds a source folder contributes (code, scene descriptions, meshes).
+_SOURCE_SUFFIXES = (".py", ".toml", ".obj")
 
 
 def commit():
@@ -48,16 +51,18 @@ def tool_versions():
     return out
 
 
-def netlist_digest(extra=()):
-    """A digest of :data:`NETLIST_SOURCES` (and the ``extra`` files, such as a measuring
-    tool's own harness) and :func:`tool_versions`: two records with the same digest
-    measured the same netlist through the same tools."""
+def netlist_digest(extra=(), *, whole_design=True):
+    """A digest of :data:`NETLIST_SOURCES`, with ``whole_design`` also
+    :data:`DESIGN_SOURCES`, the ``extra`` files (such as a measuring tool's own harness)
+    and :func:`tool_versions`: two records with the same digest measured the same netlist
+    through the same tools."""
     h = hashlib.sha256()
-    for rel in (*NETLIST_SOURCES, *extra):
+    design = DESIGN_SOURCES if whole_design else ()
+    for rel in (*NETLIST_SOURCES, *design, *extra):
         path = os.path.join(_ROOT, rel)
         files = [path] if os.path.isfile(path) else sorted(
             os.path.join(d, n) for d, _, names in os.walk(path) for n in names
-            if n.endswith(".py"))
+            if n.endswith(_SOURCE_SUFFIXES))
         for f in sorted(files):
             with open(f, "rb") as fh:
                 h.update(os.path.relpath(f, _ROOT).encode() + b"\0" + fh.read())

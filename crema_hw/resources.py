@@ -113,6 +113,13 @@ UNIT_LUT_PER_BIT = 36
 #: control), and the cull row's priority encoder per cluster.
 STREAM_LUT_FIXED = 1300
 STREAM_LUT_PER_CLUSTER = 6
+#: What the shadow pass adds: fixed (the light's setup and movement, the probe chain's
+#: cluster lookup and mask, the shader's dark colours) and per unit (the shadow direction's
+#: registers, the shadow compare) beyond the wider datapath :data:`UNIT_LUT_PER_BIT`
+#: already counts. Fitted, rounded up, to nextpnr on LFE5U-85F: the knot on its ground took
+#: 23,991 LUTs at 8 units and 41,059 at 16 (``docs/design.md``, Shadows).
+SHADOW_LUT_FIXED = 2300
+SHADOW_UNIT_LUT = 100
 
 #: Modes of an ECP5 DP16KD block RAM as (depth, width) (the 512 x 36 mode is pseudo dual
 #: port, which is how a one-write one-read table uses it).
@@ -143,17 +150,22 @@ def stream_memories(design):
 def stream_multipliers(design):
     """Multipliers of the streaming engine: each ray unit's MAC (``E[k][c] * D[c]``) and
     its selector's MAC (eq. 3 limbs), the setup unit's MAC, the shader's two."""
-    from .gateware.rayunit import CLOCKS_PER_SLOT, unit_widths
+    from .gateware.mac import MAC
+    from .gateware.rayunit import CLOCKS_PER_SLOT, RayUnit, unit_widths
     from .gateware.selector import plan_limbs
     w = design.config.widths
     sw = design.shadow
     uw = unit_widths(w, sw)
     limbs = plan_limbs(w.a, w.b, CLOCKS_PER_SLOT)
-    if sw is None:
-        mac = multiplier_tiles(w.e + 1, w.d)
-    else:       # the MAC also forms the shadow direction; one limb MAC compares (RayUnit)
-        mac = (multiplier_tiles(max(uw.e, w.d, sw.pl) + 1, max(uw.d, w.a + 1, w.b + 1))
-               + multiplier_tiles(18, 18))
+    a_w, b_w, _, split = RayUnit.mac_shape(w, sw)
+    if split:   # its own partial products (operand a one bit wider for ``sub``)
+        mac = sum(1 for _, wa, _ in MAC.pieces(a_w + 1, True)
+                  for _, wb, _ in MAC.pieces(b_w, True)
+                  if wa >= DSP_MIN_WIDTH and wb >= DSP_MIN_WIDTH)
+    else:
+        mac = multiplier_tiles(a_w + 1, b_w)
+    if sw is not None:      # the shadow compare's limb MAC (RayUnit)
+        mac += multiplier_tiles(18, 18)
     unit = mac + multiplier_tiles(min(limbs.la, w.a), min(limbs.lb, w.b))
     setup = multiplier_tiles(max(uw.xp, uw.e) + 1, uw.xp)
     return design.units * unit + setup + shader_multipliers(design)
@@ -167,6 +179,8 @@ def stream_estimate(design):
     uw = unit_widths(w, design.shadow)
     lut = (LUT_FIXED + STREAM_LUT_FIXED + STREAM_LUT_PER_CLUSTER * n_clusters
            + design.units * (UNIT_LUT + UNIT_LUT_PER_BIT * uw.b))
+    if design.shadow is not None:
+        lut += SHADOW_LUT_FIXED + design.units * SHADOW_UNIT_LUT
     ebr = _ebr(len(design.words), design.width * design.height) + stream_memories(design)
     return {"lut": int(lut), "dsp": stream_multipliers(design), "ebr": ebr}
 

@@ -235,12 +235,13 @@ STREAM_CLUSTER = 8
 
 
 def design_for_scene(fscene, *, n_slots=None, capacity=None, macs=1, compare_bits=None,
-                     eye_range=CAMERA_RANGE, engine="grid", units=STREAM_UNITS, cluster=None,
+                     eye_range=CAMERA_RANGE, engine="grid", units=None, cluster=None,
                      cull=True):
     """Size a design: grid and widths from the scene (camera box = eye +- ``eye_range`` of
     the grid), or ``capacity=(slots, coord_bits, dir_bits)`` for worst-case widths.
 
-    ``engine="stream"`` builds the streaming engine with ``units`` ray units: the slots in
+    ``engine="stream"`` builds the streaming engine with ``units`` ray units (None: the
+    scene's ``[engine] units``, else :data:`STREAM_UNITS`): the slots in
     a spatial order (:func:`crema_hw.model.stream.cluster_order`), padded to whole clusters,
     and the cull table of every tile for every eye of the camera box
     (:func:`crema_hw.model.stream.cull_masks`); a capacity design streams every cluster
@@ -262,6 +263,8 @@ def design_for_scene(fscene, *, n_slots=None, capacity=None, macs=1, compare_bit
         if macs != 1 or compare_bits is not None:
             raise CremaError("the streaming engine uses one MAC per ray unit and exact eq. 3 "
                              "(no --macs 3, no compare narrowing)")
+        if units is None:
+            units = fscene.units or STREAM_UNITS
         if units < 1 or units & (units - 1):
             raise CremaError(f"--units must be a power of two, not {units}")
         pixels = fscene.camera.width * fscene.camera.height

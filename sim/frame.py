@@ -381,7 +381,8 @@ def main(argv=None):
                         "streaming engine, or auto: the grid where the scene fits it on "
                         "the 85F (default auto)")
     p.add_argument("--units", type=int, default=None,
-                   help="ray units of the streaming engine, a power of two (default 16)")
+                   help="ray units of the streaming engine, a power of two (default: the "
+                        "scene's [engine] units, else 16)")
     args = p.parse_args(argv)
     check_frame_args(args)
     fs = load_scene(args.scene, width=args.width, height=args.height)

@@ -31,7 +31,7 @@ def test_bench_quick_writes_results_and_charts(tmp_path):
     assert len(sa) >= 8 and len({r["scene"] for r in sa}) >= 3
     # speed only at a grid that holds the scene: the knot does not fit the 85F as a grid
     grid = [r for r in sa if r["engine"] == "grid"]
-    knot = [r for r in grid if r["scene"].startswith("default knot")]
+    knot = [r for r in grid if r["scene"].startswith("knot")]
     assert knot and all(r["rays_per_s"] == "" and "does not fit" in r["fmax_source"]
                         for r in knot)
     for r in grid:

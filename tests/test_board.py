@@ -74,9 +74,12 @@ def test_raytracer_bitstream_end_to_end(raytracer_build):
         assert key in rep, key
     for k in ("lut", "ff", "dsp", "ebr"):
         assert 0 < rep["utilisation"][k]["used"] <= rep["utilisation"][k]["available"]
-    # the default scene (1,152 triangles) does not fit the grid: the streaming engine
-    assert rep["engine"] == "stream" and rep["slots"] == 576 and rep["units"] == 16
-    assert rep["scene_triangles"] == 1152 and rep["culled"] is True
+    # the default scene (the 1,152-triangle knot on an 8-triangle ground) does not fit the
+    # grid, and casts shadows: the streaming engine of the scene's 8 units, router1
+    assert rep["engine"] == "stream" and rep["slots"] == 584 and rep["units"] == 8
+    assert rep["scene_triangles"] == 1160 and rep["culled"] is True
+    assert rep["shadows"] is True and rep["nextpnr"]["router"] == "router1"
+    assert rep["frame_clocks_without_shadows"] < rep["frame_clocks"]
     fps = min(rep["fmax_mhz"], rep["target_mhz"]) * 1e6 / rep["frame_clocks"]
     assert rep["fps"] == round(fps, 2) and rep["rays_per_s"] == round(fps * 256 * 128)
     assert len((out / "top.bit").read_bytes()) > 100_000
@@ -85,9 +88,9 @@ def test_raytracer_bitstream_end_to_end(raytracer_build):
 
 
 def test_rom_swap_of_the_default_build_is_refused_up_front(raytracer_build, tmp_path):
-    """The default build's ROM (576 slots, a cull table) repeats bit patterns ecpbram
-    locates images by (the slot records' sign bits): the swap says so in one line before
-    running any tool, and writes nothing (a rebuild is the way; see the notes)."""
+    """The default build casts shadows: its ROM holds its own scene's shadow table (and
+    its 580 slot records repeat bit patterns ecpbram locates images by). The swap says so
+    in one line before running any tool, and writes nothing (a rebuild is the way)."""
     from crema_hw.scene import default_scene_path
     out, r = raytracer_build
     assert r.returncode == 0
@@ -97,7 +100,7 @@ def test_rom_swap_of_the_default_build_is_refused_up_front(raytracer_build, tmp_
                           default_scene_path(), "-o", str(tmp_path / "no.bit")],
                          capture_output=True, text=True)
     assert res.returncode != 0 and "Traceback" not in res.stderr
-    assert "cannot be located by ecpbram" in res.stderr.strip().splitlines()[-1]
+    assert "this build casts shadows" in res.stderr.strip().splitlines()[-1]
     assert not (tmp_path / "no.bit").exists()
 
 

@@ -227,3 +227,41 @@ def test_fan_out_reaches_every_leaf_within_two_stages(n_leaves, branching, depth
     sim.run()
     for k in range(depth - 1, 6):
         assert seen[k] == [17 * (k - depth + 1) + 3] * n_leaves
+
+
+# ------------------------------------------------------------------ delay_line
+
+@pytest.mark.parametrize("n", [0, 1, 3])
+@pytest.mark.parametrize("gated", [False, True])
+def test_delay_line_holds_each_value_n_clocks(n, gated):
+    """Element i of a delay line is the input i + 1 clocks (enabled clocks, when gated)
+    ago: a random input stream against a Python list."""
+    from amaranth import Module, Signal, signed
+    from crema_hw.gateware.pipeline import delay_line
+    m = Module()
+    x = Signal(signed(7))
+    en = Signal()
+    stages = delay_line(m, x, n, name="d", en=en if gated else None)
+    assert len(stages) == n and all(s.shape() == signed(7) for s in stages)
+    rng = np.random.default_rng(n)
+    xs = [int(v) for v in rng.integers(-64, 64, 60)]
+    ens = [bool(v) for v in rng.random(60) < 0.6] if gated else [True] * 60
+    seen = []
+
+    async def tb(ctx):
+        for v, e in zip(xs, ens):
+            ctx.set(x, v)
+            ctx.set(en, e)
+            await ctx.tick()
+            seen.append([ctx.get(s) for s in stages])
+
+    from simutil import run
+    if n:
+        run(m, tb)
+        history = [0] * n
+        for v, e, got in zip(xs, ens, seen):
+            if e:
+                history = [v] + history[:-1]
+            assert got == history
+    with pytest.raises(ValueError, match="at least 0"):
+        delay_line(Module(), x, -1, name="bad")

@@ -169,3 +169,28 @@ def test_note_enters_a_record_only_through_the_option(tmp_path, monkeypatch):
     recs = recs["records"] if isinstance(recs, dict) else recs
     assert sorted((r["slots"], r.get("note")) for r in recs) == [
         (4, "re-run on an idle machine"), (5, None)]
+
+
+def test_grid_digest_leaves_out_only_what_the_harness_never_loads():
+    """The grid records' digest leaves out the whole design's sources (design sizing,
+    cull tables, shipped scenes): elaborating the harness in a fresh interpreter loads
+    none of those modules, and the whole-design digest differs from the grid's."""
+    import sys
+    from crema_hw.provenance import DESIGN_SOURCES, netlist_digest
+    code = ("import sys, tempfile\n"
+            "from boards.ulx3s import platform_for\n"
+            "from crema_hw.widths import derive_widths\n"
+            "from tools import grid_ecp5\n"
+            "with tempfile.TemporaryDirectory() as t:\n"
+            "    qs = grid_ecp5.bench_scene(2, 8, 8, t)\n"
+            "h = grid_ecp5.GridHarness(qs, derive_widths(qs))\n"
+            "platform_for('85F').prepare(grid_ecp5.Top(h, 75.0))\n"
+            "print(' '.join(sorted(m for m in sys.modules if m.startswith('crema_hw'))))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.split()
+    assert "crema_hw.gateware.grid" in out
+    modules = {src[:-3].replace("/", ".") for src in DESIGN_SOURCES if src.endswith(".py")}
+    assert modules == {"crema_hw.system", "crema_hw.model.stream", "crema_hw.meshes"}
+    loaded = modules & set(out)
+    assert loaded <= {"crema_hw.meshes"}      # the bench mesh: in the grid digest's extra
+    assert netlist_digest(whole_design=False) != netlist_digest()

@@ -94,6 +94,9 @@ def scene_file(tmp_path, replace=None, extra=""):
     ({"mesh": 'up = "z"'}, "", ["[mesh] takes a path or a generated knot"]),
     ({"mesh": 'knot = { segments = 4 }'}, "", ["[mesh] knot must be a table { segments"]),
     ({"mesh": 'knot = { segments = 80, twist = 2 }'}, "", ["[mesh] knot must be a table"]),
+    ({}, "[engine]\nunits = 12\n", ["[engine] units must be a power of two from 1 to 256"]),
+    ({}, "[engine]\nunits = true\n", ["[engine] units must be a power of two"]),
+    ({}, "[engine]\nunit = 8\n", ["did you mean 'units'"]),
 ])
 def test_scene_schema_refuses_with_one_line(tmp_path, replace, extra, needles):
     path = scene_file(tmp_path, replace, extra)
@@ -107,7 +110,28 @@ def test_scene_schema_refuses_with_one_line(tmp_path, replace, extra, needles):
 
 def test_a_good_scene_file_passes(tmp_path):
     fs = load_scene(scene_file(tmp_path))
-    assert fs.camera.fov == 50.0 and fs.coord_bits == 10
+    assert fs.camera.fov == 50.0 and fs.coord_bits == 10 and fs.units is None
+
+
+def test_scene_units_size_the_stream_engine_unless_the_command_line_does(tmp_path):
+    """``[engine] units`` is the streaming engine's size for that scene; ``--units`` (an
+    explicit ``units``) overrides it; without either, 16. ``--router auto`` takes router1
+    for a shadow design only."""
+    from crema_hw.build import choose_design, router_for
+    from crema_hw.system import RayTracer, STREAM_UNITS
+    ns = argparse.Namespace(macs=1, variant="85F", engine="stream", units=None)
+    plain = load_scene(scene_file(tmp_path))
+    assert choose_design(plain, ns, None).units == STREAM_UNITS == 16
+    four = load_scene(scene_file(tmp_path, extra="[engine]\nunits = 4\n"))
+    assert four.units == 4 and choose_design(four, ns, None).units == 4
+    ns.units = 2
+    assert choose_design(four, ns, None).units == 2
+    top = argparse.Namespace(engine=RayTracer(choose_design(four, ns, None)))
+    assert router_for(top) == "router2" and router_for(argparse.Namespace()) == "router2"
+    lit = load_scene(scene_file(tmp_path, {"light": "position = [0.3, -0.5, 3.0]"}))
+    assert lit.shadows
+    assert router_for(argparse.Namespace(engine=RayTracer(choose_design(lit, ns, None)))) \
+        == "router1"
 
 
 def test_a_generated_knot_scene_is_the_generator_s_mesh(tmp_path):

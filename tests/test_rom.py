@@ -71,14 +71,14 @@ def test_rom_cli_prints_summary_and_writes(tmp_path):
     out = tmp_path / "scene.rom"
     r = run("tools.rom", "-o", str(out), "--hex")
     assert r.returncode == 0, r.stderr
-    assert "576 slots" in r.stdout and "pairing ratio 1.000" in r.stdout
+    assert "580 slots" in r.stdout and "pairing ratio 1.000" in r.stdout
     assert "widths:" in r.stdout and "bytes" in r.stdout
     assert read_rom(out) == read_rom(tmp_path / "scene.hex")
 
 
 @pytest.mark.parametrize("args,needle", [
     (["missing.toml"], "not found"),
-    (["--slots", "3"], "needs 576 slots"),
+    (["--slots", "3"], "needs 580 slots"),
     (["--coord-bits", "99"], "--coord-bits 99 unsupported"),
 ])
 def test_rom_cli_errors_are_one_line_and_write_nothing(tmp_path, args, needle):

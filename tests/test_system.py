@@ -121,19 +121,20 @@ def test_camera_move_reruns_setup_and_matches_model(engine):
 
 
 def test_cxxrtl_default_scene_frame_and_dvi():
-    """The embedded default scene (1,152 triangles) as the build makes it: the streaming
-    engine, culled, a whole frame within its modeled clocks."""
+    """The embedded default scene (the 1,152-triangle knot on its ground, shadows) as the
+    build makes it: the streaming engine of 8 units, culled, with the shadow pass; a whole
+    frame, lit flags included, within its modeled clocks."""
     from crema_hw.build import choose_design
     import argparse
     ns = argparse.Namespace(macs=1, variant="85F", engine="auto", units=None)
     design = choose_design(load_scene(width=64, height=32), ns, None)
-    assert design.engine == "stream" and design.qscene.n_used == 1152
+    assert design.engine == "stream" and design.qscene.n_used == 1160
+    assert design.shadows and design.units == 8
     res, want = check_frame(design, "cxxrtl", mode=capture_mode(64, 32))
-    assert (want.ids >= 0).sum() > 200
-    from crema_hw.gateware.setup import SlotSetup
-    budget = (design.frame_clocks + SlotSetup.cycles_for(design.config.n_slots)
-              + RayTracer(design).loader.load_cycles)
-    assert res["stats"]["frame_cycles"] <= budget
+    assert (want.ids >= 0).sum() > 200 and ((want.ids >= 0) & ~want.lit).sum() > 50
+    rt = RayTracer(design)
+    budget = design.frame_clocks + rt.grid.setup_cycles + rt.loader.load_cycles
+    assert 0.95 * budget < res["stats"]["frame_cycles"] <= budget
 
 
 def test_cxxrtl_torus_grid_frame_cycles():

@@ -121,10 +121,13 @@ def gateware_hash():
     """A digest of everything that changes a grid record's netlist or timing: the gateware,
     the definitions and widths derivation it uses, the flow's options, the board files,
     this tool's harness and bench mesh, and the tools' versions
-    (:func:`crema_hw.provenance.netlist_digest`). Records with the same digest measured the
-    same netlist through the same tools; documentation-only commits do not change it."""
+    (:func:`crema_hw.provenance.netlist_digest` without the whole design's sources: the
+    harness builds its own mesh, not a shipped scene, and no ``system.Design``). Records with
+    the same digest measured the same netlist through the same tools; documentation-only
+    commits do not change it."""
     from crema_hw.provenance import netlist_digest
-    return netlist_digest(extra=("tools/grid_ecp5.py", "crema_hw/meshes.py"))
+    return netlist_digest(extra=("tools/grid_ecp5.py", "crema_hw/meshes.py"),
+                          whole_design=False)
 
 
 def _record_base(slots, macs, variant, coord_bits, dir_bits, grid, widths, target):

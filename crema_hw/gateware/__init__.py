@@ -7,6 +7,7 @@ module           class                                          golden twin (cre
 ``loader``       :class:`SceneLoader` (scene ROM)               (``crema_hw.rom``)
 ``raygen``       :class:`RayGenerator` (camera)                 ray_directions
 ``mac``          :class:`MAC` (arithmetic of eqs. 1-3)          (exact integer products)
+``pipeline``     ``delay_line`` (registers beside a pipeline)   (a delayed value)
 ``nano``         :class:`NanoProcessor`                         frame_setup, edge_volumes,
                                                                 denominators, hit_flags,
                                                                 pair_choice, nano_processor

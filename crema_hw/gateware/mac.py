@@ -122,6 +122,15 @@ class MAC(wiring.Component):
         out.append((off, width - off, is_signed))
         return out
 
+    @classmethod
+    def multipliers(cls, a_width, b_width, *, signed_operands=True, sub_at="operand"):
+        """MULT18X18D blocks a product of operands this wide takes: the number of partial
+        products of :meth:`pieces` (operand a one bit wider when ``sub`` negates it in
+        front of the multiplier)."""
+        a_w = a_width + (1 if sub_at == "operand" else 0)
+        return (len(cls.pieces(a_w, signed_operands))
+                * len(cls.pieces(b_width, signed_operands)))
+
     @property
     def product_width(self):
         return self.a_width + self.b_width + (0 if self.signed_operands else 1)

@@ -10,6 +10,7 @@ from amaranth.lib.wiring import In, Out
 
 from ..widths import ShadowWidths, Widths
 from .mac import MAC
+from .pipeline import delay_line
 from .nano import build_denominators, build_hit_rule, build_pair_choice, ray_program
 from .records import hit_layout, vec3
 from .selector import Selector, ShadowCompare, plan_limbs
@@ -233,16 +234,44 @@ class RayUnit(wiring.Component):
         super().__init__(members)
 
     @staticmethod
-    def candidate_delay():
-        """Clocks from a slot's last word on the bus to its candidate record: the MAC's
-        latency, the edge-volume register, the sums, the record register."""
-        return MAC_PIPELINE + 1 + 3
+    def mac_shape(widths, shadow=None):
+        """``(a_width, b_width, acc_width, split_product)`` of the unit's MAC.
+
+        Without shadows it multiplies edge-term components by the ray's direction (eq. 1).
+        With shadows it also forms the shadow volumes (the light's terms by ``Ds``) and the
+        preparation's ``a D_c`` and ``b (P - L)_c``, so its operands are as wide as the
+        widest of these (about 30 bits for the trefoil knot at 10 bits). A product that
+        takes more than two multipliers is split (``MAC(split_product=True)``): its
+        partial products registered before their sum, one more clock of latency. Measured:
+        the unsplit 30-bit product, its partial products summed in LUTs behind the
+        multipliers in one clock, was the critical path of the shadow build (50.9 MHz); two
+        pieces and one add (the primary pass of the knot, 22 x 10 bits) are not."""
+        uw = unit_widths(widths, shadow)
+        if shadow is None:
+            a_w, b_w = uw.e, widths.d
+            acc_w = max(uw.s_acc, uw.s_prod)
+        else:
+            a_w = max(uw.e, widths.d, shadow.pl)
+            b_w = max(uw.d, widths.a + 1, widths.b + 1)
+            acc_w = max(uw.s_acc, uw.s_prod, shadow.ds_term, uw.d)
+        return a_w, b_w, acc_w, MAC.multipliers(a_w, b_w) > 2
 
     @staticmethod
-    def meta_window():
+    def mac_latency(widths, shadow=None):
+        """Latency of the unit's MAC (:meth:`mac_shape`, :data:`MAC_PIPELINE` stages)."""
+        return MAC.latency_for(MAC_PIPELINE, RayUnit.mac_shape(widths, shadow)[3])
+
+    @staticmethod
+    def candidate_delay(widths, shadow=None):
+        """Clocks from a slot's last word on the bus to its candidate record: the MAC's
+        latency, the edge-volume register, the sums, the record register."""
+        return RayUnit.mac_latency(widths, shadow) + 3
+
+    @staticmethod
+    def meta_window(widths, shadow=None):
         """Clocks after a slot's first word at which the unit reads its metadata."""
         last = CLOCKS_PER_SLOT - 1
-        d = RayUnit.candidate_delay()
+        d = RayUnit.candidate_delay(widths, shadow)
         return (last + d - 2, last + d - 1)
 
     @staticmethod
@@ -254,17 +283,17 @@ class RayUnit(wiring.Component):
         if shadow is not None:
             uw = unit_widths(widths, shadow)
             decide = max(decide, ShadowCompare.latency_for(uw.a, widths.b))
-        return RayUnit.candidate_delay() + decide + 1
+        return RayUnit.candidate_delay(widths, shadow) + decide + 1
 
     @property
     def drain(self):
         return self.drain_for(self.widths, self.shadow)
 
     @staticmethod
-    def prep_settle():
+    def prep_settle(widths, shadow=None):
         """Clocks after the last ``prep`` step until the shadow direction is complete (the
         MAC's latency and the register of ``Ds``)."""
-        return MAC_PIPELINE + 2
+        return RayUnit.mac_latency(widths, shadow) + 1
 
     def elaborate(self, platform):
         m = Module()
@@ -272,8 +301,8 @@ class RayUnit(wiring.Component):
         uw = self.uw
         sw = self.shadow
         bus = self.bus
-        assert META_DELAY <= self.meta_window()[0]
-        assert self.meta_window()[1] < META_DELAY + CLOCKS_PER_SLOT
+        window = self.meta_window(w, sw)
+        assert META_DELAY <= window[0] and window[1] < META_DELAY + CLOCKS_PER_SLOT
 
         # the ray now traced and the next one
         cur_d = Signal(vec3(signed(w.d)))
@@ -287,14 +316,9 @@ class RayUnit(wiring.Component):
 
         # eq. 1 on one MAC: D[c] * E[k][c], accumulated over c (the shadow pass: Ds[c])
         p = SimpleNamespace()
-        if sw is None:
-            a_w, b_w = uw.e, w.d
-            acc_w = max(uw.s_acc, uw.s_prod)
-        else:
-            a_w = max(uw.e, w.d, sw.pl)
-            b_w = max(uw.d, w.a + 1, w.b + 1)
-            acc_w = max(uw.s_acc, uw.s_prod, sw.ds_term, uw.d)
-        mac = MAC(a_w, b_w, acc_w, pipeline=MAC_PIPELINE)
+        a_w, b_w, acc_w, split = self.mac_shape(w, sw)
+        mac = MAC(a_w, b_w, acc_w, pipeline=MAC_PIPELINE, split_product=split)
+        assert mac.latency == self.mac_latency(w, sw)
         m.submodules.mac = mac
         p.macs = [mac]
         shadow_mode = Signal()            # after ``latch``: the light's tables stream
@@ -321,24 +345,19 @@ class RayUnit(wiring.Component):
                 m.d.comb += [mac.a.eq(Mux(bus.prep_term, bus.e, dc)),
                              mac.b.eq(Mux(bus.prep_term, prim.b, prim.a)), mac.valid.eq(1),
                              mac.base.eq(Mux(bus.prep_term, MAC.SELF, MAC.ZERO))]
-            lat = mac.latency
-            pv = [Signal(name=f"prep_done{i}") for i in range(lat)]
-            pc = [Signal(range(3), name=f"prep_c{i}") for i in range(lat)]
-            m.d.sync += [pv[0].eq(bus.prep & bus.prep_term), pc[0].eq(bus.c)]
-            for i in range(1, lat):
-                m.d.sync += [pv[i].eq(pv[i - 1]), pc[i].eq(pc[i - 1])]
+            prep_done = Signal()
+            m.d.comb += prep_done.eq(bus.prep & bus.prep_term)
+            pv = delay_line(m, prep_done, mac.latency, name="prep_done")
+            pc = delay_line(m, bus.c, mac.latency, name="prep_c")
             with m.If(pv[-1]):
                 with m.Switch(pc[-1]):
                     for c in range(3):
                         with m.Case(c):
                             m.d.sync += ds[c].eq(mac.acc)
-        lat = mac.latency
-        p.rtag_valid = [Signal(name=f"rtv{i}") for i in range(lat)]
-        p.rtag_k = [Signal(range(5), name=f"rtk{i}") for i in range(lat)]
-        m.d.sync += [p.rtag_valid[0].eq(bus.word & (bus.c == 2)), p.rtag_k[0].eq(bus.k)]
-        for i in range(1, lat):
-            m.d.sync += [p.rtag_valid[i].eq(p.rtag_valid[i - 1]),
-                         p.rtag_k[i].eq(p.rtag_k[i - 1])]
+        last_word = Signal()                # a slot word of component 2 ends a volume
+        m.d.comb += last_word.eq(bus.word & (bus.c == 2))
+        p.rtag_valid = delay_line(m, last_word, mac.latency, name="rtv")
+        p.rtag_k = delay_line(m, bus.k, mac.latency, name="rtk")
 
         # the slot's metadata, from the bus (valid in the unit's meta window)
         meta = bus.meta

@@ -10,6 +10,7 @@ from ..spec import SLOT_COORD_WORDS, SLOT_FOLD, SLOT_ID1, SLOT_ID2, SLOT_WORDS
 from ..widths import Widths
 from .mac import MAC
 from .nano import LUT_RAM_DEPTH, setup_program
+from .pipeline import delay_line
 from .records import vec3
 
 __all__ = ["SlotSetup", "meta_layout", "SLOT_STRIDE"]
@@ -93,7 +94,7 @@ class SlotSetup(wiring.Component):
     READ_LATENCY = 2
     PROGRAM_START = SLOT_WORDS + READ_LATENCY
 
-    mac_latency = MAC_PIPELINE + 1
+    mac_latency = MAC.latency_for(MAC_PIPELINE)
 
     #: Clocks per slot: reads, program, the MAC's latency, the metadata write.
     cycles_per_slot = PROGRAM_START + len(setup_program()) + mac_latency + 1
@@ -135,15 +136,14 @@ class SlotSetup(wiring.Component):
 
         # phase 1: the slot record, X' = X - P into LUT RAM, ids and fold into registers
         m.d.comb += self.vert_addr.eq(slot * SLOT_STRIDE + Mux(step < self.READ_STEPS, step, 0))
-        # the word one clock after its address (the block RAM), then in a register (the
-        # RAM's slow output stays off the subtractor's path)
-        rd_word = Signal(range(SLOT_STRIDE))
-        rd_valid = Signal()
-        issued_word = Signal(range(SLOT_STRIDE))
-        issued = Signal()
-        vert = Signal.like(self.vert_data)
-        m.d.sync += [issued_word.eq(step), issued.eq(run & (step < self.READ_STEPS)),
-                     rd_word.eq(issued_word), rd_valid.eq(issued), vert.eq(self.vert_data)]
+        # the word one clock after its address (the block RAM), then in registers up to
+        # READ_LATENCY (the RAM's slow output stays off the subtractor's path)
+        word_no = Signal(range(SLOT_STRIDE))
+        reading = Signal()
+        m.d.comb += [word_no.eq(step), reading.eq(run & (step < self.READ_STEPS))]
+        rd_word = delay_line(m, word_no, self.READ_LATENCY, name="rd_word")[-1]
+        rd_valid = delay_line(m, reading, self.READ_LATENCY, name="rd_valid")[-1]
+        vert = delay_line(m, self.vert_data, self.READ_LATENCY - 1, name="vert")[-1]
         m.submodules.xp = xp_mem = Memory(shape=signed(w.xp), depth=LUT_RAM_DEPTH, init=[])
         xp_wr = xp_mem.write_port()
         xa_rd = xp_mem.read_port(domain="comb")
@@ -187,9 +187,9 @@ class SlotSetup(wiring.Component):
                                  mac.sub.eq(sub), mac.valid.eq(run),
                                  issue_dest.eq(dest_codes[dest])]
         m.d.comb += [mac.a.eq(Mux(a_is_e, e_rd.data, xa_rd.data)), mac.b.eq(xb_rd.data)]
-        dests = [Signal(range(len(dest_codes)), name=f"dest{i}") for i in range(lat)]
-        m.d.sync += dests[0].eq(Mux(run, issue_dest, 0))
-        m.d.sync += [dests[i].eq(dests[i - 1]) for i in range(1, lat)]
+        issued = Signal.like(issue_dest)
+        m.d.comb += issued.eq(Mux(run, issue_dest, 0))
+        dests = delay_line(m, issued, lat, name="dest")
         res = mac.acc
         m.d.comb += [e_wr.data.eq(res), self.e_data.eq(res)]
         with m.Switch(dests[-1]):

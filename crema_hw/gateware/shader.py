@@ -5,6 +5,7 @@ from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
 from .mac import MAC
+from .pipeline import delay_line
 from .records import (COLOUR_READ_LATENCY, ColourReadSignature, PixelWriteSignature,
                       ShadingSignature, hit_stream)
 
@@ -84,35 +85,27 @@ class Shader(wiring.Component):
                      col.addr.eq(Mux(rec.valid, rec.id, 0))]
         # the record's back flag and dark choice, held until its colour word arrives
         lat = COLOUR_READ_LATENCY
-        back = [Signal(name=f"back{i}") for i in range(lat)]
-        dark = [Signal(name=f"dark{i}") for i in range(lat)]
-        m.d.sync += back[0].eq(rec.back)
         if self.shadows:
             m.d.comb += col.dark.eq(rec.valid & ~self.hits.payload.lit)
-            m.d.sync += dark[0].eq(col.dark)
-        for i in range(1, lat):
-            m.d.sync += [back[i].eq(back[i - 1]), dark[i].eq(dark[i - 1])]
+        back = delay_line(m, rec.back, lat, name="back")[-1]
+        dark = delay_line(m, col.dark, lat, name="dark")[-1]
+        # the record's flags and tag beside the pipeline: element i is i + 1 clocks old;
+        # the output register takes them from the last stage but one
         n_stages = self.latency
-        valid = [Signal(name=f"v{i}") for i in range(n_stages)]
-        tags = [Signal(self.tag_width, name=f"t{i}") for i in range(n_stages)]
-        word = [Signal(16, name=f"w{i}") for i in range(n_stages)]   # diffuse / bg word
-        hit = [Signal(name=f"h{i}") for i in range(n_stages)]
-        m.d.sync += [valid[0].eq(in_valid), tags[0].eq(tag), hit[0].eq(rec.valid)]
-        for i in range(1, n_stages):
-            m.d.sync += [valid[i].eq(valid[i - 1]), tags[i].eq(tags[i - 1]),
-                         hit[i].eq(hit[i - 1])]
-        # the colour word, COLOUR_READ_LATENCY clocks after its address
-        m.d.comb += word[0].eq(Mux(back[-1] & ~dark[-1], col.data[16:32], col.data[0:16]))
-        m.d.sync += word[lat].eq(Mux(hit[lat - 1], word[0], prm.background))
-        for i in range(lat + 1, n_stages):
-            m.d.sync += word[i].eq(word[i - 1])
-        b_hold = [Signal(bw, name=f"bh{i}") for i in range(mac_a.latency)]
-        m.d.sync += b_hold[0].eq(rec.b)
-        m.d.sync += [b_hold[i].eq(b_hold[i - 1]) for i in range(1, len(b_hold))]
+        valid = delay_line(m, in_valid, n_stages - 1, name="v")[-1]
+        tag_d = delay_line(m, tag, n_stages - 1, name="t")[-1]
+        hit = delay_line(m, rec.valid, n_stages - 1, name="h")
+        # the colour word, COLOUR_READ_LATENCY clocks after its address (or the background)
+        colour = Signal(16)
+        m.d.comb += colour.eq(Mux(back & ~dark, col.data[16:32], col.data[0:16]))
+        word = Signal(16)
+        m.d.sync += word.eq(Mux(hit[lat - 1], colour, prm.background))
+        word_d = ([word] + delay_line(m, word, n_stages - 2 - lat, name="w"))[-1]
+        b_hold = delay_line(m, rec.b, mac_a.latency, name="bh")[-1]
         # r = a*M - O*b, divisor B = b << g
         r = Signal(signed(rw + 1))
         big_b = Signal(rw)
-        m.d.sync += [r.eq(mac_a.acc - mac_b.acc), big_b.eq(b_hold[-1] << prm.depth_g)]
+        m.d.sync += [r.eq(mac_a.acc - mac_b.acc), big_b.eq(b_hold << prm.depth_g)]
         # negative -> 0, at least 256*B -> 255
         rem = Signal(rw)
         neg = Signal()
@@ -137,9 +130,8 @@ class Shader(wiring.Component):
         grey = Signal(8)
         m.d.comb += grey.eq(255 - code)
         grey565 = Cat(grey[3:8], grey[2:8], grey[3:8])
-        last = n_stages - 1
         m.d.sync += [
-            out.en.eq(valid[last - 1]), out.addr.eq(tags[last - 1]),
-            out.data.eq(Mux(prm.depth_mode & hit[last - 1], grey565, word[last - 1])),
+            out.en.eq(valid), out.addr.eq(tag_d),
+            out.data.eq(Mux(prm.depth_mode & hit[-1], grey565, word_d)),
         ]
         return m

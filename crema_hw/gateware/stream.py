@@ -11,6 +11,7 @@ from amaranth.lib.wiring import In, Out
 from ..rom import cull_table_rows
 from ..spec import SLOT_ID1, SLOT_ID2
 from ..widths import GridConfig
+from .pipeline import delay_line
 from .rayunit import (CLOCKS_PER_SLOT, META_DELAY, PREP_STEPS, RayUnit, bus_layout,
                       fan_out, fan_out_depth, unit_widths)
 from .records import SceneLoadSignature, hit_stream, ray_stream, vec3
@@ -41,7 +42,8 @@ def tile_clocks(widths, units, cluster, clusters, shadow=None, shadow_clusters=0
     drain = RayUnit.drain_for(widths, shadow)
     body = 3 + clusters * (1 + cluster * CLOCKS_PER_SLOT) + 1 + drain + 1
     if shadow is not None:
-        body += max(1 + PREP_STEPS + RayUnit.prep_settle(), gather_clocks(units, branching))
+        body += max(1 + PREP_STEPS + RayUnit.prep_settle(widths, shadow),
+                    gather_clocks(units, branching))
         if shadow_clusters:
             body += shadow_clusters * (1 + cluster * CLOCKS_PER_SLOT) + drain
     return max(body, units + 1)
@@ -342,7 +344,8 @@ class StreamEngine(wiring.Component):
         latch = Signal()
         prep = Signal()
         pstep = Signal(range(PREP_STEPS))
-        settle = Signal(range(RayUnit.prep_settle() + 1))
+        prep_settle = RayUnit.prep_settle(self.config.widths, self.shadow)
+        settle = Signal(range(prep_settle + 1))
         gather = Signal(range(self.gather_clocks + 1))
         shift = (U - 1).bit_length()
         m.d.comb += c_rd.addr.eq(ctile)
@@ -416,9 +419,9 @@ class StreamEngine(wiring.Component):
                         m.d.sync += settle.eq(0)
                         m.next = "SETTLE"
                 with m.State("SETTLE"):    # Ds settles; the shadow mask gathers
-                    with m.If(settle < RayUnit.prep_settle() - 1):
+                    with m.If(settle < prep_settle - 1):
                         m.d.sync += settle.eq(settle + 1)
-                    with m.If((settle >= RayUnit.prep_settle() - 1)
+                    with m.If((settle >= prep_settle - 1)
                               & (gather >= self.gather_clocks - 2)):
                         with m.If(load.shadows):
                             m.d.sync += light_pass.eq(1)
@@ -453,11 +456,10 @@ class StreamEngine(wiring.Component):
                             m.d.comb += src.e.eq(pl[c])
         # metadata: read META_DELAY clocks after the slot's first word was read, so it is
         # on the bus META_DELAY clocks after that word, and held until the next slot's
-        req = [Signal(name=f"meta_req{i}") for i in range(META_DELAY)]
-        req_slot = [Signal(range(T * S), name=f"meta_slot{i}") for i in range(META_DELAY)]
-        m.d.sync += [req[0].eq(issue & (step == 0)), req_slot[0].eq(slot)]
-        for i in range(1, META_DELAY):
-            m.d.sync += [req[i].eq(req[i - 1]), req_slot[i].eq(req_slot[i - 1])]
+        first_word = Signal()
+        m.d.comb += first_word.eq(issue & (step == 0))
+        req = delay_line(m, first_word, META_DELAY, name="meta_req")
+        req_slot = delay_line(m, slot, META_DELAY, name="meta_slot")
         m.d.comb += [mt_rd.en.eq(req[-1]), mt_rd.addr.eq(req_slot[-1]),
                      src.meta.eq(mt_rd.data)]
 

@@ -215,7 +215,7 @@ def trace_stream(slots, ids, eye, d, masks, units, cluster):
 def cluster_boxes(slots, ids, cluster):
     """Integer bounding boxes of the clusters: ``(lo, hi, used)``, ``lo`` and ``hi``
     (n_clusters, 3) over the vertices of each cluster's used slots, ``used`` (n_clusters,)
-    False for a cluster of empty slots (its box is then meaningless)."""
+    False for a cluster of empty slots (its box is then all zeros)."""
     v = np.asarray(slots, np.int64)
     n_clusters = -(-len(v) // cluster)
     pad = n_clusters * cluster - len(v)
@@ -223,10 +223,13 @@ def cluster_boxes(slots, ids, cluster):
     verts = np.concatenate([v, np.zeros((pad, 4, 3), np.int64)]).reshape(n_clusters, -1, 3)
     live = np.repeat(np.concatenate([live, np.zeros(pad, bool)]).reshape(n_clusters, cluster),
                      4, axis=1)[..., None]
-    big = np.int64(1) << 62
-    lo = np.where(live, verts, big).min(axis=1)
-    hi = np.where(live, verts, -big).max(axis=1)
-    return lo, hi, live[..., 0].any(axis=1)
+    used = live[..., 0].any(axis=1)
+    # dead vertices take the overall maximum (for the minimum) and minimum (for the
+    # maximum), so they never win
+    lo = np.where(live, verts, verts.max(initial=0)).min(axis=1)
+    hi = np.where(live, verts, verts.min(initial=0)).max(axis=1)
+    zero = ~used[:, None]
+    return np.where(zero, 0, lo), np.where(zero, 0, hi), used
 
 
 def shadow_table(slots, ids, cluster, light_lo, light_hi):
@@ -252,8 +255,6 @@ def shadow_table(slots, ids, cluster, light_lo, light_hi):
     and receive nothing (their rows and columns are False).
     """
     lo, hi, used = cluster_boxes(slots, ids, cluster)
-    lo = np.where(used[:, None], lo, 0)
-    hi = np.where(used[:, None], hi, 0)
     alo = np.asarray(light_lo, np.int64)
     ahi = np.asarray(light_hi, np.int64)
     n = len(lo)

@@ -28,6 +28,7 @@ class FloatScene:
     source: str = "<memory>"
     framing: str = None           # how a framing camera was chosen (None: the file's camera)
     shadows: bool = False         # hard shadows from the point light ``light_pos``
+    units: int = None             # ``[engine] units``: the streaming engine's ray units
 
     @property
     def triangles(self):

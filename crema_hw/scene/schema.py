@@ -69,6 +69,16 @@ def integer(lo, hi):
     return check
 
 
+def power_of_two(lo, hi):
+    """A power of two in ``lo..hi`` (a whole number, not a boolean)."""
+    def check(v):
+        if (not isinstance(v, int) or isinstance(v, bool) or not lo <= v <= hi
+                or v & (v - 1)):
+            raise _Bad(f"a power of two from {lo} to {hi}")
+        return v
+    return check
+
+
 def choice(*options):
     def check(v):
         if v not in options:
@@ -175,6 +185,7 @@ SCHEMA = {
                "cells": integer(1, 64)},
     "precision": {"coord_bits": integer(MIN_BITS, MAX_COORD_BITS),
                   "dir_bits": integer(MIN_BITS, MAX_DIR_BITS)},
+    "engine": {"units": power_of_two(1, 256)},
 }
 
 
@@ -352,6 +363,7 @@ def load_scene(path=None, *, width=None, height=None, coord_bits=None, dir_bits=
                                                    sec["ground"])
         cb = sec["precision"].get("coord_bits", 12)
         db = sec["precision"].get("dir_bits", 12)
+        units = sec["engine"].get("units")
     else:
         vertices, faces, colors = load_mesh(path, source)
         ext = os.path.splitext(path)[1].lower()
@@ -365,6 +377,7 @@ def load_scene(path=None, *, width=None, height=None, coord_bits=None, dir_bits=
         if colors is None:
             colors = np.full((len(faces), 3), 200, np.uint8)
         cb, db = 12, 12
+        units = None
     for name, v in (("width", width), ("height", height)):
         if v is not None and not (isinstance(v, int) and 1 <= v <= 4096):
             raise CremaError(f"--{name} must be a whole number from 1 to 4096, not {v!r}")
@@ -374,7 +387,7 @@ def load_scene(path=None, *, width=None, height=None, coord_bits=None, dir_bits=
     db = dir_bits if dir_bits is not None else db
     check_bits(cb, db)
     return FloatScene(vertices, faces, camera, light_dir, light_pos, shading, ambient,
-                      colors, background, cb, db, source, framing, bool(shadows))
+                      colors, background, cb, db, source, framing, bool(shadows), units)
 
 
 def _with_ground(vertices, faces, colors, up, ground):

@@ -20,12 +20,17 @@ from .sweeps import (EMBREE_CALL, PROTOTYPE_RAYS, embree_version, pareto,
                      stability)
 
 
+#: The streaming engine's record the stream columns take their ray clock from: the knot
+#: alone (``crema_hw/scenes/knot.toml``: 1,152 triangles, 16 units, no shadows).
+STREAM_RECORD = "stream-1152.json"
+
+
 def stream_record():
-    """The default build's record when it measured the streaming engine at the current
+    """The :data:`STREAM_RECORD` when it measured the streaming engine at the current
     netlist (its fmax is the ray clock of the stream columns), else None."""
     import json
     from crema_hw.provenance import netlist_digest
-    path = os.path.join(RESULTS, "default-build.json")
+    path = os.path.join(RESULTS, STREAM_RECORD)
     if not os.path.exists(path):
         return None
     with open(path) as f:
@@ -47,11 +52,11 @@ def stream_crossover(sw):
 
 def stream_note(rec, crossover):
     if rec is None:
-        return ("The streaming engine's columns are empty: `docs/results/default-build.json` "
+        return (f"The streaming engine's columns are empty: `docs/results/{STREAM_RECORD}` "
                 "is not a streaming-engine record at the current netlist.")
     return (f"`stream_rays_per_s` (modeled, no board): the streaming engine with "
             f"{rec['units']} ray units at {rec['fmax_mhz']} MHz, the fmax nextpnr reported for "
-            f"the default build (`docs/results/default-build.json`, commit {rec['commit']}: "
+            f"the knot's build (`docs/results/{STREAM_RECORD}`, commit {rec['commit']}: "
             f"{rec['scene_triangles']} triangles); the engine's logic does not grow with the "
             "triangle count (its tables do), but only that one size was placed, so the other "
             "sizes' clock is an assumption, not a measurement. Clocks per frame come from "

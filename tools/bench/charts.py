@@ -90,7 +90,7 @@ def charts(sa, sw, hw, st, out):
     if st_rows:
         fit = [r for r in st_rows if r["stream_fits_85f"] == "yes"]
         ax.plot([r["triangles"] for r in fit], [r["stream_rays_per_s"] for r in fit], "D-",
-                label="streaming engine modeled (LFE5U-85F, default build's fmax)")
+                label="streaming engine modeled (LFE5U-85F, the knot build's fmax)")
         over = [r for r in st_rows if r["stream_fits_85f"] != "yes"]
         if over:
             ax.plot([r["triangles"] for r in over], [r["stream_rays_per_s"] for r in over],

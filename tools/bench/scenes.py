@@ -7,13 +7,15 @@ import numpy as np
 
 
 def bench_scenes(tmp, quick):
-    """The default scene (the knot), a bumpy sphere of a few hundred triangles, and thin
-    geometry."""
+    """The knot (``knot.toml``: the default scene without its ground and shadows), a
+    bumpy sphere of a few hundred triangles, and thin geometry."""
     import trimesh
     from crema_hw.meshes import bumpy_sphere
     from crema_hw.scene import load_scene
-    default = load_scene(width=96 if quick else 256, height=48 if quick else 128)
-    scenes = {f"default knot ({len(default.faces)} tris)": default}
+    from crema_hw.scene.schema import default_scene_path
+    knot_path = os.path.join(os.path.dirname(default_scene_path()), "knot.toml")
+    knot = load_scene(knot_path, width=96 if quick else 256, height=48 if quick else 128)
+    scenes = {f"knot ({len(knot.faces)} tris)": knot}
     bumpy = bumpy_sphere(seed=1, bumpiness=0.25, subdivisions=2 if quick else 3,
                          triangles=320 if quick else 400)
     p = os.path.join(tmp, "bumpy.obj")

@@ -78,7 +78,7 @@ def speed_accuracy(scenes, records, quick, current=None, stream=None):
     :func:`~tools.bench.records.fmax_holding`); a configuration whose grid does not fit the
     LFE5U-85F (``crema_hw.resources``) says so, and one that fits but was not placed at that
     size has no speed. ``current``: the gateware digest (older records are marked stale).
-    ``stream = (fmax_mhz, units)``, the default build's (a streaming engine at the current
+    ``stream = (fmax_mhz, units)``, the knot's build's (a streaming engine at the current
     netlist): each scene also gets a row for the streaming engine of that many units at the
     default precision, its clocks a frame from its own cull table at that fmax."""
     from crema_hw import accuracy, model, reference
@@ -124,8 +124,8 @@ def speed_accuracy(scenes, records, quick, current=None, stream=None):
                 rows.append(dict(rows[-1], engine="stream", slots=sd.config.n_slots,
                                  macs_per_np="", clocks_per_ray=round(k, 2),
                                  fmax_mhz=fmax_s if s_fits else None,
-                                 fmax_source=(f"streaming engine, {units} units: the default "
-                                              "build's fmax (measured on the knot)"
+                                 fmax_source=(f"streaming engine, {units} units: the fmax of "
+                                              "the knot's build (stream-1152.json)"
                                               if s_fits else "does not fit the LFE5U-85F"),
                                  rays_per_s=round(fmax_s * 1e6 / k) if s_fits else None,
                                  default=False))
