@@ -36,9 +36,9 @@ def test_bench_quick_writes_results_and_charts(tmp_path):
                         for r in knot)
     for r in grid:
         assert r["rays_per_s"] == "" or "placed at this configuration" in r["fmax_source"]
-    for r in sa:                 # a streaming-engine row: the default build's clock
+    for r in sa:                 # a streaming-engine row: the knot build's clock
         if r["engine"] == "stream":
-            assert r["coord_bits"] == "10" and "default build" in r["fmax_source"]
+            assert r["coord_bits"] == "10" and "stream-1152.json" in r["fmax_source"]
     with open(res / "stability.csv") as f:
         st = list(csv.DictReader(f))
     integer = [r for r in st if r["method"].startswith("integer")]
