@@ -265,3 +265,59 @@ def test_delay_line_holds_each_value_n_clocks(n, gated):
             assert got == history
     with pytest.raises(ValueError, match="at least 0"):
         delay_line(Module(), x, -1, name="bad")
+
+
+# ------------------------------------------------------------------ BankedMemory
+
+@pytest.mark.parametrize("depth,bank_depth,banks", [(5, 8, 1), (40, 8, 5), (37, 16, 3)])
+def test_banked_memory_reads_after_its_latency(depth, bank_depth, banks):
+    """A banked memory against a Python list: random writes and reads on two read ports
+    (one reading while the other's bank changes every clock), each read's data exactly
+    ``READ_LATENCY`` clocks after its address, the initial words in every bank (the last
+    one partial), and a write seen by a read issued the clock after it."""
+    from amaranth import signed
+    from crema_hw.gateware.pipeline import BankedMemory
+    rng = np.random.default_rng(depth)
+    init = [int(v) for v in rng.integers(-500, 500, depth - 1)]
+    mem = BankedMemory(shape=signed(11), depth=depth, init=init, bank_depth=bank_depth)
+    assert mem.banks == banks
+    rd, rd2, wr = mem.read_port(), mem.read_port(), mem.write_port()
+    lat = mem.read_latency
+    model = init + [0]
+    ops = []
+    for _ in range(120):
+        w = rng.random() < 0.4
+        ops.append((w, int(rng.integers(depth)), int(rng.integers(-1000, 1000)),
+                    int(rng.integers(depth)), int(rng.integers(depth))))
+    want, seen = [], []
+
+    async def tb(ctx):
+        for w, wa, wd, ra, ra2 in ops + [(False, 0, 0, 0, 0)] * lat:
+            ctx.set(wr.en, w)
+            ctx.set(wr.addr, wa)
+            ctx.set(wr.data, wd)
+            ctx.set(rd.addr, ra)
+            ctx.set(rd2.addr, ra2)
+            want.append((model[ra], model[ra2]))
+            if w:
+                model[wa] = wd
+            await ctx.tick()
+            seen.append((ctx.get(rd.data), ctx.get(rd2.data)))
+
+    from simutil import run
+    run(mem, tb)
+    # the data of the read issued at clock t is on the ports after clock t + lat - 1
+    assert [seen[t + lat - 1] for t in range(len(ops))] == want[:len(ops)]
+    assert sum(op[0] for op in ops) > 20        # the writes happened
+
+
+def test_banked_memory_refuses_bad_parameters():
+    from crema_hw.gateware.pipeline import BankedMemory
+    with pytest.raises(ValueError, match="power of two"):
+        BankedMemory(shape=8, depth=10, bank_depth=6)
+    with pytest.raises(ValueError, match="initial words"):
+        BankedMemory(shape=8, depth=2, init=[1, 2, 3])
+    with pytest.raises(ValueError, match="one write port"):
+        mem = BankedMemory(shape=8, depth=4)
+        mem.write_port()
+        mem.write_port()
