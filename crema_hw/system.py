@@ -492,8 +492,12 @@ class RayTracer(wiring.Component):
                         m.d.sync += [o.eq(n) for o, n in zip(self.eye_offset, new)]
                     m.next = "RELOAD"
                 with m.Else():
-                    m.d.comb += rg.start.eq(1)
-                    m.next = "RENDER"
+                    m.next = "START"
+            with m.State("START"):
+                # the next frame's rays, a clock after the buttons were decided (that
+                # decision and the ray generator's enables lie across the die)
+                m.d.comb += rg.start.eq(1)
+                m.next = "RENDER"
             with m.State("RELOAD"):
                 m.d.comb += ld.start.eq(1)
                 m.next = "LOAD"
