@@ -10,8 +10,6 @@ from dataclasses import dataclass
 
 from amaranth import Elaboratable, Instance, Module, Signal, ClockSignal
 
-from crema_hw.flow import AUX_CLOCK_MARK
-
 __all__ = ["PLLPlan", "plan_pll", "ECP5PLL"]
 
 VCO_MIN, VCO_MAX, PFD_MIN = 400.0, 800.0, 3.125
@@ -82,51 +80,30 @@ class ECP5PLL(Elaboratable):
 
     ``domains`` lists clock domain names, primary first; ``plan`` their dividers. The
     parent defines the domains (:meth:`clock_domains` makes them) and this module drives
-    their clocks. ``locked`` is exposed for LEDs.
-
-    Two ways to hold a domain until the PLL locks:
-
-    * a **gated** domain (``gated``, the ray tracer's large ``sync`` domain by default) has
-      no reset at all. Its clock passes through a DCCA (a global clock buffer) whose clock
-      enable rises only after lock, so its flip-flops see no edge before then and start from
-      the values the bitstream configured. The enable comes from a two-stage synchroniser of
-      ``locked`` and one falling-edge stage, clocked by a second, always-running DCCA on the
-      same PLL output: it changes while the clock is low, so the first edge through the
-      gate is a whole one. That clock's net carries ``crema_hw.flow.AUX_CLOCK_MARK`` in its
-      name, so the timing reports leave it out. This keeps a high-fan-out reset net off the fabric without
-      routing a fabric signal into a DCCA's clock input (router2 sometimes cannot).
-    * every other domain's reset is held by a :class:`~amaranth.lib.cdc.ResetSynchronizer`
-      until lock (small domains: the video's).
-
-    Members
-    -------
-    locked : Signal
-        The PLL's lock output.
+    their clocks; each domain's reset is held until the PLL reports lock; the resets of
+    ``global_resets`` (the ray tracer's large ``sync`` domain) reach their flip-flops through
+    a DCCA (a global network). ``locked`` is exposed for LEDs.
     """
 
     _OUTS = ("CLKOP", "CLKOS", "CLKOS2", "CLKOS3")
 
-    def __init__(self, clk_in, plan, domains, *, gated=("sync",)):
+    def __init__(self, clk_in, plan, domains, *, global_resets=("sync",)):
         if len(domains) != 1 + len(plan.secondary_divs):
             raise ValueError("one domain per PLL output")
-        unknown = set(gated) - set(domains)
-        if unknown:
-            raise ValueError(f"gated domain(s) {sorted(unknown)} are not PLL outputs")
         self.clk_in = clk_in
         self.plan = plan
         self.domain_names = tuple(domains)
-        self.gated = tuple(gated)
+        self.global_resets = tuple(global_resets)
         self.locked = Signal()
 
     def clock_domains(self):
-        """The clock domains this PLL drives, for the parent to add to its module (gated
-        domains are reset-less)."""
+        """The clock domains this PLL drives, for the parent to add to its module."""
         from amaranth import ClockDomain
-        return [ClockDomain(name, reset_less=name in self.gated) for name in self.domain_names]
+        return [ClockDomain(name) for name in self.domain_names]
 
     def elaborate(self, platform):
-        from amaranth import ClockDomain
-        from amaranth.lib.cdc import FFSynchronizer, ResetSynchronizer
+        from amaranth import ClockDomain, ResetSignal
+        from amaranth.lib.cdc import ResetSynchronizer
         m = Module()
         p = self.plan
         freqs = p.outputs
@@ -155,28 +132,21 @@ class ECP5PLL(Elaboratable):
             params[f"a_FREQUENCY_PIN_{name}"] = f"{freqs[i + 1]:.4f}".rstrip("0").rstrip(".")
         m.submodules.pll = Instance("EHXPLLL", **params)
         for name, clk, f in zip(self.domain_names, outs, freqs):
-            if name not in self.gated:
-                m.d.comb += ClockSignal(name).eq(clk)
-                if platform is not None:
-                    platform.add_clock_constraint(clk, f * 1e6)
+            m.d.comb += ClockSignal(name).eq(clk)
+            if platform is not None:
+                platform.add_clock_constraint(clk, f * 1e6)
+            if name not in self.global_resets:
                 m.submodules[f"rst_{name}"] = ResetSynchronizer(~self.locked, domain=name)
                 continue
-            free, gated, enable = (Signal(name=f"{name}{AUX_CLOCK_MARK}"),
-                                   Signal(name=f"{name}_gated"), Signal(name=f"{name}_enable"))
-            m.submodules[f"{name}_free_dcc"] = Instance("DCCA", i_CLKI=clk, i_CE=1,
-                                                        o_CLKO=free)
-            m.submodules[f"{name}_gate_dcc"] = Instance("DCCA", i_CLKI=clk, i_CE=enable,
-                                                        o_CLKO=gated)
-            rise, fall = f"{name}{AUX_CLOCK_MARK}", f"{name}{AUX_CLOCK_MARK}_fall"
-            m.domains += [ClockDomain(rise, local=True, reset_less=True),
-                          ClockDomain(fall, local=True, reset_less=True, clk_edge="neg")]
-            m.d.comb += [ClockSignal(rise).eq(free), ClockSignal(fall).eq(free),
-                         ClockSignal(name).eq(gated)]
-            locked = Signal(name=f"{name}_locked")
-            m.submodules[f"{name}_lock_sync"] = FFSynchronizer(self.locked, locked,
-                                                               o_domain=rise)
-            m.d[fall] += enable.eq(locked)
-            if platform is not None:
-                platform.add_clock_constraint(free, f * 1e6)
-                platform.add_clock_constraint(gated, f * 1e6)
+            # the synchronised reset reaches the domain's flip-flops through a DCCA, so it
+            # rides a global network instead of fabric routing (nextpnr promotes clocks
+            # only; the ray tracer's reset reaches thousands of flip-flops)
+            local = f"{name}_rs"
+            m.domains += ClockDomain(local, local=True)
+            m.d.comb += ClockSignal(local).eq(clk)
+            m.submodules[f"rst_{name}"] = ResetSynchronizer(~self.locked, domain=local)
+            rst = Signal(name=f"rst_{name}_global")
+            m.submodules[f"rst_{name}_dcc"] = Instance("DCCA", i_CLKI=ResetSignal(local),
+                                                       i_CE=1, o_CLKO=rst)
+            m.d.comb += ResetSignal(name).eq(rst)
         return m

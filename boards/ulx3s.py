@@ -6,12 +6,10 @@ Clock domains (one EHXPLLL from the 25 MHz oscillator on G2):
 * ``pixel`` - 25 MHz: VGA timing, frame-buffer read, TMDS encoding;
 * ``sync``  - the ray tracer's clock (``ray_mhz``, 75 MHz by default).
 
-Nothing runs before the PLL locks: the ``sync`` domain has no reset, its clock is held off
-until lock (``boards.pll.ECP5PLL``), and the video domains' resets are held until then.
-LED 0 shows lock, LED 1 blinks with the video frames (twice a second), LED 2 toggles with
-every ray-traced frame. LED 7 lights when the scene ROM was refused (the screen is then
-plain red), LEDs 5 and 6 give the code: 1 = not a scene ROM of this format, 2 = made for
-another design, 3 = corrupt.
+Every domain's reset is held until the PLL locks. LED 0 shows lock, LED 1 blinks with the
+video frames (twice a second), LED 2 toggles with every ray-traced frame. LED 7 lights
+when the scene ROM was refused (the screen is then plain red), LEDs 5 and 6 give the
+code: 1 = not a scene ROM of this format, 2 = made for another design, 3 = corrupt.
 """
 
 from amaranth import DomainRenamer, Elaboratable, Module, Signal

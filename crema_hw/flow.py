@@ -178,16 +178,10 @@ def utilisation(report):
     return out
 
 
-#: Marks a clock net that only clocks a lock synchroniser (``boards.pll``: the
-#: always-running twin of a gated clock); :func:`fmax` leaves such nets out.
-AUX_CLOCK_MARK = "_lock_clk"
-
-
 def fmax(report, clock_hint=None):
-    """``{clock net: (achieved MHz, constraint MHz)}`` from the nextpnr report, without
-    the auxiliary clocks (:data:`AUX_CLOCK_MARK`)."""
+    """``{clock net: (achieved MHz, constraint MHz)}`` from the nextpnr report."""
     return {k: (float(v["achieved"]), float(v["constraint"]))
-            for k, v in report.get("fmax", {}).items() if AUX_CLOCK_MARK not in k}
+            for k, v in report.get("fmax", {}).items()}
 
 
 def synth_cells(rpt_path):

@@ -119,7 +119,8 @@ class Design:
         they are those of the ROM's eye and light (:attr:`shadow_clusters`)."""
         if self.engine != "stream":
             return self.pixels * self.clocks_per_ray
-        from .gateware.stream import stream_drain, tile_clocks
+        from .gateware.rayunit import RayUnit
+        from .gateware.stream import tile_clocks
         w = self.config.widths
         prim = self.masks.sum(axis=1)
         shade = (self.shadow_clusters if shadows and self.shadows
@@ -129,7 +130,7 @@ class Design:
         return (int(sum(int(n) * tile_clocks(w, self.units, self.cluster, int(c), self.shadow,
                                              int(sc))
                         for (c, sc), n in zip(pairs, counts)))
-                + stream_drain(w, self.shadow) + self.units)
+                + RayUnit.drain_for(w, self.shadow) + self.units)
 
     @functools.cached_property
     def shadow_clusters(self):
@@ -492,12 +493,8 @@ class RayTracer(wiring.Component):
                         m.d.sync += [o.eq(n) for o, n in zip(self.eye_offset, new)]
                     m.next = "RELOAD"
                 with m.Else():
-                    m.next = "START"
-            with m.State("START"):
-                # the next frame's rays, a clock after the buttons were decided (that
-                # decision and the ray generator's enables lie across the die)
-                m.d.comb += rg.start.eq(1)
-                m.next = "RENDER"
+                    m.d.comb += rg.start.eq(1)
+                    m.next = "RENDER"
             with m.State("RELOAD"):
                 m.d.comb += ld.start.eq(1)
                 m.next = "LOAD"

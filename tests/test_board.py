@@ -35,43 +35,6 @@ def test_board_top_elaborates_for_every_variant(variant, tmp_path):
     assert "EHXPLLL" in il and "ODDRX1F" in il
 
 
-def test_gated_domain_has_no_reset_and_starts_after_lock():
-    """The ray tracer's ``sync`` domain is reset-less; its clock leaves the PLL through a
-    DCCA whose clock enable comes from a synchroniser of ``locked`` (clocked by a second,
-    free-running DCCA, the auxiliary clock the reports leave out) and one falling-edge
-    stage; the video domains keep reset synchronisers; no fabric signal drives a DCCA's
-    clock input."""
-    import re
-    from amaranth.back import rtlil
-    from amaranth import Module, Signal
-    from boards.pll import ECP5PLL
-    from crema_hw.flow import AUX_CLOCK_MARK, fmax
-    plan = plan_pll(25.0, (125.0, 25.0, 50.0))
-    pll = ECP5PLL(Signal(), plan, ("fast", "pixel", "sync"))
-    doms = {d.name: d for d in pll.clock_domains()}
-    assert doms["sync"].rst is None and doms["pixel"].rst is not None
-    m = Module()
-    m.domains += list(doms.values())
-    m.submodules.pll = pll
-    probe = {n: Signal(name=f"probe_{n}") for n in doms}
-    for n, sig in probe.items():
-        m.d[n] += sig.eq(~sig)
-    il = rtlil.convert(m, ports=[])
-    dccas = re.findall(r"cell \\DCCA (\S+)\n((?:    connect .*\n)+)", il)
-    assert len(dccas) == 2
-    ces = sorted(re.search(r"connect \\CE (.*)", body).group(1) for _, body in dccas)
-    clkis = {re.search(r"connect \\CLKI (.*)", body).group(1) for _, body in dccas}
-    assert ces[0] == "1'1" and "enable" in ces[1]           # one free, one gated
-    assert clkis == {"\\pll_sync [0]"}                     # both straight from the PLL
-    assert "CLK_POLARITY 0" in il                             # the falling-edge stage
-    assert "rst_pixel" in il and "rst_fast" in il and "rst_sync" not in il
-    report = {"fmax": {f"pll.sync{AUX_CLOCK_MARK}": {"achieved": 400.0, "constraint": 50.0},
-                       "clk": {"achieved": 60.0, "constraint": 50.0}}}
-    assert fmax(report) == {"clk": (60.0, 50.0)}
-    with pytest.raises(ValueError, match="not PLL outputs"):
-        ECP5PLL(Signal(), plan, ("fast", "pixel", "sync"), gated=("ray",))
-
-
 def test_unknown_variant_is_a_clear_error():
     r = subprocess.run([sys.executable, "-m", "crema_hw.build", "--board", "ulx3s",
                         "--variant", "99F", "--pattern"], capture_output=True, text=True)

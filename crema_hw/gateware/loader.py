@@ -5,14 +5,14 @@ import operator
 
 from amaranth import Cat, Module, Mux, Signal, signed
 from amaranth.lib import wiring
+from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
-from ..rom import BLOCK_WORDS, HEADER_FIELDS, HEADER_WORDS, MAGIC, VERSION
+from ..rom import HEADER_FIELDS, HEADER_WORDS, MAGIC, VERSION
 from ..spec import (CRC32_RESIDUE, EMPTY_SLOT, ROM_BAD_FORMAT, ROM_CORRUPT, ROM_OTHER_DESIGN,
                     SLOT_WORDS, crc32_masks)
-from .pipeline import BankedMemory, delay_line
-from .records import (COLOUR_READ_LATENCY, CameraSignature, ColourReadSignature,
-                      SceneLoadSignature, ShadingSignature, vec3)
+from .records import (CameraSignature, ColourReadSignature, SceneLoadSignature,
+                      ShadingSignature, vec3)
 
 __all__ = ["SceneLoader", "header_index"]
 
@@ -25,12 +25,6 @@ CAMERA_FIELDS = ([(f"eye_{a}", "eye", i) for i, a in enumerate("xyz")]
                     ("depth_o_lo", "depth_o", 0), ("depth_o_hi", "depth_o", 1),
                     ("depth_g", "depth_g", None), ("shadows", "shadows", None)]
                  + [(f"light_{a}", "light", i) for i, a in enumerate("xyz")])
-
-
-#: Words per bank of the ROM: two block RAMs as the ROM is mapped, so every block RAM
-#: holds the same words as in one memory (``crema_hw.rom.BLOCK_WORDS``; the ROM swap finds
-#: them there).
-ROM_BANK_WORDS = 2 * BLOCK_WORDS
 
 
 def header_index(name):
@@ -53,11 +47,6 @@ class SceneLoader(wiring.Component):
     ROM's position (camera control): changing it and pulsing ``start`` again re-runs setup.
     A second read port serves the shader's triangle-colour table. The ROM's contents can be
     replaced in a finished bitstream (``python -m tools.rom --swap``).
-
-    The ROM is a :class:`~crema_hw.gateware.pipeline.BankedMemory` (its block RAMs lie
-    across the die; the banks' outputs and their multiplexer are registered): a word
-    arrives :attr:`read_latency` clocks after its address. Every phase streams its reads
-    one a clock and carries each read's purpose beside it in a delay line of that length.
 
     Parameters
     ----------
@@ -119,12 +108,9 @@ class SceneLoader(wiring.Component):
         self.n_slots = n_slots
         self.coord_width = coord_width
         self.depth = len(self.words)
-        self.rom = BankedMemory(shape=32, depth=self.depth, init=self.words,
-                                bank_depth=ROM_BANK_WORDS)
+        self.rom = Memory(shape=32, depth=self.depth, init=self.words)
         self._rd = self.rom.read_port()
         self._aux = self.rom.read_port()
-        if 1 + self.rom.read_latency != COLOUR_READ_LATENCY:
-            raise AssertionError("COLOUR_READ_LATENCY is the address register and the ROM")
         super().__init__({
             "start": In(1), "eye_offset": In(vec3(signed(coord_width))),
             "light_offset": In(vec3(signed(coord_width))), "shadows_on": In(1),
@@ -155,26 +141,19 @@ class SceneLoader(wiring.Component):
         return end - self.colour_table
 
     @property
-    def read_latency(self):
-        """Clocks from a ROM address to its word (:attr:`BankedMemory.READ_LATENCY`)."""
-        return self.rom.read_latency
-
-    @property
     def check_cycles(self):
-        """Cycles of the ROM check: one per word, the read latency, one for the CRC's input
-        register, one to decide."""
-        return self.depth + self.read_latency + 1
+        """Cycles of the ROM check: one per word, one for the CRC's input register and one
+        to decide."""
+        return self.depth + 2
 
     @property
     def load_cycles(self):
-        """Cycles from ``start`` to the grid's ``setup`` pulse: the check; the slot count
-        and the camera and shading fields, one a clock, and the last one's read; one cycle
-        per slot word, the last read and one to finish; then, if there is a cull table, one
-        per word of it, its last read and one more."""
-        lat = self.read_latency
-        cull = self.cull_words + lat + 1 if self.cull_words else 0
-        return (self.check_cycles + 1 + len(CAMERA_FIELDS) + lat + 1
-                + self.n_slots * SLOT_WORDS + lat + 1 + cull)
+        """Cycles from ``start`` to the grid's ``setup`` pulse: the check, the slot count,
+        the camera and shading fields, one cycle per slot word, and two to finish the last
+        read; then one per cull-table word and two more, if there is a table."""
+        cull = self.cull_words + 2 if self.cull_words else 0
+        return (self.check_cycles + 1 + 2 + len(CAMERA_FIELDS) + self.n_slots * SLOT_WORDS + 2
+                + cull)
 
     def elaborate(self, platform):
         m = Module()
@@ -220,49 +199,32 @@ class SceneLoader(wiring.Component):
         crc = Signal(32)
         crc_next = Signal(32)
         reg_mask, word_mask = crc32_masks()
-        # the check takes the ROM word one clock after it arrives (the ROM's multiplexer
-        # and the CRC's XOR trees and compares are timed apart)
+        # the check takes the ROM word one clock after it leaves the block RAMs (their
+        # output multiplexer and the CRC's XOR trees and compares are timed apart)
         crc_word = Signal(32)
         crc_pend = Signal()
         crc_index = Signal.like(chk_index)
-        lat = self.read_latency
-
-        def reads(name, *values):
-            """A phase's reads in flight: ``(issue, here, values, busy, busy_before)``.
-            Set ``issue`` with each address; ``here`` is high while that word is on
-            ``rd.data``, with ``values`` as they were at its issue; ``busy`` while a read
-            is in flight, the arriving one included (``busy_before`` without it)."""
-            issue = Signal(name=f"{name}_issue")
-            flags = delay_line(m, issue, lat, name=f"{name}_flight")
-            late = [delay_line(m, v, lat, name=f"{name}_{i}")[-1] for i, v in enumerate(values)]
-            busy, before = Signal(name=f"{name}_busy"), Signal(name=f"{name}_busy_before")
-            m.d.comb += [busy.eq(Cat(*flags).any()), before.eq(Cat(*flags[:-1]).any())]
-            return issue, flags[-1], late, busy, before
         m.d.comb += crc_next.eq(Cat(
             (crc & reg_mask[i]).xor() ^ (crc_word & word_mask[i]).xor() for i in range(32)))
-        fields = [("n_slots", "n_slots", None)] + list(cam_fields)
-        idx = Signal(range(len(fields) + 1))
+        idx = Signal(range(len(cam_fields) + 2))
         slot = Signal(range(self.n_slots + 1))
         word = Signal(range(SLOT_WORDS))
         addr = Signal(range(HEADER_WORDS + (self.n_slots + 1) * SLOT_WORDS))
+        pend = Signal()         # a read issued last cycle: its data is on rd.data now
+        pend_slot = Signal.like(slot)
+        pend_word = Signal.like(word)
+        pend_real = Signal()    # the slot exists in the ROM (else: load an empty slot)
         cull_i = Signal(range(self.cull_words + 2))
-        chk_issue, chk_pend, _, chk_busy, _ = reads("chk")
-        hdr_issue, hdr_pend, (hdr_idx,), _, hdr_before = reads("hdr", idx)
-        # a slot word: the slot, the word, and whether the ROM holds the slot (else the
-        # empty record is loaded)
-        real = Signal()
-        m.d.comb += real.eq(slot < rom_slots)
-        slot_issue, pend, (pend_slot, pend_word, pend_real), slot_busy, _ = reads(
-            "slot", slot, word, real)
-        cull_issue, cull_pend, (cull_pend_i,), cull_busy, _ = reads("cull", cull_i)
+        cull_pend = Signal()
+        cull_pend_i = Signal.like(cull_i)
 
         def begin():
             """On ``start``: read word 0 and check the image from the first word."""
             with m.If(self.start):
                 m.d.sync += [idx.eq(0), self.done.eq(0), self.error.eq(0),
-                             chk_addr.eq(1), chk_index.eq(0), crc_pend.eq(0),
+                             chk_addr.eq(1), chk_pend.eq(1), chk_index.eq(0), crc_pend.eq(0),
                              crc.eq(0xFFFFFFFF), chk_format.eq(1), chk_tag.eq(1)]
-                m.d.comb += [rd.addr.eq(0), chk_issue.eq(1)]
+                m.d.comb += rd.addr.eq(0)
                 m.next = "CHECK"
         with m.FSM():
             with m.State("IDLE"):
@@ -270,8 +232,7 @@ class SceneLoader(wiring.Component):
             with m.State("CHECK"):
                 # the whole image, one word a clock: the magic, version and format tag,
                 # and the CRC-32 register (the last word is the CRC of all before it)
-                m.d.comb += [rd.addr.eq(Mux(chk_addr < self.depth, chk_addr, 0)),
-                             chk_issue.eq(chk_addr < self.depth)]
+                m.d.comb += rd.addr.eq(Mux(chk_addr < self.depth, chk_addr, 0))
                 m.d.sync += [crc_word.eq(rd.data), crc_pend.eq(chk_pend),
                              crc_index.eq(chk_index)]
                 with m.If(chk_pend):
@@ -285,9 +246,9 @@ class SceneLoader(wiring.Component):
                     with m.If((crc_index == header_index("format_tag"))
                               & (crc_word != self.tag)):
                         m.d.sync += chk_tag.eq(0)
-                with m.If(chk_addr < self.depth):
-                    m.d.sync += chk_addr.eq(chk_addr + 1)
-                with m.If(~chk_busy & ~crc_pend):
+                m.d.sync += [chk_pend.eq(chk_addr < self.depth),
+                             chk_addr.eq(chk_addr + 1)]
+                with m.If(~chk_pend & ~crc_pend):
                     with m.If(~chk_format):
                         m.d.sync += self.error.eq(ROM_BAD_FORMAT)
                         m.next = "ERROR"
@@ -303,45 +264,60 @@ class SceneLoader(wiring.Component):
                 # the ROM does not belong to this design: nothing is loaded or traced
                 begin()
             with m.State("HEADER"):
-                # the slot count, then the camera and shading fields, one read a clock
+                m.d.comb += rd.addr.eq(header_index("n_slots"))
+                m.next = "COUNT"
+            with m.State("COUNT"):
+                m.d.sync += rom_slots.eq(rd.data)
+                m.d.comb += rd.addr.eq(header_index(cam_fields[0][0]))
+                m.next = "CAMERA"
+            with m.State("CAMERA"):
+                # rd.data holds field idx; issue the read of field idx+1
                 with m.Switch(idx):
-                    for i, (field, _, _) in enumerate(fields):
+                    for i, (field, target, c) in enumerate(cam_fields):
                         with m.Case(i):
-                            m.d.comb += rd.addr.eq(header_index(field))
-                m.d.comb += hdr_issue.eq(1)
+                            if target == "eye":
+                                m.d.sync += eye_rom[c].eq(rd.data)
+                            elif target == "light":
+                                m.d.sync += light_rom[c].eq(rd.data)
+                            elif c is None:
+                                m.d.sync += header[target].eq(rd.data)
+                            elif target in ("depth_m", "depth_o"):
+                                m.d.sync += header[target][32 * c:32 * c + 32].eq(rd.data)
+                            else:
+                                m.d.sync += header[target][c].eq(rd.data)
+                            if i + 1 < len(cam_fields):
+                                m.d.comb += rd.addr.eq(header_index(cam_fields[i + 1][0]))
                 m.d.sync += idx.eq(idx + 1)
-                with m.If(idx == len(fields) - 1):
-                    m.next = "FIELDS"
-            with m.State("FIELDS"):
-                # the last field arrives (its register is written as SLOTS begins)
-                with m.If(~hdr_before):
-                    m.d.sync += [slot.eq(0), word.eq(0), addr.eq(HEADER_WORDS)]
+                with m.If(idx == len(cam_fields) - 1):
+                    m.d.sync += [slot.eq(0), word.eq(0), pend.eq(0), addr.eq(HEADER_WORDS)]
                     m.next = "SLOTS"
             with m.State("SLOTS"):
                 # addr = HEADER_WORDS + slot * SLOT_WORDS + word, as a counter (no multiplier)
-                m.d.comb += [rd.addr.eq(Mux(addr < self.depth, addr, 0)),
-                             slot_issue.eq(slot < self.n_slots)]
+                m.d.comb += rd.addr.eq(Mux(addr < self.depth, addr, 0))
+                m.d.sync += [pend.eq(slot < self.n_slots), pend_slot.eq(slot),
+                             pend_word.eq(word), pend_real.eq(slot < rom_slots)]
                 with m.If(slot < self.n_slots):
                     m.d.sync += addr.eq(addr + 1)
                     with m.If(word == SLOT_WORDS - 1):
                         m.d.sync += [word.eq(0), slot.eq(slot + 1)]
                     with m.Else():
                         m.d.sync += word.eq(word + 1)
-                with m.Elif(~slot_busy):
+                with m.Elif(~pend):
                     if self.cull_words:
-                        m.d.sync += cull_i.eq(0)
+                        m.d.sync += [cull_i.eq(0), cull_pend.eq(0)]
                         m.next = "CULL"
                     else:
                         m.next = "SETUP"
             if self.cull_words:
                 with m.State("CULL"):
                     # the cull table, one word a clock onto the load bus (cull_en)
-                    m.d.comb += [rd.addr.eq(self.cull_table + Mux(cull_i < self.cull_words,
-                                                                  cull_i, 0)),
-                                 cull_issue.eq(cull_i < self.cull_words)]
+                    m.d.comb += rd.addr.eq(self.cull_table + Mux(cull_i < self.cull_words,
+                                                                 cull_i, 0))
+                    m.d.sync += [cull_pend.eq(cull_i < self.cull_words),
+                                 cull_pend_i.eq(cull_i)]
                     with m.If(cull_i < self.cull_words):
                         m.d.sync += cull_i.eq(cull_i + 1)
-                    with m.Elif(~cull_busy):
+                    with m.Elif(~cull_pend):
                         m.next = "SETUP"
             with m.State("SETUP"):
                 m.d.comb += load.setup.eq(1)
@@ -350,25 +326,7 @@ class SceneLoader(wiring.Component):
                 with m.If(~load.busy):
                     m.d.sync += self.done.eq(1)
                     m.next = "IDLE"
-        # the header's words as they arrive
-        with m.If(hdr_pend):
-            with m.Switch(hdr_idx):
-                for i, (_, target, c) in enumerate(fields):
-                    with m.Case(i):
-                        if target == "n_slots":
-                            m.d.sync += rom_slots.eq(rd.data)
-                        elif target == "eye":
-                            m.d.sync += eye_rom[c].eq(rd.data)
-                        elif target == "light":
-                            m.d.sync += light_rom[c].eq(rd.data)
-                        elif c is None:
-                            m.d.sync += header[target].eq(rd.data)
-                        elif target in ("depth_m", "depth_o"):
-                            m.d.sync += header[target][32 * c:32 * c + 32].eq(rd.data)
-                        else:
-                            m.d.sync += header[target][c].eq(rd.data)
-
-        # the load bus carries the word read ``lat`` clocks before; a slot the ROM does
+        # the load bus carries the word read in the previous cycle; a slot the ROM does
         # not hold is loaded as the empty record (its words are 0 or -1)
         assert set(EMPTY_SLOT) <= {0, -1}
         empty_neg = Signal()
@@ -388,7 +346,7 @@ class SceneLoader(wiring.Component):
                          load.data.eq(rd.data)]
 
         # the triangle table for the shader, on the second read port; the word address is
-        # registered here, then read through the ROM (COLOUR_READ_LATENCY)
+        # registered here, by the ROM (COLOUR_READ_LATENCY)
         col = self.colours
         cap = self.triangle_capacity
         index = Mux(col.addr < cap, col.addr, 0)

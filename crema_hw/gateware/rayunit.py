@@ -240,13 +240,12 @@ class RayUnit(wiring.Component):
         Without shadows it multiplies edge-term components by the ray's direction (eq. 1).
         With shadows it also forms the shadow volumes (the light's terms by ``Ds``) and the
         preparation's ``a D_c`` and ``b (P - L)_c``, so its operands are as wide as the
-        widest of these (20 x 37 bits for the default scene, the trefoil knot at 10 bits,
-        six multipliers). A product that takes more than two multipliers is split
-        (``MAC(split_product=True)``): its partial products registered before their sum,
-        one more clock of latency. Measured: the unsplit product, its partial products
-        summed in LUTs behind the multipliers in one clock, was the critical path of the
-        shadow build (50.9 MHz); two pieces and one add (the primary pass of the knot,
-        22 x 10 bits) are not."""
+        widest of these (about 30 bits for the trefoil knot at 10 bits). A product that
+        takes more than two multipliers is split (``MAC(split_product=True)``): its
+        partial products registered before their sum, one more clock of latency. Measured:
+        the unsplit 30-bit product, its partial products summed in LUTs behind the
+        multipliers in one clock, was the critical path of the shadow build (50.9 MHz); two
+        pieces and one add (the primary pass of the knot, 22 x 10 bits) are not."""
         uw = unit_widths(widths, shadow)
         if shadow is None:
             a_w, b_w = uw.e, widths.d

@@ -183,9 +183,8 @@ class ShadingSignature(wiring.Signature):
 
 
 #: Clocks from a colour read's address to its data: the table's address register (the
-#: ROM's block RAMs lie across the die from the shader), then the ROM's three registered
-#: stages (``crema_hw.gateware.pipeline.BankedMemory``).
-COLOUR_READ_LATENCY = 4
+#: ROM's block RAMs lie across the die from the shader), then the block RAM.
+COLOUR_READ_LATENCY = 2
 
 
 class ColourReadSignature(wiring.Signature):

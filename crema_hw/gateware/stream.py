@@ -11,14 +11,13 @@ from amaranth.lib.wiring import In, Out
 from ..rom import cull_table_rows
 from ..spec import SLOT_ID1, SLOT_ID2
 from ..widths import GridConfig
-from .pipeline import BankedMemory, delay_line
+from .pipeline import delay_line
 from .rayunit import (CLOCKS_PER_SLOT, META_DELAY, PREP_STEPS, RayUnit, bus_layout,
                       fan_out, fan_out_depth, unit_widths)
 from .records import SceneLoadSignature, hit_stream, ray_stream, vec3
 from .setup import SLOT_STRIDE, SlotSetup, meta_layout
 
-__all__ = ["StreamEngine", "MAX_CLUSTERS", "TABLE_READ_LATENCY", "tile_clocks", "stream_drain",
-           "gather_clocks"]
+__all__ = ["StreamEngine", "MAX_CLUSTERS", "tile_clocks", "gather_clocks"]
 
 #: Clusters a cull-table row names at most (four 32-bit ROM words).
 MAX_CLUSTERS = 128
@@ -31,18 +30,6 @@ def gather_clocks(units, branching=4):
     return fan_out_depth(units, branching) + units + 3
 
 
-#: Clocks from an edge-term word's read address to the word on the bus: the slot table is
-#: a :class:`BankedMemory`, whose banks and multiplexer are registered.
-TABLE_READ_LATENCY = BankedMemory.READ_LATENCY
-
-
-def stream_drain(widths, shadow=None):
-    """Clocks from the read of a tile's last edge-term word until ``swap`` (or ``latch``)
-    may follow: the word's way to the bus, then the ray unit's drain
-    (:meth:`RayUnit.drain_for`)."""
-    return TABLE_READ_LATENCY - 1 + RayUnit.drain_for(widths, shadow)
-
-
 def tile_clocks(widths, units, cluster, clusters, shadow=None, shadow_clusters=0,
                 branching=4):
     """Clocks of a tile whose cull row names ``clusters`` clusters, in stream order: the
@@ -52,7 +39,7 @@ def tile_clocks(widths, units, cluster, clusters, shadow=None, shadow_clusters=0
     and their settling, or the gathering of the tile's shadow mask where that is longer
     (:func:`gather_clocks`), and the shadow pass over the ``shadow_clusters`` clusters of
     that mask (none for a tile without a hit, or a frame without shadows)."""
-    drain = stream_drain(widths, shadow)
+    drain = RayUnit.drain_for(widths, shadow)
     body = 3 + clusters * (1 + cluster * CLOCKS_PER_SLOT) + 1 + drain + 1
     if shadow is not None:
         body += max(1 + PREP_STEPS + RayUnit.prep_settle(widths, shadow),
@@ -190,7 +177,7 @@ class StreamEngine(wiring.Component):
         self.branching = branching
         self.shadow = shadow
         w = config.widths
-        self._drain = stream_drain(w, shadow)
+        self._drain = RayUnit.drain_for(w, shadow)
         super().__init__({
             "load": In(SceneLoadSignature(config.n_slots, w.coord, self.cull_words)),
             "rays": In(ray_stream(w.d, tag_width)),
@@ -224,8 +211,7 @@ class StreamEngine(wiring.Component):
 
     @property
     def drain(self):
-        """Clocks from the read of a tile's last slot word until its swap
-        (:func:`stream_drain`)."""
+        """Clocks from a tile's last slot word until its swap (:attr:`RayUnit.drain`)."""
         return self._drain
 
     @property
@@ -264,8 +250,8 @@ class StreamEngine(wiring.Component):
         v_rd = vert.read_port()
         uw = unit_widths(w, self.shadow)
         T = self.tables
-        m.submodules.etab = etab = BankedMemory(shape=signed(uw.e),
-                                                depth=T * S * SLOT_STRIDE)
+        m.submodules.etab = etab = Memory(shape=signed(uw.e),
+                                          depth=T * S * SLOT_STRIDE, init=[])
         e_wr = etab.write_port()
         e_rd = etab.read_port()
         m.submodules.mtab = mtab = Memory(shape=meta_layout(uw), depth=T * S, init=[])
@@ -447,15 +433,14 @@ class StreamEngine(wiring.Component):
             with m.If(gather < self.gather_clocks):
                 m.d.sync += gather.eq(gather + 1)
 
-        # edge-term words: read this clock, on the bus TABLE_READ_LATENCY clocks later
-        # (with their k and c)
+        # edge-term words: read this clock, on the bus the next (with their k and c)
         slot = Signal(range(T * S))
         m.d.comb += [slot.eq(base + j + Mux(light_pass, S, 0)),
                      e_rd.addr.eq(slot * SLOT_STRIDE + step)]
-        lat = TABLE_READ_LATENCY
-        word_r = delay_line(m, issue, lat, name="word_r")[-1]
-        k_r = delay_line(m, k, lat, name="k_r")[-1]
-        c_r = delay_line(m, c, lat, name="c_r")[-1]
+        word_r = Signal()
+        k_r = Signal.like(k)
+        c_r = Signal.like(c)
+        m.d.sync += [word_r.eq(issue), k_r.eq(k), c_r.eq(c)]
         m.d.comb += [src.word.eq(word_r), src.e.eq(e_rd.data), src.k.eq(k_r), src.c.eq(c_r),
                      src.swap.eq(swap)]
         if self.shadow is not None:
@@ -469,12 +454,12 @@ class StreamEngine(wiring.Component):
                     for c in range(3):
                         with m.Case(c):
                             m.d.comb += src.e.eq(pl[c])
-        # metadata: read META_DELAY clocks after the slot's first word reached the bus, so
-        # it is on the bus META_DELAY clocks after that word, and held until the next slot's
+        # metadata: read META_DELAY clocks after the slot's first word was read, so it is
+        # on the bus META_DELAY clocks after that word, and held until the next slot's
         first_word = Signal()
         m.d.comb += first_word.eq(issue & (step == 0))
-        req = delay_line(m, first_word, META_DELAY + lat - 1, name="meta_req")
-        req_slot = delay_line(m, slot, META_DELAY + lat - 1, name="meta_slot")
+        req = delay_line(m, first_word, META_DELAY, name="meta_req")
+        req_slot = delay_line(m, slot, META_DELAY, name="meta_slot")
         m.d.comb += [mt_rd.en.eq(req[-1]), mt_rd.addr.eq(req_slot[-1]),
                      src.meta.eq(mt_rd.data)]
 

@@ -26,8 +26,7 @@ MAX_DIR_BITS = 18
 
 
 def default_scene_path():
-    """Path of the embedded default scene (the trefoil knot on a ground plane under a point
-    light, with shadows)."""
+    """Path of the embedded default scene (a 48-triangle torus)."""
     return str(resources.files("crema_hw").joinpath("scenes", "default.toml"))
 
 
