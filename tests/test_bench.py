@@ -36,9 +36,10 @@ def test_bench_quick_writes_results_and_charts(tmp_path):
                         for r in knot)
     for r in grid:
         assert r["rays_per_s"] == "" or "placed at this configuration" in r["fmax_source"]
-    for r in sa:                 # a streaming-engine row: the knot build's clock
+    for r in sa:        # a streaming-engine row: the clock of a build that holds the scene
         if r["engine"] == "stream":
-            assert r["coord_bits"] == "10" and "stream-1152.json" in r["fmax_source"]
+            assert r["coord_bits"] == "10"
+            assert ("the build of" in r["fmax_source"]) == (r["rays_per_s"] != "")
     with open(res / "stability.csv") as f:
         st = list(csv.DictReader(f))
     integer = [r for r in st if r["method"].startswith("integer")]
@@ -62,6 +63,39 @@ def test_fmax_holding_takes_only_a_grid_that_holds_the_scene():
     assert fmax_holding(recs, 1, (10, 10, 16), 10)["fmax_mhz"] == 72.0
     assert fmax_holding(recs, 1, (12, 12, None), 4) is None     # no nearest stand-in
     assert fmax_holding(recs, 3, (10, 10, None), 4) is None
+
+
+def test_stream_holding_takes_only_a_build_that_holds_the_scene():
+    """A streaming-engine row's fmax is a build record of the same units with at least the
+    scene's slots (the fewest such); a smaller build does not stand in."""
+    from tools.bench import stream_holding
+
+    def rec(slots, units, fmax):
+        return dict(slots=slots, units=units, fmax_mhz=fmax, record=f"s{slots}-{units}.json")
+    recs = [rec(576, 16, 64.5), rec(2000, 16, 52.2), rec(584, 8, 62.9)]
+    assert stream_holding(recs, 208, 16)["fmax_mhz"] == 64.5
+    assert stream_holding(recs, 576, 16)["slots"] == 576
+    assert stream_holding(recs, 577, 16)["slots"] == 2000
+    assert stream_holding(recs, 2048, 16) is None               # larger than any build
+    assert stream_holding(recs, 500, 8)["fmax_mhz"] == 62.9
+    assert stream_holding(recs, 100, 4) is None                 # no build of 4 units
+
+
+def test_stream_records_are_the_current_builds_without_shadows(tmp_path):
+    """Only a streaming-engine record at the current netlist without shadows is a clock
+    for the stream columns."""
+    import json
+    from crema_hw.provenance import netlist_digest
+    from tools.bench import stream_records
+    base = dict(engine="stream", slots=576, units=16, fmax_mhz=60.0, commit="c")
+    cases = {"now.json": dict(base, netlist=netlist_digest(), shadows=False),
+             "old.json": dict(base, netlist="000000000000", shadows=False),
+             "shadow.json": dict(base, netlist=netlist_digest(), shadows=True),
+             "grid.json": dict(base, engine="grid", netlist=netlist_digest())}
+    for name, rec in cases.items():
+        (tmp_path / name).write_text(json.dumps(rec))
+    (tmp_path / "list.json").write_text("[]")
+    assert [r["record"] for r in stream_records(str(tmp_path))] == ["now.json"]
 
 
 def test_shadow_stability_sweep_counts_failures_of_each_method():

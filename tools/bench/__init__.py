@@ -8,10 +8,12 @@ renders, and software timings on this machine. Modeled hardware speed is fmax fr
 divided by K, with no board in the loop.
 
 Modules: :mod:`.scenes` (the benchmark scenes), :mod:`.records` (fmax records of the grid
-tool), :mod:`.sweeps` (speed/accuracy, software scaling, stability), :mod:`.charts` (CSV and
-PNG), :mod:`.report` (the results page); :mod:`.__main__` runs them all.
+tool and of the streaming engine's builds), :mod:`.sweeps` (speed/accuracy, software
+scaling, stability), :mod:`.charts` (CSV and PNG), :mod:`.report` (the results page);
+:mod:`.__main__` runs them all.
 """
 
-from .records import RESULTS, fmax_holding, load_records, placed
+from .records import RESULTS, fmax_holding, load_records, placed, stream_holding, stream_records
 
-__all__ = ["RESULTS", "fmax_holding", "load_records", "placed"]
+__all__ = ["RESULTS", "fmax_holding", "load_records", "placed", "stream_holding",
+           "stream_records"]

@@ -12,32 +12,12 @@ from crema_hw.errors import CremaError, atomic_write, run_cli
 from crema_hw.flow import ROUTABLE_LUT_SHARE
 
 from .charts import charts, write_csv
-from .records import RESULTS, load_records, placed
+from .records import RESULTS, load_records, placed, stream_records
 from .report import table
 from .scenes import bench_scenes
 from .sweeps import (EMBREE_CALL, PROTOTYPE_RAYS, embree_version, pareto,
                      pnr_sweep, shadow_stability, software_scaling, speed_accuracy,
                      stability)
-
-
-#: The streaming engine's record the stream columns take their ray clock from: the knot
-#: alone (``crema_hw/scenes/knot.toml``: 1,152 triangles, 16 units, no shadows).
-STREAM_RECORD = "stream-1152.json"
-
-
-def stream_record():
-    """The :data:`STREAM_RECORD` when it measured the streaming engine at the current
-    netlist (its fmax is the ray clock of the stream columns), else None."""
-    import json
-    from crema_hw.provenance import netlist_digest
-    path = os.path.join(RESULTS, STREAM_RECORD)
-    if not os.path.exists(path):
-        return None
-    with open(path) as f:
-        rec = json.load(f)
-    if rec.get("engine") != "stream" or rec.get("netlist") != netlist_digest():
-        return None
-    return rec
 
 
 def stream_crossover(sw):
@@ -50,22 +30,25 @@ def stream_crossover(sw):
     return None
 
 
-def stream_note(rec, crossover):
-    if rec is None:
-        return (f"The streaming engine's columns are empty: `docs/results/{STREAM_RECORD}` "
-                "is not a streaming-engine record at the current netlist.")
-    return (f"`stream_rays_per_s` (modeled, no board): the streaming engine with "
-            f"{rec['units']} ray units at {rec['fmax_mhz']} MHz, the fmax nextpnr reported for "
-            f"the knot's build (`docs/results/{STREAM_RECORD}`, commit {rec['commit']}: "
-            f"{rec['scene_triangles']} triangles); the engine's logic does not grow with the "
-            "triangle count (its tables do), but only that one size was placed, so the other "
-            "sizes' clock is an assumption, not a measurement. Clocks per frame come from "
-            "each scene's own cull table (`Design.frame_clocks`, checked against CXXRTL "
-            "frames); `stream_cull_share` is the share of (tile, cluster) pairs streamed. "
+def stream_note(recs, sw, crossover):
+    if not recs:
+        return ("The streaming engine's columns are empty: no streaming-engine build record "
+                "(`crema_hw.build --record`, without shadows) is at the current netlist.")
+    used = ", ".join(f"`docs/results/{r['record']}` ({r['slots']} slots, {r['units']} units, "
+                     f"{r['fmax_mhz']} MHz, commit {r['commit']})" for r in recs)
+    unheld = [r["triangles"] for r in sw if r.get("stream_fmax_mhz") is None
+              and r.get("stream_slots") is not None]
+    return ("`stream_rays_per_s` (modeled, no board): the streaming engine on each scene's own "
+            "design, its clocks a frame from the scene's own cull table "
+            "(`Design.frame_clocks`, checked against CXXRTL frames), at the fmax nextpnr "
+            "reported for the build that holds it: the fewest slots of at least the "
+            "scene's among the streaming builds recorded at this netlist: " + used + ". "
+            "A smaller build's clock is not the scene's" + (
+                f" (no speed for {', '.join(map(str, unheld))} triangles)" if unheld else "")
+            + ". `stream_cull_share` is the share of (tile, cluster) pairs streamed. "
             + ("It falls below Embree (serial, this machine) from "
                f"{crossover} triangles." if crossover else
-               "It stays above Embree (serial, this machine) over the sweep."
-               if crossover is None else ""))
+               "It stays above Embree (serial, this machine) over the sweep."))
 
 
 def main(argv=None):
@@ -91,14 +74,11 @@ def main(argv=None):
     from tools.grid_ecp5 import gateware_hash
     current = gateware_hash()
     stale = [r for r in records if r.get("gateware") != current]
-    stream_rec = stream_record()
+    stream_recs = stream_records()
     with tempfile.TemporaryDirectory() as tmp:
         scenes = bench_scenes(tmp, args.quick)
-        sa = speed_accuracy(scenes, records, args.quick, current,
-                            None if stream_rec is None else
-                            (stream_rec["fmax_mhz"], stream_rec["units"]))
-    sw = software_scaling(args.quick, stream=None if stream_rec is None else
-                          (stream_rec["fmax_mhz"], stream_rec["units"]))
+        sa = speed_accuracy(scenes, records, args.quick, current, stream_recs)
+    sw = software_scaling(args.quick, stream=stream_recs)
     # the scaling sweep: 8-bit grids, exact compare (other configurations are the
     # speed/accuracy sweep's fmax records); grids that do not fit stay in the table
     sweep = sorted((r for r in records if (r["coord_bits"], r["dir_bits"],
@@ -128,6 +108,8 @@ def main(argv=None):
                           model_rays_per_s=r["model_rays_per_s"],
                           embree_rays_per_s=r["embree_rays_per_s"], camera=r["camera"],
                           hit_share=r.get("hit_share"),
+                          stream_slots=r.get("stream_slots"),
+                          stream_fmax_mhz=r.get("stream_fmax_mhz"),
                           stream_rays_per_s=r.get("stream_rays_per_s"),
                           stream_fits_85f=r.get("stream_fits_85f"),
                           stream_cull_share=r.get("stream_cull_share"),
@@ -185,9 +167,9 @@ def main(argv=None):
           "",
           table([r for r in scaling_rows if r["kind"].startswith("software")],
                 ["triangles", "model_rays_per_s", "embree_rays_per_s", "camera",
-                 "hit_share", "stream_rays_per_s", "stream_fits_85f", "stream_cull_share",
-                 "stream_tests_per_s"]), "",
-          stream_note(stream_rec, crossover), "",
+                 "hit_share", "stream_slots", "stream_fmax_mhz", "stream_rays_per_s",
+                 "stream_fits_85f", "stream_cull_share", "stream_tests_per_s"]), "",
+          stream_note(stream_recs, sw, crossover), "",
           f"Software baseline ({embree_version() or 'embreex not installed'}): {EMBREE_CALL} "
           "`hit_share` is the share of the rays that hit the mesh. The golden model is the "
           "bit-exact numpy twin of the hardware, not a fast renderer.", "",

@@ -88,13 +88,10 @@ def charts(sa, sw, hw, st, out):
                 label="CREMA grid modeled (LFE5U-85F, 1 MAC)")
     st_rows = [r for r in sw if r.get("stream_rays_per_s")]
     if st_rows:
-        fit = [r for r in st_rows if r["stream_fits_85f"] == "yes"]
-        ax.plot([r["triangles"] for r in fit], [r["stream_rays_per_s"] for r in fit], "D-",
-                label="streaming engine modeled (LFE5U-85F, the knot build's fmax)")
-        over = [r for r in st_rows if r["stream_fits_85f"] != "yes"]
-        if over:
-            ax.plot([r["triangles"] for r in over], [r["stream_rays_per_s"] for r in over],
-                    "Dx", mfc="none", label="streaming engine: does not fit the 85F")
+        # only sizes a placed build holds have a speed (tools.bench.sweeps.stream_clock)
+        ax.plot([r["triangles"] for r in st_rows], [r["stream_rays_per_s"] for r in st_rows],
+                "D-", label="streaming engine modeled (LFE5U-85F, 16 units, the fmax of "
+                            "the build that holds each size)")
         for r in sorted(st_rows, key=lambda r: r["triangles"]):
             if r.get("embree_rays_per_s") and r["stream_rays_per_s"] < r["embree_rays_per_s"]:
                 ax.axvline(r["triangles"], color="grey", ls="--", lw=0.8)

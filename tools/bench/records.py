@@ -30,3 +30,33 @@ def fmax_holding(records, macs, config, slots, device="LFE5U-85F"):
              and (r["coord_bits"], r["dir_bits"], r.get("compare_bits", "exact"))
              == (cb, db, cmp_bits or "exact") and r["slots"] >= slots]
     return min(cands, key=lambda r: r["slots"]) if cands else None
+
+
+def stream_records(results=RESULTS):
+    """The streaming engine's build records (``crema_hw.build --record``) that measured a
+    design without shadows at the current netlist: the clocks the stream columns may be
+    charted at, fewest slots first. A record at another netlist, or of a shadow design (a
+    different engine: two MACs a unit and the light's tables), is no stand-in."""
+    import glob
+    from crema_hw.provenance import netlist_digest
+    current = netlist_digest()
+    recs = []
+    for path in sorted(glob.glob(os.path.join(results, "*.json"))):
+        with open(path) as f:
+            try:
+                rec = json.load(f)
+            except ValueError:
+                continue
+        if (isinstance(rec, dict) and rec.get("engine") == "stream" and not rec.get("shadows")
+                and rec.get("netlist") == current and rec.get("fmax_mhz")):
+            recs.append(dict(rec, record=os.path.basename(path)))
+    return sorted(recs, key=lambda r: (r["slots"], r["record"]))
+
+
+def stream_holding(records, slots, units):
+    """The streaming-engine record whose design holds a scene of ``slots`` slots on
+    ``units`` ray units: the fewest slots of at least ``slots`` with exactly that many
+    units, or None (then the scene has no measured clock: a smaller design's fmax is not
+    its speed)."""
+    cands = [r for r in records if r["units"] == units and r["slots"] >= slots]
+    return min(cands, key=lambda r: r["slots"]) if cands else None

@@ -8,8 +8,9 @@ import time
 import numpy as np
 
 from crema_hw.errors import progress
+from crema_hw.system import STREAM_UNITS
 
-from .records import fmax_holding
+from .records import fmax_holding, stream_holding
 
 #: The paper's Virtex-E prototype: 28 MHz / 64 clocks per ray.
 PROTOTYPE_RAYS = 0.44e6
@@ -78,9 +79,11 @@ def speed_accuracy(scenes, records, quick, current=None, stream=None):
     :func:`~tools.bench.records.fmax_holding`); a configuration whose grid does not fit the
     LFE5U-85F (``crema_hw.resources``) says so, and one that fits but was not placed at that
     size has no speed. ``current``: the gateware digest (older records are marked stale).
-    ``stream = (fmax_mhz, units)``, the knot's build's (a streaming engine at the current
-    netlist): each scene also gets a row for the streaming engine of that many units at the
-    default precision, its clocks a frame from its own cull table at that fmax."""
+    ``stream``: the streaming engine's build records at the current netlist
+    (:func:`~tools.bench.records.stream_records`): each scene also gets a row for the
+    streaming engine of ``crema_hw.system.STREAM_UNITS`` units (the build's default) at the default precision, its clocks a
+    frame from its own cull table, charted at the fmax of the record whose design holds the
+    scene (:func:`~tools.bench.records.stream_holding`), or with no speed."""
     from crema_hw import accuracy, model, reference
     from crema_hw.system import design_for_scene
     configs = SA_CONFIGS
@@ -117,17 +120,13 @@ def speed_accuracy(scenes, records, quick, current=None, stream=None):
             progress(f"[bench] accuracy {name} c={cb} d={db} cmp={cmp_bits} macs={macs}: "
                      f"{diff:.4%}")
             if stream is not None and (cb, db, cmp_bits, macs) == (10, 10, None, 1):
-                fmax_s, units = stream
-                sd = design_for_scene(fsc, engine="stream", units=units)
-                s_fits = fits_85f(sd)
+                sd = design_for_scene(fsc, engine="stream", units=STREAM_UNITS)
                 k = sd.frame_clocks / sd.pixels
+                fmax_s, source = stream_clock(stream, sd)
                 rows.append(dict(rows[-1], engine="stream", slots=sd.config.n_slots,
                                  macs_per_np="", clocks_per_ray=round(k, 2),
-                                 fmax_mhz=fmax_s if s_fits else None,
-                                 fmax_source=(f"streaming engine, {units} units: the fmax of "
-                                              "the knot's build (stream-1152.json)"
-                                              if s_fits else "does not fit the LFE5U-85F"),
-                                 rays_per_s=round(fmax_s * 1e6 / k) if s_fits else None,
+                                 fmax_mhz=fmax_s, fmax_source=source,
+                                 rays_per_s=round(fmax_s * 1e6 / k) if fmax_s else None,
                                  default=False))
     return rows
 
@@ -149,28 +148,48 @@ def pareto(rows):
 
 # --------------------------------------------------------------------------- 2. scaling
 
-def stream_modeled(fs, fmax_mhz, units):
-    """The streaming engine's modeled rays/s on a scene at a measured ray clock: the
-    design's frame clocks (its cull table, ``Design.frame_clocks``) at ``fmax_mhz``, and
-    whether the design fits the LFE5U-85F (``crema_hw.resources``)."""
+def stream_clock(stream, d):
+    """``(fmax_mhz, source)`` for the streaming-engine design ``d`` of a scene: the fmax
+    of the build record (of ``stream``) whose design holds it, or ``(None, why not)``:
+    the design does not fit the LFE5U-85F, or no placed design holds that many slots."""
+    if not fits_85f(d):
+        return None, "does not fit the LFE5U-85F"
+    rec = stream_holding(stream, d.config.n_slots, d.units)
+    if rec is None:
+        return None, (f"not placed: no streaming-engine build of {d.config.n_slots} or more "
+                      f"slots on {d.units} units at this netlist")
+    return rec["fmax_mhz"], (f"streaming engine, {rec['units']} units: the fmax of the build "
+                             f"of {rec['slots']} slots ({rec['record']})")
+
+
+def stream_modeled(fs, stream):
+    """The streaming engine's modeled rays/s on a scene: the design's frame clocks (its
+    cull table, ``Design.frame_clocks``) at the fmax of the build record that holds the
+    design (:func:`stream_clock`; none, no speed), and whether the design fits the
+    LFE5U-85F (``crema_hw.resources``)."""
     from crema_hw.system import design_for_scene
-    d = design_for_scene(fs, engine="stream", units=units)
-    fits = fits_85f(d)
-    return dict(stream_rays_per_s=round(fmax_mhz * 1e6 * d.pixels / d.frame_clocks),
-                stream_fits_85f="yes" if fits else "does not fit the 85F",
+    d = design_for_scene(fs, engine="stream", units=STREAM_UNITS)
+    fmax, source = stream_clock(stream, d)
+    return dict(stream_slots=d.config.n_slots,
+                stream_rays_per_s=round(fmax * 1e6 * d.pixels / d.frame_clocks) if fmax
+                else None,
+                stream_fmax_mhz=fmax, stream_fmax_source=source,
+                stream_fits_85f="yes" if fits_85f(d) else "does not fit the 85F",
                 stream_cull_share=round(float(d.masks.mean()), 3),
-                stream_tests_per_s=round(fmax_mhz * 1e6 * d.tests_per_frame / d.frame_clocks))
+                stream_tests_per_s=round(fmax * 1e6 * d.tests_per_frame / d.frame_clocks)
+                if fmax else None)
 
 
 def software_scaling(quick, stream=None):
     """Golden model and Embree rays/s against triangle count on this machine; with
-    ``stream=(fmax_mhz, units)`` also the streaming engine's modeled rays/s on the same
-    scenes (:func:`stream_modeled`)."""
+    ``stream`` (the streaming engine's build records) also the streaming engine's modeled
+    rays/s on the same scenes (:func:`stream_modeled`). The largest size is the largest
+    streaming design placed (4,000 triangles), so every size has a design that holds it."""
     import trimesh
     from crema_hw import model
     from crema_hw.scene import load_scene, quantise
     rows = []
-    counts = [16, 64, 256] if quick else [16, 64, 256, 1024, 2048, 4096]
+    counts = [16, 64, 256] if quick else [16, 64, 256, 1024, 2048, 4000]
     with tempfile.TemporaryDirectory() as tmp:
         for n in counts:
             sub = max(1, math.ceil(math.log(max(n, 20) / 20, 4)))
@@ -200,7 +219,7 @@ def software_scaling(quick, stream=None):
             else:
                 row["embree_rays_per_s"] = None
             if stream is not None:
-                row.update(stream_modeled(fs, *stream))
+                row.update(stream_modeled(fs, stream))
             rows.append(row)
             progress(f"[bench] software {n} triangles: model {row['model_rays_per_s']} rays/s")
     return rows
