@@ -1,0 +1,100 @@
+"""The re-measurement planner: one job per stale record, at that record's configuration,
+balanced over the lanes; it runs only from a clean checkout."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from crema_hw.errors import CremaError
+from tools import remeasure
+
+
+def _grid(**kw):
+    rec = dict(engine="grid", device="LFE5U-85F", slots=14, macs_per_np=1, coord_bits=10,
+               dir_bits=10, compare_bits="exact", target_mhz=75.0, router="router2",
+               gateware="000000000000", fits=True, fmax_mhz=80.0, pnr_seconds=300.0,
+               synth_seconds=60.0)
+    rec.update(kw)
+    return rec
+
+
+def test_grid_job_repeats_the_records_configuration():
+    job = remeasure.grid_job(_grid(device="LFE5U-25F", compare_bits=16, router="router1"))
+    a = job.argv
+    assert a[:2] == ["-m", "tools.grid_ecp5"]
+    for flag, value in (("--variant", "25F"), ("--slots", "14"), ("--macs", "1"),
+                        ("--coord-bits", "10"), ("--dir-bits", "10"), ("--router", "router1"),
+                        ("--compare-bits", "16"), ("--target", "75"), ("--out", "{out}")):
+        assert a[a.index(flag) + 1] == value, flag
+    assert "--pnr-minutes" not in a and job.minutes == 6.0
+    exact = remeasure.grid_job(_grid()).argv
+    assert "--compare-bits" not in exact
+
+
+def test_a_stopped_grid_is_stopped_again():
+    """A record whose place and route was stopped is re-run with a time limit."""
+    rec = _grid(fits=None, fmax_mhz=None, pnr_progress={"stage": "routing"})
+    del rec["pnr_seconds"]
+    job = remeasure.grid_job(rec)
+    assert job.argv[job.argv.index("--pnr-minutes") + 1] == str(remeasure.STOPPED_PNR_MINUTES)
+    assert job.minutes == remeasure.STOPPED_PNR_MINUTES + 5
+    limited = remeasure.grid_job(_grid(), pnr_minutes=7)
+    assert limited.argv[limited.argv.index("--pnr-minutes") + 1] == "7"
+
+
+def test_build_job_runs_the_records_command_in_the_lane():
+    rec = dict(command="python -m crema_hw.build --board ulx3s --scene s.toml --seed 2 "
+                       "--out /tmp/old --record docs/results/x.json",
+               times_s={"synth": 120.0, "pnr": 600.0})
+    job = remeasure.build_job("docs/results/x.json", rec)
+    assert job.argv == ["-m", "crema_hw.build", "--board", "ulx3s", "--scene", "s.toml",
+                        "--seed", "2", "--out", "{build}", "--record", "docs/results/x.json"]
+    assert job.minutes == 12.0 and job.record == "docs/results/x.json"
+    with pytest.raises(CremaError, match="not a crema_hw.build run"):
+        remeasure.build_job("docs/results/y.json", dict(command="rm -rf /"))
+
+
+def test_lanes_take_the_longest_first_into_the_shortest_queue():
+    jobs = [remeasure.Job(str(m), "grid", [], m) for m in (5, 60, 10, 30, 25, 5)]
+    q = remeasure.lanes(jobs, 2)
+    assert [[j.minutes for j in lane] for lane in q] == [[60, 5, 5], [30, 25, 10]]
+    assert len(remeasure.lanes(jobs[:1], 4)) == 1       # no empty lanes
+
+
+def test_plan_takes_only_the_stale_records(tmp_path):
+    from crema_hw.provenance import netlist_digest
+    from tools.grid_ecp5 import gateware_hash
+    results = tmp_path / "docs" / "results"
+    results.mkdir(parents=True)
+    grid = [_grid(slots=8, gateware=gateware_hash()), _grid(slots=16)]
+    (results / "grid-ecp5.json").write_text(json.dumps(grid))
+    cmd = "python -m crema_hw.build --board ulx3s --record docs/results/{}.json"
+    (results / "now.json").write_text(json.dumps(dict(netlist=netlist_digest(),
+                                                      command=cmd.format("now"))))
+    (results / "old.json").write_text(json.dumps(dict(netlist="000000000000",
+                                                      command=cmd.format("old"))))
+    (results / "table.json").write_text("[1, 2]")       # not a record: left alone
+    names = [j.name for j in remeasure.plan(str(tmp_path))]
+    assert names == ["grid LFE5U-85F 16 slots 1 MAC 10/10 bits", "build old.json"]
+    assert len(remeasure.plan(str(tmp_path), everything=True)) == 4
+    assert [j.name for j in remeasure.plan(str(tmp_path), only=["build"])] == ["build old.json"]
+
+
+def test_run_refuses_a_dirty_checkout(monkeypatch):
+    import crema_hw.provenance
+    monkeypatch.setattr(crema_hw.provenance, "commit", lambda: "0123456789ab+dirty")
+    with pytest.raises(CremaError, match="clean git checkout"):
+        remeasure.run([], 1)
+
+
+def test_cli_dry_run_prints_the_plan_and_bad_lanes_are_one_line():
+    r = subprocess.run([sys.executable, "-m", "tools.remeasure", "--dry-run"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert "lane 0:" in r.stdout or "nothing to re-measure" in r.stdout
+    r = subprocess.run([sys.executable, "-m", "tools.remeasure", "--lanes", "0"],
+                       capture_output=True, text=True)
+    assert r.returncode != 0 and "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and "--lanes" in r.stderr

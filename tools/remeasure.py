@@ -1,0 +1,264 @@
+"""``python -m tools.remeasure``: re-measure the records that are stale, from a clean tree.
+
+A record is written by the tool that measured it, never by hand, and it names the digest of
+the netlist it measured. When the gateware, the flow or the tools change, every record at
+the old digest is stale. This tool re-runs them:
+
+* a **grid record** (``docs/results/grid-ecp5.json``) by the grid tool at the same
+  configuration (device, slots, MACs, precisions, compare width, router, target clock);
+* a **build record** (``docs/results/*.json`` written by ``crema_hw.build --record``) by
+  the record's own ``command``, with the build folder moved into the lane.
+
+Jobs go to ``--lanes`` git worktrees of ``HEAD`` (one heavy job per core), the longest
+first, each lane to the shortest queue (the estimate is the record's own synthesis and
+place-and-route seconds). Each job writes into its lane; at the end the grid records are
+folded in with ``tools.grid_ecp5 --merge`` and the build records copied over. Nothing is
+committed: ``git diff docs/results`` shows what changed.
+
+A job that ends without a record (a tool that stopped with an error, such as a yosys
+assertion) leaves the old record as it was, stale, and the summary names it.
+"""
+
+import argparse
+import dataclasses
+import glob
+import json
+import os
+import shlex
+import shutil
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+
+from crema_hw.errors import CremaError, progress, run_cli
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+RESULTS = os.path.join("docs", "results")
+GRID_RECORDS = os.path.join(RESULTS, "grid-ecp5.json")
+
+#: nextpnr's time limit for a grid whose record was itself stopped before routing ended.
+STOPPED_PNR_MINUTES = 20
+#: Estimate for a job whose record gives no times.
+UNKNOWN_MINUTES = 30
+
+
+@dataclasses.dataclass
+class Job:
+    """One re-measurement.
+
+    Members
+    -------
+    name : what it measures, for progress lines and ``--only``
+    kind : ``"grid"`` or ``"build"``
+    argv : the tool's arguments after ``python``; ``{out}`` and ``{build}`` stand for the
+        lane's record file and build folder
+    minutes : the estimate the lanes are balanced by
+    record : the build record's path under ``docs/results`` (build jobs)
+    """
+    name: str
+    kind: str
+    argv: list
+    minutes: float
+    record: str = None
+
+
+def grid_job(rec, pnr_minutes=None):
+    """The grid tool's job that re-measures ``rec`` at its own configuration."""
+    variant = rec["device"].removeprefix("LFE5U-")
+    argv = ["-m", "tools.grid_ecp5", "--variant", variant, "--slots", str(rec["slots"]),
+            "--macs", str(rec["macs_per_np"]), "--coord-bits", str(rec["coord_bits"]),
+            "--dir-bits", str(rec["dir_bits"]), "--router", rec.get("router") or "router2",
+            "--target", f"{rec.get('target_mhz', 75.0):g}", "--out", "{out}"]
+    if rec.get("compare_bits", "exact") != "exact":
+        argv += ["--compare-bits", str(rec["compare_bits"])]
+    stopped = rec.get("fits") is None and "pnr_progress" in rec
+    if pnr_minutes is None and stopped:
+        pnr_minutes = STOPPED_PNR_MINUTES
+    if pnr_minutes is not None:
+        argv += ["--pnr-minutes", f"{pnr_minutes:g}"]
+    if "pnr_seconds" in rec:
+        minutes = (rec["pnr_seconds"] + rec.get("synth_seconds", 0)) / 60
+    elif pnr_minutes is not None:
+        minutes = pnr_minutes + 5
+    else:
+        minutes = UNKNOWN_MINUTES
+    cmp_ = rec.get("compare_bits", "exact")
+    name = (f"grid {rec['device']} {rec['slots']} slots {rec['macs_per_np']} MAC "
+            f"{rec['coord_bits']}/{rec['dir_bits']} bits"
+            + ("" if cmp_ == "exact" else f" compare {cmp_}"))
+    return Job(name, "grid", argv, round(minutes, 1))
+
+
+def build_job(record, rec):
+    """The build's job that re-records ``record`` (a path under ``docs/results``) by the
+    record's own command, its build folder moved into the lane."""
+    words = shlex.split(rec.get("command", ""))
+    if words[:3] != ["python", "-m", "crema_hw.build"]:
+        raise CremaError(f"{record}: its command is not a crema_hw.build run: "
+                         f"{rec.get('command')!r}")
+    argv, skip = [], False
+    for i, w in enumerate(words[1:]):
+        if skip:
+            skip = False
+            continue
+        if w in ("--out", "--record"):
+            skip = True
+            continue
+        argv.append(w)
+    argv += ["--out", "{build}", "--record", record]
+    times = rec.get("times_s") or {}
+    minutes = sum(v for v in times.values() if isinstance(v, (int, float))) / 60 or \
+        UNKNOWN_MINUTES
+    return Job(f"build {os.path.basename(record)}", "build", argv, round(minutes, 1), record)
+
+
+def plan(root=ROOT, *, everything=False, only=(), pnr_minutes=None):
+    """Jobs for the stale records under ``root`` (every record with ``everything``),
+    narrowed to the names containing one of ``only``."""
+    from crema_hw.provenance import netlist_digest
+    from tools.grid_ecp5 import gateware_hash
+    grid_now, design_now = gateware_hash(), netlist_digest()
+    jobs = []
+    grid_path = os.path.join(root, GRID_RECORDS)
+    if os.path.exists(grid_path):
+        with open(grid_path) as f:
+            for rec in json.load(f):
+                if everything or rec.get("gateware") != grid_now:
+                    jobs.append(grid_job(rec, pnr_minutes))
+    for path in sorted(glob.glob(os.path.join(root, RESULTS, "*.json"))):
+        if os.path.abspath(path) == os.path.abspath(grid_path):
+            continue
+        with open(path) as f:
+            try:
+                rec = json.load(f)
+            except ValueError:
+                continue
+        if not (isinstance(rec, dict) and "netlist" in rec and "command" in rec):
+            continue
+        if everything or rec["netlist"] != design_now:
+            jobs.append(build_job(os.path.relpath(path, root), rec))
+    if only:
+        jobs = [j for j in jobs if any(o in j.name for o in only)]
+    return jobs
+
+
+def lanes(jobs, n):
+    """``jobs`` in ``n`` queues: the longest first, each to the shortest queue."""
+    queues = [[] for _ in range(max(1, n))]
+    for job in sorted(jobs, key=lambda j: -j.minutes):
+        min(queues, key=lambda q: sum(j.minutes for j in q)).append(job)
+    return [q for q in queues if q]
+
+
+def _run_lane(k, queue, tree, work, results, log_dir, head):
+    for i, job in enumerate(queue):
+        out = os.path.join(work, f"lane{k}-job{i}.json")
+        build = os.path.join(work, f"lane{k}-build{i}")
+        argv = [a.replace("{out}", out).replace("{build}", build) for a in job.argv]
+        log = os.path.join(log_dir, f"lane{k}-job{i}.log")
+        progress(f"[remeasure] lane {k}, {i + 1}/{len(queue)}: {job.name} "
+                 f"(about {job.minutes:.0f} min; log {log})")
+        t0 = time.monotonic()
+        with open(log, "w") as f:
+            r = subprocess.run([sys.executable, *argv], cwd=tree, stdout=f,
+                               stderr=subprocess.STDOUT)
+        minutes = (time.monotonic() - t0) / 60
+        if job.kind == "grid":
+            made = os.path.exists(out)
+        else:       # the lane's copy of the old record until the build writes its own
+            with open(os.path.join(tree, job.record)) as f:
+                made = json.load(f).get("commit") == head
+        results.append((job, out if job.kind == "grid" else os.path.join(tree, job.record),
+                        made, r.returncode, minutes, log))
+        progress(f"[remeasure] lane {k}: {job.name}: "
+                 f"{'recorded' if made else 'no record'} (exit {r.returncode}) in "
+                 f"{minutes:.0f} min")
+        shutil.rmtree(build, ignore_errors=True)
+
+
+def run(jobs, n_lanes, root=ROOT, keep=False, log_dir=None):
+    """Run ``jobs`` in ``n_lanes`` worktrees of HEAD; fold the records into ``root``."""
+    from crema_hw.provenance import commit
+    c = commit()
+    if c is None or c.endswith("+dirty"):
+        raise CremaError("tools.remeasure needs a clean git checkout (commit first): "
+                         "records name the commit they measured")
+    work = tempfile.mkdtemp(prefix="remeasure-")
+    log_dir = log_dir or work
+    os.makedirs(log_dir, exist_ok=True)
+    queues = lanes(jobs, n_lanes)
+    trees, threads, results = [], [], []
+    try:
+        for k, queue in enumerate(queues):
+            tree = os.path.join(work, f"lane{k}")
+            subprocess.run(["git", "worktree", "add", "--detach", "-q", tree, "HEAD"],
+                           cwd=root, check=True, capture_output=True)
+            trees.append(tree)
+            t = threading.Thread(target=_run_lane, args=(k, queue, tree, work, results,
+                                                         log_dir, c), daemon=True)
+            t.start()
+            threads.append(t)
+        for t in threads:
+            t.join()
+    finally:
+        grid_files = [path for job, path, made, *_ in results if job.kind == "grid" and made]
+        if grid_files:
+            from tools.grid_ecp5 import main as grid_main
+            grid_main(["--merge", *grid_files, "--out", os.path.join(root, GRID_RECORDS)])
+        for job, path, made, *_ in results:
+            if job.kind == "build" and made:
+                shutil.copyfile(path, os.path.join(root, job.record))
+        if not keep:
+            for tree in trees:
+                subprocess.run(["git", "worktree", "remove", "--force", tree], cwd=root,
+                               capture_output=True)
+    return results
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(
+        prog="python -m tools.remeasure",
+        description="Re-measure the records at a stale netlist digest (or all of them) "
+                    "from a clean checkout, in parallel git worktrees, and fold the new "
+                    "records into docs/results.")
+    p.add_argument("--all", action="store_true", help="every record, stale or not")
+    p.add_argument("--only", nargs="+", default=(), metavar="TEXT",
+                   help="only the jobs whose name contains one of these (see --dry-run)")
+    p.add_argument("--lanes", type=int, default=2,
+                   help="jobs at once, each in its own worktree (default 2: one per core)")
+    p.add_argument("--pnr-minutes", type=float, default=None,
+                   help="stop every grid's place and route after this long (default: none, "
+                        f"or {STOPPED_PNR_MINUTES} for a grid whose record was stopped)")
+    p.add_argument("--dry-run", action="store_true", help="print the plan and stop")
+    p.add_argument("--keep", action="store_true", help="keep the lanes' worktrees")
+    args = p.parse_args(argv)
+    if args.lanes < 1:
+        raise CremaError(f"--lanes must be 1 or more, not {args.lanes}")
+    if args.pnr_minutes is not None and not args.pnr_minutes > 0:
+        raise CremaError(f"--pnr-minutes must be positive, not {args.pnr_minutes}")
+    jobs = plan(everything=args.all, only=args.only, pnr_minutes=args.pnr_minutes)
+    if not jobs:
+        print("nothing to re-measure: every record is at the current digest")
+        return 0
+    queues = lanes(jobs, args.lanes)
+    for k, queue in enumerate(queues):
+        total = sum(j.minutes for j in queue)
+        print(f"lane {k}: {len(queue)} job(s), about {total:.0f} min")
+        for j in queue:
+            print(f"  {j.minutes:6.1f} min  {j.name}:  python "
+                  + " ".join(shlex.quote(a) for a in j.argv))
+    if args.dry_run:
+        return 0
+    results = run(jobs, args.lanes)
+    missing = [(job, code, log) for job, _, made, code, _, log in results if not made]
+    print(f"{len(results) - len(missing)} of {len(jobs)} record(s) re-measured "
+          f"(git diff {RESULTS} shows them)")
+    for job, code, log in missing:
+        print(f"  no record: {job.name} (exit {code}; {log}); its old record stays stale")
+    return 1 if missing else 0
+
+
+if __name__ == "__main__":
+    run_cli(main)
