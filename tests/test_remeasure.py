@@ -31,6 +31,8 @@ def test_grid_job_repeats_the_records_configuration():
     assert "--pnr-minutes" not in a and job.minutes == 6.0
     exact = remeasure.grid_job(_grid()).argv
     assert "--compare-bits" not in exact
+    other = remeasure.grid_job(_grid(), router="router1").argv
+    assert other[other.index("--router") + 1] == "router1"
 
 
 def test_a_stopped_grid_is_stopped_again():

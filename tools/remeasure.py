@@ -33,6 +33,7 @@ import threading
 import time
 
 from crema_hw.errors import CremaError, progress, run_cli
+from crema_hw.flow import ROUTERS
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 RESULTS = os.path.join("docs", "results")
@@ -64,12 +65,14 @@ class Job:
     record: str = None
 
 
-def grid_job(rec, pnr_minutes=None):
-    """The grid tool's job that re-measures ``rec`` at its own configuration."""
+def grid_job(rec, pnr_minutes=None, router=None):
+    """The grid tool's job that re-measures ``rec`` at its own configuration (``router``,
+    if given, in place of the record's)."""
     variant = rec["device"].removeprefix("LFE5U-")
     argv = ["-m", "tools.grid_ecp5", "--variant", variant, "--slots", str(rec["slots"]),
             "--macs", str(rec["macs_per_np"]), "--coord-bits", str(rec["coord_bits"]),
-            "--dir-bits", str(rec["dir_bits"]), "--router", rec.get("router") or "router2",
+            "--dir-bits", str(rec["dir_bits"]),
+            "--router", router or rec.get("router") or "router2",
             "--target", f"{rec.get('target_mhz', 75.0):g}", "--out", "{out}"]
     if rec.get("compare_bits", "exact") != "exact":
         argv += ["--compare-bits", str(rec["compare_bits"])]
@@ -114,7 +117,7 @@ def build_job(record, rec):
     return Job(f"build {os.path.basename(record)}", "build", argv, round(minutes, 1), record)
 
 
-def plan(root=ROOT, *, everything=False, only=(), pnr_minutes=None):
+def plan(root=ROOT, *, everything=False, only=(), pnr_minutes=None, router=None):
     """Jobs for the stale records under ``root`` (every record with ``everything``),
     narrowed to the names containing one of ``only``."""
     from crema_hw.provenance import netlist_digest
@@ -126,7 +129,7 @@ def plan(root=ROOT, *, everything=False, only=(), pnr_minutes=None):
         with open(grid_path) as f:
             for rec in json.load(f):
                 if everything or rec.get("gateware") != grid_now:
-                    jobs.append(grid_job(rec, pnr_minutes))
+                    jobs.append(grid_job(rec, pnr_minutes, router))
     for path in sorted(glob.glob(os.path.join(root, RESULTS, "*.json"))):
         if os.path.abspath(path) == os.path.abspath(grid_path):
             continue
@@ -231,6 +234,8 @@ def main(argv=None):
     p.add_argument("--pnr-minutes", type=float, default=None,
                    help="stop every grid's place and route after this long (default: none, "
                         f"or {STOPPED_PNR_MINUTES} for a grid whose record was stopped)")
+    p.add_argument("--router", choices=ROUTERS, default=None,
+                   help="route every grid with this router (default: each record's own)")
     p.add_argument("--dry-run", action="store_true", help="print the plan and stop")
     p.add_argument("--keep", action="store_true", help="keep the lanes' worktrees")
     args = p.parse_args(argv)
@@ -238,7 +243,8 @@ def main(argv=None):
         raise CremaError(f"--lanes must be 1 or more, not {args.lanes}")
     if args.pnr_minutes is not None and not args.pnr_minutes > 0:
         raise CremaError(f"--pnr-minutes must be positive, not {args.pnr_minutes}")
-    jobs = plan(everything=args.all, only=args.only, pnr_minutes=args.pnr_minutes)
+    jobs = plan(everything=args.all, only=args.only, pnr_minutes=args.pnr_minutes,
+                router=args.router)
     if not jobs:
         print("nothing to re-measure: every record is at the current digest")
         return 0
