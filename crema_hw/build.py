@@ -267,13 +267,10 @@ def main(argv=None):
         raise CremaError(f"--out {args.out}: is a file, not a folder")
     if args.record is not None:
         from .errors import check_outputs
-        from .provenance import commit, netlist_digest
+        from .provenance import clean_commit, netlist_digest
         check_outputs(("--record", args.record, (".json",)))
-        c = commit()
-        if c is None or c.endswith("+dirty"):
-            raise CremaError("--record needs a clean git checkout (commit first): a record "
-                             "names the commit it measured")
-        args.measured = (c, netlist_digest())     # what is built, taken before the build
+        # what is built, taken before the build
+        args.measured = (clean_commit("--record"), netlist_digest())
     from boards.ulx3s import plan_clocks
     try:
         plan_clocks(args.ray_mhz)

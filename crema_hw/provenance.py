@@ -5,7 +5,7 @@ import hashlib
 import os
 import subprocess
 
-__all__ = ["commit", "netlist_digest", "tool_versions", "NETLIST_SOURCES", "DESIGN_SOURCES"]
+__all__ = ["clean_commit", "commit", "netlist_digest", "tool_versions", "NETLIST_SOURCES", "DESIGN_SOURCES"]
 
 _ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -37,6 +37,17 @@ def commit():
     except (OSError, subprocess.CalledProcessError):
         return None
     return head + ("+dirty" if dirty else "")
+
+
+def clean_commit(who):
+    """The checkout's commit, for a record; raises CremaError naming ``who`` outside a git
+    checkout or with uncommitted changes (a record names the commit it measured)."""
+    from .errors import CremaError
+    c = commit()
+    if c is None or c.endswith("+dirty"):
+        raise CremaError(f"{who} needs a clean git checkout (commit first): a record names "
+                         "the commit it measured")
+    return c
 
 
 def tool_versions():

@@ -88,7 +88,7 @@ def test_run_refuses_a_dirty_checkout(monkeypatch):
     import crema_hw.provenance
     monkeypatch.setattr(crema_hw.provenance, "commit", lambda: "0123456789ab+dirty")
     with pytest.raises(CremaError, match="clean git checkout"):
-        remeasure.run([], 1)
+        remeasure.run([])
 
 
 def test_cli_dry_run_prints_the_plan_and_bad_lanes_are_one_line():

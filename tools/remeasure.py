@@ -21,7 +21,6 @@ assertion) leaves the old record as it was, stale, and the summary names it.
 
 import argparse
 import dataclasses
-import glob
 import json
 import os
 import shlex
@@ -34,9 +33,9 @@ import time
 
 from crema_hw.errors import CremaError, progress, run_cli
 from crema_hw.flow import ROUTERS
+from tools.bench.records import RESULTS, build_records
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-RESULTS = os.path.join("docs", "results")
 GRID_RECORDS = os.path.join(RESULTS, "grid-ecp5.json")
 
 #: nextpnr's time limit for a grid whose record was itself stopped before routing ended.
@@ -74,8 +73,9 @@ def grid_job(rec, pnr_minutes=None, router=None):
             "--dir-bits", str(rec["dir_bits"]),
             "--router", router or rec.get("router") or "router2",
             "--target", f"{rec.get('target_mhz', 75.0):g}", "--out", "{out}"]
-    if rec.get("compare_bits", "exact") != "exact":
-        argv += ["--compare-bits", str(rec["compare_bits"])]
+    cmp_ = rec.get("compare_bits", "exact")
+    if cmp_ != "exact":
+        argv += ["--compare-bits", str(cmp_)]
     stopped = rec.get("fits") is None and "pnr_progress" in rec
     if pnr_minutes is None and stopped:
         pnr_minutes = STOPPED_PNR_MINUTES
@@ -87,7 +87,6 @@ def grid_job(rec, pnr_minutes=None, router=None):
         minutes = pnr_minutes + 5
     else:
         minutes = UNKNOWN_MINUTES
-    cmp_ = rec.get("compare_bits", "exact")
     name = (f"grid {rec['device']} {rec['slots']} slots {rec['macs_per_np']} MAC "
             f"{rec['coord_bits']}/{rec['dir_bits']} bits"
             + ("" if cmp_ == "exact" else f" compare {cmp_}"))
@@ -102,7 +101,7 @@ def build_job(record, rec):
         raise CremaError(f"{record}: its command is not a crema_hw.build run: "
                          f"{rec.get('command')!r}")
     argv, skip = [], False
-    for i, w in enumerate(words[1:]):
+    for w in words[1:]:
         if skip:
             skip = False
             continue
@@ -130,17 +129,8 @@ def plan(root=ROOT, *, everything=False, only=(), pnr_minutes=None, router=None)
             for rec in json.load(f):
                 if everything or rec.get("gateware") != grid_now:
                     jobs.append(grid_job(rec, pnr_minutes, router))
-    for path in sorted(glob.glob(os.path.join(root, RESULTS, "*.json"))):
-        if os.path.abspath(path) == os.path.abspath(grid_path):
-            continue
-        with open(path) as f:
-            try:
-                rec = json.load(f)
-            except ValueError:
-                continue
-        if not (isinstance(rec, dict) and "netlist" in rec and "command" in rec):
-            continue
-        if everything or rec["netlist"] != design_now:
+    for path, rec in build_records(os.path.join(root, RESULTS)):
+        if "command" in rec and (everything or rec["netlist"] != design_now):
             jobs.append(build_job(os.path.relpath(path, root), rec))
     if only:
         jobs = [j for j in jobs if any(o in j.name for o in only)]
@@ -181,17 +171,14 @@ def _run_lane(k, queue, tree, work, results, log_dir, head):
         shutil.rmtree(build, ignore_errors=True)
 
 
-def run(jobs, n_lanes, root=ROOT, keep=False, log_dir=None):
-    """Run ``jobs`` in ``n_lanes`` worktrees of HEAD; fold the records into ``root``."""
-    from crema_hw.provenance import commit
-    c = commit()
-    if c is None or c.endswith("+dirty"):
-        raise CremaError("tools.remeasure needs a clean git checkout (commit first): "
-                         "records name the commit they measured")
+def run(queues, root=ROOT, keep=False, log_dir=None):
+    """Run each queue of jobs (:func:`lanes`) in its own worktree of HEAD; fold the
+    records into ``root``."""
+    from crema_hw.provenance import clean_commit
+    c = clean_commit("tools.remeasure")
     work = tempfile.mkdtemp(prefix="remeasure-")
     log_dir = log_dir or work
     os.makedirs(log_dir, exist_ok=True)
-    queues = lanes(jobs, n_lanes)
     trees, threads, results = [], [], []
     try:
         for k, queue in enumerate(queues):
@@ -257,7 +244,7 @@ def main(argv=None):
                   + " ".join(shlex.quote(a) for a in j.argv))
     if args.dry_run:
         return 0
-    results = run(jobs, args.lanes)
+    results = run(queues)
     missing = [(job, code, log) for job, _, made, code, _, log in results if not made]
     print(f"{len(results) - len(missing)} of {len(jobs)} record(s) re-measured "
           f"(git diff {RESULTS} shows them)")

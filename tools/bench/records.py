@@ -1,5 +1,7 @@
-"""The grid tool's place-and-route records, and the fmax a configuration is charted at."""
+"""The measuring tools' records (the grid tool's place-and-route records, the builds'
+records), and the fmax a configuration is charted at."""
 
+import glob
 import json
 import os
 
@@ -32,24 +34,32 @@ def fmax_holding(records, macs, config, slots, device="LFE5U-85F"):
     return min(cands, key=lambda r: r["slots"]) if cands else None
 
 
-def stream_records(results=RESULTS):
-    """The streaming engine's build records (``crema_hw.build --record``) that measured a
-    design without shadows at the current netlist: the clocks the stream columns may be
-    charted at, fewest slots first. A record at another netlist, or of a shadow design (a
-    different engine: two MACs a unit and the light's tables), is no stand-in."""
-    import glob
-    from crema_hw.provenance import netlist_digest
-    current = netlist_digest()
-    recs = []
+def build_records(results=RESULTS):
+    """``(path, record)`` of every build record (``crema_hw.build --record``: a JSON object
+    naming its ``netlist``) under ``results``, by path; the grid tool's list and other
+    files are left out."""
+    out = []
     for path in sorted(glob.glob(os.path.join(results, "*.json"))):
         with open(path) as f:
             try:
                 rec = json.load(f)
             except ValueError:
                 continue
-        if (isinstance(rec, dict) and rec.get("engine") == "stream" and not rec.get("shadows")
-                and rec.get("netlist") == current and rec.get("fmax_mhz")):
-            recs.append(dict(rec, record=os.path.basename(path)))
+        if isinstance(rec, dict) and "netlist" in rec:
+            out.append((path, rec))
+    return out
+
+
+def stream_records(results=RESULTS):
+    """The streaming engine's build records (:func:`build_records`) that measured a
+    design without shadows at the current netlist: the clocks the stream columns may be
+    charted at, fewest slots first. A record at another netlist, or of a shadow design (a
+    different engine: two MACs a unit and the light's tables), is no stand-in."""
+    from crema_hw.provenance import netlist_digest
+    current = netlist_digest()
+    recs = [dict(rec, record=os.path.basename(path)) for path, rec in build_records(results)
+            if rec.get("engine") == "stream" and not rec.get("shadows")
+            and rec["netlist"] == current and rec.get("fmax_mhz")]
     return sorted(recs, key=lambda r: (r["slots"], r["record"]))
 
 

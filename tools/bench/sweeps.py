@@ -122,7 +122,7 @@ def speed_accuracy(scenes, records, quick, current=None, stream=None):
             if stream is not None and (cb, db, cmp_bits, macs) == (10, 10, None, 1):
                 sd = design_for_scene(fsc, engine="stream", units=STREAM_UNITS)
                 k = sd.frame_clocks / sd.pixels
-                fmax_s, source = stream_clock(stream, sd)
+                fmax_s, source = stream_clock(stream, sd, fits_85f(sd))
                 rows.append(dict(rows[-1], engine="stream", slots=sd.config.n_slots,
                                  macs_per_np="", clocks_per_ray=round(k, 2),
                                  fmax_mhz=fmax_s, fmax_source=source,
@@ -148,11 +148,12 @@ def pareto(rows):
 
 # --------------------------------------------------------------------------- 2. scaling
 
-def stream_clock(stream, d):
-    """``(fmax_mhz, source)`` for the streaming-engine design ``d`` of a scene: the fmax
-    of the build record (of ``stream``) whose design holds it, or ``(None, why not)``:
-    the design does not fit the LFE5U-85F, or no placed design holds that many slots."""
-    if not fits_85f(d):
+def stream_clock(stream, d, fits):
+    """``(fmax_mhz, source)`` for the streaming-engine design ``d`` of a scene (``fits``:
+    it fits the LFE5U-85F, :func:`fits_85f`): the fmax of the build record (of ``stream``)
+    whose design holds it, or ``(None, why not)``: the design does not fit, or no placed
+    design holds that many slots."""
+    if not fits:
         return None, "does not fit the LFE5U-85F"
     rec = stream_holding(stream, d.config.n_slots, d.units)
     if rec is None:
@@ -169,12 +170,13 @@ def stream_modeled(fs, stream):
     LFE5U-85F (``crema_hw.resources``)."""
     from crema_hw.system import design_for_scene
     d = design_for_scene(fs, engine="stream", units=STREAM_UNITS)
-    fmax, source = stream_clock(stream, d)
+    fits = fits_85f(d)
+    fmax, source = stream_clock(stream, d, fits)
     return dict(stream_slots=d.config.n_slots,
                 stream_rays_per_s=round(fmax * 1e6 * d.pixels / d.frame_clocks) if fmax
                 else None,
                 stream_fmax_mhz=fmax, stream_fmax_source=source,
-                stream_fits_85f="yes" if fits_85f(d) else "does not fit the 85F",
+                stream_fits_85f="yes" if fits else "does not fit the 85F",
                 stream_cull_share=round(float(d.masks.mean()), 3),
                 stream_tests_per_s=round(fmax * 1e6 * d.tests_per_frame / d.frame_clocks)
                 if fmax else None)
