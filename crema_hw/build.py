@@ -46,14 +46,6 @@ def build_engine(args):
     return top, facts
 
 
-def router_for(top):
-    """The nextpnr router of ``--router auto``: router1 for a design that casts shadows
-    (router2 stalled on the 16-unit shadow design, about 12,200 wires overused after 13
-    iterations, where router1 converged), router2 otherwise (the records' router)."""
-    engine = getattr(top, "engine", None)
-    return "router1" if engine is not None and engine.design.shadows else "router2"
-
-
 def choose_design(fs, args, capacity):
     """The design for ``--engine``: the grid or the streaming engine, as asked; ``auto``
     (default) takes the grid where the scene fits it (the paper's engine, constant time
@@ -156,8 +148,6 @@ def build(args):
         raise CremaError(f"--out {args.out}: cannot create the folder ({exc.strerror})") \
             from None
     work = os.path.join(out, "work")
-    if args.router == "auto":
-        args.router = router_for(top)
     result = run_flow(top, platform_for(args.variant), work, seed=args.seed,
                       router=args.router)
     rep = _report(result, top, args.variant, extra)
@@ -248,10 +238,9 @@ def main(argv=None):
                    help="output folder for top.bit, report.json and the sidecars "
                         "(default build/ulx3s)")
     p.add_argument("--seed", type=int, default=1, help="nextpnr placement seed (default 1)")
-    p.add_argument("--router", default="auto", choices=("auto",) + ROUTERS,
-                   help="nextpnr router: router1 (nextpnr's own default) or router2; auto "
-                        "(default) takes router1 for a design that casts shadows, where "
-                        "router2 stalls, and router2 otherwise")
+    p.add_argument("--router", default="router1", choices=ROUTERS,
+                   help="nextpnr router (default router1, nextpnr's own: it gave the "
+                        "higher fmax on every design measured with both)")
     p.add_argument("--program", action="store_true",
                    help="program the board with openFPGALoader after the build")
     p.add_argument("--record", metavar="FILE.json",

@@ -75,7 +75,7 @@ class FlowTimeout(FlowStopped):
     """A tool step ran past its time limit and was stopped."""
 
 
-def _run(step, argv, cwd, log_name, timeout=None):
+def _run(step, argv, cwd, log_name, timeout=None, report_name=None):
     """Run one tool with a heartbeat on stderr; raise CremaError with the log tail on failure
     (:class:`FlowTimeout` when it is stopped at ``timeout`` seconds, :class:`FlowStopped`
     when a signal ends it)."""
@@ -104,7 +104,15 @@ def _run(step, argv, cwd, log_name, timeout=None):
                           f"(log: {log_path})", dt)
     if proc.returncode != 0:
         with open(log_path, errors="replace") as f:
-            tail = [ln.strip() for ln in f.read().splitlines() if ln.strip()][-3:]
+            lines = [ln.strip() for ln in f.read().splitlines() if ln.strip()]
+        # yosys -q writes its errors to the report (-l), not to the log: the last ERROR
+        # line of either says why
+        rpt = os.path.join(cwd, report_name) if report_name else None
+        if rpt and os.path.exists(rpt):
+            with open(rpt, errors="replace") as f:
+                lines += [ln.strip() for ln in f.read().splitlines() if ln.strip()]
+        errors = [ln for ln in lines if ln.startswith("ERROR")]
+        tail = errors[-1:] or lines[-3:]
         raise CremaError(f"{step} failed after {dt:.0f} s: {' | '.join(tail)} "
                          f"(log: {log_path})")
     progress(f"[{step}] done in {dt:.0f} s")
@@ -206,12 +214,16 @@ def synth_estimate(cells):
             "ebr": cells.get("DP16KD", 0)}
 
 
-#: nextpnr routers ``run_flow`` offers; router2 is ours by default (nextpnr's is router1).
-ROUTERS = ("router2", "router1")
+#: nextpnr routers ``run_flow`` offers; router1 (nextpnr's default) is ours too: it gave
+#: the higher fmax on every design routed with both, and converged where router2 stalled.
+ROUTERS = ("router1", "router2")
+
+#: Yosys commands run after reading the design, before ``synth_ecp5``.
+YOSYS_AFTER_READ = "rename -hide w:*[[]*"
 
 
 def run_flow(top, platform, build_dir, *, name="top", pack=True, seed=1, extra_nextpnr=(),
-             synth_opts=(), synth_only=False, after_synth=None, router="router2",
+             synth_opts=(), synth_only=False, after_synth=None, router="router1",
              pnr_timeout=None):
     """Synthesise, place and route (and pack) ``top`` for ``platform``.
 
@@ -225,12 +237,18 @@ def run_flow(top, platform, build_dir, *, name="top", pack=True, seed=1, extra_n
         raise CremaError(f"router {router!r}: choose one of {', '.join(ROUTERS)}")
     os.makedirs(build_dir, exist_ok=True)
     progress(f"[elaborate] {name}")
-    plan = platform.prepare(top, name, synth_opts=list(synth_opts)) if synth_opts else \
-        platform.prepare(top, name)
+    # yosys's ABC9 reintegration fails an assertion on wires whose own names end in an
+    # index (Amaranth's names for the elements of array-layout ports, ``\load__eye[2]``)
+    # beside whole wires whose bits it names the same way: hide such names first
+    overrides = {"script_after_read": YOSYS_AFTER_READ}
+    if synth_opts:
+        overrides["synth_opts"] = list(synth_opts)
+    plan = platform.prepare(top, name, **overrides)
     plan.extract(build_dir)
     times = {}
     times["synth"] = _run("synth (yosys)", [tool_path("yosys"), "-q", "-l", f"{name}.rpt",
-                                            f"{name}.ys"], build_dir, f"{name}.yosys.log")
+                                            f"{name}.ys"], build_dir, f"{name}.yosys.log",
+                          report_name=f"{name}.rpt")
     cells = synth_cells(os.path.join(build_dir, f"{name}.rpt"))
     if synth_only or (after_synth is not None and not after_synth(cells)):
         return dict(cells=cells, times=times)

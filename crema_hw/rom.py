@@ -21,7 +21,8 @@ from .widths import Widths
 __all__ = ["MAGIC", "VERSION", "HEADER_FIELDS", "SLOT_WORDS", "RomImage", "rom_from_scene",
            "encode", "decode", "write_rom", "read_rom", "to_hex", "from_hex", "salt",
            "BLOCK_WORDS", "design_tag", "shader_widths", "rom_error", "cull_words",
-           "cull_row_words", "cull_table_rows", "ecpbram_clash", "ECPBRAM_RUN", "header_field"]
+           "cull_row_words", "cull_table_rows", "ecpbram_clash", "ECPBRAM_RUN", "header_field",
+           "WHITEN_RUN_BITS", "WHITEN_MAX_WORDS", "whitening_terms", "whitening", "whiten"]
 
 MAGIC = 0x414D5243          # b"CRMA" little-endian
 VERSION = 5
@@ -342,6 +343,63 @@ def ecpbram_clash(words):
                 return start, bit, seen[key]
             seen[key] = bit
     return None
+
+
+#: Address bits inside one run of :data:`ECPBRAM_RUN` words (the word's place in its
+#: block RAM); the bits above number the run.
+WHITEN_RUN_BITS = (ECPBRAM_RUN - 1).bit_length()
+#: The largest ROM the whitening keeps distinct: as many runs as a run has words' address
+#: bits can tell apart (2**9 runs of 512 words; the LFE5U-85F has 208 block RAMs).
+WHITEN_MAX_WORDS = ECPBRAM_RUN << WHITEN_RUN_BITS
+
+
+def whitening_terms(bit):
+    """The terms of whitening bit ``bit`` (0-31) of a word at address ``a = 512 r + x``:
+    ``(x_mask, r_mask, (p, q), rotation)`` for
+    ``parity(x & x_mask) ^ parity(r & r_mask) ^ (x_p & x_q) ^ XOR_s (r_s & x_(s + bit) % 9)``.
+
+    Why these terms make every bit slice of a run distinct for *any* repeated contents
+    (ecpbram's condition, :func:`ecpbram_clash`): two runs ``r != r'`` of the same bit
+    differ in their mask by a non-constant affine function of ``x`` (the rotated
+    ``r ^ r'``), which is balanced, so neither equal nor complementary; two different bits
+    differ by ``x_p x_q ^ x_p' x_q'`` plus affine terms (distinct pairs), which is not
+    affine at all. So equal contents never give equal slices; contents that happen to
+    differ by exactly such a function are left to :func:`ecpbram_clash` to find."""
+    if not 0 <= bit < 32:
+        raise ValueError(f"a ROM word has bits 0 to 31, not {bit!r}")
+    n = WHITEN_RUN_BITS
+    seed = zlib.crc32(struct.pack("<I", bit) + b"crema-hw rom whitening")
+    pairs = [(p, q) for p in range(n) for q in range(p + 1, n)]
+    return seed & ((1 << n) - 1), (seed >> n) & ((1 << n) - 1), pairs[bit], bit % n
+
+
+def whitening(addresses):
+    """The whitening words at ROM word addresses ``addresses`` (a numpy array of
+    ``uint32``; golden twin of :func:`crema_hw.gateware.loader.whitening_value`)."""
+    a = np.asarray(addresses, np.int64)
+    if a.size and (a.min() < 0 or a.max() >= WHITEN_MAX_WORDS):
+        raise ValueError(f"ROM addresses run from 0 to {WHITEN_MAX_WORDS - 1}")
+    n = WHITEN_RUN_BITS
+    x, r = a & ((1 << n) - 1), a >> n
+    xb = [(x >> i) & 1 for i in range(n)]
+    out = np.zeros(a.shape, np.int64)
+    for bit in range(32):
+        xm, rm, (p, q), rot = whitening_terms(bit)
+        v = np.bitwise_count(x & xm) ^ np.bitwise_count(r & rm) ^ (xb[p] & xb[q])
+        for s in range(n):
+            v = v ^ (((r >> s) & 1) & xb[(s + rot) % n])
+        out |= (v & 1) << bit
+    return out.astype(np.uint32)
+
+
+def whiten(words):
+    """The words as the scene ROM's block RAMs hold them: each ROM word XOR the
+    :func:`whitening` of its address (its own inverse: the loader XORs it off on every
+    read). Slot records repeat bit patterns over whole block RAMs (their sign bits), which
+    ``ecpbram`` cannot tell apart; whitened, every block's slices differ, so a finished
+    bitstream's ROM of any size can be swapped."""
+    w = np.asarray([int(v) & 0xFFFFFFFF for v in words], np.int64)
+    return [int(v) for v in (w ^ whitening(np.arange(len(w))).astype(np.int64))]
 
 
 def rom_error(words, tag):

@@ -56,6 +56,9 @@ class BuiltDesign:
     shadows : bool
         The design casts shadows (its ROM carries the scene's shadow table and dark table;
         such a build's scene is not swapped).
+    rom_whitened : bool
+        The block RAMs hold the ROM whitened (``crema_hw.rom.whiten``; every build since
+        the whitening; False for an older bitstream's record).
     scene : str or None
         The scene now in the ROM (None: the one it was built with).
     scene_triangles : int or None
@@ -79,6 +82,7 @@ class BuiltDesign:
     cluster: int = 0
     culled: bool = False
     shadows: bool = False
+    rom_whitened: bool = False
     scene: object = None
     scene_triangles: object = None
 
@@ -129,7 +133,7 @@ class BuiltDesign:
                 ok, need = v is None or isinstance(v, str), "a string"
             elif name == "engine":
                 ok, need = v in ("grid", "stream"), "'grid' or 'stream'"
-            elif name in ("culled", "shadows"):
+            elif name in ("culled", "shadows", "rom_whitened"):
                 ok, need = isinstance(v, bool), "true or false"
             elif name == "clocks_per_ray":
                 ok = isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0

@@ -16,7 +16,8 @@ import subprocess
 import tempfile
 
 from .errors import CremaError, atomic_write, progress
-from .rom import BLOCK_WORDS, design_tag, ecpbram_clash, encode, rom_from_scene, to_hex
+from .rom import (BLOCK_WORDS, design_tag, ecpbram_clash, encode, rom_from_scene, to_hex,
+                  whiten)
 from .sidecar import read_sidecars, write_sidecars
 
 __all__ = ["fit_scene", "swap"]
@@ -103,16 +104,21 @@ def swap(in_bit, scene_path, out_bit):
     built, old = read_sidecars(in_bit)
     words, design = fit_scene(built, scene_path)
     # ecpbram matches whole block RAMs (512 words of 32 bits): a ROM built before sizes
-    # were rounded to whole blocks has zeros in the tail of its last block RAM
+    # were rounded to whole blocks has zeros in the tail of its last block RAM. A build's
+    # block RAMs hold the image whitened (crema_hw.rom.whiten), unless it predates that
     def block(ws):
+        ws = whiten(ws) if built.rom_whitened else list(ws)
         return ws + [0] * (-len(ws) % BLOCK_WORDS)
     clash = ecpbram_clash(block(old))
     if clash is not None:
         start, bit, other = clash
+        why = ("" if built.rom_whitened else
+               " (long runs of slot records or colours do, in a ROM built before the "
+               "ROM was whitened)")
         raise CremaError(f"this bitstream's ROM image cannot be located by ecpbram: bit {bit} "
-                         f"of words {start}-{start + 511} repeats the pattern of bit {other} "
-                         f"(long runs of slot records or colours do); build the new scene "
-                         f"instead (python -m crema_hw.build --scene SCENE)")
+                         f"of words {start}-{start + 511} repeats the pattern of bit "
+                         f"{other}{why}; build the new scene instead (python -m "
+                         f"crema_hw.build --scene SCENE)")
     with tempfile.TemporaryDirectory() as tmp:
         shutil.copyfile(in_bit, os.path.join(tmp, "in.bit"))
         with open(os.path.join(tmp, "old.hex"), "w") as f:

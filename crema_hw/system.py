@@ -25,7 +25,7 @@ from .gateware.raygen import RayGenerator, tag_width
 from .gateware.records import PixelWriteSignature, vec3
 from .gateware.shader import Shader
 from .rom import (BLOCK_WORDS, HEADER_WORDS, cull_row_words, cull_table_rows, design_tag,
-                  ecpbram_clash, encode, rom_from_scene, shader_widths)
+                  ecpbram_clash, encode, rom_from_scene, shader_widths, whiten)
 from .spec import ERROR_PIXEL, SLOT_WORDS
 from .widths import GridConfig, Widths, capacity_widths, derive_widths
 
@@ -216,7 +216,8 @@ class Design:
                     shadow_widths=self.shadow.as_dict() if self.shadows else None,
                     frame_clocks_without_shadows=self.frame_clocks_with(shadows=False),
                     culled=bool(self.masks is not None and not self.masks.all()),
-                    rom_swappable=ecpbram_clash(self.words) is None,
+                    rom_whitened=True,
+                    rom_swappable=not self.shadows and ecpbram_clash(whiten(self.words)) is None,
                     cull_rows=self.cull_shape[0], frame_clocks=self.frame_clocks,
                     tests_per_frame=self.tests_per_frame,
                     widths=self.config.widths.as_dict(), eye_range=self.eye_range,

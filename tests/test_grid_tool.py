@@ -143,6 +143,25 @@ def test_a_stopped_tool_is_not_a_failure(tmp_path):
     with pytest.raises(CremaError, match="failed after") as e:
         _run("failing", [sys.executable, "-c", "raise SystemExit(3)"], str(tmp_path), "f.log")
     assert not isinstance(e.value, FlowStopped)
+    # yosys -q puts its error in the report (-l), the log stays empty: the ERROR line says
+    (tmp_path / "x.rpt").write_text("-- Running command `synth_ecp5' --\n"
+                                    "ERROR: Assert `ok' failed in passes/techmap/abc9.cc\n"
+                                    "End of script.\n")
+    with pytest.raises(CremaError, match="failed after .*: ERROR: Assert `ok' failed"):
+        _run("synth", [sys.executable, "-c", "raise SystemExit(1)"], str(tmp_path), "y.log",
+             report_name="x.rpt")
+
+
+def test_yosys_script_hides_indexed_wire_names(tmp_path):
+    """The flow's Yosys script renames wires whose own names end in an index to hidden
+    names before synth_ecp5 (ABC9's reintegration assertion, yosys 0.64 to 0.70)."""
+    from crema_hw.flow import YOSYS_AFTER_READ, run_flow
+    rec = grid_ecp5.measure(2, 1, variant="12F", build_root=str(tmp_path), synth_only=True)
+    script = next(tmp_path.glob("grid-*/top.ys")).read_text()
+    assert YOSYS_AFTER_READ == "rename -hide w:*[[]*"
+    assert script.index(YOSYS_AFTER_READ) < script.index("synth_ecp5")
+    assert script.index("read_rtlil") < script.index(YOSYS_AFTER_READ)
+    assert rec["lut"] > 0
 
 
 def test_grid_stopped_in_pnr_gives_a_record_without_fmax(tmp_path):

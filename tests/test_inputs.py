@@ -115,10 +115,9 @@ def test_a_good_scene_file_passes(tmp_path):
 
 def test_scene_units_size_the_stream_engine_unless_the_command_line_does(tmp_path):
     """``[engine] units`` is the streaming engine's size for that scene; ``--units`` (an
-    explicit ``units``) overrides it; without either, 16. ``--router auto`` takes router1
-    for a shadow design only."""
-    from crema_hw.build import choose_design, router_for
-    from crema_hw.system import RayTracer, STREAM_UNITS
+    explicit ``units``) overrides it; without either, 16."""
+    from crema_hw.build import choose_design
+    from crema_hw.system import STREAM_UNITS
     ns = argparse.Namespace(macs=1, variant="85F", engine="stream", units=None)
     plain = load_scene(scene_file(tmp_path))
     assert choose_design(plain, ns, None).units == STREAM_UNITS == 16
@@ -126,12 +125,6 @@ def test_scene_units_size_the_stream_engine_unless_the_command_line_does(tmp_pat
     assert four.units == 4 and choose_design(four, ns, None).units == 4
     ns.units = 2
     assert choose_design(four, ns, None).units == 2
-    top = argparse.Namespace(engine=RayTracer(choose_design(four, ns, None)))
-    assert router_for(top) == "router2" and router_for(argparse.Namespace()) == "router2"
-    lit = load_scene(scene_file(tmp_path, {"light": "position = [0.3, -0.5, 3.0]"}))
-    assert lit.shadows
-    assert router_for(argparse.Namespace(engine=RayTracer(choose_design(lit, ns, None)))) \
-        == "router1"
 
 
 def test_a_generated_knot_scene_is_the_generator_s_mesh(tmp_path):

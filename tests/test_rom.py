@@ -149,3 +149,28 @@ def test_point_lit_scene_swaps_into_a_stream_build_without_shadows(tmp_path, cap
     assert header_field(words, "cull_rows") == d.cull_shape[0]
     with pytest.raises(CremaError, match="this build casts shadows"):
         fit_scene(built.replace(shadows=True), lit)
+
+
+def test_whitened_roms_of_any_size_are_swappable():
+    """The block RAMs hold the image whitened: its own inverse, a function of the address
+    only, and with it ecpbram tells every bit slice apart. A 2,048-slot capacity design
+    (runs of empty slot records: repeated patterns in every upper bit) clashes raw and not
+    whitened, and so do whole 85F-sized ROMs of one repeated word (0, -1, and a
+    slot-record-like word), where the whitening alone must make every slice differ."""
+    from crema_hw.rom import WHITEN_MAX_WORDS, ecpbram_clash, whiten, whitening
+    from crema_hw.system import design_for_scene
+    from conftest import TORUS
+    d = design_for_scene(load_scene(TORUS, width=8, height=4), capacity=(2048, 10, 10),
+                         engine="stream")
+    assert len(d.words) > 60 * 512
+    assert ecpbram_clash(d.words) is not None
+    stored = whiten(d.words)
+    assert ecpbram_clash(stored) is None
+    assert whiten(stored) == [w & 0xFFFFFFFF for w in d.words]
+    assert d.facts()["rom_swappable"] is True and d.facts()["rom_whitened"] is True
+    for word in (0, 0xFFFFFFFF, 0xFFFFFE03):
+        assert ecpbram_clash(whiten([word] * (208 * 512))) is None
+    # the same address always has the same whitening, whatever the ROM's size
+    assert whitening(np.arange(600))[:512].tolist() == whitening(np.arange(512)).tolist()
+    with pytest.raises(ValueError):
+        whitening(np.array([WHITEN_MAX_WORDS]))

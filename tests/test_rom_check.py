@@ -118,3 +118,53 @@ def test_refused_rom_shows_the_error_screen(design, case, tmp_path):
     assert error == want                                  # the gateware agrees
     assert not done                                       # nothing was traced
     assert (fb == ERROR_PIXEL).all()                      # every pixel: the error screen
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(1, 18), st.lists(st.integers(0, (1 << 18) - 1), min_size=1, max_size=24))
+def test_whitening_value_equals_its_golden_twin(width, addresses):
+    """The loader's whitening (gateware) against crema_hw.rom.whitening, for address
+    widths from one bit to the largest ROM's 18."""
+    from amaranth import Signal
+    from crema_hw.gateware.loader import whitening_value
+    from crema_hw.rom import whitening
+    from simutil import run
+    addr = Signal(width)
+    value = whitening_value(addr)
+    addresses = [a & ((1 << width) - 1) for a in addresses]
+    want = whitening(np.array(addresses)).tolist()
+    from amaranth import Module
+    dut = Module()
+    out = Signal(32)
+    dut.d.comb += out.eq(value)
+
+    async def tb(ctx):
+        for a, w in zip(addresses, want):
+            ctx.set(addr, a)
+            assert ctx.get(out) == w, (width, a)
+    run(dut, tb)
+
+
+def test_loader_reads_the_logical_words_through_the_whitening():
+    """The block RAMs hold the whitened image; the colour port's reads (second port, at
+    random triangle ids) give the logical words, the ones the golden model indexes."""
+    from crema_hw.gateware import SceneLoader
+    from crema_hw.rom import whiten
+    from simutil import run
+    rng = np.random.default_rng(3)
+    words = with_crc([int(w) for w in rng.integers(0, 1 << 32, 1100)])
+    dut = SceneLoader(words, 2, 10, tag=0)
+    assert dut.rom.init[5] == whiten(words)[5] != words[5]
+    base = dut.colour_table
+    ids = [int(i) for i in rng.integers(0, dut.triangle_capacity, 40)] + [0, 1, 2]
+
+    async def tb(ctx):
+        got = []
+        for i in ids + [0, 0]:
+            ctx.set(dut.colours.addr, i)
+            await ctx.tick()
+            got.append(ctx.get(dut.colours.data))
+        from crema_hw.gateware.records import COLOUR_READ_LATENCY
+        got = got[COLOUR_READ_LATENCY - 1:][:len(ids)]
+        assert got == [words[base + i] for i in ids]
+    run(dut, tb)

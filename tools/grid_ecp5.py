@@ -142,7 +142,7 @@ def _record_base(slots, macs, variant, coord_bits, dir_bits, grid, widths, targe
 
 
 def measure(slots, macs, *, variant="85F", coord_bits=8, dir_bits=8, target=75.0,
-            build_root=None, seed=1, synth_only=False, compare_bits=None, router="router2",
+            build_root=None, seed=1, synth_only=False, compare_bits=None, router="router1",
             pnr_minutes=None):
     """Synthesise (and, unless ``synth_only``, place and route) one grid; one record.
 
@@ -164,7 +164,7 @@ def measure(slots, macs, *, variant="85F", coord_bits=8, dir_bits=8, target=75.0
     build_dir = os.path.join(build_root or "build",
                              f"grid-{variant}-{slots}-{macs}-c{coord_bits}d{dir_bits}"
                              f"{'' if compare_bits is None else f'm{compare_bits}'}"
-                             f"{'' if router == 'router2' else f'-{router}'}")
+                             f"{'' if router == 'router1' else f'-{router}'}")
     progress(f"grid {slots} slots, {macs} MAC(s)/NP on LFE5U-{variant}: K={grid.clocks_per_ray}")
     rec = _record_base(slots, macs, variant, coord_bits, dir_bits, grid, w, target)
     rec["router"] = router
@@ -317,9 +317,9 @@ def main(argv=None):
                    help="selector operand narrowing, 2 or more bits (default: exact)")
     p.add_argument("--target", type=float, default=75.0,
                    help="ray clock the placer aims at, MHz (default 75)")
-    p.add_argument("--router", default="router2", choices=ROUTERS,
-                   help="nextpnr router (router1 may converge where router2 stalls) "
-                        "(default router2)")
+    p.add_argument("--router", default="router1", choices=ROUTERS,
+                   help="nextpnr router (default router1: it gave the higher fmax on every "
+                        "grid routed with both; router2 where router1 stalls)")
     p.add_argument("--pnr-minutes", type=float, default=None,
                    help="stop nextpnr after this long; the record says how far it got "
                         "(default: no limit)")

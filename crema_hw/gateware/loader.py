@@ -3,12 +3,13 @@
 import functools
 import operator
 
-from amaranth import Cat, Module, Mux, Signal, signed
+from amaranth import Cat, Const, Module, Mux, Signal, signed
 from amaranth.lib import wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
-from ..rom import HEADER_FIELDS, HEADER_WORDS, MAGIC, VERSION
+from ..rom import (HEADER_FIELDS, HEADER_WORDS, MAGIC, VERSION, WHITEN_MAX_WORDS,
+                   WHITEN_RUN_BITS, whiten, whitening_terms)
 from ..spec import (CRC32_RESIDUE, EMPTY_SLOT, ROM_BAD_FORMAT, ROM_CORRUPT, ROM_OTHER_DESIGN,
                     SLOT_WORDS, crc32_masks)
 from .records import (CameraSignature, ColourReadSignature, SceneLoadSignature,
@@ -35,6 +36,30 @@ def header_index(name):
     raise KeyError(name)
 
 
+def whitening_value(addr):
+    """The ROM's whitening word at word address ``addr`` (an Amaranth value), as
+    :func:`crema_hw.rom.whitening` (its golden twin) defines it: per bit, two parities, one
+    product and a rotated bilinear term of the address's bits inside its 512-word run
+    (``x``) and the run's number (``r``); two or three LUT levels, no multiplier."""
+    n = WHITEN_RUN_BITS
+    x = addr[:n]
+    if len(x) < n:                  # a ROM of less than a block: the upper bits are 0
+        x = Cat(x, Const(0, n - len(x)))
+    r = addr[n:]
+    bits = []
+    for bit in range(32):
+        xm, rm, (p, q), rot = whitening_terms(bit)
+        terms = [(x & xm).xor(), x[p] & x[q]]
+        if len(r):
+            terms.append((r & (rm & ((1 << len(r)) - 1))).xor())
+            terms += [r[s] & x[(s + rot) % n] for s in range(len(r))]
+        v = terms[0]
+        for t in terms[1:]:
+            v = v ^ t
+        bits.append(v)
+    return Cat(*bits)
+
+
 class SceneLoader(wiring.Component):
     """Holds the scene ROM image (``crema_hw.rom``) in block RAM and loads the grid.
 
@@ -45,8 +70,10 @@ class SceneLoader(wiring.Component):
     constants, streams every slot record onto the grid's load bus, pulses the grid's
     ``setup`` and waits for it, then raises ``done``. ``eye_offset`` moves the eye from the
     ROM's position (camera control): changing it and pulsing ``start`` again re-runs setup.
-    A second read port serves the shader's triangle-colour table. The ROM's contents can be
-    replaced in a finished bitstream (``python -m tools.rom --swap``).
+    A second read port serves the shader's triangle-colour table. The block RAMs hold the
+    image whitened (:func:`crema_hw.rom.whiten`), and both ports XOR the whitening of the
+    address read (:func:`whitening_value`) off the word, so that the ROM's contents can be
+    replaced in a finished bitstream whatever their size (``python -m tools.rom --swap``).
 
     Parameters
     ----------
@@ -108,7 +135,12 @@ class SceneLoader(wiring.Component):
         self.n_slots = n_slots
         self.coord_width = coord_width
         self.depth = len(self.words)
-        self.rom = Memory(shape=32, depth=self.depth, init=self.words)
+        if self.depth > WHITEN_MAX_WORDS:
+            raise ValueError(f"the scene ROM holds at most {WHITEN_MAX_WORDS} words, not "
+                             f"{self.depth}")
+        # the block RAMs hold the words whitened (crema_hw.rom.whiten), so that ecpbram can
+        # find any image to swap it; every read XORs the whitening of its address off
+        self.rom = Memory(shape=32, depth=self.depth, init=whiten(self.words))
         self._rd = self.rom.read_port()
         self._aux = self.rom.read_port()
         super().__init__({
@@ -159,6 +191,12 @@ class SceneLoader(wiring.Component):
         m = Module()
         m.submodules.rom = self.rom
         rd = self._rd
+        # the word on rd.data was read at the address of the clock before: its whitening
+        # comes from that address, registered beside the block RAMs' own address register
+        rd_at = Signal.like(rd.addr, name="rd_at")
+        rd_data = Signal(32, name="rd_data")
+        m.d.sync += rd_at.eq(rd.addr)
+        m.d.comb += rd_data.eq(rd.data ^ whitening_value(rd_at))
         load = self.load
         rom_slots = Signal(32)
         cam_fields = CAMERA_FIELDS
@@ -233,7 +271,7 @@ class SceneLoader(wiring.Component):
                 # the whole image, one word a clock: the magic, version and format tag,
                 # and the CRC-32 register (the last word is the CRC of all before it)
                 m.d.comb += rd.addr.eq(Mux(chk_addr < self.depth, chk_addr, 0))
-                m.d.sync += [crc_word.eq(rd.data), crc_pend.eq(chk_pend),
+                m.d.sync += [crc_word.eq(rd_data), crc_pend.eq(chk_pend),
                              crc_index.eq(chk_index)]
                 with m.If(chk_pend):
                     m.d.sync += chk_index.eq(chk_index + 1)
@@ -267,24 +305,24 @@ class SceneLoader(wiring.Component):
                 m.d.comb += rd.addr.eq(header_index("n_slots"))
                 m.next = "COUNT"
             with m.State("COUNT"):
-                m.d.sync += rom_slots.eq(rd.data)
+                m.d.sync += rom_slots.eq(rd_data)
                 m.d.comb += rd.addr.eq(header_index(cam_fields[0][0]))
                 m.next = "CAMERA"
             with m.State("CAMERA"):
-                # rd.data holds field idx; issue the read of field idx+1
+                # rd_data holds field idx; issue the read of field idx+1
                 with m.Switch(idx):
                     for i, (field, target, c) in enumerate(cam_fields):
                         with m.Case(i):
                             if target == "eye":
-                                m.d.sync += eye_rom[c].eq(rd.data)
+                                m.d.sync += eye_rom[c].eq(rd_data)
                             elif target == "light":
-                                m.d.sync += light_rom[c].eq(rd.data)
+                                m.d.sync += light_rom[c].eq(rd_data)
                             elif c is None:
-                                m.d.sync += header[target].eq(rd.data)
+                                m.d.sync += header[target].eq(rd_data)
                             elif target in ("depth_m", "depth_o"):
-                                m.d.sync += header[target][32 * c:32 * c + 32].eq(rd.data)
+                                m.d.sync += header[target][32 * c:32 * c + 32].eq(rd_data)
                             else:
-                                m.d.sync += header[target][c].eq(rd.data)
+                                m.d.sync += header[target][c].eq(rd_data)
                             if i + 1 < len(cam_fields):
                                 m.d.comb += rd.addr.eq(header_index(cam_fields[i + 1][0]))
                 m.d.sync += idx.eq(idx + 1)
@@ -335,7 +373,7 @@ class SceneLoader(wiring.Component):
         with m.If(pend):
             m.d.comb += [load.en.eq(1), load.slot.eq(pend_slot), load.word.eq(pend_word)]
             with m.If(pend_real):
-                m.d.comb += load.data.eq(rd.data)
+                m.d.comb += load.data.eq(rd_data)
             with m.Elif(empty_neg):
                 m.d.comb += load.data.eq(-1)
             with m.Else():
@@ -343,7 +381,7 @@ class SceneLoader(wiring.Component):
 
         with m.If(cull_pend):
             m.d.comb += [load.cull_en.eq(1), load.cull_addr.eq(cull_pend_i),
-                         load.data.eq(rd.data)]
+                         load.data.eq(rd_data)]
 
         # the triangle table for the shader, on the second read port; the word address is
         # registered here, by the ROM (COLOUR_READ_LATENCY)
@@ -355,5 +393,8 @@ class SceneLoader(wiring.Component):
             m.d.sync += aux_addr.eq(self.colour_table + index)
         else:
             m.d.sync += aux_addr.eq(Mux(col.dark, self.dark_table, self.colour_table) + index)
-        m.d.comb += [self._aux.addr.eq(aux_addr), col.data.eq(self._aux.data)]
+        aux_at = Signal.like(aux_addr)
+        m.d.sync += aux_at.eq(aux_addr)
+        m.d.comb += [self._aux.addr.eq(aux_addr),
+                     col.data.eq(self._aux.data ^ whitening_value(aux_at))]
         return m
