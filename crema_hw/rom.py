@@ -8,6 +8,7 @@ header's ``dark_at``), filler, CRC-32 (the last word). The header's ``format_tag
 (:func:`design_tag`); the loader checks the tag and the CRC before it traces anything.
 """
 
+import hashlib
 import struct
 import zlib
 from dataclasses import dataclass, fields
@@ -317,8 +318,12 @@ BLOCK_WORDS = 512
 def salt(index):
     """The filler word at ROM address ``index`` past the image: a fixed pseudo-random
     value, so no two block RAMs of a ROM hold the same contents (``ecpbram`` must find
-    every block of an old image unambiguously to replace it)."""
-    return zlib.crc32(struct.pack("<I", index) + b"crema-hw rom filler")
+    every block of an old image unambiguously to replace it). A cryptographic hash, not a
+    CRC: a CRC's bits are affine functions of the address bits, and an affine filler beside
+    a constant table (a capacity design's cull table) can differ from it by exactly what
+    the whitening's terms differ by between two runs, so that the whitened slices match."""
+    return int.from_bytes(hashlib.blake2s(struct.pack("<I", index), digest_size=4,
+                                          person=b"crema-hw").digest(), "little")
 
 
 #: ecpbram finds an image by the pattern of each bit over each run of this many words.

@@ -168,6 +168,13 @@ def test_whitened_roms_of_any_size_are_swappable():
     assert ecpbram_clash(stored) is None
     assert whiten(stored) == [w & 0xFFFFFFFF for w in d.words]
     assert d.facts()["rom_swappable"] is True and d.facts()["rom_whitened"] is True
+    # a 1,536-slot capacity design of the knot: its all-ones cull table beside the filler
+    # clashed whitened while the filler was a CRC of the address (affine in its bits)
+    from crema_hw.scene import default_scene_path
+    import os
+    knot = os.path.join(os.path.dirname(default_scene_path()), "knot.toml")
+    big = design_for_scene(load_scene(knot), capacity=(1536, 10, 10), engine="stream")
+    assert ecpbram_clash(whiten(big.words)) is None and len(big.words) == 64 * 512
     for word in (0, 0xFFFFFFFF, 0xFFFFFE03):
         assert ecpbram_clash(whiten([word] * (208 * 512))) is None
     # the same address always has the same whitening, whatever the ROM's size
