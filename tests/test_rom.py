@@ -154,8 +154,8 @@ def test_point_lit_scene_swaps_into_a_stream_build_without_shadows(tmp_path, cap
 def test_whitened_roms_of_any_size_are_swappable():
     """The block RAMs hold the image whitened: its own inverse, a function of the address
     only, and with it ecpbram tells every bit slice apart. A 2,048-slot capacity design
-    (runs of empty slot records: repeated patterns in every upper bit) clashes raw and not
-    whitened, and so do whole 85F-sized ROMs of one repeated word (0, -1, and a
+    (runs of empty slot records: repeated patterns in every upper bit) clashes raw but not
+    whitened, and neither do whole 85F-sized ROMs of one repeated word (0, -1, and a
     slot-record-like word), where the whitening alone must make every slice differ."""
     from crema_hw.rom import WHITEN_MAX_WORDS, ecpbram_clash, whiten, whitening
     from crema_hw.system import design_for_scene
