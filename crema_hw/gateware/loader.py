@@ -364,27 +364,31 @@ class SceneLoader(wiring.Component):
                 with m.If(~load.busy):
                     m.d.sync += self.done.eq(1)
                     m.next = "IDLE"
-        # the load bus carries the word read in the previous cycle; a slot the ROM does
-        # not hold is loaded as the empty record (its words are 0 or -1)
+        # the load bus carries the word read in the previous cycle, registered here: the
+        # ROM's block RAMs spread over the die, and their read multiplexer and the
+        # whitening's XOR end at these flip-flops, not in the engine's tables (the bus
+        # runs once a frame: a clock of latency costs nothing, and ``setup`` still comes a
+        # clock after the last word). A slot the ROM does not hold is loaded as the empty
+        # record (its words are 0 or -1)
         assert set(EMPTY_SLOT) <= {0, -1}
         empty_neg = Signal()
         m.d.comb += empty_neg.eq(functools.reduce(
             operator.or_, [pend_word == i for i, v in enumerate(EMPTY_SLOT) if v == -1]))
+        m.d.sync += [load.en.eq(pend), load.cull_en.eq(cull_pend)]
         with m.If(pend):
-            m.d.comb += [load.en.eq(1), load.slot.eq(pend_slot), load.word.eq(pend_word)]
+            m.d.sync += [load.slot.eq(pend_slot), load.word.eq(pend_word)]
             with m.If(pend_real):
-                m.d.comb += load.data.eq(rd_data)
+                m.d.sync += load.data.eq(rd_data)
             with m.Elif(empty_neg):
-                m.d.comb += load.data.eq(-1)
+                m.d.sync += load.data.eq(-1)
             with m.Else():
-                m.d.comb += load.data.eq(0)
+                m.d.sync += load.data.eq(0)
 
         with m.If(cull_pend):
-            m.d.comb += [load.cull_en.eq(1), load.cull_addr.eq(cull_pend_i),
-                         load.data.eq(rd_data)]
+            m.d.sync += [load.cull_addr.eq(cull_pend_i), load.data.eq(rd_data)]
 
         # the triangle table for the shader, on the second read port; the word address is
-        # registered here, by the ROM (COLOUR_READ_LATENCY)
+        # registered here, by the ROM, and the word after it (COLOUR_READ_LATENCY)
         col = self.colours
         cap = self.triangle_capacity
         index = Mux(col.addr < cap, col.addr, 0)
@@ -395,6 +399,8 @@ class SceneLoader(wiring.Component):
             m.d.sync += aux_addr.eq(Mux(col.dark, self.dark_table, self.colour_table) + index)
         aux_at = Signal.like(aux_addr)
         m.d.sync += aux_at.eq(aux_addr)
-        m.d.comb += [self._aux.addr.eq(aux_addr),
-                     col.data.eq(self._aux.data ^ whitening_value(aux_at))]
+        # and the word is registered after the whitening's XOR (the shader's colour choice
+        # starts from flip-flops, not from block RAMs across the die)
+        m.d.comb += self._aux.addr.eq(aux_addr)
+        m.d.sync += col.data.eq(self._aux.data ^ whitening_value(aux_at))
         return m

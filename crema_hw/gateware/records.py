@@ -183,8 +183,9 @@ class ShadingSignature(wiring.Signature):
 
 
 #: Clocks from a colour read's address to its data: the table's address register (the
-#: ROM's block RAMs lie across the die from the shader), then the block RAM.
-COLOUR_READ_LATENCY = 2
+#: ROM's block RAMs lie across the die from the shader), the block RAM, and the word's
+#: register after the whitening's XOR.
+COLOUR_READ_LATENCY = 3
 
 
 class ColourReadSignature(wiring.Signature):
