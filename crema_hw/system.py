@@ -300,7 +300,10 @@ def design_for_scene(fscene, *, n_slots=None, capacity=None, macs=1, compare_bit
         from .widths import derive_shadow_widths
         shadow = derive_shadow_widths(qbox)
     if capacity is not None:
-        widths = capacity_widths(fscene.coord_bits, fscene.dir_bits, qs.id_bits)
+        # ids for every triangle the slots hold (two a slot), not only the built scene's:
+        # any scene up to the capacity may be swapped in
+        id_bits = max(qs.id_bits, (2 * qs.n_slots).bit_length())
+        widths = capacity_widths(fscene.coord_bits, fscene.dir_bits, id_bits)
     else:
         # the eye may move within the box; the directions stay those of the camera
         w_box = derive_widths(qbox)

@@ -181,3 +181,21 @@ def test_whitened_roms_of_any_size_are_swappable():
     assert whitening(np.arange(600))[:512].tolist() == whitening(np.arange(512)).tolist()
     with pytest.raises(ValueError):
         whitening(np.array([WHITEN_MAX_WORDS]))
+
+
+def test_capacity_design_holds_ids_for_its_capacity_not_its_scene(tmp_path):
+    """A capacity build's triangle ids cover two triangles a slot, whatever scene it was
+    built with, so a bigger scene up to its capacity fits when swapped in (the id width
+    was once the built scene's: a 2,880-triangle knot did not fit a 1,536-slot build of
+    the 1,152-triangle one)."""
+    from crema_hw.sidecar import BuiltDesign
+    from crema_hw.swap import fit_scene
+    from crema_hw.system import design_for_scene
+    small = load_scene(write_scene(tmp_path, star_mesh(2), name="small", width=16, height=8))
+    d = design_for_scene(small, capacity=(200, 12, 12), engine="stream", units=4)
+    assert d.qscene.n_triangles == 80 and 1 << d.config.widths.id > 400
+    big = write_scene(tmp_path, star_mesh(3, subdivisions=2), name="big", width=16,
+                      height=8)
+    words, fitted = fit_scene(BuiltDesign.from_design(d), big)
+    assert fitted.qscene.n_triangles == 320 > 1 << (80).bit_length()
+    assert len(words) == d.facts()["rom_words"] and words[2] == d.tag
