@@ -37,6 +37,7 @@ def _bullet(readme, record):
 @pytest.mark.parametrize("record", ["docs/results/default-build.json",
                                     "docs/results/stream-1152.json",
                                     "docs/results/stream-4000.json",
+                                    "docs/results/capacity-1536.json",
                                     "docs/results/shadow-build.json"])
 def test_readme_quotes_the_recorded_build(record):
     """Every figure the README gives for a recorded build is the record's: the commit,
