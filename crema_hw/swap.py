@@ -109,7 +109,8 @@ def swap(in_bit, scene_path, out_bit):
     def block(ws):
         ws = whiten(ws) if built.rom_whitened else list(ws)
         return ws + [0] * (-len(ws) % BLOCK_WORDS)
-    clash = ecpbram_clash(block(old))
+    old_stored, new_stored = block(old), block(words)
+    clash = ecpbram_clash(old_stored)
     if clash is not None:
         start, bit, other = clash
         why = ("" if built.rom_whitened else
@@ -122,9 +123,9 @@ def swap(in_bit, scene_path, out_bit):
     with tempfile.TemporaryDirectory() as tmp:
         shutil.copyfile(in_bit, os.path.join(tmp, "in.bit"))
         with open(os.path.join(tmp, "old.hex"), "w") as f:
-            f.write(to_hex(block(old)))
+            f.write(to_hex(old_stored))
         with open(os.path.join(tmp, "new.hex"), "w") as f:
-            f.write(to_hex(block(words)))
+            f.write(to_hex(new_stored))
         steps = [("ecpunpack", ["in.bit", "in.config"]),
                  ("ecpbram", ["-i", "in.config", "-o", "out.config", "-f", "old.hex",
                               "-t", "new.hex"]),
@@ -153,7 +154,7 @@ def swap(in_bit, scene_path, out_bit):
             with open(os.path.join(tmp, name)) as f:
                 return f.read()
         with open(os.path.join(tmp, "probe.hex"), "w") as f:
-            f.write(to_hex([w ^ 0xFFFFFFFF for w in block(words)]))
+            f.write(to_hex([w ^ 0xFFFFFFFF for w in new_stored]))
         found = _tool("ecpbram", ["-i", "check.config", "-o", "probe.config", "-f",
                                   "new.hex", "-t", "probe.hex"], tmp)
         back = _tool("ecpbram", ["-i", "probe.config", "-o", "back.config", "-f",

@@ -125,7 +125,7 @@ def test_refused_rom_shows_the_error_screen(design, case, tmp_path):
 def test_whitening_value_equals_its_golden_twin(width, addresses):
     """The loader's whitening (gateware) against crema_hw.rom.whitening, for address
     widths from one bit to the largest ROM's 18."""
-    from amaranth import Signal
+    from amaranth import Module, Signal
     from crema_hw.gateware.loader import whitening_value
     from crema_hw.rom import whitening
     from simutil import run
@@ -133,7 +133,6 @@ def test_whitening_value_equals_its_golden_twin(width, addresses):
     value = whitening_value(addr)
     addresses = [a & ((1 << width) - 1) for a in addresses]
     want = whitening(np.array(addresses)).tolist()
-    from amaranth import Module
     dut = Module()
     out = Signal(32)
     dut.d.comb += out.eq(value)
