@@ -21,6 +21,7 @@ from .errors import CremaError
 from .gateware.grid import Grid, GridTiming
 from .gateware.stream import MAX_CLUSTERS, StreamEngine
 from .gateware.loader import SceneLoader
+from .gateware.pipeline import StreamRegister
 from .gateware.raygen import RayGenerator, tag_width
 from .gateware.records import PixelWriteSignature, vec3
 from .gateware.shader import Shader
@@ -417,11 +418,16 @@ class RayTracer(wiring.Component):
         m.submodules.raygen = rg = RayGenerator(d.width, d.height, qs.rays.frac_bits, w.d)
         m.submodules.shader = sh = Shader(w.a, w.b, w.id, tag_width(d.pixels),
                                           m_width=d.m_width, o_width=d.o_width,
-                                          shadows=d.shadows)
+                                          shadows=d.shadows,
+                                          colour_latency=ld.colour_latency)
         # Figure 1, one direction: ROM -> camera -> grid -> shader -> frame buffer
         wiring.connect(m, ld.load, grid.load)
         wiring.connect(m, ld.camera, rg.camera)
-        wiring.connect(m, rg.rays, grid.rays)
+        # the rays through a register slice: the engine's ready and the generator's
+        # valid meet at flip-flops, not in a path across the die
+        m.submodules.ray_slice = ray_slice = StreamRegister(rg.rays.payload.shape())
+        wiring.connect(m, rg.rays, ray_slice.i)
+        wiring.connect(m, ray_slice.o, grid.rays)
         wiring.connect(m, grid.hits, sh.hits)
         wiring.connect(m, ld.shading, sh.params)
         wiring.connect(m, sh.colours, ld.colours)

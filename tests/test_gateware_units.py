@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from hypothesis import given, settings, strategies as st
 from amaranth.sim import Simulator
 
 from crema_hw import model
@@ -265,3 +266,58 @@ def test_delay_line_holds_each_value_n_clocks(n, gated):
             assert got == history
     with pytest.raises(ValueError, match="at least 0"):
         delay_line(Module(), x, -1, name="bad")
+
+
+# ------------------------------------------------------------------ StreamRegister
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.tuples(st.booleans(), st.booleans(), st.integers(0, 255)),
+                min_size=1, max_size=80))
+def test_stream_register_passes_every_payload_in_order(steps):
+    """The register slice against its twin, the identity: under random valid and ready
+    patterns every payload taken on ``i`` leaves on ``o`` once, in order; neither
+    ``i.ready`` nor ``o.valid`` follows the other side within a clock; with ``o`` always
+    ready a payload a clock passes, one clock later."""
+    from crema_hw.gateware.pipeline import StreamRegister
+    from simutil import run
+    dut = StreamRegister(8)
+    sent, recv = [], []
+
+    async def tb(ctx):
+        for valid, ready, value in steps + [(False, True, 0)] * 3:
+            ctx.set(dut.i.valid, valid)
+            ctx.set(dut.i.payload, value)
+            ctx.set(dut.o.ready, ready)
+            # the handshake seen at this clock's edge
+            i_ready, o_valid = ctx.get(dut.i.ready), ctx.get(dut.o.valid)
+            ctx.set(dut.o.ready, not ready)
+            ctx.set(dut.i.valid, not valid)
+            assert (ctx.get(dut.i.ready), ctx.get(dut.o.valid)) == (i_ready, o_valid)
+            ctx.set(dut.o.ready, ready)
+            ctx.set(dut.i.valid, valid)
+            if valid and i_ready:
+                sent.append(value)
+            if ready and o_valid:
+                recv.append(ctx.get(dut.o.payload))
+            await ctx.tick()
+    run(dut, tb)
+    assert recv == sent
+
+
+def test_stream_register_passes_a_payload_a_clock_when_always_ready():
+    from crema_hw.gateware.pipeline import StreamRegister
+    from simutil import run
+    dut = StreamRegister(8)
+    seen = []
+
+    async def tb(ctx):
+        ctx.set(dut.o.ready, 1)
+        ctx.set(dut.i.valid, 1)
+        for t in range(20):
+            ctx.set(dut.i.payload, t)
+            assert ctx.get(dut.i.ready)
+            seen.append(ctx.get(dut.o.payload) if ctx.get(dut.o.valid) else None)
+            await ctx.tick()
+    run(dut, tb)
+    lat = StreamRegister.latency
+    assert seen == [None] * lat + list(range(20 - lat))

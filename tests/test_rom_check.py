@@ -153,17 +153,17 @@ def test_loader_reads_the_logical_words_through_the_whitening():
     rng = np.random.default_rng(3)
     words = with_crc([int(w) for w in rng.integers(0, 1 << 32, 1100)])
     dut = SceneLoader(words, 2, 10, tag=0)
-    assert dut.rom.init[5] == whiten(words)[5] != words[5]
+    assert dut.rom.banks[0].init[5] == whiten(words)[5] != words[5]
+    assert dut.rom.banks[1].init[5] == whiten(words)[dut.rom.bank_words + 5]
     base = dut.colour_table
     ids = [int(i) for i in rng.integers(0, dut.triangle_capacity, 40)] + [0, 1, 2]
 
     async def tb(ctx):
         got = []
-        for i in ids + [0, 0]:
+        for i in ids + [0] * dut.colour_latency:
             ctx.set(dut.colours.addr, i)
             await ctx.tick()
             got.append(ctx.get(dut.colours.data))
-        from crema_hw.gateware.records import COLOUR_READ_LATENCY
-        got = got[COLOUR_READ_LATENCY - 1:][:len(ids)]
+        got = got[dut.colour_latency - 1:][:len(ids)]
         assert got == [words[base + i] for i in ids]
     run(dut, tb)

@@ -4,10 +4,13 @@
 module           class                                          golden twin (crema_hw.model)
 ===============  =============================================  ============================
 ``records``      layouts and bus signatures                     :class:`~crema_hw.model.Hit`
-``loader``       :class:`SceneLoader` (scene ROM)               (``crema_hw.rom``)
+``scenerom``     :class:`SceneROM` (block-RAM banks behind a    the image (``crema_hw.rom``)
+                 registered multiplexer; whitening)
+``loader``       :class:`SceneLoader` (checks, loads the grid)  (``crema_hw.rom``)
 ``raygen``       :class:`RayGenerator` (camera)                 ray_directions
 ``mac``          :class:`MAC` (arithmetic of eqs. 1-3)          (exact integer products)
-``pipeline``     ``delay_line`` (registers beside a pipeline)   (a delayed value)
+``pipeline``     ``delay_line`` (registers beside a pipeline),  (a delayed value),
+                 :class:`StreamRegister` (a register slice)     (the identity)
 ``nano``         :class:`NanoProcessor`                         frame_setup, edge_volumes,
                                                                 denominators, hit_flags,
                                                                 pair_choice, nano_processor
@@ -31,6 +34,7 @@ Data flows one way, as in Figure 1: loader -> ray generator -> grid (or streamin
 
 from .records import hit_layout
 from .mac import MAC
+from .scenerom import SceneROM
 from .loader import SceneLoader
 from .raygen import RayGenerator
 from .nano import NanoProcessor
@@ -43,7 +47,7 @@ from .shader import Shader
 from .framebuffer import FrameBuffer
 from .video import FrameBufferReader, VideoPipeline
 
-__all__ = ["hit_layout", "MAC", "SceneLoader", "RayGenerator", "NanoProcessor", "Selector",
+__all__ = ["hit_layout", "MAC", "SceneROM", "SceneLoader", "RayGenerator", "NanoProcessor", "Selector",
            "SlotSetup", "RayUnit", "StreamEngine",
            "SelectorTree", "Grid", "GridTiming", "Shader", "FrameBuffer", "FrameBufferReader",
            "VideoPipeline"]

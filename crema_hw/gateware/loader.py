@@ -3,20 +3,19 @@
 import functools
 import operator
 
-from amaranth import Cat, Const, Module, Mux, Signal, signed
-from amaranth.lib import wiring
-from amaranth.lib.memory import Memory
+from amaranth import Array, Cat, Module, Mux, Signal, signed
+from amaranth.lib import data, enum, wiring
 from amaranth.lib.wiring import In, Out
 
-from ..rom import (HEADER_FIELDS, HEADER_WORDS, MAGIC, VERSION, WHITEN_MAX_WORDS,
-                   WHITEN_RUN_BITS, whiten, whitening_terms)
+from ..rom import HEADER_FIELDS, HEADER_WORDS, MAGIC, VERSION, WHITEN_MAX_WORDS
 from ..spec import (CRC32_RESIDUE, EMPTY_SLOT, ROM_BAD_FORMAT, ROM_CORRUPT, ROM_OTHER_DESIGN,
                     SLOT_WORDS, crc32_masks)
+from .pipeline import delay_line
 from .records import (CameraSignature, ColourReadSignature, SceneLoadSignature,
                       ShadingSignature, vec3)
+from .scenerom import SceneROM, whitening_value
 
-__all__ = ["SceneLoader", "header_index"]
-
+__all__ = ["SceneLoader", "header_index", "whitening_value"]
 
 #: Header fields the loader copies to its outputs: (ROM field, output, component or word).
 CAMERA_FIELDS = ([(f"eye_{a}", "eye", i) for i, a in enumerate("xyz")]
@@ -28,36 +27,21 @@ CAMERA_FIELDS = ([(f"eye_{a}", "eye", i) for i, a in enumerate("xyz")]
                  + [(f"light_{a}", "light", i) for i, a in enumerate("xyz")])
 
 
+class _Read(enum.Enum, shape=3):
+    """What a ROM read's word is for (its tag travels beside the ROM's pipeline)."""
+    NONE = 0
+    CHECK = 1           # the image check (index: word address)
+    HEADER = 2          # the slot count (index 0) and the camera fields (index 1 on)
+    SLOT = 3            # a slot word onto the load bus
+    CULL = 4            # a cull-table word onto the load bus (index: table word)
+
+
 def header_index(name):
     """Word index of a header field in the scene ROM."""
     for i, (n, _) in enumerate(HEADER_FIELDS):
         if n == name:
             return i
     raise KeyError(name)
-
-
-def whitening_value(addr):
-    """The ROM's whitening word at word address ``addr`` (an Amaranth value), as
-    :func:`crema_hw.rom.whitening` (its golden twin) defines it: per bit, two parities, one
-    product and a rotated bilinear term of the address's bits inside its 512-word run
-    (``x``) and the run's number (``r``); two or three LUT levels, no multiplier."""
-    n = WHITEN_RUN_BITS
-    x = addr[:n]
-    if len(x) < n:                  # a ROM of less than a block: the upper bits are 0
-        x = Cat(x, Const(0, n - len(x)))
-    r = addr[n:]
-    bits = []
-    for bit in range(32):
-        xm, rm, (p, q), rot = whitening_terms(bit)
-        terms = [(x & xm).xor(), x[p] & x[q]]
-        if len(r):
-            terms.append((r & (rm & ((1 << len(r)) - 1))).xor())
-            terms += [r[s] & x[(s + rot) % n] for s in range(len(r))]
-        v = terms[0]
-        for t in terms[1:]:
-            v = v ^ t
-        bits.append(v)
-    return Cat(*bits)
 
 
 class SceneLoader(wiring.Component):
@@ -70,10 +54,12 @@ class SceneLoader(wiring.Component):
     constants, streams every slot record onto the grid's load bus, pulses the grid's
     ``setup`` and waits for it, then raises ``done``. ``eye_offset`` moves the eye from the
     ROM's position (camera control): changing it and pulsing ``start`` again re-runs setup.
-    A second read port serves the shader's triangle-colour table. The block RAMs hold the
-    image whitened (:func:`crema_hw.rom.whiten`), and both ports XOR the whitening of the
-    address read (:func:`whitening_value`) off the word, so that the ROM's contents can be
-    replaced in a finished bitstream whatever their size (``python -m tools.rom --swap``).
+    A second read port serves the shader's triangle-colour table (:attr:`colour_latency`).
+    The image lives in a :class:`~crema_hw.gateware.scenerom.SceneROM` (block-RAM banks
+    behind a registered multiplexer, whitened so that ``python -m tools.rom --swap`` can
+    replace it in a finished bitstream whatever its size). Every read is tagged with what
+    its word is for, and the tag travels beside the ROM's pipeline, so each word is used
+    :attr:`read_latency` clocks after its read, one word a clock.
 
     Parameters
     ----------
@@ -138,11 +124,8 @@ class SceneLoader(wiring.Component):
         if self.depth > WHITEN_MAX_WORDS:
             raise ValueError(f"the scene ROM holds at most {WHITEN_MAX_WORDS} words, not "
                              f"{self.depth}")
-        # the block RAMs hold the words whitened (crema_hw.rom.whiten), so that ecpbram can
-        # find any image to swap it; every read XORs the whitening of its address off
-        self.rom = Memory(shape=32, depth=self.depth, init=whiten(self.words))
-        self._rd = self.rom.read_port()
-        self._aux = self.rom.read_port()
+        # two read ports: the loader's own, and the shader's colour table
+        self.rom = SceneROM(self.words, ports=2)
         super().__init__({
             "start": In(1), "eye_offset": In(vec3(signed(coord_width))),
             "light_offset": In(vec3(signed(coord_width))), "shadows_on": In(1),
@@ -173,33 +156,59 @@ class SceneLoader(wiring.Component):
         return end - self.colour_table
 
     @property
+    def read_latency(self):
+        """Clocks from a read's address to its word (:attr:`SceneROM.latency`)."""
+        return self.rom.latency
+
+    @property
+    def colour_latency(self):
+        """Clocks from the shader's colour address to its word: the address register (the
+        ROM's block RAMs lie across the die from the shader) and the ROM's read."""
+        return 1 + self.read_latency
+
+    @property
     def check_cycles(self):
-        """Cycles of the ROM check: one per word, one for the CRC's input register and one
-        to decide."""
-        return self.depth + 2
+        """Cycles of the ROM check: one read per word, the last word's read latency, one
+        for the CRC register and one to decide."""
+        return self.depth + self.read_latency + 1
 
     @property
     def load_cycles(self):
-        """Cycles from ``start`` to the grid's ``setup`` pulse: the check, the slot count,
-        the camera and shading fields, one cycle per slot word, and two to finish the last
-        read; then one per cull-table word and two more, if there is a table."""
-        cull = self.cull_words + 2 if self.cull_words else 0
-        return (self.check_cycles + 1 + 2 + len(CAMERA_FIELDS) + self.n_slots * SLOT_WORDS + 2
-                + cull)
+        """Cycles from ``start`` to the grid's ``setup`` pulse: the check; the slot count
+        and the camera and shading fields (a read each), the last one's read latency and
+        one to decide; one read per slot word and one to move on; one per cull-table word
+        and one to move on, if there is a table; and the last word's read latency."""
+        lat = self.read_latency
+        cull = self.cull_words + 1 if self.cull_words else 0
+        return (self.check_cycles + 1 + len(CAMERA_FIELDS) + lat + 1
+                + self.n_slots * SLOT_WORDS + 1 + cull + lat)
+
 
     def elaborate(self, platform):
         m = Module()
-        m.submodules.rom = self.rom
-        rd = self._rd
-        # the word on rd.data was read at the address of the clock before: its whitening
-        # comes from that address, registered beside the block RAMs' own address register
-        rd_at = Signal.like(rd.addr, name="rd_at")
-        rd_data = Signal(32, name="rd_data")
-        m.d.sync += rd_at.eq(rd.addr)
-        m.d.comb += rd_data.eq(rd.data ^ whitening_value(rd_at))
+        m.submodules.rom = rom = self.rom
+        rd = rom.read[0]
+        lat = self.read_latency
         load = self.load
-        rom_slots = Signal(32)
         cam_fields = CAMERA_FIELDS
+        n_head = 1 + len(cam_fields)            # the slot count, then the camera fields
+        # every read carries a tag of what its word is for; the tags travel beside the
+        # ROM's pipeline and meet their words lat clocks later
+        tag_layout = data.StructLayout({
+            "kind": _Read,
+            "index": range(max(self.depth, n_head, self.cull_words, 1)),
+            "slot": range(self.n_slots + 1),
+            "word": range(SLOT_WORDS),
+            "real": 1,                          # the slot exists in the ROM (else: empty)
+        })
+        issue = Signal(tag_layout)
+        tags = delay_line(m, issue, lat, name="tag")
+        got = tags[-1]
+        inflight = Signal()
+        m.d.comb += inflight.eq(functools.reduce(
+            operator.or_, [t.kind != _Read.NONE for t in tags]))
+
+        rom_slots = Signal(32)
         eye_rom = [Signal(signed(32), name=f"eye_rom{c}") for c in range(3)]
         light_rom = [Signal(signed(32), name=f"light_rom{c}") for c in range(3)]
         # the moved eye and light, held inside the coordinate range (the design's eye and
@@ -207,10 +216,10 @@ class SceneLoader(wiring.Component):
         # would carry them past it stops at its edge instead of wrapping around
         lim = (1 << (self.coord_width - 1)) - 1
         for c in range(3):
-            for name, rom, off, out in (("eye", eye_rom, self.eye_offset, load.eye),
+            for name, src, off, out in (("eye", eye_rom, self.eye_offset, load.eye),
                                         ("light", light_rom, self.light_offset, load.light)):
                 pos = Signal(signed(34), name=f"{name}_moved{c}")
-                m.d.comb += pos.eq(rom[c] + off[c])
+                m.d.comb += pos.eq(src[c] + off[c])
                 # registered: the offsets change only between frames, and the first use
                 # (the grid's setup) comes after the whole ROM check
                 m.d.sync += out[c].eq(Mux(pos > lim, lim, Mux(pos < -lim, -lim, pos)))
@@ -228,41 +237,78 @@ class SceneLoader(wiring.Component):
         m.d.comb += [sh.depth_mode.eq(header["shading"]), sh.background.eq(header["background"]),
                      sh.depth_m.eq(header["depth_m"]), sh.depth_o.eq(header["depth_o"]),
                      sh.depth_g.eq(header["depth_g"])]
+
+        # ------------------------------------------------ the words, as their reads return
+        word = rd.data                          # a flip-flop: the ROM's last register
         # the check of the whole image (format, tag, CRC-32)
-        chk_addr = Signal(range(self.depth + 2))
-        chk_index = Signal(range(self.depth + 2))
-        chk_pend = Signal()
         chk_format = Signal()
         chk_tag = Signal()
         crc = Signal(32)
-        crc_next = Signal(32)
         reg_mask, word_mask = crc32_masks()
-        # the check takes the ROM word one clock after it leaves the block RAMs (their
-        # output multiplexer and the CRC's XOR trees and compares are timed apart)
-        crc_word = Signal(32)
-        crc_pend = Signal()
-        crc_index = Signal.like(chk_index)
-        m.d.comb += crc_next.eq(Cat(
-            (crc & reg_mask[i]).xor() ^ (crc_word & word_mask[i]).xor() for i in range(32)))
-        idx = Signal(range(len(cam_fields) + 2))
+        crc_next = Cat((crc & reg_mask[i]).xor() ^ (word & word_mask[i]).xor()
+                       for i in range(32))
+        with m.If(got.kind == _Read.CHECK):
+            m.d.sync += crc.eq(crc_next)
+            with m.If((got.index == 0) & (word != MAGIC)):
+                m.d.sync += chk_format.eq(0)
+            with m.If((got.index == 1) & (word != VERSION)):
+                m.d.sync += chk_format.eq(0)
+            with m.If((got.index == header_index("format_tag")) & (word != self.tag)):
+                m.d.sync += chk_tag.eq(0)
+        # the slot count and the camera and shading fields
+        with m.If(got.kind == _Read.HEADER):
+            with m.Switch(got.index):
+                with m.Case(0):
+                    m.d.sync += rom_slots.eq(word)
+                for i, (field, target, c) in enumerate(cam_fields):
+                    with m.Case(i + 1):
+                        if target == "eye":
+                            m.d.sync += eye_rom[c].eq(word)
+                        elif target == "light":
+                            m.d.sync += light_rom[c].eq(word)
+                        elif c is None:
+                            m.d.sync += header[target].eq(word)
+                        elif target in ("depth_m", "depth_o"):
+                            m.d.sync += header[target][32 * c:32 * c + 32].eq(word)
+                        else:
+                            m.d.sync += header[target][c].eq(word)
+        # the load bus carries each slot and cull-table word, registered here (the bus
+        # runs once a frame: a clock of latency costs nothing, and ``setup`` comes a clock
+        # after the last word). A slot the ROM does not hold is loaded as the empty record
+        # (its words are 0 or -1)
+        assert set(EMPTY_SLOT) <= {0, -1}
+        empty_neg = Signal()
+        m.d.comb += empty_neg.eq(functools.reduce(
+            operator.or_, [got.word == i for i, v in enumerate(EMPTY_SLOT) if v == -1]))
+        m.d.sync += [load.en.eq(got.kind == _Read.SLOT),
+                     load.cull_en.eq(got.kind == _Read.CULL)]
+        with m.If(got.kind == _Read.SLOT):
+            m.d.sync += [load.slot.eq(got.slot), load.word.eq(got.word)]
+            with m.If(got.real):
+                m.d.sync += load.data.eq(word)
+            with m.Elif(empty_neg):
+                m.d.sync += load.data.eq(-1)
+            with m.Else():
+                m.d.sync += load.data.eq(0)
+        with m.If(got.kind == _Read.CULL):
+            m.d.sync += [load.cull_addr.eq(got.index), load.data.eq(word)]
+
+        # ------------------------------------------------ the reads, one a clock
+        chk_addr = Signal(range(self.depth + 1))
+        idx = Signal(range(n_head + 1))
         slot = Signal(range(self.n_slots + 1))
-        word = Signal(range(SLOT_WORDS))
+        sword = Signal(range(SLOT_WORDS))
         addr = Signal(range(HEADER_WORDS + (self.n_slots + 1) * SLOT_WORDS))
-        pend = Signal()         # a read issued last cycle: its data is on rd.data now
-        pend_slot = Signal.like(slot)
-        pend_word = Signal.like(word)
-        pend_real = Signal()    # the slot exists in the ROM (else: load an empty slot)
-        cull_i = Signal(range(self.cull_words + 2))
-        cull_pend = Signal()
-        cull_pend_i = Signal.like(cull_i)
+        cull_i = Signal(range(self.cull_words + 1))
+        head_addr = Array([header_index("n_slots")]
+                          + [header_index(f) for f, _, _ in cam_fields])
 
         def begin():
             """On ``start``: read word 0 and check the image from the first word."""
             with m.If(self.start):
-                m.d.sync += [idx.eq(0), self.done.eq(0), self.error.eq(0),
-                             chk_addr.eq(1), chk_pend.eq(1), chk_index.eq(0), crc_pend.eq(0),
+                m.d.sync += [self.done.eq(0), self.error.eq(0), chk_addr.eq(1),
                              crc.eq(0xFFFFFFFF), chk_format.eq(1), chk_tag.eq(1)]
-                m.d.comb += rd.addr.eq(0)
+                m.d.comb += [rd.addr.eq(0), issue.kind.eq(_Read.CHECK), issue.index.eq(0)]
                 m.next = "CHECK"
         with m.FSM():
             with m.State("IDLE"):
@@ -270,23 +316,11 @@ class SceneLoader(wiring.Component):
             with m.State("CHECK"):
                 # the whole image, one word a clock: the magic, version and format tag,
                 # and the CRC-32 register (the last word is the CRC of all before it)
-                m.d.comb += rd.addr.eq(Mux(chk_addr < self.depth, chk_addr, 0))
-                m.d.sync += [crc_word.eq(rd_data), crc_pend.eq(chk_pend),
-                             crc_index.eq(chk_index)]
-                with m.If(chk_pend):
-                    m.d.sync += chk_index.eq(chk_index + 1)
-                with m.If(crc_pend):
-                    m.d.sync += crc.eq(crc_next)
-                    with m.If((crc_index == 0) & (crc_word != MAGIC)):
-                        m.d.sync += chk_format.eq(0)
-                    with m.If((crc_index == 1) & (crc_word != VERSION)):
-                        m.d.sync += chk_format.eq(0)
-                    with m.If((crc_index == header_index("format_tag"))
-                              & (crc_word != self.tag)):
-                        m.d.sync += chk_tag.eq(0)
-                m.d.sync += [chk_pend.eq(chk_addr < self.depth),
-                             chk_addr.eq(chk_addr + 1)]
-                with m.If(~chk_pend & ~crc_pend):
+                with m.If(chk_addr < self.depth):
+                    m.d.comb += [rd.addr.eq(chk_addr), issue.kind.eq(_Read.CHECK),
+                                 issue.index.eq(chk_addr)]
+                    m.d.sync += chk_addr.eq(chk_addr + 1)
+                with m.Elif(~inflight):
                     with m.If(~chk_format):
                         m.d.sync += self.error.eq(ROM_BAD_FORMAT)
                         m.next = "ERROR"
@@ -297,110 +331,66 @@ class SceneLoader(wiring.Component):
                         m.d.sync += self.error.eq(ROM_CORRUPT)
                         m.next = "ERROR"
                     with m.Else():
+                        m.d.sync += idx.eq(0)
                         m.next = "HEADER"
             with m.State("ERROR"):
                 # the ROM does not belong to this design: nothing is loaded or traced
                 begin()
             with m.State("HEADER"):
-                m.d.comb += rd.addr.eq(header_index("n_slots"))
-                m.next = "COUNT"
-            with m.State("COUNT"):
-                m.d.sync += rom_slots.eq(rd_data)
-                m.d.comb += rd.addr.eq(header_index(cam_fields[0][0]))
-                m.next = "CAMERA"
-            with m.State("CAMERA"):
-                # rd_data holds field idx; issue the read of field idx+1
-                with m.Switch(idx):
-                    for i, (field, target, c) in enumerate(cam_fields):
-                        with m.Case(i):
-                            if target == "eye":
-                                m.d.sync += eye_rom[c].eq(rd_data)
-                            elif target == "light":
-                                m.d.sync += light_rom[c].eq(rd_data)
-                            elif c is None:
-                                m.d.sync += header[target].eq(rd_data)
-                            elif target in ("depth_m", "depth_o"):
-                                m.d.sync += header[target][32 * c:32 * c + 32].eq(rd_data)
-                            else:
-                                m.d.sync += header[target][c].eq(rd_data)
-                            if i + 1 < len(cam_fields):
-                                m.d.comb += rd.addr.eq(header_index(cam_fields[i + 1][0]))
-                m.d.sync += idx.eq(idx + 1)
-                with m.If(idx == len(cam_fields) - 1):
-                    m.d.sync += [slot.eq(0), word.eq(0), pend.eq(0), addr.eq(HEADER_WORDS)]
+                with m.If(idx < n_head):
+                    m.d.comb += [rd.addr.eq(head_addr[idx]), issue.kind.eq(_Read.HEADER),
+                                 issue.index.eq(idx)]
+                    m.d.sync += idx.eq(idx + 1)
+                with m.Elif(~inflight):
+                    m.d.sync += [slot.eq(0), sword.eq(0), addr.eq(HEADER_WORDS)]
                     m.next = "SLOTS"
             with m.State("SLOTS"):
                 # addr = HEADER_WORDS + slot * SLOT_WORDS + word, as a counter (no multiplier)
-                m.d.comb += rd.addr.eq(Mux(addr < self.depth, addr, 0))
-                m.d.sync += [pend.eq(slot < self.n_slots), pend_slot.eq(slot),
-                             pend_word.eq(word), pend_real.eq(slot < rom_slots)]
                 with m.If(slot < self.n_slots):
+                    m.d.comb += [rd.addr.eq(Mux(addr < self.depth, addr, 0)),
+                                 issue.kind.eq(_Read.SLOT), issue.slot.eq(slot),
+                                 issue.word.eq(sword), issue.real.eq(slot < rom_slots)]
                     m.d.sync += addr.eq(addr + 1)
-                    with m.If(word == SLOT_WORDS - 1):
-                        m.d.sync += [word.eq(0), slot.eq(slot + 1)]
+                    with m.If(sword == SLOT_WORDS - 1):
+                        m.d.sync += [sword.eq(0), slot.eq(slot + 1)]
                     with m.Else():
-                        m.d.sync += word.eq(word + 1)
-                with m.Elif(~pend):
-                    if self.cull_words:
-                        m.d.sync += [cull_i.eq(0), cull_pend.eq(0)]
-                        m.next = "CULL"
-                    else:
-                        m.next = "SETUP"
+                        m.d.sync += sword.eq(sword + 1)
+                with m.Else():
+                    m.d.sync += cull_i.eq(0)
+                    m.next = "CULL" if self.cull_words else "DRAIN"
             if self.cull_words:
                 with m.State("CULL"):
                     # the cull table, one word a clock onto the load bus (cull_en)
-                    m.d.comb += rd.addr.eq(self.cull_table + Mux(cull_i < self.cull_words,
-                                                                 cull_i, 0))
-                    m.d.sync += [cull_pend.eq(cull_i < self.cull_words),
-                                 cull_pend_i.eq(cull_i)]
                     with m.If(cull_i < self.cull_words):
+                        m.d.comb += [rd.addr.eq(self.cull_table + cull_i),
+                                     issue.kind.eq(_Read.CULL), issue.index.eq(cull_i)]
                         m.d.sync += cull_i.eq(cull_i + 1)
-                    with m.Elif(~cull_pend):
-                        m.next = "SETUP"
+                    with m.Else():
+                        m.next = "DRAIN"
+            with m.State("DRAIN"):
+                # the last words reach the load bus; the setup pulse comes from a flip-flop
+                with m.If(~inflight):
+                    m.d.sync += load.setup.eq(1)
+                    m.next = "SETUP"
             with m.State("SETUP"):
-                m.d.comb += load.setup.eq(1)
+                m.d.sync += load.setup.eq(0)
                 m.next = "WAIT"
             with m.State("WAIT"):
                 with m.If(~load.busy):
                     m.d.sync += self.done.eq(1)
                     m.next = "IDLE"
-        # the load bus carries the word read in the previous cycle, registered here: the
-        # ROM's block RAMs spread over the die, and their read multiplexer and the
-        # whitening's XOR end at these flip-flops, not in the engine's tables (the bus
-        # runs once a frame: a clock of latency costs nothing, and ``setup`` still comes a
-        # clock after the last word). A slot the ROM does not hold is loaded as the empty
-        # record (its words are 0 or -1)
-        assert set(EMPTY_SLOT) <= {0, -1}
-        empty_neg = Signal()
-        m.d.comb += empty_neg.eq(functools.reduce(
-            operator.or_, [pend_word == i for i, v in enumerate(EMPTY_SLOT) if v == -1]))
-        m.d.sync += [load.en.eq(pend), load.cull_en.eq(cull_pend)]
-        with m.If(pend):
-            m.d.sync += [load.slot.eq(pend_slot), load.word.eq(pend_word)]
-            with m.If(pend_real):
-                m.d.sync += load.data.eq(rd_data)
-            with m.Elif(empty_neg):
-                m.d.sync += load.data.eq(-1)
-            with m.Else():
-                m.d.sync += load.data.eq(0)
-
-        with m.If(cull_pend):
-            m.d.sync += [load.cull_addr.eq(cull_pend_i), load.data.eq(rd_data)]
 
         # the triangle table for the shader, on the second read port; the word address is
-        # registered here, by the ROM, and the word after it (COLOUR_READ_LATENCY)
+        # registered here (the ROM lies across the die), the ROM's read takes the rest of
+        # colour_latency
         col = self.colours
         cap = self.triangle_capacity
         index = Mux(col.addr < cap, col.addr, 0)
-        aux_addr = Signal.like(self._aux.addr)
+        aux = rom.read[1]
+        aux_addr = Signal.like(aux.addr)
         if self.dark_table is None:
             m.d.sync += aux_addr.eq(self.colour_table + index)
         else:
             m.d.sync += aux_addr.eq(Mux(col.dark, self.dark_table, self.colour_table) + index)
-        aux_at = Signal.like(aux_addr)
-        m.d.sync += aux_at.eq(aux_addr)
-        # and the word is registered after the whitening's XOR (the shader's colour choice
-        # starts from flip-flops, not from block RAMs across the die)
-        m.d.comb += self._aux.addr.eq(aux_addr)
-        m.d.sync += col.data.eq(self._aux.data ^ whitening_value(aux_at))
+        m.d.comb += [aux.addr.eq(aux_addr), col.data.eq(aux.data)]
         return m

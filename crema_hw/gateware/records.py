@@ -29,6 +29,7 @@ from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
 from ..spec import SLOT_WORDS
+from .scenerom import READ_LATENCY
 
 __all__ = ["hit_layout", "vec3", "ray_layout", "result_layout", "SceneLoadSignature",
            "SlotLoadSignature", "ray_stream", "hit_stream", "CameraSignature",
@@ -183,9 +184,9 @@ class ShadingSignature(wiring.Signature):
 
 
 #: Clocks from a colour read's address to its data: the table's address register (the
-#: ROM's block RAMs lie across the die from the shader), the block RAM, and the word's
-#: register after the whitening's XOR.
-COLOUR_READ_LATENCY = 3
+#: ROM's block RAMs lie across the die from the shader) and the scene ROM's read
+#: (:data:`crema_hw.gateware.scenerom.READ_LATENCY`; :attr:`SceneLoader.colour_latency`).
+COLOUR_READ_LATENCY = 1 + READ_LATENCY
 
 
 class ColourReadSignature(wiring.Signature):

@@ -17,7 +17,7 @@ class Shader(wiring.Component):
 
     * diffuse: the triangle's lit colour for the side the ray met, read from the triangle
       table of the scene ROM (``colours`` port: address out, word back
-      ``COLOUR_READ_LATENCY`` clocks later);
+      ``colour_latency`` clocks later);
     * depth: ``255 - clamp(((a*M)//b - O) >> g, 0, 255)`` as grey, computed without a
       division: ``r = a*M - O*b`` (two MAC products), ``r < 0`` gives 0, otherwise eight
       restoring steps divide ``r`` by ``b << g`` (``floor((q - O) / 2^g)`` equals
@@ -35,8 +35,10 @@ class Shader(wiring.Component):
     params : In(ShadingSignature)
         Depth mode, background word and the depth constants M, O, g.
     colours : Out(ColourReadSignature)
-        Triangle id whose colour word is read (the ROM read port is synchronous); the
-        word has the front colour in bits 0-15, the back colour in bits 16-31.
+        Triangle id whose colour word is read; the word comes ``colour_latency`` clocks
+        later (a parameter: the loader's :attr:`~SceneLoader.colour_latency`, by default
+        ``COLOUR_READ_LATENCY``), with the front colour in bits 0-15 and the back colour
+        in bits 16-31.
     pixels : Out(PixelWriteSignature)
         The frame-buffer word of each record, :attr:`latency` clocks after it came.
     """
@@ -45,7 +47,12 @@ class Shader(wiring.Component):
     G_MAX = 16
 
     def __init__(self, a_width, b_width, id_width, tag_width, *, m_width=24, o_width=48,
-                 shadows=False):
+                 shadows=False, colour_latency=COLOUR_READ_LATENCY):
+        # the colour word must arrive before the output register's last stage but one
+        if not 1 <= colour_latency <= self.latency - 2:
+            raise ValueError(f"the colour read's latency must be 1 to {self.latency - 2} "
+                             f"clocks, not {colour_latency!r}")
+        self.colour_latency = colour_latency
         self.shadows = shadows
         self.a_width, self.b_width, self.id_width = a_width, b_width, id_width
         self.tag_width, self.m_width, self.o_width = tag_width, m_width, o_width
@@ -84,7 +91,7 @@ class Shader(wiring.Component):
                      mac_b.a.eq(prm.depth_o), mac_b.b.eq(rec.b), mac_b.valid.eq(1),
                      col.addr.eq(Mux(rec.valid, rec.id, 0))]
         # the record's back flag and dark choice, held until its colour word arrives
-        lat = COLOUR_READ_LATENCY
+        lat = self.colour_latency
         if self.shadows:
             m.d.comb += col.dark.eq(rec.valid & ~self.hits.payload.lit)
         back = delay_line(m, rec.back, lat, name="back")[-1]
@@ -95,7 +102,7 @@ class Shader(wiring.Component):
         valid = delay_line(m, in_valid, n_stages - 1, name="v")[-1]
         tag_d = delay_line(m, tag, n_stages - 1, name="t")[-1]
         hit = delay_line(m, rec.valid, n_stages - 1, name="h")
-        # the colour word, COLOUR_READ_LATENCY clocks after its address (or the background)
+        # the colour word, colour_latency clocks after its address (or the background)
         colour = Signal(16)
         m.d.comb += colour.eq(Mux(back & ~dark, col.data[16:32], col.data[0:16]))
         word = Signal(16)
