@@ -84,6 +84,38 @@ def test_plan_takes_only_the_stale_records(tmp_path):
     assert [j.name for j in remeasure.plan(str(tmp_path), only=["build"])] == ["build old.json"]
 
 
+def test_every_build_of_a_lane_records_from_a_clean_tree(tmp_path):
+    """Two build jobs in one lane: the first writes its record into the lane's tree; the
+    lane takes it out and cleans the tree, so the second, which records only from a clean
+    tree (as ``crema_hw.build --record`` does), records too."""
+    import subprocess
+    import sys
+    tree = tmp_path / "tree"
+    (tree / "docs" / "results").mkdir(parents=True)
+    for name in ("a.json", "b.json"):
+        (tree / "docs" / "results" / name).write_text('{"commit": "old"}')
+
+    def git(*args):
+        return subprocess.run(["git", *args], cwd=tree, check=True, capture_output=True,
+                              text=True).stdout.strip()
+    git("init", "-q")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "add", ".")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "records")
+    head = git("rev-parse", "--short=12", "HEAD")
+    writer = ("import json, subprocess, sys\n"
+              "if subprocess.run(['git', 'status', '--porcelain'], capture_output=True,"
+              " text=True).stdout.strip(): sys.exit(2)\n"
+              f"json.dump({{'commit': '{head}'}}, open(sys.argv[1], 'w'))\n")
+    jobs = [remeasure.Job(f"build {n}", "build", ["-c", writer, f"docs/results/{n}"], 1.0,
+                          f"docs/results/{n}") for n in ("a.json", "b.json")]
+    results = []
+    remeasure._run_lane(0, jobs, str(tree), str(tmp_path), results, str(tmp_path), head)
+    assert [(made, code) for _, _, made, code, *_ in results] == [(True, 0), (True, 0)]
+    assert git("status", "--porcelain") == ""
+    for _, path, *_ in results:
+        assert json.loads(open(path).read())["commit"] == head
+
+
 def test_run_refuses_a_dirty_checkout(monkeypatch):
     import crema_hw.provenance
     monkeypatch.setattr(crema_hw.provenance, "commit", lambda: "0123456789ab+dirty")

@@ -163,8 +163,14 @@ def _run_lane(k, queue, tree, work, results, log_dir, head):
         else:       # the lane's copy of the old record until the build writes its own
             with open(os.path.join(tree, job.record)) as f:
                 made = json.load(f).get("commit") == head
-        results.append((job, out if job.kind == "grid" else os.path.join(tree, job.record),
-                        made, r.returncode, minutes, log))
+            # the record out of the lane, and the lane's tree clean again: the next build
+            # records only from a clean checkout
+            shutil.copyfile(os.path.join(tree, job.record), out)
+            subprocess.run(["git", "checkout", "-q", "--", RESULTS], cwd=tree,
+                           capture_output=True)
+            subprocess.run(["git", "clean", "-qfd", "--", RESULTS], cwd=tree,
+                           capture_output=True)
+        results.append((job, out, made, r.returncode, minutes, log))
         progress(f"[remeasure] lane {k}: {job.name}: "
                  f"{'recorded' if made else 'no record'} (exit {r.returncode}) in "
                  f"{minutes:.0f} min")
