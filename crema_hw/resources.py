@@ -31,10 +31,11 @@ MAC_LUTS_PER_BIT = 7
 
 
 def _ebr(words, pixels):
-    # the ROM's two read ports (loader, shader) share true dual-port blocks; yosys gives
-    # even a one-block ROM two (1K x 18 mode, 2 wide). An upper bound for large ROMs
-    # (yosys packs the 36-bit mode's parity bits: 20 blocks where this says 22).
-    rom = max(2, memory_ebr(words, 32))
+    # the ROM's banks (gateware.scenerom.BANK_WORDS words each, the last one shorter):
+    # the two read ports (loader, shader) share true dual-port blocks, so every bank,
+    # even a short one, takes two (1K x 18 mode, 2 wide)
+    from .gateware.scenerom import BANK_WORDS
+    rom = 2 * math.ceil(max(1, words) / BANK_WORDS)
     fb = math.ceil(pixels / 1024)           # 1K x 18 mode
     return rom + fb
 
@@ -135,7 +136,8 @@ def memory_ebr(depth, width):
 
 def stream_memories(design):
     """Block RAMs of the streaming engine's tables: vertices, edge terms, slot metadata,
-    the cull table."""
+    the cull table (with the shadow table's rows) and, with shadows, the triangle-to-cluster
+    table."""
     from .gateware.rayunit import unit_widths
     from .gateware.setup import SLOT_STRIDE, meta_layout
     w = design.config.widths
@@ -143,10 +145,17 @@ def stream_memories(design):
     t = 2 if design.shadow is not None else 1      # the light's tables beside the eye's
     s = design.config.n_slots
     vert = max(w.coord, w.id + 1, 2)
-    tiles = 1 if design.masks is None else design.masks.shape[0]
+    # the cull table's rows: the tiles' masks, then (shadows) the shadow table's
+    rows = 1 if design.masks is None else design.masks.shape[0]
+    if design.shadow_table is not None:
+        rows += design.shadow_table.shape[0]
+    clusters = s // design.cluster
+    # with shadows, the cluster of every triangle id (t2c)
+    t2c = (memory_ebr(1 << w.id, max(1, (clusters - 1).bit_length()))
+           if design.shadow is not None else 0)
     return (memory_ebr(s * SLOT_STRIDE, vert) + memory_ebr(t * s * SLOT_STRIDE, uw.e)
             + memory_ebr(t * s, meta_layout(uw).size)
-            + memory_ebr(tiles, s // design.cluster))
+            + memory_ebr(rows, clusters) + t2c)
 
 
 def stream_multipliers(design):

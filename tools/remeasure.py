@@ -12,8 +12,9 @@ the old digest is stale. This tool re-runs them:
 Jobs go to ``--lanes`` git worktrees of ``HEAD`` (one heavy job per core), the longest
 first, each lane to the shortest queue (the estimate is the record's own synthesis and
 place-and-route seconds). Each job writes into its lane; at the end the grid records are
-folded in with ``tools.grid_ecp5 --merge`` and the build records copied over. Nothing is
-committed: ``git diff docs/results`` shows what changed.
+folded in with ``tools.grid_ecp5 --merge`` and the build records copied over. A build's
+log and its nextpnr timing report (``.tim``, the critical paths) stay in the work
+folder. Nothing is committed: ``git diff docs/results`` shows what changed.
 
 A job that ends without a record (a tool that stopped with an error, such as a yosys
 assertion) leaves the old record as it was, stale, and the summary names it.
@@ -174,6 +175,10 @@ def _run_lane(k, queue, tree, work, results, log_dir, head):
         progress(f"[remeasure] lane {k}: {job.name}: "
                  f"{'recorded' if made else 'no record'} (exit {r.returncode}) in "
                  f"{minutes:.0f} min")
+        # nextpnr's timing report (the critical paths) beside the log; the rest goes
+        tim = os.path.join(build, "work", "top.tim")
+        if os.path.exists(tim):
+            shutil.copyfile(tim, os.path.join(log_dir, f"lane{k}-job{i}.tim"))
         shutil.rmtree(build, ignore_errors=True)
 
 
