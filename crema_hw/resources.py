@@ -20,9 +20,11 @@ __all__ = ["estimate", "check_fits", "largest_fit"]
 LUT_PER_SLOT = 290
 LUT_PER_SLOT_PER_BIT = 34
 #: Fixed logic: loader, ray generator, shader, video, control; 400 of them are the ROM's
-#: whitening on its two read ports and the registers after it (the default build grew by
-#: 319 LUTs with them, the 1,152- and 4,000-triangle builds by 351 and 408).
-LUT_FIXED = 3900
+#: whitening on its two read ports (the default build grew by 319 LUTs with it, the
+#: 1,152- and 4,000-triangle builds by 351 and 408), and 700 the banked ROM's registered
+#: multiplexers, the loader's read tags and the rays' register slice (the default build
+#: grew by 621 LUTs with them, the knot's by 615, the 1,536-slot capacity build by 701).
+LUT_FIXED = 4600
 #: LUTs per accumulator bit of each extra MAC of a 3-MAC nano processor (adder, base
 #: multiplexer). Fitted to the 3-MAC grids of ``docs/results/grid-ecp5.json`` (about
 #: 1,320 LUTs per slot at 8 bits against 1,013 with one MAC).
