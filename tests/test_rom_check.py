@@ -126,7 +126,7 @@ def test_whitening_value_equals_its_golden_twin(width, addresses):
     """The loader's whitening (gateware) against crema_hw.rom.whitening, for address
     widths from one bit to the largest ROM's 18."""
     from amaranth import Module, Signal
-    from crema_hw.gateware.loader import whitening_value
+    from crema_hw.gateware.scenerom import whitening_value
     from crema_hw.rom import whitening
     from simutil import run
     addr = Signal(width)
