@@ -36,7 +36,7 @@ def _ebr(words, pixels):
     # the ROM's banks (gateware.scenerom.BANK_WORDS words each, the last one shorter):
     # the two read ports (loader, shader) share true dual-port blocks, so every bank,
     # even a short one, takes two (1K x 18 mode, 2 wide)
-    from .gateware.scenerom import BANK_WORDS
+    from .gateware.banks import BANK_WORDS
     rom = 2 * math.ceil(max(1, words) / BANK_WORDS)
     fb = math.ceil(pixels / 1024)           # 1K x 18 mode
     return rom + fb
@@ -126,14 +126,12 @@ STREAM_LUT_PER_CLUSTER = 6
 SHADOW_LUT_FIXED = 2300
 SHADOW_UNIT_LUT = 100
 
-#: Modes of an ECP5 DP16KD block RAM as (depth, width) (the 512 x 36 mode is pseudo dual
-#: port, which is how a one-write one-read table uses it).
-EBR_MODES = ((16384, 1), (8192, 2), (4096, 4), (2048, 9), (1024, 18), (512, 36))
-
-
 def memory_ebr(depth, width):
-    """Block RAMs of a ``depth`` x ``width`` memory in the best of the DP16KD modes."""
-    return min(math.ceil(width / w) * math.ceil(depth / d) for d, w in EBR_MODES)
+    """Block RAMs of a ``depth`` x ``width`` memory in the best of the DP16KD modes (the
+    streaming engine's banked tables take exactly these, :func:`~crema_hw.gateware.banks.
+    bank_words_for`)."""
+    from .gateware.banks import ebr_blocks
+    return ebr_blocks(depth, width)
 
 
 def stream_memories(design):

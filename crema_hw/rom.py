@@ -380,7 +380,7 @@ def whitening_terms(bit):
 
 def whitening(addresses):
     """The whitening words at ROM word addresses ``addresses`` (a numpy array of
-    ``uint32``; golden twin of :func:`crema_hw.gateware.loader.whitening_value`)."""
+    ``uint32``; golden twin of :func:`crema_hw.gateware.scenerom.whitening_value`)."""
     a = np.asarray(addresses, np.int64)
     if a.size and (a.min() < 0 or a.max() >= WHITEN_MAX_WORDS):
         raise ValueError(f"ROM addresses run from 0 to {WHITEN_MAX_WORDS - 1}")

@@ -120,8 +120,7 @@ class Design:
         they are those of the ROM's eye and light (:attr:`shadow_clusters`)."""
         if self.engine != "stream":
             return self.pixels * self.clocks_per_ray
-        from .gateware.rayunit import RayUnit
-        from .gateware.stream import tile_clocks
+        from .gateware.stream import engine_drain, tile_clocks
         w = self.config.widths
         prim = self.masks.sum(axis=1)
         shade = (self.shadow_clusters if shadows and self.shadows
@@ -131,7 +130,7 @@ class Design:
         return (int(sum(int(n) * tile_clocks(w, self.units, self.cluster, int(c), self.shadow,
                                              int(sc))
                         for (c, sc), n in zip(pairs, counts)))
-                + RayUnit.drain_for(w, self.shadow) + self.units)
+                + engine_drain(w, self.shadow) + self.units)
 
     @functools.cached_property
     def shadow_clusters(self):

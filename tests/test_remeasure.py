@@ -58,6 +58,16 @@ def test_build_job_runs_the_records_command_in_the_lane():
         remeasure.build_job("docs/results/y.json", dict(command="rm -rf /"))
 
 
+def test_build_job_at_another_ray_clock_replaces_the_commands_own():
+    rec = dict(command="python -m crema_hw.build --scene s.toml --ray-mhz 50 "
+                       "--out /tmp/old --record docs/results/x.json")
+    job = remeasure.build_job("docs/results/x.json", rec, ray_mhz=75.0)
+    assert job.argv == ["-m", "crema_hw.build", "--scene", "s.toml", "--ray-mhz", "75",
+                        "--out", "{build}", "--record", "docs/results/x.json"]
+    # without the option the command's own clock stays
+    assert "50" in remeasure.build_job("docs/results/x.json", rec).argv
+
+
 def test_lanes_take_the_longest_first_into_the_shortest_queue():
     jobs = [remeasure.Job(str(m), "grid", [], m) for m in (5, 60, 10, 30, 25, 5)]
     q = remeasure.lanes(jobs, 2)
@@ -132,3 +142,7 @@ def test_cli_dry_run_prints_the_plan_and_bad_lanes_are_one_line():
                        capture_output=True, text=True)
     assert r.returncode != 0 and "Traceback" not in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and "--lanes" in r.stderr
+    r = subprocess.run([sys.executable, "-m", "tools.remeasure", "--ray-mhz", "500",
+                        "--dry-run"], capture_output=True, text=True)
+    assert r.returncode != 0 and "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and "--ray-mhz" in r.stderr

@@ -23,6 +23,7 @@ assertion) leaves the old record as it was, stale, and the summary names it.
 import argparse
 import dataclasses
 import json
+import math
 import os
 import shlex
 import shutil
@@ -94,9 +95,10 @@ def grid_job(rec, pnr_minutes=None, router=None):
     return Job(name, "grid", argv, round(minutes, 1))
 
 
-def build_job(record, rec):
+def build_job(record, rec, ray_mhz=None):
     """The build's job that re-records ``record`` (a path under ``docs/results``) by the
-    record's own command, its build folder moved into the lane."""
+    record's own command, its build folder moved into the lane (at ``ray_mhz``, if given,
+    in place of the command's own ray clock)."""
     words = shlex.split(rec.get("command", ""))
     if words[:3] != ["python", "-m", "crema_hw.build"]:
         raise CremaError(f"{record}: its command is not a crema_hw.build run: "
@@ -106,10 +108,12 @@ def build_job(record, rec):
         if skip:
             skip = False
             continue
-        if w in ("--out", "--record"):
+        if w in ("--out", "--record") or (ray_mhz is not None and w == "--ray-mhz"):
             skip = True
             continue
         argv.append(w)
+    if ray_mhz is not None:
+        argv += ["--ray-mhz", f"{ray_mhz:g}"]
     argv += ["--out", "{build}", "--record", record]
     times = rec.get("times_s") or {}
     minutes = sum(v for v in times.values() if isinstance(v, (int, float))) / 60 or \
@@ -117,7 +121,8 @@ def build_job(record, rec):
     return Job(f"build {os.path.basename(record)}", "build", argv, round(minutes, 1), record)
 
 
-def plan(root=ROOT, *, everything=False, only=(), pnr_minutes=None, router=None):
+def plan(root=ROOT, *, everything=False, only=(), pnr_minutes=None, router=None,
+         ray_mhz=None):
     """Jobs for the stale records under ``root`` (every record with ``everything``),
     narrowed to the names containing one of ``only``."""
     from crema_hw.provenance import netlist_digest
@@ -132,7 +137,7 @@ def plan(root=ROOT, *, everything=False, only=(), pnr_minutes=None, router=None)
                     jobs.append(grid_job(rec, pnr_minutes, router))
     for path, rec in build_records(os.path.join(root, RESULTS)):
         if "command" in rec and (everything or rec["netlist"] != design_now):
-            jobs.append(build_job(os.path.relpath(path, root), rec))
+            jobs.append(build_job(os.path.relpath(path, root), rec, ray_mhz))
     if only:
         jobs = [j for j in jobs if any(o in j.name for o in only)]
     return jobs
@@ -234,6 +239,10 @@ def main(argv=None):
                         f"or {STOPPED_PNR_MINUTES} for a grid whose record was stopped)")
     p.add_argument("--router", choices=ROUTERS, default=None,
                    help="route every grid with this router (default: each record's own)")
+    p.add_argument("--ray-mhz", type=float, default=None,
+                   help="build the build records' designs at this ray clock (the target "
+                        "nextpnr times them against; the new records' commands name it) "
+                        "in place of each command's own")
     p.add_argument("--dry-run", action="store_true", help="print the plan and stop")
     p.add_argument("--keep", action="store_true", help="keep the lanes' worktrees")
     args = p.parse_args(argv)
@@ -241,8 +250,11 @@ def main(argv=None):
         raise CremaError(f"--lanes must be 1 or more, not {args.lanes}")
     if args.pnr_minutes is not None and not args.pnr_minutes > 0:
         raise CremaError(f"--pnr-minutes must be positive, not {args.pnr_minutes}")
+    if args.ray_mhz is not None and not (math.isfinite(args.ray_mhz)
+                                         and 5 <= args.ray_mhz <= 200):
+        raise CremaError(f"--ray-mhz must be a clock from 5 to 200 MHz, not {args.ray_mhz}")
     jobs = plan(everything=args.all, only=args.only, pnr_minutes=args.pnr_minutes,
-                router=args.router)
+                router=args.router, ray_mhz=args.ray_mhz)
     if not jobs:
         print("nothing to re-measure: every record is at the current digest")
         return 0

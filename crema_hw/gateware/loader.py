@@ -7,15 +7,15 @@ from amaranth import Array, Cat, Module, Mux, Signal, signed
 from amaranth.lib import data, enum, wiring
 from amaranth.lib.wiring import In, Out
 
-from ..rom import HEADER_FIELDS, HEADER_WORDS, MAGIC, VERSION, WHITEN_MAX_WORDS
+from ..rom import HEADER_FIELDS, HEADER_WORDS, MAGIC, VERSION
 from ..spec import (CRC32_RESIDUE, EMPTY_SLOT, ROM_BAD_FORMAT, ROM_CORRUPT, ROM_OTHER_DESIGN,
                     SLOT_WORDS, crc32_masks)
 from .pipeline import delay_line
 from .records import (CameraSignature, ColourReadSignature, SceneLoadSignature,
                       ShadingSignature, vec3)
-from .scenerom import SceneROM, whitening_value
+from .scenerom import SceneROM
 
-__all__ = ["SceneLoader", "header_index", "whitening_value"]
+__all__ = ["SceneLoader", "header_index"]
 
 #: Header fields the loader copies to its outputs: (ROM field, output, component or word).
 CAMERA_FIELDS = ([(f"eye_{a}", "eye", i) for i, a in enumerate("xyz")]
@@ -121,10 +121,7 @@ class SceneLoader(wiring.Component):
         self.n_slots = n_slots
         self.coord_width = coord_width
         self.depth = len(self.words)
-        if self.depth > WHITEN_MAX_WORDS:
-            raise ValueError(f"the scene ROM holds at most {WHITEN_MAX_WORDS} words, not "
-                             f"{self.depth}")
-        # two read ports: the loader's own, and the shader's colour table
+        # two read ports (SceneROM checks the image's size): the loader's own, and the shader's colour table
         self.rom = SceneROM(self.words, ports=2)
         super().__init__({
             "start": In(1), "eye_offset": In(vec3(signed(coord_width))),
@@ -182,7 +179,6 @@ class SceneLoader(wiring.Component):
         cull = self.cull_words + 1 if self.cull_words else 0
         return (self.check_cycles + 1 + len(CAMERA_FIELDS) + lat + 1
                 + self.n_slots * SLOT_WORDS + 1 + cull + lat)
-
 
     def elaborate(self, platform):
         m = Module()

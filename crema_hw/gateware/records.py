@@ -29,7 +29,7 @@ from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
 from ..spec import SLOT_WORDS
-from .scenerom import READ_LATENCY
+from .banks import READ_LATENCY
 
 __all__ = ["hit_layout", "vec3", "ray_layout", "result_layout", "SceneLoadSignature",
            "SlotLoadSignature", "ray_stream", "hit_stream", "CameraSignature",

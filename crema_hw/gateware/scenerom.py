@@ -1,28 +1,15 @@
 """The scene ROM in block-RAM banks, read through a registered multiplexer tree."""
 
-import math
-
-from amaranth import Array, Cat, Const, Module, Signal
+from amaranth import Cat, Const, Module
 from amaranth.lib import wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
 from ..rom import WHITEN_MAX_WORDS, WHITEN_RUN_BITS, whiten, whitening_terms
+from .banks import BANK_WORDS, MUX_LEVELS, READ_LATENCY, bank_fan_in, read_tree
 
 __all__ = ["SceneROM", "ROMReadSignature", "BANK_WORDS", "MUX_LEVELS", "READ_LATENCY",
            "whitening_value"]
-
-#: Words of one bank: a pair of DP16KD block RAMs in their 1024 x 18 mode holds 1024
-#: 32-bit words with both ports reading.
-BANK_WORDS = 1024
-
-#: Registered levels of the multiplexer that picks the addressed bank's word.
-MUX_LEVELS = 2
-
-#: Clocks from a read's address to its word: the block RAM's address register, the
-#: bank's data register, and one per multiplexer level (the last one with the
-#: whitening's XOR).
-READ_LATENCY = 2 + MUX_LEVELS
 
 
 def whitening_value(addr):
@@ -134,44 +121,13 @@ class SceneROM(wiring.Component):
         """Banks each multiplexer of the first level chooses between: a power of two,
         about the square root of :attr:`n_banks`, so that both levels are about equally
         wide (the second chooses between ``ceil(n_banks / fan_in)`` words)."""
-        return 1 << math.ceil(math.log2(self.n_banks) / 2) if self.n_banks > 1 else 1
+        return bank_fan_in(self.n_banks)
 
     def elaborate(self, platform):
         m = Module()
-        lb = self.bank_words.bit_length() - 1
-        banks = self.banks
-        for b, mem in enumerate(banks):
+        for b, mem in enumerate(self.banks):
             m.submodules[f"bank{b}"] = mem
-        fan = self.fan_in
-        lf = fan.bit_length() - 1
-        groups = -(-self.n_banks // fan)
         for p, port in enumerate(self.read):
-            # the address as it travels beside the tree: a1 with the block RAMs' words,
-            # a2 with the banks' registers, a3 with the first level's words
-            a1, a2, a3 = (Signal.like(port.addr, name=f"p{p}_a{i}") for i in (1, 2, 3))
-            m.d.sync += [a1.eq(port.addr), a2.eq(a1), a3.eq(a2)]
-            held = []
-            for b, mem in enumerate(banks):
-                rp = mem.read_port()
-                m.d.comb += rp.addr.eq(port.addr[:lb] if lb else 0)
-                q = Signal(32, name=f"p{p}_bank{b}")
-                m.d.sync += q.eq(rp.data)
-                held.append(q)
-            bank2 = a2[lb:] if len(a2) > lb else Const(0, 1)
-            bank3 = a3[lb:] if len(a3) > lb else Const(0, 1)
-            level1 = []
-            for g in range(groups):
-                s = Signal(32, name=f"p{p}_group{g}")
-                part = held[g * fan:(g + 1) * fan]
-                if len(part) == 1:
-                    m.d.sync += s.eq(part[0])
-                else:
-                    m.d.sync += s.eq(Array(part)[bank2[:lf]])
-                level1.append(s)
-            # the whitening of the address, registered twice: it arrives with level 1
-            w2 = Signal(32, name=f"p{p}_white2")
-            w3 = Signal(32, name=f"p{p}_white3")
-            m.d.sync += [w2.eq(whitening_value(a1)), w3.eq(w2)]
-            word = level1[0] if groups == 1 else Array(level1)[bank3[lf:]]
-            m.d.sync += port.data.eq(word ^ w3)
+            m.d.comb += port.data.eq(read_tree(m, self.banks, port.addr, self.bank_words,
+                                               name=f"p{p}", mask=whitening_value))
         return m

@@ -222,9 +222,12 @@ class Selector(wiring.Component):
                                 (ra_op, self.op_a, lb_op, self.op_b)), na, nb, limb)
         finish = run_limb_program(m, mac, program, self.tick)
         diff = mac.acc
+        # the tie-break registered a clock after the latch (the decision comes at least
+        # four clocks after it): the id compare's carry chain stays off the decision's path
+        id_less = Signal()
+        m.d.sync += id_less.eq(l.id < r.id)
         left_wins = Signal()
-        m.d.comb += left_wins.eq(l.valid & (~r.valid | (diff < 0) |
-                                            ((diff == 0) & (l.id < r.id))))
+        m.d.comb += left_wins.eq(l.valid & (~r.valid | (diff < 0) | ((diff == 0) & id_less)))
         with m.If(finish):
             m.d.sync += self.out.eq(Mux(left_wins, l, r))
             m.d.sync += self.out.valid.eq(l.valid | r.valid)

@@ -11,16 +11,32 @@ from amaranth.lib.wiring import In, Out
 from ..rom import cull_table_rows
 from ..spec import SLOT_ID1, SLOT_ID2
 from ..widths import GridConfig
+from .banks import READ_LATENCY as TABLE_LATENCY
+from .banks import BankedMemory
 from .pipeline import delay_line
 from .rayunit import (CLOCKS_PER_SLOT, META_DELAY, PREP_STEPS, RayUnit, bus_layout,
                       fan_out, fan_out_depth, unit_widths)
 from .records import SceneLoadSignature, hit_stream, ray_stream, vec3
 from .setup import SLOT_STRIDE, SlotSetup, meta_layout
 
-__all__ = ["StreamEngine", "MAX_CLUSTERS", "tile_clocks", "gather_clocks"]
+__all__ = ["StreamEngine", "MAX_CLUSTERS", "TABLE_LATENCY", "WORD_LATENCY", "tile_clocks",
+           "gather_clocks", "engine_drain"]
 
 #: Clusters a cull-table row names at most (four 32-bit ROM words).
 MAX_CLUSTERS = 128
+
+
+#: Clocks from a slot word's issue to the stream's source: its read address registered
+#: (it fans out to every bank's block RAMs), then the banked slot table's read
+#: (:data:`TABLE_LATENCY`).
+WORD_LATENCY = 1 + TABLE_LATENCY
+
+
+def engine_drain(widths, shadow=None):
+    """Clocks from the issue of a tile's last edge-term word until its swap (or latch):
+    the word's way to the source (:data:`WORD_LATENCY`, one clock of it counted in the
+    unit's own drain) and the unit's drain (:meth:`RayUnit.drain_for`)."""
+    return WORD_LATENCY - 1 + RayUnit.drain_for(widths, shadow)
 
 
 def gather_clocks(units, branching=4):
@@ -39,7 +55,7 @@ def tile_clocks(widths, units, cluster, clusters, shadow=None, shadow_clusters=0
     and their settling, or the gathering of the tile's shadow mask where that is longer
     (:func:`gather_clocks`), and the shadow pass over the ``shadow_clusters`` clusters of
     that mask (none for a tile without a hit, or a frame without shadows)."""
-    drain = RayUnit.drain_for(widths, shadow)
+    drain = engine_drain(widths, shadow)
     body = 3 + clusters * (1 + cluster * CLOCKS_PER_SLOT) + 1 + drain + 1
     if shadow is not None:
         body += max(1 + PREP_STEPS + RayUnit.prep_settle(widths, shadow),
@@ -177,7 +193,7 @@ class StreamEngine(wiring.Component):
         self.branching = branching
         self.shadow = shadow
         w = config.widths
-        self._drain = RayUnit.drain_for(w, shadow)
+        self._drain = engine_drain(w, shadow)
         super().__init__({
             "load": In(SceneLoadSignature(config.n_slots, w.coord, self.cull_words)),
             "rays": In(ray_stream(w.d, tag_width)),
@@ -211,7 +227,8 @@ class StreamEngine(wiring.Component):
 
     @property
     def drain(self):
-        """Clocks from a tile's last slot word until its swap (:attr:`RayUnit.drain`)."""
+        """Clocks from the issue of a tile's last slot word until its swap
+        (:func:`engine_drain`)."""
         return self._drain
 
     @property
@@ -250,13 +267,15 @@ class StreamEngine(wiring.Component):
         v_rd = vert.read_port()
         uw = unit_widths(w, self.shadow)
         T = self.tables
-        m.submodules.etab = etab = Memory(shape=signed(uw.e),
-                                          depth=T * S * SLOT_STRIDE, init=[])
-        e_wr = etab.write_port()
-        e_rd = etab.read_port()
-        m.submodules.mtab = mtab = Memory(shape=meta_layout(uw), depth=T * S, init=[])
-        mt_wr = mtab.write_port()
-        mt_rd = mtab.read_port()
+        # the slot tables in banks, read through registered multiplexers (TABLE_LATENCY);
+        # the setup's last write lands WRITE_LATENCY clocks after it, long before a tile's
+        # first read (a swap with rays, MASK, LATCH and PICK come after ``busy`` falls)
+        m.submodules.etab = etab = BankedMemory(signed(uw.e), T * S * SLOT_STRIDE)
+        e_wr = etab.write
+        e_rd = etab.read[0]
+        m.submodules.mtab = mtab = BankedMemory(meta_layout(uw), T * S)
+        mt_wr = mtab.write
+        mt_rd = mtab.read[0]
         table = self.masks if self.shadow_table is None else np.concatenate(
             [self.masks, self.shadow_table])
         rows = [sum(1 << int(c) for c in np.flatnonzero(row)) for row in table]
@@ -433,14 +452,17 @@ class StreamEngine(wiring.Component):
             with m.If(gather < self.gather_clocks):
                 m.d.sync += gather.eq(gather + 1)
 
-        # edge-term words: read this clock, on the bus the next (with their k and c)
+        # edge-term words: issued this clock, at the source WORD_LATENCY clocks later, with
+        # their k and c, which travel beside the read (the read address is registered
+        # first: it fans out to every bank's block RAMs)
         slot = Signal(range(T * S))
-        m.d.comb += [slot.eq(base + j + Mux(light_pass, S, 0)),
-                     e_rd.addr.eq(slot * SLOT_STRIDE + step)]
-        word_r = Signal()
-        k_r = Signal.like(k)
-        c_r = Signal.like(c)
-        m.d.sync += [word_r.eq(issue), k_r.eq(k), c_r.eq(c)]
+        e_addr = Signal.like(e_rd.addr)
+        m.d.comb += slot.eq(base + j + Mux(light_pass, S, 0))
+        m.d.sync += e_addr.eq(slot * SLOT_STRIDE + step)
+        m.d.comb += e_rd.addr.eq(e_addr)
+        word_r = delay_line(m, issue, WORD_LATENCY, name="word")[-1]
+        k_r = delay_line(m, k, WORD_LATENCY, name="word_k")[-1]
+        c_r = delay_line(m, c, WORD_LATENCY, name="word_c")[-1]
         m.d.comb += [src.word.eq(word_r), src.e.eq(e_rd.data), src.k.eq(k_r), src.c.eq(c_r),
                      src.swap.eq(swap)]
         if self.shadow is not None:
@@ -454,14 +476,18 @@ class StreamEngine(wiring.Component):
                     for c in range(3):
                         with m.Case(c):
                             m.d.comb += src.e.eq(pl[c])
-        # metadata: read META_DELAY clocks after the slot's first word was read, so it is
-        # on the bus META_DELAY clocks after that word, and held until the next slot's
+        # metadata: its address register takes the slot META_DELAY clocks after the
+        # slot's first word was issued and holds it until the next slot's, so the slot's
+        # metadata is on the bus from META_DELAY clocks after that word (both take
+        # WORD_LATENCY clocks from the issue) until the next slot's
         first_word = Signal()
         m.d.comb += first_word.eq(issue & (step == 0))
         req = delay_line(m, first_word, META_DELAY, name="meta_req")
         req_slot = delay_line(m, slot, META_DELAY, name="meta_slot")
-        m.d.comb += [mt_rd.en.eq(req[-1]), mt_rd.addr.eq(req_slot[-1]),
-                     src.meta.eq(mt_rd.data)]
+        meta_addr = Signal.like(mt_rd.addr)
+        with m.If(req[-1]):
+            m.d.sync += meta_addr.eq(req_slot[-1])
+        m.d.comb += [mt_rd.addr.eq(meta_addr), src.meta.eq(mt_rd.data)]
 
         # ------------------------------------------------------- the units
         leaves = fan_out(m, src, U, branching=self.branching, name="bus", platform=platform)
