@@ -39,13 +39,14 @@ def simulate(mem, ops):
 
 def twin(depth, ops):
     """The golden twin: a list of words; a read issued at clock ``t`` sees the writes
-    issued up to clock ``t - write_latency - 1`` (the bank writes ``write_latency`` clocks
-    after the port, and a block RAM read in the clock of a write gives the old word)."""
+    issued up to clock ``t - write_latency`` (the bank writes ``write_latency`` clocks
+    after the port; the read's address is registered once before the block RAM, which
+    gives the old word when read in the clock of a write)."""
     words = [0] * depth
     out = []
     for t, (_, reads) in enumerate(ops):
-        if t - WRITE_LATENCY - 1 >= 0:
-            wr = ops[t - WRITE_LATENCY - 1][0]
+        if t - WRITE_LATENCY >= 0:
+            wr = ops[t - WRITE_LATENCY][0]
             if wr is not None:
                 words[wr[0]] = wr[1]
         out.append([words[a] for a in reads])
@@ -77,7 +78,7 @@ def test_bank_edges(depth, bank_words):
     edges = sorted({a for b in range(mem.n_banks)
                     for a in (b * bank_words, min(depth, (b + 1) * bank_words) - 1)})
     ops = [((a, 0xA5A5 ^ (a * 77 & 0xFFFF)), [0]) for a in edges]
-    ops += [(None, [0])] * (WRITE_LATENCY + 1)
+    ops += [(None, [0])] * WRITE_LATENCY
     ops += [(None, [a]) for a in edges + edges[::-1]]
     ops += [((edges[0], 1), [edges[-1]]), (None, [edges[0]])]
     assert simulate(mem, ops) == twin(depth, ops)

@@ -65,7 +65,7 @@ def test_the_banks_hold_the_whitened_image_and_the_derived_facts():
     assert [len(b.init) for b in rom.banks] == [1024] * 4 + [904]
     assert list(rom.banks[3].init) == white[3072:4096]
     assert rom.n_banks == 5 and rom.fan_in == 4
-    assert rom.latency == READ_LATENCY == 2 + MUX_LEVELS
+    assert rom.latency == READ_LATENCY == 3 + MUX_LEVELS
     # the largest ROMs: about ten banks a level
     assert SceneROM([0] * 100_000).fan_in == 16
     assert SceneROM([0] * 1024).fan_in == 1

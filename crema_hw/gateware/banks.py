@@ -30,9 +30,10 @@ EBR_MODES = ((16384, 1), (8192, 2), (4096, 4), (2048, 9), (1024, 18), (512, 36))
 #: Registered levels of the multiplexer that picks the addressed bank's word.
 MUX_LEVELS = 2
 
-#: Clocks from a read's address to its word: the block RAM's address register, the
-#: bank's data register, and one per multiplexer level.
-READ_LATENCY = 2 + MUX_LEVELS
+#: Clocks from a read's address to its word: the address register (the address fans out
+#: to every bank's block RAMs from a flip-flop, not from the reader's logic), the block
+#: RAM's address register, the bank's data register, and one per multiplexer level.
+READ_LATENCY = 3 + MUX_LEVELS
 
 #: Clocks from a write on :class:`BankedMemory`'s port to the bank's write (its address,
 #: data and enable are registered once on their way to the banks).
@@ -65,7 +66,7 @@ def read_tree(m, banks, addr, bank_words, *, name, mask=None):
     possibly shorter): drives a new read port of each bank from ``addr`` and returns the
     addressed word, :data:`READ_LATENCY` clocks after its address.
 
-    ``mask``, if given, is a function of the address (as it travels one clock behind
+    ``mask``, if given, is a function of the address (as it travels two clocks behind
     ``addr``) returning a word that the tree registers twice and XORs into the last level
     (the scene ROM's whitening, :class:`~crema_hw.gateware.scenerom.SceneROM`)."""
     width = Shape.cast(banks[0].shape).width
@@ -73,32 +74,32 @@ def read_tree(m, banks, addr, bank_words, *, name, mask=None):
     fan = bank_fan_in(len(banks))
     lf = fan.bit_length() - 1
     groups = -(-len(banks) // fan)
-    # the address as it travels beside the tree: a1 with the block RAMs' words, a2 with
-    # the banks' registers, a3 with the first level's words
-    a1, a2, a3 = (Signal.like(addr, name=f"{name}_a{i}") for i in (1, 2, 3))
-    m.d.sync += [a1.eq(addr), a2.eq(a1), a3.eq(a2)]
+    # the address as it travels beside the tree: a1 into the block RAMs, a2 with their
+    # words, a3 with the banks' registers, a4 with the first level's words
+    a1, a2, a3, a4 = (Signal.like(addr, name=f"{name}_a{i}") for i in (1, 2, 3, 4))
+    m.d.sync += [a1.eq(addr), a2.eq(a1), a3.eq(a2), a4.eq(a3)]
     held = []
     for b, mem in enumerate(banks):
         rp = mem.read_port()
-        m.d.comb += rp.addr.eq(addr[:lb] if lb else 0)
+        m.d.comb += rp.addr.eq(a1[:lb] if lb else 0)
         q = Signal(width, name=f"{name}_bank{b}")
         m.d.sync += q.eq(Value.cast(rp.data))
         held.append(q)
-    bank2 = a2[lb:] if len(a2) > lb else Const(0, 1)
     bank3 = a3[lb:] if len(a3) > lb else Const(0, 1)
+    bank4 = a4[lb:] if len(a4) > lb else Const(0, 1)
     level1 = []
     for g in range(groups):
         s = Signal(width, name=f"{name}_group{g}")
         part = held[g * fan:(g + 1) * fan]
-        m.d.sync += s.eq(part[0] if len(part) == 1 else Array(part)[bank2[:lf]])
+        m.d.sync += s.eq(part[0] if len(part) == 1 else Array(part)[bank3[:lf]])
         level1.append(s)
-    word = level1[0] if groups == 1 else Array(level1)[bank3[lf:]]
+    word = level1[0] if groups == 1 else Array(level1)[bank4[lf:]]
     out = Signal(width, name=f"{name}_word")
     if mask is not None:
-        w2 = Signal(width, name=f"{name}_mask2")
         w3 = Signal(width, name=f"{name}_mask3")
-        m.d.sync += [w2.eq(mask(a1)), w3.eq(w2)]
-        word = word ^ w3
+        w4 = Signal(width, name=f"{name}_mask4")
+        m.d.sync += [w3.eq(mask(a2)), w4.eq(w3)]
+        word = word ^ w4
     m.d.sync += out.eq(word)
     return out
 
@@ -141,8 +142,9 @@ class BankedMemory(wiring.Component):
     Writes reach the banks :data:`WRITE_LATENCY` clocks after the port (registered once,
     so the write bus does not fan out from the writer's logic to every bank); a read
     returns its word :data:`READ_LATENCY` clocks after its address. A read sees a write
-    issued :data:`WRITE_LATENCY` + 1 or more clocks before it (a block RAM read in the
-    clock of the bank's write gives the old word).
+    issued :data:`WRITE_LATENCY` or more clocks before it (the write and the read's
+    address both reach the block RAMs a clock late; a block RAM read in the clock of a
+    write gives the old word).
 
     Golden twin: a list of words (``words[addr] = data`` on a write; ``words[addr]``,
     :attr:`read_latency` clocks after the address, on a read).

@@ -121,7 +121,8 @@ class SceneLoader(wiring.Component):
         self.n_slots = n_slots
         self.coord_width = coord_width
         self.depth = len(self.words)
-        # two read ports (SceneROM checks the image's size): the loader's own, and the shader's colour table
+        # two read ports, the loader's own and the shader's colour table (SceneROM checks
+        # the image's size)
         self.rom = SceneROM(self.words, ports=2)
         super().__init__({
             "start": In(1), "eye_offset": In(vec3(signed(coord_width))),

@@ -57,7 +57,8 @@ class SceneROM(wiring.Component):
     from the block RAMs to the reader is cut by registers.
 
     The image is split into banks of ``bank_words`` words, each its own memory (a pair of
-    block RAMs); every bank's output word is registered beside it, then a tree of
+    block RAMs); the read address is registered before it fans out to the banks, every
+    bank's output word is registered beside it, then a tree of
     :data:`MUX_LEVELS` registered multiplexer levels picks the addressed bank's word, with
     a fan-in of :attr:`fan_in` banks a level. So no path runs from a block RAM's output
     (whose clock-to-output delay is the ECP5's longest) through a multiplexer across the

@@ -26,10 +26,9 @@ __all__ = ["StreamEngine", "MAX_CLUSTERS", "TABLE_LATENCY", "WORD_LATENCY", "til
 MAX_CLUSTERS = 128
 
 
-#: Clocks from a slot word's issue to the stream's source: its read address registered
-#: (it fans out to every bank's block RAMs), then the banked slot table's read
-#: (:data:`TABLE_LATENCY`).
-WORD_LATENCY = 1 + TABLE_LATENCY
+#: Clocks from a slot word's issue to the stream's source: the banked slot table's read
+#: (:data:`TABLE_LATENCY`, its address register included).
+WORD_LATENCY = TABLE_LATENCY
 
 
 def engine_drain(widths, shadow=None):
@@ -453,13 +452,10 @@ class StreamEngine(wiring.Component):
                 m.d.sync += gather.eq(gather + 1)
 
         # edge-term words: issued this clock, at the source WORD_LATENCY clocks later, with
-        # their k and c, which travel beside the read (the read address is registered
-        # first: it fans out to every bank's block RAMs)
+        # their k and c, which travel beside the read
         slot = Signal(range(T * S))
-        e_addr = Signal.like(e_rd.addr)
-        m.d.comb += slot.eq(base + j + Mux(light_pass, S, 0))
-        m.d.sync += e_addr.eq(slot * SLOT_STRIDE + step)
-        m.d.comb += e_rd.addr.eq(e_addr)
+        m.d.comb += [slot.eq(base + j + Mux(light_pass, S, 0)),
+                     e_rd.addr.eq(slot * SLOT_STRIDE + step)]
         word_r = delay_line(m, issue, WORD_LATENCY, name="word")[-1]
         k_r = delay_line(m, k, WORD_LATENCY, name="word_k")[-1]
         c_r = delay_line(m, c, WORD_LATENCY, name="word_c")[-1]
@@ -476,14 +472,14 @@ class StreamEngine(wiring.Component):
                     for c in range(3):
                         with m.Case(c):
                             m.d.comb += src.e.eq(pl[c])
-        # metadata: its address register takes the slot META_DELAY clocks after the
+        # metadata: its address register takes the slot META_DELAY - 1 clocks after the
         # slot's first word was issued and holds it until the next slot's, so the slot's
-        # metadata is on the bus from META_DELAY clocks after that word (both take
-        # WORD_LATENCY clocks from the issue) until the next slot's
+        # metadata is on the bus from META_DELAY clocks after that word (both reads take
+        # WORD_LATENCY clocks) until the next slot's
         first_word = Signal()
         m.d.comb += first_word.eq(issue & (step == 0))
-        req = delay_line(m, first_word, META_DELAY, name="meta_req")
-        req_slot = delay_line(m, slot, META_DELAY, name="meta_slot")
+        req = delay_line(m, first_word, META_DELAY - 1, name="meta_req")
+        req_slot = delay_line(m, slot, META_DELAY - 1, name="meta_slot")
         meta_addr = Signal.like(mt_rd.addr)
         with m.If(req[-1]):
             m.d.sync += meta_addr.eq(req_slot[-1])
