@@ -206,6 +206,12 @@ def program(bit):
         raise CremaError("openFPGALoader failed")
 
 
+def check_ray_mhz(mhz):
+    """Refuse a ``--ray-mhz`` outside 5 to 200 MHz (or not a number) in one line."""
+    if not (math.isfinite(mhz) and 5 <= mhz <= 200):
+        raise CremaError(f"--ray-mhz must be a clock from 5 to 200 MHz, not {mhz}")
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(prog="python -m crema_hw.build",
                                 description=__doc__.splitlines()[0])
@@ -250,8 +256,7 @@ def main(argv=None):
     p.add_argument("--no-fit-check", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     args.argv = list(sys.argv[1:] if argv is None else argv)
-    if not (math.isfinite(args.ray_mhz) and 5 <= args.ray_mhz <= 200):
-        raise CremaError(f"--ray-mhz must be a clock from 5 to 200 MHz, not {args.ray_mhz}")
+    check_ray_mhz(args.ray_mhz)
     if os.path.exists(args.out) and not os.path.isdir(args.out):
         raise CremaError(f"--out {args.out}: is a file, not a folder")
     if args.record is not None:

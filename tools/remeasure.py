@@ -23,7 +23,6 @@ assertion) leaves the old record as it was, stale, and the summary names it.
 import argparse
 import dataclasses
 import json
-import math
 import os
 import shlex
 import shutil
@@ -250,9 +249,9 @@ def main(argv=None):
         raise CremaError(f"--lanes must be 1 or more, not {args.lanes}")
     if args.pnr_minutes is not None and not args.pnr_minutes > 0:
         raise CremaError(f"--pnr-minutes must be positive, not {args.pnr_minutes}")
-    if args.ray_mhz is not None and not (math.isfinite(args.ray_mhz)
-                                         and 5 <= args.ray_mhz <= 200):
-        raise CremaError(f"--ray-mhz must be a clock from 5 to 200 MHz, not {args.ray_mhz}")
+    if args.ray_mhz is not None:
+        from crema_hw.build import check_ray_mhz
+        check_ray_mhz(args.ray_mhz)
     jobs = plan(everything=args.all, only=args.only, pnr_minutes=args.pnr_minutes,
                 router=args.router, ray_mhz=args.ray_mhz)
     if not jobs:
