@@ -126,18 +126,13 @@ STREAM_LUT_PER_CLUSTER = 6
 SHADOW_LUT_FIXED = 2300
 SHADOW_UNIT_LUT = 100
 
-def memory_ebr(depth, width):
-    """Block RAMs of a ``depth`` x ``width`` memory in the best of the DP16KD modes (the
-    streaming engine's banked tables take exactly these, :func:`~crema_hw.gateware.banks.
-    bank_words_for`)."""
-    from .gateware.banks import ebr_blocks
-    return ebr_blocks(depth, width)
-
 
 def stream_memories(design):
     """Block RAMs of the streaming engine's tables: vertices, edge terms, slot metadata,
     the cull table (with the shadow table's rows) and, with shadows, the triangle-to-cluster
-    table."""
+    table. Each is counted in the best of the DP16KD modes (:func:`~crema_hw.gateware.banks.
+    ebr_blocks`), which the banked slot tables take exactly (``bank_words_for``)."""
+    from .gateware.banks import ebr_blocks
     from .gateware.rayunit import unit_widths
     from .gateware.setup import SLOT_STRIDE, meta_layout
     w = design.config.widths
@@ -151,11 +146,11 @@ def stream_memories(design):
         rows += design.shadow_table.shape[0]
     clusters = s // design.cluster
     # with shadows, the cluster of every triangle id (t2c)
-    t2c = (memory_ebr(1 << w.id, max(1, (clusters - 1).bit_length()))
+    t2c = (ebr_blocks(1 << w.id, max(1, (clusters - 1).bit_length()))
            if design.shadow is not None else 0)
-    return (memory_ebr(s * SLOT_STRIDE, vert) + memory_ebr(t * s * SLOT_STRIDE, uw.e)
-            + memory_ebr(t * s, meta_layout(uw).size)
-            + memory_ebr(rows, clusters) + t2c)
+    return (ebr_blocks(s * SLOT_STRIDE, vert) + ebr_blocks(t * s * SLOT_STRIDE, uw.e)
+            + ebr_blocks(t * s, meta_layout(uw).size)
+            + ebr_blocks(rows, clusters) + t2c)
 
 
 def stream_multipliers(design):
