@@ -40,9 +40,14 @@ READ_LATENCY = 3 + MUX_LEVELS
 WRITE_LATENCY = 1
 
 
+def _mode_blocks(depth, width, mode):
+    """Block RAMs of a ``depth`` x ``width`` memory in one DP16KD ``mode`` (depth, width)."""
+    return math.ceil(width / mode[1]) * math.ceil(depth / mode[0])
+
+
 def ebr_blocks(depth, width):
     """Block RAMs of a ``depth`` x ``width`` memory in the best of the DP16KD modes."""
-    return min(math.ceil(width / w) * math.ceil(depth / d) for d, w in EBR_MODES)
+    return min(_mode_blocks(depth, width, mode) for mode in EBR_MODES)
 
 
 def bank_words_for(depth, width):
@@ -50,8 +55,7 @@ def bank_words_for(depth, width):
     mode that holds the memory in the fewest blocks (:func:`ebr_blocks`; of equals, the
     deepest, for the fewest banks), so that banking costs no block RAM; a bank is then a
     column of ``ceil(width / mode width)`` blocks."""
-    return min(EBR_MODES, key=lambda m: (math.ceil(width / m[1]) * math.ceil(depth / m[0]),
-                                         -m[0]))[0]
+    return min(EBR_MODES, key=lambda mode: (_mode_blocks(depth, width, mode), -mode[0]))[0]
 
 
 def bank_fan_in(n_banks):

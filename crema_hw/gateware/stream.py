@@ -19,43 +19,56 @@ from .rayunit import (CLOCKS_PER_SLOT, META_DELAY, PREP_STEPS, RayUnit, bus_layo
 from .records import SceneLoadSignature, hit_stream, ray_stream, vec3
 from .setup import SLOT_STRIDE, SlotSetup, meta_layout
 
-__all__ = ["StreamEngine", "MAX_CLUSTERS", "TABLE_LATENCY", "WORD_LATENCY", "tile_clocks",
-           "gather_clocks", "engine_drain"]
+__all__ = ["StreamEngine", "MAX_CLUSTERS", "TABLE_LATENCY", "SOURCE_STAGES", "CULL_LATENCY",
+           "bus_depth", "tile_clocks", "gather_clocks", "engine_drain"]
 
 #: Clusters a cull-table row names at most (four 32-bit ROM words).
 MAX_CLUSTERS = 128
 
+#: Register stages between the stream's control and the bus's fan-out tree: the source
+#: word is registered beside the control, so that the control's decisions (the swap, the
+#: ray handshake) do not cross the die to the tree's first stage in the same clock.
+SOURCE_STAGES = 1
 
-#: Clocks from a slot word's issue to the stream's source: the banked slot table's read
-#: (:data:`TABLE_LATENCY`, its address register included).
-WORD_LATENCY = TABLE_LATENCY
+#: Clocks from a cull-table address to its row: the block RAM read and a register behind
+#: the memory's read multiplexer (the row then feeds ``pending`` from a flip-flop).
+CULL_LATENCY = 2
+
+
+def bus_depth(units, branching=4):
+    """Register stages from the stream's source to every unit: :data:`SOURCE_STAGES` and
+    the fan-out tree's (:func:`fan_out_depth`). Every bus signal (words, rays, swaps)
+    takes the same path, so it changes no spacing the units see; it lengthens only the
+    loop back from the units (:func:`gather_clocks`)."""
+    return SOURCE_STAGES + fan_out_depth(units, branching)
 
 
 def engine_drain(widths, shadow=None):
     """Clocks from the issue of a tile's last edge-term word until its swap (or latch):
-    the word's way to the source (:data:`WORD_LATENCY`, one clock of it counted in the
+    the word's way to the source (:data:`TABLE_LATENCY`, one clock of it counted in the
     unit's own drain) and the unit's drain (:meth:`RayUnit.drain_for`)."""
-    return WORD_LATENCY - 1 + RayUnit.drain_for(widths, shadow)
+    return TABLE_LATENCY - 1 + RayUnit.drain_for(widths, shadow)
 
 
 def gather_clocks(units, branching=4):
-    """Clocks from a tile's ``latch`` until its shadow mask is complete: the bus's
-    fan-out to the units, the probe chain (one unit a clock), the cluster lookup of the
-    hit triangle and the read of its shadow-table row, and the OR into the mask."""
-    return fan_out_depth(units, branching) + units + 3
+    """Clocks from a tile's ``latch`` until its shadow mask is complete: the bus to the
+    units (:func:`bus_depth`), the probe chain (one unit a clock), the cluster lookup of
+    the hit triangle, the read of its shadow-table row (:data:`CULL_LATENCY`), and the OR
+    into the mask."""
+    return bus_depth(units, branching) + units + 1 + CULL_LATENCY + 1
 
 
 def tile_clocks(widths, units, cluster, clusters, shadow=None, shadow_clusters=0,
                 branching=4):
     """Clocks of a tile whose cull row names ``clusters`` clusters, in stream order: the
-    row's read, per cluster a pick and its slots' words, the drain, the swap; at least
+    swap, the row's read (:data:`CULL_LATENCY`) and its latch, per cluster a pick and its slots' words, the drain, the swap; at least
     ``units + 1`` (the output chain and the next tile's rays). With shadows (``shadow``
     given) the primary pass's drain is followed by the latch, the six preparation steps
     and their settling, or the gathering of the tile's shadow mask where that is longer
     (:func:`gather_clocks`), and the shadow pass over the ``shadow_clusters`` clusters of
     that mask (none for a tile without a hit, or a frame without shadows)."""
     drain = engine_drain(widths, shadow)
-    body = 3 + clusters * (1 + cluster * CLOCKS_PER_SLOT) + 1 + drain + 1
+    body = 1 + CULL_LATENCY + 1 + clusters * (1 + cluster * CLOCKS_PER_SLOT) + 1 + drain + 1
     if shadow is not None:
         body += max(1 + PREP_STEPS + RayUnit.prep_settle(widths, shadow),
                     gather_clocks(units, branching))
@@ -220,9 +233,9 @@ class StreamEngine(wiring.Component):
         return CLOCKS_PER_SLOT
 
     @property
-    def fan_out_depth(self):
-        """Register stages between the stream's source and every unit."""
-        return fan_out_depth(self.units, self.branching)
+    def bus_depth(self):
+        """Register stages between the stream's source and every unit (:func:`bus_depth`)."""
+        return bus_depth(self.units, self.branching)
 
     @property
     def drain(self):
@@ -367,6 +380,8 @@ class StreamEngine(wiring.Component):
         gather = Signal(range(self.gather_clocks + 1))
         shift = (U - 1).bit_length()
         m.d.comb += c_rd.addr.eq(ctile)
+        c_row = Signal.like(c_rd.data)     # the row, CULL_LATENCY clocks after its address
+        m.d.sync += c_row.eq(c_rd.data)
         lowest, low = lowest_set(m, pending)
 
         with m.If(since_swap <= U):
@@ -398,9 +413,11 @@ class StreamEngine(wiring.Component):
                     with m.If(nload != 0):
                         m.next = "MASK"
             with m.State("MASK"):          # the cull row is read at ctile
+                m.next = "ROW"
+            with m.State("ROW"):           # ... and registered
                 m.next = "LATCH"
             with m.State("LATCH"):
-                m.d.sync += pending.eq(c_rd.data)
+                m.d.sync += pending.eq(c_row)
                 m.next = "PICK"
             with m.State("PICK"):
                 with m.If(pending == 0):
@@ -451,14 +468,14 @@ class StreamEngine(wiring.Component):
             with m.If(gather < self.gather_clocks):
                 m.d.sync += gather.eq(gather + 1)
 
-        # edge-term words: issued this clock, at the source WORD_LATENCY clocks later, with
+        # edge-term words: issued this clock, at the source TABLE_LATENCY clocks later, with
         # their k and c, which travel beside the read
         slot = Signal(range(T * S))
         m.d.comb += [slot.eq(base + j + Mux(light_pass, S, 0)),
                      e_rd.addr.eq(slot * SLOT_STRIDE + step)]
-        word_r = delay_line(m, issue, WORD_LATENCY, name="word")[-1]
-        k_r = delay_line(m, k, WORD_LATENCY, name="word_k")[-1]
-        c_r = delay_line(m, c, WORD_LATENCY, name="word_c")[-1]
+        word_r = delay_line(m, issue, TABLE_LATENCY, name="word")[-1]
+        k_r = delay_line(m, k, TABLE_LATENCY, name="word_k")[-1]
+        c_r = delay_line(m, c, TABLE_LATENCY, name="word_c")[-1]
         m.d.comb += [src.word.eq(word_r), src.e.eq(e_rd.data), src.k.eq(k_r), src.c.eq(c_r),
                      src.swap.eq(swap)]
         if self.shadow is not None:
@@ -475,7 +492,7 @@ class StreamEngine(wiring.Component):
         # metadata: its address register takes the slot META_DELAY - 1 clocks after the
         # slot's first word was issued and holds it until the next slot's, so the slot's
         # metadata is on the bus from META_DELAY clocks after that word (both reads take
-        # WORD_LATENCY clocks) until the next slot's
+        # TABLE_LATENCY clocks) until the next slot's
         first_word = Signal()
         m.d.comb += first_word.eq(issue & (step == 0))
         req = delay_line(m, first_word, META_DELAY - 1, name="meta_req")
@@ -486,7 +503,9 @@ class StreamEngine(wiring.Component):
         m.d.comb += [mt_rd.addr.eq(meta_addr), src.meta.eq(mt_rd.data)]
 
         # ------------------------------------------------------- the units
-        leaves = fan_out(m, src, U, branching=self.branching, name="bus", platform=platform)
+        # the source registered beside the control (SOURCE_STAGES), then the fan-out tree
+        src_r = delay_line(m, src, SOURCE_STAGES, name="bus_source")[-1]
+        leaves = fan_out(m, src_r, U, branching=self.branching, name="bus", platform=platform)
         units = []
         for i in range(U):
             u = RayUnit(w, i, U, self.tag_width, self.shadow)
@@ -503,13 +522,13 @@ class StreamEngine(wiring.Component):
                 m.d.comb += units[i].probe_in.eq(units[i + 1].probe_out)
             probe = units[0].probe_out
             got_cl = Signal()
-            got_row = Signal()
             m.d.comb += t2c_rd.addr.eq(probe.id)
-            m.d.sync += [got_cl.eq(probe.hit), got_row.eq(got_cl)]
+            m.d.sync += got_cl.eq(probe.hit)
+            got_row = delay_line(m, got_cl, CULL_LATENCY, name="got_row")[-1]
             with m.If(got_cl):
                 m.d.comb += c_rd.addr.eq(self.tile_rows + t2c_rd.data)
             with m.If(got_row):
-                m.d.sync += pending.eq(pending | c_rd.data)
+                m.d.sync += pending.eq(pending | c_row)
         out = units[0].chain_out
         m.d.comb += [hits.valid.eq(out.valid), hits.payload.hit.eq(out.hit),
                      hits.payload.lit.eq(out.lit), hits.payload.tag.eq(out.tag)]
