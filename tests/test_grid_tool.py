@@ -213,3 +213,42 @@ def test_grid_digest_leaves_out_only_what_the_harness_never_loads():
     loaded = modules & set(out)
     assert loaded <= {"crema_hw.meshes"}      # the bench mesh: in the grid digest's extra
     assert netlist_digest(whole_design=False) != netlist_digest()
+
+
+def test_grid_digest_covers_every_function_the_elaboration_runs():
+    """The grid records' digest reads the sources the grid tool reaches by its imports
+    (:func:`crema_hw.provenance.import_closure`), not imported. Against what runs: with
+    every project module imported first, a profiler records the files of every function
+    called while the tool builds its bench scene and elaborates its harness and board
+    top; each lies in the closure (or is bookkeeping). The streaming engine is imported
+    (``crema_hw.gateware`` re-exports it) but never run, and not in the closure."""
+    import sys
+    from crema_hw.provenance import BOOKKEEPING, import_closure
+    code = ("import os, pkgutil, importlib, sys, tempfile\n"
+            "import crema_hw, boards, tools\n"
+            "for pkg in (crema_hw, boards):\n"
+            "    for mi in pkgutil.walk_packages(pkg.__path__, pkg.__name__ + '.'):\n"
+            "        if not mi.name.endswith('__main__'):\n"
+            "            importlib.import_module(mi.name)\n"
+            "from boards.ulx3s import platform_for\n"
+            "from crema_hw.widths import derive_widths\n"
+            "from tools import grid_ecp5\n"
+            "root = os.path.dirname(os.path.dirname(crema_hw.__file__))\n"
+            "ran = set()\n"
+            "def prof(frame, event, arg):\n"
+            "    f = frame.f_code.co_filename\n"
+            "    if event == 'call' and f.startswith(root):\n"
+            "        ran.add(os.path.relpath(f, root))\n"
+            "sys.setprofile(prof)\n"
+            "with tempfile.TemporaryDirectory() as t:\n"
+            "    qs = grid_ecp5.bench_scene(2, 8, 8, t)\n"
+            "    h = grid_ecp5.GridHarness(qs, derive_widths(qs))\n"
+            "    platform_for('85F').prepare(grid_ecp5.Top(h, 75.0))\n"
+            "sys.setprofile(None)\n"
+            "print(' '.join(sorted(ran)))\n")
+    ran = set(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                             check=True).stdout.split())
+    closure = set(import_closure(("tools/grid_ecp5.py", "crema_hw/meshes.py")))
+    assert "crema_hw/gateware/grid.py" in ran and "crema_hw/gateware/nano.py" in ran
+    assert ran <= closure | set(BOOKKEEPING), ran - closure
+    assert "crema_hw/gateware/stream.py" not in closure | ran

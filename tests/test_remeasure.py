@@ -2,6 +2,8 @@
 balanced over the lanes; it runs only from a clean checkout."""
 
 import json
+import os
+import shutil
 import subprocess
 import sys
 
@@ -146,3 +148,59 @@ def test_cli_dry_run_prints_the_plan_and_bad_lanes_are_one_line():
                         "--dry-run"], capture_output=True, text=True)
     assert r.returncode != 0 and "Traceback" not in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and "--ray-mhz" in r.stderr
+
+
+def _git(cwd, *args):
+    subprocess.run(["git", "-c", "user.name=t", "-c", "user.email=t@t", *args], cwd=cwd,
+                   check=True, capture_output=True)
+
+
+def test_carry_over_keeps_grid_records_only_while_the_grid_sources_stand(tmp_path):
+    """A copy of this project in a fresh repository. An edit to the streaming engine
+    (outside the grid tool's import closure) leaves the grid digest as it was. A new
+    definition of the digest (bookkeeping) changes it: the records at the first commit's
+    digest are carried to the new one, the others left. After an edit to the grid itself
+    a carry is refused, and the records stay as they were."""
+    repo = tmp_path / "repo"
+    tracked = subprocess.run(["git", "ls-files", "crema_hw", "boards", "tools"],
+                             cwd=remeasure.ROOT, capture_output=True, text=True,
+                             check=True).stdout.split()
+    for rel in tracked:
+        (repo / rel).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(os.path.join(remeasure.ROOT, rel), repo / rel)
+    (repo / remeasure.GRID_RECORDS).parent.mkdir(parents=True)
+    code = "import tools.grid_ecp5 as g; print(g.gateware_hash())"
+    digest = lambda: subprocess.run([sys.executable, "-c", code], cwd=repo, check=True,
+                                    capture_output=True, text=True,
+                                    env=dict(os.environ, PYTHONPATH=str(repo))).stdout.strip()
+    first = digest()
+    grid = [_grid(slots=8, gateware=first), _grid(slots=16)]
+    (repo / remeasure.GRID_RECORDS).write_text(json.dumps(grid))
+    _git(repo, "init", "-q")
+    _git(repo, "add", "-A")
+    _git(repo, "commit", "-q", "-m", "one")
+    stream = repo / "crema_hw" / "gateware" / "stream.py"
+    stream.write_text(stream.read_text() + "\n# an edit the grid never reaches\n")
+    assert digest() == first
+    prov = repo / "crema_hw" / "provenance.py"
+    text = prov.read_text()
+    assert text.count("h.hexdigest()[:12]") == 1
+    prov.write_text(text.replace("h.hexdigest()[:12]", "h.hexdigest()[1:13]"))
+    _git(repo, "commit", "-q", "-am", "two")
+    n, total, old, new = remeasure.carry_over("HEAD~1", root=str(repo))
+    assert (n, total, old) == (1, 2, first) and new == digest() != first
+    carried = json.loads((repo / remeasure.GRID_RECORDS).read_text())
+    assert carried[0]["gateware"] == new and carried[0]["carried"]["from_gateware"] == first
+    assert carried[1] == grid[1]
+    _git(repo, "commit", "-q", "-am", "three: the records carried")
+    grid_src = repo / "crema_hw" / "gateware" / "grid.py"
+    grid_src.write_text(grid_src.read_text() + "\n# an edit to the grid\n")
+    _git(repo, "commit", "-q", "-am", "four")
+    before = (repo / remeasure.GRID_RECORDS).read_text()
+    with pytest.raises(CremaError, match="grid's sources changed since: "
+                                         "crema_hw/gateware/grid.py"):
+        remeasure.carry_over("HEAD~1", root=str(repo))
+    assert (repo / remeasure.GRID_RECORDS).read_text() == before
+    stream.write_text(stream.read_text() + "\n# uncommitted\n")
+    with pytest.raises(CremaError, match="clean git checkout"):
+        remeasure.carry_over("HEAD~1", root=str(repo))

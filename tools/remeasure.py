@@ -142,6 +142,85 @@ def plan(root=ROOT, *, everything=False, only=(), pnr_minutes=None, router=None,
     return jobs
 
 
+#: The grid tool's entry files, whose import closure its records' digest reads
+#: (:func:`tools.grid_ecp5.gateware_hash`).
+GRID_ENTRIES = ("tools/grid_ecp5.py", "crema_hw/meshes.py")
+
+
+def _git(*args, root=ROOT):
+    r = subprocess.run(["git", *args], cwd=root, capture_output=True, text=True)
+    if r.returncode != 0:
+        raise CremaError(f"git {' '.join(args)}: {r.stderr.strip().splitlines()[-1]}")
+    return r.stdout
+
+
+def _tree_digest(tree, who):
+    """The grid digest of the checkout or exported tree ``tree``, by its own code."""
+    code = "import tools.grid_ecp5 as g; print(g.__file__); print(g.gateware_hash())"
+    r = subprocess.run([sys.executable, "-c", code], cwd=tree, capture_output=True,
+                       text=True, env=dict(os.environ, PYTHONPATH=tree))
+    if r.returncode != 0:
+        raise CremaError(f"{who}: its grid digest could not be read "
+                         f"({(r.stderr.strip().splitlines() or ['no output'])[-1]})")
+    where, digest = r.stdout.split()
+    if not os.path.realpath(where).startswith(os.path.realpath(tree) + os.sep):
+        raise CremaError(f"{who}: its own code was not the one imported ({where})")
+    return digest
+
+
+def carry_over(rev, root=ROOT):
+    """Carry the grid records made at commit ``rev`` over to the current digest, without
+    rebuilding, where nothing they measured has changed since.
+
+    The grid digest at ``rev`` is read by ``rev``'s own code (its tree exported to a
+    temporary folder), the current one by the checkout's; the records bearing the first
+    measured ``rev``'s grid netlists. If no source of the grid tool's import closure
+    (:func:`crema_hw.provenance.import_closure` at ``HEAD``, whose imports then equal
+    ``rev``'s) differs between ``rev`` and ``HEAD``, and the tools are the same (both
+    digests include their versions), ``HEAD`` builds the same netlists: those records get
+    the current digest and a ``carried`` entry naming ``rev`` and the digest they had.
+    A change is refused in one line naming the files, and so is an unclean checkout.
+    Returns ``(carried, records, old digest, new digest)``."""
+    import tarfile
+    from crema_hw.errors import atomic_write
+    from crema_hw.provenance import import_closure
+    who = f"--carry-from {rev}"
+    if _git("status", "--porcelain", "--untracked-files=no", root=root).strip():
+        raise CremaError(f"{who} needs a clean git checkout (commit first)")
+    r = subprocess.run(["git", "rev-parse", "--verify", "--quiet", f"{rev}^{{commit}}"],
+                       cwd=root, capture_output=True, text=True)
+    if r.returncode != 0:
+        raise CremaError(f"{who}: no such commit")
+    full = r.stdout.strip()
+    files = import_closure(GRID_ENTRIES, root=root)
+    changed = _git("diff", "--name-only", full, "HEAD", "--", *files, root=root).split()
+    if changed:
+        raise CremaError(f"{who}: the grid's sources changed since: " + ", ".join(changed)
+                         + " (re-measure instead)")
+    with tempfile.TemporaryDirectory(prefix="crema-carry-") as tmp:
+        archive = os.path.join(tmp, "tree.tar")
+        with open(archive, "wb") as f:
+            subprocess.run(["git", "archive", full], cwd=root, stdout=f, check=True)
+        tree = os.path.join(tmp, "tree")
+        with tarfile.open(archive) as t:
+            t.extractall(tree, filter="data")
+        old = _tree_digest(tree, who)
+    new = _tree_digest(root, "HEAD")
+    path = os.path.join(root, GRID_RECORDS)
+    with open(path) as f:
+        records = json.load(f)
+    n = 0
+    for rec in records:
+        if rec.get("gateware") == old and old != new:
+            rec["carried"] = {"from_gateware": old, "commit": full[:12]}
+            rec["gateware"] = new
+            n += 1
+    if n:
+        with atomic_write(path, "w") as f:
+            json.dump(records, f, indent=1)
+    return n, len(records), old, new
+
+
 def lanes(jobs, n):
     """``jobs`` in ``n`` queues: the longest first, each to the shortest queue."""
     queues = [[] for _ in range(max(1, n))]
@@ -242,6 +321,10 @@ def main(argv=None):
                    help="build the build records' designs at this ray clock (the target "
                         "nextpnr times them against; the new records' commands name it) "
                         "in place of each command's own")
+    p.add_argument("--carry-from", metavar="REV",
+                   help="instead of measuring: give the grid records made at commit REV "
+                        "the current digest, where no source the grid tool reaches by its "
+                        "imports has changed since REV (refused otherwise)")
     p.add_argument("--dry-run", action="store_true", help="print the plan and stop")
     p.add_argument("--keep", action="store_true", help="keep the lanes' worktrees")
     args = p.parse_args(argv)
@@ -252,6 +335,11 @@ def main(argv=None):
     if args.ray_mhz is not None:
         from crema_hw.build import check_ray_mhz
         check_ray_mhz(args.ray_mhz)
+    if args.carry_from is not None:
+        n, total, old, new = carry_over(args.carry_from)
+        print(f"{n} of {total} grid records carried from {old} (at {args.carry_from}) to "
+              f"{new}: the sources the grid tool imports are unchanged since")
+        return 0
     jobs = plan(everything=args.all, only=args.only, pnr_minutes=args.pnr_minutes,
                 router=args.router, ray_mhz=args.ray_mhz)
     if not jobs:
