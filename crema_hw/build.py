@@ -17,6 +17,12 @@ import subprocess
 from .errors import CremaError, atomic_write, progress, run_cli
 from .flow import ROUTERS
 
+#: nextpnr-ecp5 placers the build offers. ``static`` (nextpnr's electrostatic placer, with
+#: simulated annealing after it) is the build's default: on the default design's netlist
+#: it placed and routed in about a tenth of the time heap took, at a higher fmax
+#: (docs/design.md, "Why the default build routed slowly").
+PLACERS = ("static", "heap")
+
 __all__ = ["main", "build", "build_engine"]
 
 
@@ -149,9 +155,9 @@ def build(args):
             from None
     work = os.path.join(out, "work")
     result = run_flow(top, platform_for(args.variant), work, seed=args.seed,
-                      router=args.router)
+                      router=args.router, extra_nextpnr=("--placer", args.placer))
     rep = _report(result, top, args.variant, extra)
-    rep["nextpnr"] = {"router": args.router, "seed": args.seed}
+    rep["nextpnr"] = {"router": args.router, "placer": args.placer, "seed": args.seed}
     bit = os.path.join(out, "top.bit")
     shutil.copyfile(result["bitstream"], bit + ".tmp")
     os.replace(bit + ".tmp", bit)
@@ -237,8 +243,8 @@ def main(argv=None):
     p.add_argument("--units", type=int, default=None,
                    help="ray units of the streaming engine, a power of two (default: the "
                         "scene's [engine] units, else 16)")
-    p.add_argument("--ray-mhz", type=float, default=50.0,
-                   help="ray tracer clock in MHz, 5-200 (default 50: the default design "
+    p.add_argument("--ray-mhz", type=float, default=75.0,
+                   help="ray tracer clock in MHz, 5-200 (default 75: the default design "
                         "meets it, see docs/results.md)")
     p.add_argument("--out", default=os.path.join("build", "ulx3s"),
                    help="output folder for top.bit, report.json and the sidecars "
@@ -247,6 +253,9 @@ def main(argv=None):
     p.add_argument("--router", default="router1", choices=ROUTERS,
                    help="nextpnr router (default router1, nextpnr's own: it gave the "
                         "higher fmax on every design measured with both)")
+    p.add_argument("--placer", default=PLACERS[0], choices=PLACERS,
+                   help="nextpnr placer (default static: on the default design it placed "
+                        "and routed in about a tenth of heap's time)")
     p.add_argument("--program", action="store_true",
                    help="program the board with openFPGALoader after the build")
     p.add_argument("--record", metavar="FILE.json",

@@ -69,6 +69,7 @@ def test_raytracer_bitstream_end_to_end(raytracer_build):
     assert rep["engine"] == "stream" and rep["slots"] == 584 and rep["units"] == 8
     assert rep["scene_triangles"] == 1160 and rep["culled"] is True
     assert rep["shadows"] is True and rep["nextpnr"]["router"] == "router1"
+    assert rep["nextpnr"]["placer"] == "static"
     assert rep["frame_clocks_without_shadows"] < rep["frame_clocks"]
     fps = min(rep["fmax_mhz"], rep["target_mhz"]) * 1e6 / rep["frame_clocks"]
     assert rep["fps"] == round(fps, 2) and rep["rays_per_s"] == round(fps * 256 * 128)

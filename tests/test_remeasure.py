@@ -85,15 +85,28 @@ def test_plan_takes_only_the_stale_records(tmp_path):
     grid = [_grid(slots=8, gateware=gateware_hash()), _grid(slots=16)]
     (results / "grid-ecp5.json").write_text(json.dumps(grid))
     cmd = "python -m crema_hw.build --board ulx3s --record docs/results/{}.json"
+    static = {"router": "router1", "placer": "static", "seed": 1}
     (results / "now.json").write_text(json.dumps(dict(netlist=netlist_digest(),
-                                                      command=cmd.format("now"))))
+                                                      command=cmd.format("now"),
+                                                      nextpnr=static)))
     (results / "old.json").write_text(json.dumps(dict(netlist="000000000000",
-                                                      command=cmd.format("old"))))
+                                                      command=cmd.format("old"),
+                                                      nextpnr=static)))
+    # at today's netlist, but placed by heap (named, or before records named a placer)
+    # while its command now places with the default, static: stale
+    (results / "heap.json").write_text(json.dumps(dict(netlist=netlist_digest(),
+                                                       command=cmd.format("heap"))))
+    # heap asked for by the command itself: current
+    (results / "heapcmd.json").write_text(json.dumps(dict(
+        netlist=netlist_digest(), command=cmd.format("heapcmd") + " --placer heap",
+        nextpnr=dict(static, placer="heap"))))
     (results / "table.json").write_text("[1, 2]")       # not a record: left alone
     names = [j.name for j in remeasure.plan(str(tmp_path))]
-    assert names == ["grid LFE5U-85F 16 slots 1 MAC 10/10 bits", "build old.json"]
-    assert len(remeasure.plan(str(tmp_path), everything=True)) == 4
-    assert [j.name for j in remeasure.plan(str(tmp_path), only=["build"])] == ["build old.json"]
+    assert names == ["grid LFE5U-85F 16 slots 1 MAC 10/10 bits", "build heap.json",
+                     "build old.json"]
+    assert len(remeasure.plan(str(tmp_path), everything=True)) == 6
+    assert [j.name for j in remeasure.plan(str(tmp_path), only=["build"])] == \
+        ["build heap.json", "build old.json"]
 
 
 def test_every_build_of_a_lane_records_from_a_clean_tree(tmp_path):

@@ -7,7 +7,9 @@ the old digest is stale. This tool re-runs them:
 * a **grid record** (``docs/results/grid-ecp5.json``) by the grid tool at the same
   configuration (device, slots, MACs, precisions, compare width, router, target clock);
 * a **build record** (``docs/results/*.json`` written by ``crema_hw.build --record``) by
-  the record's own ``command``, with the build folder moved into the lane.
+  the record's own ``command``, with the build folder moved into the lane. A build record
+  is also stale when its command would now place with another nextpnr placer than the
+  one it names (records without one were placed by nextpnr's default, heap).
 
 Jobs go to ``--lanes`` git worktrees of ``HEAD`` (one heavy job per core), the longest
 first, each lane to the shortest queue (the estimate is the record's own synthesis and
@@ -33,6 +35,7 @@ import threading
 import time
 
 from crema_hw.errors import CremaError, progress, run_cli
+from crema_hw.build import PLACERS
 from crema_hw.flow import ROUTERS
 from tools.bench.records import RESULTS, build_records
 
@@ -120,6 +123,19 @@ def build_job(record, rec, ray_mhz=None):
     return Job(f"build {os.path.basename(record)}", "build", argv, round(minutes, 1), record)
 
 
+#: The placer of a record that names none: nextpnr-ecp5's default, which every build used
+#: before ``crema_hw.build --placer``.
+UNNAMED_PLACER = "heap"
+
+
+def placer_changed(rec):
+    """True when the build record ``rec`` names another placer than its ``command`` would
+    place with now (``--placer`` in the command, else the build's default)."""
+    words = shlex.split(rec.get("command", ""))
+    now = words[words.index("--placer") + 1] if "--placer" in words[:-1] else PLACERS[0]
+    return (rec.get("nextpnr") or {}).get("placer", UNNAMED_PLACER) != now
+
+
 def plan(root=ROOT, *, everything=False, only=(), pnr_minutes=None, router=None,
          ray_mhz=None):
     """Jobs for the stale records under ``root`` (every record with ``everything``),
@@ -135,7 +151,8 @@ def plan(root=ROOT, *, everything=False, only=(), pnr_minutes=None, router=None,
                 if everything or rec.get("gateware") != grid_now:
                     jobs.append(grid_job(rec, pnr_minutes, router))
     for path, rec in build_records(os.path.join(root, RESULTS)):
-        if "command" in rec and (everything or rec["netlist"] != design_now):
+        if "command" in rec and (everything or rec["netlist"] != design_now
+                                 or placer_changed(rec)):
             jobs.append(build_job(os.path.relpath(path, root), rec, ray_mhz))
     if only:
         jobs = [j for j in jobs if any(o in j.name for o in only)]
