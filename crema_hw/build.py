@@ -19,7 +19,7 @@ from .flow import ROUTERS
 
 #: nextpnr-ecp5 placers the build offers. ``static`` (nextpnr's electrostatic placer, with
 #: simulated annealing after it) is the build's default: on the default design's netlist
-#: it placed and routed in about a tenth of the time heap took, at a higher fmax
+#: it placed and routed in about a fifth of the time heap took, at a higher fmax
 #: (docs/design.md, "Why the default build routed slowly").
 PLACERS = ("static", "heap")
 
@@ -255,7 +255,7 @@ def main(argv=None):
                         "higher fmax on every design measured with both)")
     p.add_argument("--placer", default=PLACERS[0], choices=PLACERS,
                    help="nextpnr placer (default static: on the default design it placed "
-                        "and routed in about a tenth of heap's time)")
+                        "and routed in about a fifth of heap's time)")
     p.add_argument("--program", action="store_true",
                    help="program the board with openFPGALoader after the build")
     p.add_argument("--record", metavar="FILE.json",
