@@ -22,6 +22,8 @@ from .flow import ROUTERS
 #: it placed and routed in about a fifth of the time heap took, at a higher fmax
 #: (docs/design.md, "Why the default build routed slowly").
 PLACERS = ("static", "heap")
+#: The placer a build uses when ``--placer`` is not given.
+DEFAULT_PLACER = "static"
 
 __all__ = ["main", "build", "build_engine"]
 
@@ -253,7 +255,7 @@ def main(argv=None):
     p.add_argument("--router", default="router1", choices=ROUTERS,
                    help="nextpnr router (default router1, nextpnr's own: it gave the "
                         "higher fmax on every design measured with both)")
-    p.add_argument("--placer", default=PLACERS[0], choices=PLACERS,
+    p.add_argument("--placer", default=DEFAULT_PLACER, choices=PLACERS,
                    help="nextpnr placer (default static: on the default design it placed "
                         "and routed in about a fifth of heap's time)")
     p.add_argument("--program", action="store_true",

@@ -35,7 +35,7 @@ import threading
 import time
 
 from crema_hw.errors import CremaError, progress, run_cli
-from crema_hw.build import PLACERS
+from crema_hw.build import DEFAULT_PLACER
 from crema_hw.flow import ROUTERS
 from tools.bench.records import RESULTS, build_records
 
@@ -132,7 +132,7 @@ def placer_changed(rec):
     """True when the build record ``rec`` names another placer than its ``command`` would
     place with now (``--placer`` in the command, else the build's default)."""
     words = shlex.split(rec.get("command", ""))
-    now = words[words.index("--placer") + 1] if "--placer" in words[:-1] else PLACERS[0]
+    now = words[words.index("--placer") + 1] if "--placer" in words[:-1] else DEFAULT_PLACER
     return (rec.get("nextpnr") or {}).get("placer", UNNAMED_PLACER) != now
 
 
