@@ -206,8 +206,8 @@ def test_fan_out_reaches_every_leaf_within_two_stages(n_leaves, branching, depth
     TRELLIS_FFs stops yosys; the tree widens instead), each leaf the source's value that
     many clocks later, no flip-flop driving more than the widened branching."""
     from amaranth import Module, Signal
-    from crema_hw.gateware.rayunit import (MAX_FAN_OUT_DEPTH, fan_out, fan_out_branching,
-                                           fan_out_depth)
+    from crema_hw.gateware.fanout import (MAX_FAN_OUT_DEPTH, fan_out, fan_out_branching,
+                                          fan_out_depth)
     assert fan_out_depth(n_leaves, branching) == depth <= MAX_FAN_OUT_DEPTH
     b = fan_out_branching(n_leaves, branching)
     assert b >= branching and b ** depth >= n_leaves

@@ -9,7 +9,7 @@ from amaranth.lib.wiring import In, Out
 from ..spec import tree_shape
 from ..widths import GridConfig
 from .nano import NanoProcessor, NanoTiming
-from .rayunit import fan_out, fan_out_depth
+from .fanout import fan_out, fan_out_depth
 from .records import SceneLoadSignature, hit_stream, ray_stream, vec3
 from .selector import MIN_CYCLES, SelectorTree, plan_limbs, tree_latency
 
@@ -24,7 +24,7 @@ def broadcast_depth(n_slots):
     """Register stages between the grid's inputs and every nano processor: a tree of
     flip-flops, each driving at most :data:`BROADCAST_BRANCHING` others (one stage for up
     to four slots), widened past 16 slots to stay two stages deep
-    (:func:`~crema_hw.gateware.rayunit.fan_out_branching`), so no net of the broadcast
+    (:func:`~crema_hw.gateware.fanout.fan_out_branching`), so no net of the broadcast
     crosses the die."""
     return fan_out_depth(n_slots, BROADCAST_BRANCHING)
 

@@ -1,6 +1,8 @@
 """The streaming engine's setup unit: the per-frame slot tables (eq. 1's edge terms and
 eq. 2's numerators for the current eye), one slot after another, into block RAM."""
 
+from types import SimpleNamespace
+
 from amaranth import Module, Mux, Signal, signed, unsigned
 from amaranth.lib import data, wiring
 from amaranth.lib.memory import Memory
@@ -93,11 +95,16 @@ class SlotSetup(wiring.Component):
     #: Clocks from a vertex word's address to its ``X - P`` in LUT RAM.
     READ_LATENCY = 2
     PROGRAM_START = SLOT_WORDS + READ_LATENCY
+    #: Clocks from a program step's decode (from the step counter) to its operands' LUT
+    #: RAM reads and the MAC: the decoded addresses and controls are registered, so the
+    #: counter's decoder and the LUT RAMs' read path are in different clocks.
+    ISSUE_LATENCY = 1
 
     mac_latency = MAC.latency_for(MAC_PIPELINE)
 
-    #: Clocks per slot: reads, program, the MAC's latency, the metadata write.
-    cycles_per_slot = PROGRAM_START + len(setup_program()) + mac_latency + 1
+    #: Clocks per slot: reads, program, its issue register, the MAC's latency, the
+    #: metadata write.
+    cycles_per_slot = PROGRAM_START + len(setup_program()) + ISSUE_LATENCY + mac_latency + 1
 
     @classmethod
     def cycles_for(cls, n_slots):
@@ -174,22 +181,32 @@ class SlotSetup(wiring.Component):
         for op in prog:
             if op[4] is not None and op[4] not in dest_codes:
                 dest_codes[op[4]] = len(dest_codes)
+        # the step's operation decoded into registers (ISSUE_LATENCY), then issued: the
+        # operands' LUT RAM reads and the MAC's controls the next clock
         issue_dest = Signal(range(len(dest_codes)))
-        a_is_e = Signal()
-        with m.Switch(step):
-            for n, (aop, bop, base, sub, dest) in enumerate(prog):
-                with m.Case(self.PROGRAM_START + n):
-                    if aop[0] == "e":
-                        m.d.comb += [a_is_e.eq(1), e_rd.addr.eq(3 * aop[1] + aop[2])]
-                    else:
-                        m.d.comb += xa_rd.addr.eq(3 * aop[1] + aop[2])
-                    m.d.comb += [xb_rd.addr.eq(3 * bop[1] + bop[2]), mac.base.eq(base),
-                                 mac.sub.eq(sub), mac.valid.eq(run),
-                                 issue_dest.eq(dest_codes[dest])]
-        m.d.comb += [mac.a.eq(Mux(a_is_e, e_rd.data, xa_rd.data)), mac.b.eq(xb_rd.data)]
-        issued = Signal.like(issue_dest)
-        m.d.comb += issued.eq(Mux(run, issue_dest, 0))
-        dests = delay_line(m, issued, lat, name="dest")
+        iss = SimpleNamespace(
+            a_is_e=Signal(name="iss_a_is_e"), e_addr=Signal.like(e_rd.addr, name="iss_e_addr"),
+            xa_addr=Signal.like(xa_rd.addr, name="iss_xa_addr"),
+            xb_addr=Signal.like(xb_rd.addr, name="iss_xb_addr"),
+            base=Signal.like(mac.base, name="iss_base"), sub=Signal(name="iss_sub"),
+            valid=Signal(name="iss_valid"), dest=Signal.like(issue_dest, name="iss_dest"))
+        m.d.sync += [iss.valid.eq(0), iss.dest.eq(0)]
+        with m.If(run):
+            with m.Switch(step):
+                for n, (aop, bop, base, sub, dest) in enumerate(prog):
+                    with m.Case(self.PROGRAM_START + n):
+                        if aop[0] == "e":
+                            m.d.sync += [iss.a_is_e.eq(1), iss.e_addr.eq(3 * aop[1] + aop[2])]
+                        else:
+                            m.d.sync += [iss.a_is_e.eq(0), iss.xa_addr.eq(3 * aop[1] + aop[2])]
+                        m.d.sync += [iss.xb_addr.eq(3 * bop[1] + bop[2]), iss.base.eq(base),
+                                     iss.sub.eq(sub), iss.valid.eq(1),
+                                     iss.dest.eq(dest_codes[dest])]
+        m.d.comb += [e_rd.addr.eq(iss.e_addr), xa_rd.addr.eq(iss.xa_addr),
+                     xb_rd.addr.eq(iss.xb_addr), mac.base.eq(iss.base), mac.sub.eq(iss.sub),
+                     mac.valid.eq(iss.valid),
+                     mac.a.eq(Mux(iss.a_is_e, e_rd.data, xa_rd.data)), mac.b.eq(xb_rd.data)]
+        dests = delay_line(m, iss.dest, lat, name="dest")
         res = mac.acc
         m.d.comb += [e_wr.data.eq(res), self.e_data.eq(res)]
         with m.Switch(dests[-1]):

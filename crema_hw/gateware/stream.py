@@ -14,8 +14,8 @@ from ..widths import GridConfig
 from .banks import READ_LATENCY as TABLE_LATENCY
 from .banks import BankedMemory
 from .pipeline import delay_line
-from .rayunit import (CLOCKS_PER_SLOT, META_DELAY, PREP_STEPS, RayUnit, bus_layout,
-                      fan_out, fan_out_depth, unit_widths)
+from .fanout import fan_out, fan_out_depth
+from .rayunit import CLOCKS_PER_SLOT, META_DELAY, PREP_STEPS, RayUnit, bus_layout, unit_widths
 from .records import SceneLoadSignature, hit_stream, ray_stream, vec3
 from .setup import SLOT_STRIDE, SlotSetup, meta_layout
 
