@@ -168,12 +168,14 @@ def _git(cwd, *args):
                    check=True, capture_output=True)
 
 
-def test_carry_over_keeps_grid_records_only_while_the_grid_sources_stand(tmp_path):
+def test_carry_over_keeps_grid_records_only_while_the_grid_builds_the_same(tmp_path):
     """A copy of this project in a fresh repository. An edit to the streaming engine
     (outside the grid tool's import closure) leaves the grid digest as it was. A new
     definition of the digest (bookkeeping) changes it: the records at the first commit's
-    digest are carried to the new one, the others left. After an edit to the grid itself
-    a carry is refused, and the records stay as they were."""
+    digest are carried to the new one by their sources, the others left. An edit to the
+    grid that moves its code but builds the same (a line added on top) is carried by the
+    build plans; one that changes the grid's netlist (a register renamed) leaves the
+    record stale; one to the flow is refused, and so is an unclean checkout."""
     repo = tmp_path / "repo"
     tracked = subprocess.run(["git", "ls-files", "crema_hw", "boards", "tools"],
                              cwd=remeasure.ROOT, capture_output=True, text=True,
@@ -186,8 +188,9 @@ def test_carry_over_keeps_grid_records_only_while_the_grid_sources_stand(tmp_pat
     digest = lambda: subprocess.run([sys.executable, "-c", code], cwd=repo, check=True,
                                     capture_output=True, text=True,
                                     env=dict(os.environ, PYTHONPATH=str(repo))).stdout.strip()
+    records = lambda: json.loads((repo / remeasure.GRID_RECORDS).read_text())
     first = digest()
-    grid = [_grid(slots=8, gateware=first), _grid(slots=16)]
+    grid = [_grid(slots=4, coord_bits=8, dir_bits=8, gateware=first), _grid(slots=16)]
     (repo / remeasure.GRID_RECORDS).write_text(json.dumps(grid))
     _git(repo, "init", "-q")
     _git(repo, "add", "-A")
@@ -200,18 +203,38 @@ def test_carry_over_keeps_grid_records_only_while_the_grid_sources_stand(tmp_pat
     assert text.count("h.hexdigest()[:12]") == 1
     prov.write_text(text.replace("h.hexdigest()[:12]", "h.hexdigest()[1:13]"))
     _git(repo, "commit", "-q", "-am", "two")
-    n, total, old, new = remeasure.carry_over("HEAD~1", root=str(repo))
-    assert (n, total, old) == (1, 2, first) and new == digest() != first
-    carried = json.loads((repo / remeasure.GRID_RECORDS).read_text())
-    assert carried[0]["gateware"] == new and carried[0]["carried"]["from_gateware"] == first
-    assert carried[1] == grid[1]
+    c = remeasure.carry_over("HEAD~1", root=str(repo))
+    assert (c.carried, c.records, c.old, c.by, c.unequal) == (1, 2, first, "sources", 0)
+    assert c.new == digest() != first
+    carried = records()
+    assert carried[0]["gateware"] == c.new and carried[0]["carried"]["from_gateware"] == first
+    assert carried[0]["carried"]["by"] == "sources" and carried[1] == grid[1]
     _git(repo, "commit", "-q", "-am", "three: the records carried")
     grid_src = repo / "crema_hw" / "gateware" / "grid.py"
-    grid_src.write_text(grid_src.read_text() + "\n# an edit to the grid\n")
+    grid_src.write_text("# a line on top: every line of the grid moves\n"
+                        + grid_src.read_text())
     _git(repo, "commit", "-q", "-am", "four")
+    second = digest()
+    c = remeasure.carry_over("HEAD~1", root=str(repo))
+    assert (c.carried, c.by, c.unequal, c.new) == (1, "build plans", 0, second)
+    assert records()[0]["gateware"] == second and records()[0]["carried"]["by"] == "build plans"
+    _git(repo, "commit", "-q", "-am", "five: carried by the build plans")
+    text = grid_src.read_text()
+    assert text.count('name="bcast"') == 1
+    grid_src.write_text(text.replace('name="bcast"', 'name="broadcast"'))
+    _git(repo, "commit", "-q", "-am", "six: the grid's netlist changes")
     before = (repo / remeasure.GRID_RECORDS).read_text()
-    with pytest.raises(CremaError, match="grid's sources changed since: "
-                                         "crema_hw/gateware/grid.py"):
+    c = remeasure.carry_over("HEAD~1", root=str(repo))
+    assert (c.carried, c.unequal) == (0, 1)
+    assert (repo / remeasure.GRID_RECORDS).read_text() == before
+    flow = repo / "crema_hw" / "flow.py"
+    flow.write_text(flow.read_text() + "\n# an edit to the flow\n")
+    _git(repo, "commit", "-q", "-am", "seven")
+    with pytest.raises(CremaError, match="grid's flow changed since: crema_hw/flow.py"):
+        remeasure.carry_over("HEAD~1", root=str(repo))
+    assert (repo / remeasure.GRID_RECORDS).read_text() == before
+    stream.write_text(stream.read_text() + "\n# uncommitted\n")
+    with pytest.raises(CremaError, match="clean git checkout"):
         remeasure.carry_over("HEAD~1", root=str(repo))
     assert (repo / remeasure.GRID_RECORDS).read_text() == before
     stream.write_text(stream.read_text() + "\n# uncommitted\n")

@@ -185,19 +185,99 @@ def _tree_digest(tree, who):
     return digest
 
 
+#: Sources that decide how the grid tool runs yosys and nextpnr and what its records hold,
+#: none of which the build plan shows: a carry across a change to one is refused.
+CARRY_FIXED = ("crema_hw/flow.py", "tools/grid_ecp5.py")
+
+#: Run in a tree by its own code: the build-plan digest of each grid configuration given
+#: (a JSON object of key -> configuration on stdin), as :func:`tools.grid_ecp5.measure`
+#: and :func:`crema_hw.flow.run_flow` prepare it, with the RTLIL's ``src`` attributes (the
+#: source file paths and line numbers, which differ between trees and move when code
+#: moves, and which the tools only carry into their reports) left out. Only names that commits measured with
+#: already had are used, so an older tree runs it too.
+_PLAN_SCRIPT = r"""
+import hashlib, json, re, sys, tempfile
+import tools.grid_ecp5 as g
+from boards.ulx3s import platform_for
+from crema_hw.flow import YOSYS_AFTER_READ
+from crema_hw.widths import derive_widths
+SRC = re.compile(r"^[ \t]*attribute \\src .*\n", re.M)
+out = {}
+for key, c in json.load(sys.stdin).items():
+    with tempfile.TemporaryDirectory() as tmp:
+        qs = g.bench_scene(c["slots"], c["coord_bits"], c["dir_bits"], tmp)
+    harness = g.GridHarness(qs, derive_widths(qs), macs=c["macs"],
+                            compare_bits=c["compare_bits"])
+    plan = platform_for(c["variant"]).prepare(g.Top(harness, c["target"]), "top",
+                                              script_after_read=YOSYS_AFTER_READ)
+    h = hashlib.sha256()
+    for name in sorted(plan.files):
+        body = plan.files[name]
+        body = body if isinstance(body, str) else body.decode("latin-1")
+        if name.endswith(".il"):
+            body = SRC.sub("", body)
+        h.update(name.encode() + b"\0" + body.encode("latin-1", "replace") + b"\0")
+    out[key] = h.hexdigest()
+print(json.dumps(out))
+"""
+
+
+def plan_config(rec):
+    """The configuration of grid record ``rec`` that its build plan depends on."""
+    cmp_ = rec.get("compare_bits", "exact")
+    return dict(variant=rec["device"].removeprefix("LFE5U-"), slots=rec["slots"],
+                macs=rec["macs_per_np"], coord_bits=rec["coord_bits"],
+                dir_bits=rec["dir_bits"], compare_bits=None if cmp_ == "exact" else cmp_,
+                target=rec.get("target_mhz", 75.0))
+
+
+def _plan_digests(tree, configs, who):
+    """:data:`_PLAN_SCRIPT` run in ``tree`` on ``configs``: key -> build-plan digest."""
+    r = subprocess.run([sys.executable, "-c", _PLAN_SCRIPT], cwd=tree, input=json.dumps(configs),
+                       capture_output=True, text=True, env=dict(os.environ, PYTHONPATH=tree))
+    if r.returncode != 0:
+        raise CremaError(f"{who}: its grid build plans could not be made "
+                         f"({(r.stderr.strip().splitlines() or ['no output'])[-1]})")
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+@dataclasses.dataclass
+class Carry:
+    """What :func:`carry_over` did: ``carried`` of ``records`` grid records moved from
+    digest ``old`` to ``new``, ``by`` "sources" (none the grid tool imports changed) or
+    "build plans" (some changed, and the records' build plans are identical), and
+    ``unequal`` records at ``old`` left stale because their build plans differ."""
+    carried: int
+    records: int
+    old: str
+    new: str
+    by: str
+    unequal: int = 0
+
+
 def carry_over(rev, root=ROOT):
     """Carry the grid records made at commit ``rev`` over to the current digest, without
     rebuilding, where nothing they measured has changed since.
 
     The grid digest at ``rev`` is read by ``rev``'s own code (its tree exported to a
     temporary folder), the current one by the checkout's; the records bearing the first
-    measured ``rev``'s grid netlists. If no source of the grid tool's import closure
-    (:func:`crema_hw.provenance.import_closure` at ``HEAD``, whose imports then equal
-    ``rev``'s) differs between ``rev`` and ``HEAD``, and the tools are the same (both
-    digests include their versions), ``HEAD`` builds the same netlists: those records get
-    the current digest and a ``carried`` entry naming ``rev`` and the digest they had.
-    A change is refused in one line naming the files, and so is an unclean checkout.
-    Returns ``(carried, records, old digest, new digest)``."""
+    are the candidates. Both digests include the tools' versions, so a tool update is
+    never carried. Then, by the sources of the grid tool's import closure
+    (:func:`crema_hw.provenance.import_closure` at ``HEAD``):
+
+    * none differs between ``rev`` and ``HEAD``: ``HEAD`` builds the same netlists, and
+      every candidate is carried (``by`` "sources");
+    * one of :data:`CARRY_FIXED` differs (how the tools run, what a record holds): refused
+      in one line naming it;
+    * others differ (the closure reaches code the grid does not use, or code moved): each
+      candidate's build plan - the RTLIL, the yosys script, the constraints that nextpnr
+      reads - is made by both trees' own code (:data:`_PLAN_SCRIPT`); a candidate whose
+      plans are identical but for the RTLIL's ``src`` annotations is carried (``by``
+      "build plans"), the others stay stale (``unequal``).
+
+    A carried record gets the current digest and a ``carried`` entry naming ``rev``, the
+    digest it had and how it was carried. An unclean checkout is refused. Returns a
+    :class:`Carry`."""
     import tarfile
     from crema_hw.errors import atomic_write
     from crema_hw.provenance import import_closure
@@ -211,9 +291,13 @@ def carry_over(rev, root=ROOT):
     full = r.stdout.strip()
     files = import_closure(GRID_ENTRIES, root=root)
     changed = _git("diff", "--name-only", full, "HEAD", "--", *files, root=root).split()
-    if changed:
-        raise CremaError(f"{who}: the grid's sources changed since: " + ", ".join(changed)
+    fixed = [f for f in changed if f in CARRY_FIXED]
+    if fixed:
+        raise CremaError(f"{who}: the grid's flow changed since: " + ", ".join(fixed)
                          + " (re-measure instead)")
+    path = os.path.join(root, GRID_RECORDS)
+    with open(path) as f:
+        records = json.load(f)
     with tempfile.TemporaryDirectory(prefix="crema-carry-") as tmp:
         archive = os.path.join(tmp, "tree.tar")
         with open(archive, "wb") as f:
@@ -222,20 +306,25 @@ def carry_over(rev, root=ROOT):
         with tarfile.open(archive) as t:
             t.extractall(tree, filter="data")
         old = _tree_digest(tree, who)
-    new = _tree_digest(root, "HEAD")
-    path = os.path.join(root, GRID_RECORDS)
-    with open(path) as f:
-        records = json.load(f)
-    n = 0
-    for rec in records:
-        if rec.get("gateware") == old and old != new:
-            rec["carried"] = {"from_gateware": old, "commit": full[:12]}
-            rec["gateware"] = new
-            n += 1
-    if n:
+        new = _tree_digest(root, "HEAD")
+        candidates = [i for i, rec in enumerate(records)
+                      if rec.get("gateware") == old and old != new]
+        by, same = "sources", set(candidates)
+        if changed and candidates:
+            by = "build plans"
+            configs = {str(i): plan_config(records[i]) for i in candidates}
+            progress(f"[carry] {len(configs)} grid build plan(s) at {rev} and at HEAD "
+                     f"({', '.join(changed)} changed)")
+            before = _plan_digests(tree, configs, who)
+            after = _plan_digests(root, configs, "HEAD")
+            same = {i for i in candidates if before[str(i)] == after[str(i)]}
+    for i in sorted(same):
+        records[i]["carried"] = {"from_gateware": old, "commit": full[:12], "by": by}
+        records[i]["gateware"] = new
+    if same:
         with atomic_write(path, "w") as f:
             json.dump(records, f, indent=1)
-    return n, len(records), old, new
+    return Carry(len(same), len(records), old, new, by, len(candidates) - len(same))
 
 
 def lanes(jobs, n):
@@ -341,7 +430,8 @@ def main(argv=None):
     p.add_argument("--carry-from", metavar="REV",
                    help="instead of measuring: give the grid records made at commit REV "
                         "the current digest, where no source the grid tool reaches by its "
-                        "imports has changed since REV (refused otherwise)")
+                        "imports has changed since REV, or the records' build plans are "
+                        "identical at REV and now")
     p.add_argument("--dry-run", action="store_true", help="print the plan and stop")
     p.add_argument("--keep", action="store_true", help="keep the lanes' worktrees")
     args = p.parse_args(argv)
@@ -353,9 +443,13 @@ def main(argv=None):
         from crema_hw.build import check_ray_mhz
         check_ray_mhz(args.ray_mhz)
     if args.carry_from is not None:
-        n, total, old, new = carry_over(args.carry_from)
-        print(f"{n} of {total} grid records carried from {old} (at {args.carry_from}) to "
-              f"{new}: the sources the grid tool imports are unchanged since")
+        c = carry_over(args.carry_from)
+        why = ("the sources the grid tool imports are unchanged since" if c.by == "sources"
+               else "their build plans are identical")
+        print(f"{c.carried} of {c.records} grid records carried from {c.old} (at "
+              f"{args.carry_from}) to {c.new}: {why}")
+        if c.unequal:
+            print(f"  {c.unequal} record(s) at {c.old} left stale: their build plans differ")
         return 0
     jobs = plan(everything=args.all, only=args.only, pnr_minutes=args.pnr_minutes,
                 router=args.router, ray_mhz=args.ray_mhz)
