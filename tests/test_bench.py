@@ -82,20 +82,29 @@ def test_stream_holding_takes_only_a_build_that_holds_the_scene():
 
 
 def test_stream_records_are_the_current_builds_without_shadows(tmp_path):
-    """Only a streaming-engine record at the current netlist without shadows is a clock
-    for the stream columns."""
+    """Only a streaming-engine record at the current netlist and placer without shadows
+    is a clock for the stream columns."""
     import json
     from crema_hw.provenance import netlist_digest
     from tools.bench import stream_records
-    base = dict(engine="stream", slots=576, units=16, fmax_mhz=60.0, commit="c")
+    base = dict(engine="stream", slots=576, units=16, fmax_mhz=60.0, commit="c",
+                command="python -m crema_hw.build --board ulx3s",
+                nextpnr=dict(router="router1", placer="static", seed=1))
     cases = {"now.json": dict(base, netlist=netlist_digest(), shadows=False),
+             # today's netlist, placed by heap while its command now places with static
+             "heap.json": dict(base, netlist=netlist_digest(), shadows=False,
+                               nextpnr=dict(router="router1", seed=1)),
+             # heap asked for by the command itself, in either spelling: current
+             "heapcmd.json": dict(base, netlist=netlist_digest(), shadows=False,
+                                  command=base["command"] + " --placer=heap",
+                                  nextpnr=dict(router="router1", placer="heap", seed=1)),
              "old.json": dict(base, netlist="000000000000", shadows=False),
              "shadow.json": dict(base, netlist=netlist_digest(), shadows=True),
              "grid.json": dict(base, engine="grid", netlist=netlist_digest())}
     for name, rec in cases.items():
         (tmp_path / name).write_text(json.dumps(rec))
     (tmp_path / "list.json").write_text("[]")
-    assert [r["record"] for r in stream_records(str(tmp_path))] == ["now.json"]
+    assert [r["record"] for r in stream_records(str(tmp_path))] == ["heapcmd.json", "now.json"]
 
 
 def test_shadow_stability_sweep_counts_failures_of_each_method():

@@ -35,9 +35,8 @@ import threading
 import time
 
 from crema_hw.errors import CremaError, progress, run_cli
-from crema_hw.build import DEFAULT_PLACER
 from crema_hw.flow import ROUTERS
-from tools.bench.records import RESULTS, build_records
+from tools.bench.records import RESULTS, build_record_current, build_records
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 GRID_RECORDS = os.path.join(RESULTS, "grid-ecp5.json")
@@ -123,19 +122,6 @@ def build_job(record, rec, ray_mhz=None):
     return Job(f"build {os.path.basename(record)}", "build", argv, round(minutes, 1), record)
 
 
-#: The placer of a record that names none: nextpnr-ecp5's default, which every build used
-#: before ``crema_hw.build --placer``.
-UNNAMED_PLACER = "heap"
-
-
-def placer_changed(rec):
-    """True when the build record ``rec`` names another placer than its ``command`` would
-    place with now (``--placer`` in the command, else the build's default)."""
-    words = shlex.split(rec.get("command", ""))
-    now = words[words.index("--placer") + 1] if "--placer" in words[:-1] else DEFAULT_PLACER
-    return (rec.get("nextpnr") or {}).get("placer", UNNAMED_PLACER) != now
-
-
 def plan(root=ROOT, *, everything=False, only=(), pnr_minutes=None, router=None,
          ray_mhz=None):
     """Jobs for the stale records under ``root`` (every record with ``everything``),
@@ -151,8 +137,7 @@ def plan(root=ROOT, *, everything=False, only=(), pnr_minutes=None, router=None,
                 if everything or rec.get("gateware") != grid_now:
                     jobs.append(grid_job(rec, pnr_minutes, router))
     for path, rec in build_records(os.path.join(root, RESULTS)):
-        if "command" in rec and (everything or rec["netlist"] != design_now
-                                 or placer_changed(rec)):
+        if "command" in rec and (everything or not build_record_current(rec, design_now)):
             jobs.append(build_job(os.path.relpath(path, root), rec, ray_mhz))
     if only:
         jobs = [j for j in jobs if any(o in j.name for o in only)]

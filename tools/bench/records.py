@@ -4,8 +4,13 @@ records), and the fmax a configuration is charted at."""
 import glob
 import json
 import os
+import shlex
 
 RESULTS = os.path.join("docs", "results")
+
+#: The placer of a build record that names none: nextpnr-ecp5's default, which every build
+#: used before ``crema_hw.build --placer``.
+UNNAMED_PLACER = "heap"
 
 
 def load_records():
@@ -50,16 +55,49 @@ def build_records(results=RESULTS):
     return out
 
 
+def command_placer(command):
+    """The placer a build ``command`` (a shell line) places with now: its ``--placer X``
+    or ``--placer=X``, else the build's default."""
+    from crema_hw.build import DEFAULT_PLACER
+    words = shlex.split(command or "")
+    for i, w in enumerate(words):
+        if w == "--placer" and i + 1 < len(words):
+            return words[i + 1]
+        if w.startswith("--placer="):
+            return w.split("=", 1)[1]
+    return DEFAULT_PLACER
+
+
+def placer_changed(rec):
+    """True when the build record ``rec`` names another placer than its ``command`` would
+    place with now (:func:`command_placer`; a record naming none was placed by
+    :data:`UNNAMED_PLACER`)."""
+    return (rec.get("nextpnr") or {}).get("placer", UNNAMED_PLACER) \
+        != command_placer(rec.get("command"))
+
+
+def build_record_current(rec, digest=None):
+    """True when the build record ``rec`` measured what its command builds now: its
+    ``netlist`` is the current digest (``digest``, else
+    :func:`crema_hw.provenance.netlist_digest`) and its placer the one its command now
+    places with (:func:`placer_changed`). What ``tools.remeasure`` re-runs is the rest."""
+    if digest is None:
+        from crema_hw.provenance import netlist_digest
+        digest = netlist_digest()
+    return rec.get("netlist") == digest and not placer_changed(rec)
+
+
 def stream_records(results=RESULTS):
     """The streaming engine's build records (:func:`build_records`) that measured a
-    design without shadows at the current netlist: the clocks the stream columns may be
-    charted at, fewest slots first. A record at another netlist, or of a shadow design (a
+    design without shadows and are current (:func:`build_record_current`: the netlist and
+    the placer its command builds now): the clocks the stream columns may be charted at,
+    fewest slots first. A record at another netlist or placer, or of a shadow design (a
     different engine: two MACs a unit and the light's tables), is no stand-in."""
     from crema_hw.provenance import netlist_digest
     current = netlist_digest()
     recs = [dict(rec, record=os.path.basename(path)) for path, rec in build_records(results)
             if rec.get("engine") == "stream" and not rec.get("shadows")
-            and rec["netlist"] == current and rec.get("fmax_mhz")]
+            and build_record_current(rec, current) and rec.get("fmax_mhz")]
     return sorted(recs, key=lambda r: (r["slots"], r["record"]))
 
 
