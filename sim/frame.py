@@ -16,9 +16,12 @@ simulator) for tiny ones.
 
 import argparse
 import hashlib
+import json
 import os
+import shlex
 import shutil
 import subprocess
+import sys
 import time
 
 import numpy as np
@@ -261,15 +264,21 @@ def _cache_dir():
     return os.path.join(base, "crema-hw", "cxxrtl")
 
 
-def build_cxxrtl(top, driver, label):
-    """Compile (or reuse) a CXXRTL simulator of ``top`` with ``driver``; returns its path."""
+def build_cxxrtl(top, driver, label, *, rebuild=False, times=None):
+    """Compile (or reuse) a CXXRTL simulator of ``top`` with ``driver``; returns its path.
+    With ``rebuild`` the cached one is not used (it is replaced). ``times``, a dict if
+    given, gets ``label``'s seconds of RTLIL conversion (``convert``) and of yosys and the
+    C++ compiler (``compile``, 0 when cached)."""
     from amaranth.back import rtlil
     from crema_hw.flow import tool_path
+    t0 = time.perf_counter()
     il = rtlil.convert(top, name="top", ports=top.ports)
     key = hashlib.sha256((il + driver + YOSYS_SCRIPT + CXX_OPT).encode()).hexdigest()[:16]
+    if times is not None:
+        times[label] = {"convert": round(time.perf_counter() - t0, 1), "compile": 0.0}
     d = os.path.join(_cache_dir(), key)
     exe = os.path.join(d, "sim")
-    if os.path.exists(exe):
+    if os.path.exists(exe) and not rebuild:
         progress(f"[cxxrtl] cached {label} simulator {key}")
         return exe
     cxx = os.environ.get("CXX") or shutil.which("g++") or shutil.which("c++") or shutil.which("clang++")
@@ -282,7 +291,7 @@ def build_cxxrtl(top, driver, label):
         f.write(il)
     with open(os.path.join(tmp, "main.cc"), "w") as f:
         f.write(driver)
-    t0 = time.perf_counter()
+    t0 = time.perf_counter()    # from here: yosys and the C++ compiler
     progress(f"[cxxrtl] yosys write_cxxrtl ({label})")
     r = subprocess.run([tool_path("yosys"), "-q", "-p", YOSYS_SCRIPT], cwd=tmp,
                        capture_output=True, text=True)
@@ -300,6 +309,8 @@ def build_cxxrtl(top, driver, label):
         shutil.rmtree(d)
     os.replace(tmp, d)
     progress(f"[cxxrtl] {label} built in {time.perf_counter() - t0:.0f} s")
+    if times is not None:
+        times[label]["compile"] = round(time.perf_counter() - t0, 1)
     return exe
 
 
@@ -315,15 +326,17 @@ YOSYS_SCRIPT = ("read_rtlil top.il; hierarchy -top top; proc; opt -fast; "
 CXX_OPT = os.environ.get("CREMA_CXXRTL_OPT", "-O1")
 
 
-def simulate_cxxrtl(design, mode):
+def simulate_cxxrtl(design, mode, rebuild=False):
     import tempfile
     n = design.width * design.height
     limit = 64 * n * 16 + 200_000
+    built = {}
     eng = build_cxxrtl(EngineTop(design), ENGINE_DRIVER % {"pixels": n, "limit": limit},
-                       "ray tracer")
+                       "ray tracer", rebuild=rebuild, times=built)
     total = mode.h_total * mode.v_total
     vid = build_cxxrtl(VideoTop(design.width, design.height, mode),
-                       VIDEO_DRIVER % {"pixels": n, "total": total}, "video path")
+                       VIDEO_DRIVER % {"pixels": n, "total": total}, "video path",
+                       rebuild=rebuild, times=built)
     with tempfile.TemporaryDirectory() as tmp:
         fbp, dvp = os.path.join(tmp, "fb.bin"), os.path.join(tmp, "dvi.bin")
         t0 = time.perf_counter()
@@ -340,20 +353,21 @@ def simulate_cxxrtl(design, mode):
         rec = np.fromfile(dvp, np.uint16).reshape(-1, 5)
     return fb, [tuple(int(v) for v in row) for row in rec], {
         "frame_cycles": frame_cycles, "sim_seconds": dt, "engine_seconds": t_engine,
-        "total_cycles": frame_cycles + n + total}
+        "total_cycles": frame_cycles + n + total, "built": built}
 
 
 # --------------------------------------------------------------------------- frame
 
-def simulate(design, *, engine="cxxrtl", mode=None):
+def simulate(design, *, engine="cxxrtl", mode=None, rebuild=False):
     """Simulate the machine on ``design``; returns a dict with the frame-buffer words, the
-    DVI-decoded RGB image, the ``ids``-style hit records are not visible in hardware."""
+    DVI-decoded RGB image, the ``ids``-style hit records are not visible in hardware.
+    ``rebuild``: compile the CXXRTL simulators afresh, not from the cache."""
     if mode is None:
         mode = MODE_640x480_60 if engine == "cxxrtl" else capture_mode(design.width, design.height)
     if engine == "pysim":
         fb, lanes, stats = simulate_pysim(design, mode)
     elif engine == "cxxrtl":
-        fb, lanes, stats = simulate_cxxrtl(design, mode)
+        fb, lanes, stats = simulate_cxxrtl(design, mode, rebuild)
     else:
         raise CremaError(f"unknown engine {engine!r}; choose cxxrtl or pysim")
     dvi = decode_dvi(lanes, design, mode)
@@ -383,8 +397,22 @@ def main(argv=None):
     p.add_argument("--units", type=int, default=None,
                    help="ray units of the streaming engine, a power of two (default: the "
                         "scene's [engine] units, else 16)")
+    p.add_argument("--record", metavar="FILE.json",
+                   help="also write what was simulated and how long each step took, with "
+                        "the commit and netlist digest, to this record (only from a clean "
+                        "checkout; the CXXRTL simulators are then compiled afresh, so the "
+                        "time includes the compile)")
     args = p.parse_args(argv)
+    t_start = time.perf_counter()
+    words = list(sys.argv[1:] if argv is None else argv)
     check_frame_args(args)
+    measured = None
+    if args.record is not None:
+        from crema_hw.errors import check_outputs
+        from crema_hw.provenance import clean_commit, netlist_digest
+        check_outputs(("--out", args.out, (".png",)), ("--ids", args.ids, (".npz",)),
+                      ("--record", args.record, (".json",)))
+        measured = (clean_commit("--record"), netlist_digest())
     fs = load_scene(args.scene, width=args.width, height=args.height)
     if fs.camera.width > 640 or fs.camera.height > 480:
         raise CremaError("the frame must fit the 640x480 video output")
@@ -395,7 +423,8 @@ def main(argv=None):
     design = choose_design(fs, argparse.Namespace(macs=args.macs, variant="85F",
                                                   engine=args.geometry, units=args.units),
                            None)
-    res = simulate(design, engine=args.engine)
+    t_design = time.perf_counter() - t_start
+    res = simulate(design, engine=args.engine, rebuild=measured is not None)
     rgb = model.unpack_pixel(res["pixels"])
     if not np.array_equal(rgb, res["dvi"]):
         raise CremaError("the DVI-decoded picture differs from the frame buffer")
@@ -420,7 +449,66 @@ def main(argv=None):
     print(f"simulator: {st['sim_seconds']:.1f} s, {sim_cycles / st['sim_seconds'] / 1e3:.1f} k "
           f"cycles/s; DVI output decoded ({res['mode'].name}) equals the frame buffer "
           f"-> {args.out}")
+    if measured is not None:
+        rec = simulation_record(args, words, design, res, measured, t_design,
+                                time.perf_counter() - t_start)
+        from crema_hw.errors import atomic_write
+        with atomic_write(args.record, "w") as f:
+            json.dump(rec, f, indent=1)
+            f.write("\n")
+        print(f"record: {args.record} ({rec['times_s']['total']:.0f} s in all)")
     return 0
+
+
+def _machine():
+    """The processor this ran on (its model name from /proc/cpuinfo where there is one)
+    and how many cores the process may use."""
+    import platform
+    name = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    name = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return {"cpu": name, "cores": cores}
+
+
+def simulation_record(args, words, design, res, measured, t_design, t_total):
+    """The record of one ``sim.frame --record`` run: what was simulated (scene, engine,
+    design size), the clocks of the frame (simulated, and the design's modeled count), and
+    the seconds of each step: the design (scene, widths, tables), each simulator's RTLIL
+    conversion and compile, the two simulations, and the whole run."""
+    from crema_hw.provenance import tool_versions
+    commit, digest = measured
+    st = res["stats"]
+    n = design.width * design.height
+    times = {"design": round(t_design, 1)}
+    for label, t in st.get("built", {}).items():
+        key = label.replace(" ", "_")
+        times[f"{key}_convert"], times[f"{key}_compile"] = t["convert"], t["compile"]
+    times["simulate"] = round(st["sim_seconds"], 1)
+    if "engine_seconds" in st:
+        times["simulate_ray_tracer"] = round(st["engine_seconds"], 1)
+    times["total"] = round(t_total, 1)
+    rec = {
+        "kind": "simulation", "simulator": args.engine,
+        "command": "python -m sim.frame " + " ".join(shlex.quote(w) for w in words),
+        "commit": commit, "netlist": digest, "tools": tool_versions(), "machine": _machine(),
+        "scene": args.scene or "embedded default",
+        "scene_triangles": int(design.qscene.n_used), "slots": design.config.n_slots,
+        "geometry": design.engine, "units": design.units, "shadows": bool(design.shadows),
+        "width": design.width,
+        "height": design.height, "rays": n, "frame_cycles": st["frame_cycles"],
+        "simulated_cycles": st.get("total_cycles", st["frame_cycles"]),
+        "modeled_frame_clocks": design.frame_clocks,
+        "cycles_per_s": round(st.get("total_cycles", st["frame_cycles"]) / st["sim_seconds"]),
+        "times_s": times,
+    }
+    return rec
 
 
 if __name__ == "__main__":

@@ -125,3 +125,32 @@ def test_sim_frame_writes_the_lit_flags_of_a_shadow_scene(tmp_path):
     with np.load(tmp_path / "s.npz") as z:
         assert np.array_equal(z["lit"], want.lit) and np.array_equal(z["ids"], want.ids)
     assert ((want.ids >= 0) & ~want.lit).any()
+
+
+def test_sim_frame_records_what_it_simulated_only_from_a_clean_checkout(tmp_path, monkeypatch):
+    """``sim.frame --record``: the record names the commit and netlist digest, the design
+    simulated and its clocks (the simulated frame's against the design's modeled count),
+    and the seconds of each step; from an unclean checkout it is refused in one line
+    before any work, and nothing is written."""
+    import json
+    import crema_hw.provenance as prov
+    from crema_hw.errors import CremaError
+    from sim.frame import main
+    scene = write_scene(tmp_path, star_mesh(3, subdivisions=0), width=8, height=4)
+    png, record = tmp_path / "f.png", tmp_path / "sim.json"
+    monkeypatch.setattr(prov, "commit", lambda: "0123456789ab+dirty")
+    with pytest.raises(CremaError, match="--record needs a clean git checkout"):
+        main([scene, "--engine", "pysim", "--out", str(png), "--record", str(record)])
+    assert not png.exists() and not record.exists()
+    monkeypatch.setattr(prov, "commit", lambda: "0123456789ab")
+    assert main([scene, "--engine", "pysim", "--out", str(png), "--record", str(record)]) == 0
+    rec = json.loads(record.read_text())
+    assert rec["kind"] == "simulation" and rec["simulator"] == "pysim"
+    assert rec["commit"] == "0123456789ab" and rec["netlist"] == prov.netlist_digest()
+    assert rec["command"].startswith("python -m sim.frame ") and "--record" in rec["command"]
+    assert (rec["width"], rec["height"], rec["rays"]) == (8, 4, 32)
+    # the simulated frame includes the ROM check, the load and the setup
+    assert rec["frame_cycles"] > rec["modeled_frame_clocks"] > 0
+    t = rec["times_s"]
+    assert t["total"] >= t["simulate"] > 0 and t["total"] >= t["design"]
+    assert rec["machine"]["cores"] >= 1 and rec["tools"]["amaranth"]

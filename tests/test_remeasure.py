@@ -56,8 +56,20 @@ def test_build_job_runs_the_records_command_in_the_lane():
     assert job.argv == ["-m", "crema_hw.build", "--board", "ulx3s", "--scene", "s.toml",
                         "--seed", "2", "--out", "{build}", "--record", "docs/results/x.json"]
     assert job.minutes == 12.0 and job.record == "docs/results/x.json"
-    with pytest.raises(CremaError, match="not a crema_hw.build run"):
+    with pytest.raises(CremaError, match="not a run of crema_hw.build or sim.frame"):
         remeasure.build_job("docs/results/y.json", dict(command="rm -rf /"))
+
+
+def test_build_job_reruns_a_simulation_record_into_the_lane():
+    """A whole-frame simulation's record (``sim.frame --record``) is re-run by its own
+    command, its picture and ids moved into the lane; its estimate is its total time."""
+    rec = dict(kind="simulation", command="python -m sim.frame crema_hw/scenes/knot.toml "
+               "--out /tmp/k.png --ids=/tmp/k.npz --record docs/results/sim.json",
+               times_s={"design": 20.0, "ray_tracer_compile": 60.0, "total": 300.0})
+    job = remeasure.build_job("docs/results/sim.json", rec, ray_mhz=60.0)
+    assert job.argv == ["-m", "sim.frame", "crema_hw/scenes/knot.toml", "--out",
+                        "{build}.png", "--record", "docs/results/sim.json"]
+    assert job.minutes == 5.0 and job.kind == "build"
 
 
 def test_build_job_at_another_ray_clock_replaces_the_commands_own():
@@ -101,12 +113,18 @@ def test_plan_takes_only_the_stale_records(tmp_path):
         netlist=netlist_digest(), command=cmd.format("heapcmd") + " --placer heap",
         nextpnr=dict(static, placer="heap"))))
     (results / "table.json").write_text("[1, 2]")       # not a record: left alone
+    # simulation records place nothing: stale by their netlist only
+    sim = "python -m sim.frame --record docs/results/{}.json"
+    (results / "simnow.json").write_text(json.dumps(dict(
+        kind="simulation", netlist=netlist_digest(), command=sim.format("simnow"))))
+    (results / "simold.json").write_text(json.dumps(dict(
+        kind="simulation", netlist="000000000000", command=sim.format("simold"))))
     names = [j.name for j in remeasure.plan(str(tmp_path))]
     assert names == ["grid LFE5U-85F 16 slots 1 MAC 10/10 bits", "build heap.json",
-                     "build old.json"]
-    assert len(remeasure.plan(str(tmp_path), everything=True)) == 6
+                     "build old.json", "build simold.json"]
+    assert len(remeasure.plan(str(tmp_path), everything=True)) == 8
     assert [j.name for j in remeasure.plan(str(tmp_path), only=["build"])] == \
-        ["build heap.json", "build old.json"]
+        ["build heap.json", "build old.json", "build simold.json"]
 
 
 def test_every_build_of_a_lane_records_from_a_clean_tree(tmp_path):

@@ -96,29 +96,39 @@ def grid_job(rec, pnr_minutes=None, router=None):
     return Job(name, "grid", argv, round(minutes, 1))
 
 
+#: The tools whose records :func:`build_job` re-runs, and where each one's ``--out`` goes
+#: in the lane: a build's folder, a simulation's picture.
+RECORDING_TOOLS = {"crema_hw.build": "{build}", "sim.frame": "{build}.png"}
+
+
 def build_job(record, rec, ray_mhz=None):
-    """The build's job that re-records ``record`` (a path under ``docs/results``) by the
-    record's own command, its build folder moved into the lane (at ``ray_mhz``, if given,
-    in place of the command's own ray clock)."""
+    """The job that re-records ``record`` (a path under ``docs/results``) by the record's
+    own command - a build (``crema_hw.build``) or a whole-frame simulation (``sim.frame``)
+    - its output moved into the lane (a build at ``ray_mhz``, if given, in place of the
+    command's own ray clock)."""
     words = shlex.split(rec.get("command", ""))
-    if words[:3] != ["python", "-m", "crema_hw.build"]:
-        raise CremaError(f"{record}: its command is not a crema_hw.build run: "
-                         f"{rec.get('command')!r}")
+    tool = words[2] if words[:2] == ["python", "-m"] and len(words) > 2 else None
+    if tool not in RECORDING_TOOLS:
+        raise CremaError(f"{record}: its command is not a run of "
+                         f"{' or '.join(RECORDING_TOOLS)}: {rec.get('command')!r}")
     argv, skip = [], False
     for w in words[1:]:
         if skip:
             skip = False
             continue
-        if w in ("--out", "--record") or (ray_mhz is not None and w == "--ray-mhz"):
+        if w in ("--out", "--record", "--ids") or (
+                ray_mhz is not None and w == "--ray-mhz" and tool == "crema_hw.build"):
             skip = True
             continue
+        if w.startswith(("--out=", "--record=", "--ids=")):
+            continue
         argv.append(w)
-    if ray_mhz is not None:
+    if ray_mhz is not None and tool == "crema_hw.build":
         argv += ["--ray-mhz", f"{ray_mhz:g}"]
-    argv += ["--out", "{build}", "--record", record]
+    argv += ["--out", RECORDING_TOOLS[tool], "--record", record]
     times = rec.get("times_s") or {}
-    minutes = sum(v for v in times.values() if isinstance(v, (int, float))) / 60 or \
-        UNKNOWN_MINUTES
+    seconds = times.get("total") or sum(v for v in times.values() if isinstance(v, (int, float)))
+    minutes = seconds / 60 or UNKNOWN_MINUTES
     return Job(f"build {os.path.basename(record)}", "build", argv, round(minutes, 1), record)
 
 

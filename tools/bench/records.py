@@ -71,7 +71,10 @@ def command_placer(command):
 def placer_changed(rec):
     """True when the build record ``rec`` names another placer than its ``command`` would
     place with now (:func:`command_placer`; a record naming none was placed by
-    :data:`UNNAMED_PLACER`)."""
+    :data:`UNNAMED_PLACER`). A simulation's record (``sim.frame --record``) places
+    nothing: never."""
+    if rec.get("kind") == "simulation":
+        return False
     return (rec.get("nextpnr") or {}).get("placer", UNNAMED_PLACER) \
         != command_placer(rec.get("command"))
 
