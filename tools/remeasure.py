@@ -9,7 +9,9 @@ the old digest is stale. This tool re-runs them:
 * a **build record** (``docs/results/*.json`` written by ``crema_hw.build --record``) by
   the record's own ``command``, with the build folder moved into the lane. A build record
   is also stale when its command would now place with another nextpnr placer than the
-  one it names (records without one were placed by nextpnr's default, heap).
+  one it names (records without one were placed by nextpnr's default, heap);
+* a **simulation record** (written by ``sim.frame --record``, ``kind`` "simulation") the
+  same way, its picture moved into the lane.
 
 Jobs go to ``--lanes`` git worktrees of ``HEAD`` (one heavy job per core), the longest
 first, each lane to the shortest queue (the estimate is the record's own synthesis and
