@@ -59,6 +59,24 @@ def test_readme_quotes_the_recorded_build(record):
     assert "modeled" in text
 
 
+@pytest.mark.parametrize("record", ["docs/results/sim-knot.json",
+                                    "docs/results/sim-default.json"])
+def test_readme_quotes_the_recorded_simulation(record):
+    """Every figure the README gives for a recorded whole-frame simulation is the
+    record's: the commit, the clocks simulated and modeled, the compile and the whole
+    run's time, and the simulator's speed."""
+    with open(os.path.join(ROOT, record)) as f:
+        rec = json.load(f)
+    text = _bullet(_text("README.md"), record)
+    t = rec["times_s"]
+    want = [f"commit {rec['commit']}", f"{rec['frame_cycles']:,} cycles",
+            f"{rec['modeled_frame_clocks']:,} modeled", f"{t['total']:.0f} s in all",
+            f"ray tracer's C++ in {t['ray_tracer_compile']:.0f} s",
+            f"{rec['cycles_per_s'] / 1e3:.1f} k cycles/s", f"{rec['machine']['cores']} cores"]
+    for w in want:
+        assert w in text, (record, w)
+
+
 def test_rom_format_page_lists_the_header():
     """docs/rom-format.md names the version, the header's size and every field in order."""
     page = _text("docs/rom-format.md")
