@@ -31,14 +31,16 @@ def add_frame_args(parser, default_out="frame.png"):
                         help="image height in pixels (default: the scene's, 128 for a mesh)")
 
 
-def check_frame_args(args):
+def check_frame_args(args, *extra):
     """Refuse bad output names and sizes before any work is done: either every output is
-    written or none is."""
+    written or none is. ``extra`` are further outputs of the command, as
+    :func:`~crema_hw.errors.check_outputs` takes them (checked with ``--out`` and
+    ``--ids``, so no two name the same file)."""
     for name in ("width", "height"):
         v = getattr(args, name)
         if v is not None and not 1 <= v <= 4096:
             raise CremaError(f"--{name} must be positive (1 to 4096), not {v}")
-    check_outputs(("--out", args.out, (".png",)), ("--ids", args.ids, (".npz",)))
+    check_outputs(("--out", args.out, (".png",)), ("--ids", args.ids, (".npz",)), *extra)
 
 
 def write_png(path, rgb):

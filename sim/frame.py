@@ -405,13 +405,10 @@ def main(argv=None):
     args = p.parse_args(argv)
     t_start = time.perf_counter()
     words = list(sys.argv[1:] if argv is None else argv)
-    check_frame_args(args)
+    check_frame_args(args, ("--record", args.record, (".json",)))
     measured = None
     if args.record is not None:
-        from crema_hw.errors import check_outputs
         from crema_hw.provenance import clean_commit, netlist_digest
-        check_outputs(("--out", args.out, (".png",)), ("--ids", args.ids, (".npz",)),
-                      ("--record", args.record, (".json",)))
         measured = (clean_commit("--record"), netlist_digest())
     fs = load_scene(args.scene, width=args.width, height=args.height)
     if fs.camera.width > 640 or fs.camera.height > 480:
@@ -494,6 +491,7 @@ def simulation_record(args, words, design, res, measured, t_design, t_total):
     if "engine_seconds" in st:
         times["simulate_ray_tracer"] = round(st["engine_seconds"], 1)
     times["total"] = round(t_total, 1)
+    cycles = st.get("total_cycles", st["frame_cycles"])
     rec = {
         "kind": "simulation", "simulator": args.engine,
         "command": "python -m sim.frame " + " ".join(shlex.quote(w) for w in words),
@@ -503,9 +501,8 @@ def simulation_record(args, words, design, res, measured, t_design, t_total):
         "geometry": design.engine, "units": design.units, "shadows": bool(design.shadows),
         "width": design.width,
         "height": design.height, "rays": n, "frame_cycles": st["frame_cycles"],
-        "simulated_cycles": st.get("total_cycles", st["frame_cycles"]),
-        "modeled_frame_clocks": design.frame_clocks,
-        "cycles_per_s": round(st.get("total_cycles", st["frame_cycles"]) / st["sim_seconds"]),
+        "simulated_cycles": cycles, "modeled_frame_clocks": design.frame_clocks,
+        "cycles_per_s": round(cycles / st["sim_seconds"]),
         "times_s": times,
     }
     return rec

@@ -210,10 +210,11 @@ for key, c in json.load(sys.stdin).items():
     h = hashlib.sha256()
     for name in sorted(plan.files):
         body = plan.files[name]
-        body = body if isinstance(body, str) else body.decode("latin-1")
         if name.endswith(".il"):
             body = SRC.sub("", body)
-        h.update(name.encode() + b"\0" + body.encode("latin-1", "replace") + b"\0")
+        if isinstance(body, str):
+            body = body.encode()
+        h.update(name.encode() + b"\0" + body + b"\0")
     out[key] = h.hexdigest()
 print(json.dumps(out))
 """
