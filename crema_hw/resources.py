@@ -153,15 +153,15 @@ def stream_memories(design):
             + ebr_blocks(rows, clusters) + t2c)
 
 
-def stream_multipliers(design):
-    """Multipliers of the streaming engine: each ray unit's MAC (``E[k][c] * D[c]``) and
-    its selector's MAC (eq. 3 limbs), the setup unit's MAC, the shader's two."""
+def unit_multipliers(design):
+    """Multipliers of one ray unit of a streaming-engine design: its MAC (``E[k][c] *
+    D[c]``, split into pieces for the shadow pass's wide operands), its selector's MAC
+    (eq. 3 limbs) and, with shadows, its shadow compare's."""
     from .gateware.mac import MAC
-    from .gateware.rayunit import CLOCKS_PER_SLOT, RayUnit, unit_widths
+    from .gateware.rayunit import CLOCKS_PER_SLOT, RayUnit
     from .gateware.selector import plan_limbs
     w = design.config.widths
     sw = design.shadow
-    uw = unit_widths(w, sw)
     limbs = plan_limbs(w.a, w.b, CLOCKS_PER_SLOT)
     a_w, b_w, _, split = RayUnit.mac_shape(w, sw)
     if split:   # its own partial products (operand a one bit wider for ``sub``)
@@ -172,9 +172,16 @@ def stream_multipliers(design):
         mac = multiplier_tiles(a_w + 1, b_w)
     if sw is not None:      # the shadow compare's limb MAC (RayUnit)
         mac += multiplier_tiles(18, 18)
-    unit = mac + multiplier_tiles(min(limbs.la, w.a), min(limbs.lb, w.b))
+    return mac + multiplier_tiles(min(limbs.la, w.a), min(limbs.lb, w.b))
+
+
+def stream_multipliers(design):
+    """Multipliers of the streaming engine: each ray unit's (:func:`unit_multipliers`),
+    the setup unit's MAC, the shader's two."""
+    from .gateware.rayunit import unit_widths
+    uw = unit_widths(design.config.widths, design.shadow)
     setup = multiplier_tiles(max(uw.xp, uw.e) + 1, uw.xp)
-    return design.units * unit + setup + shader_multipliers(design)
+    return design.units * unit_multipliers(design) + setup + shader_multipliers(design)
 
 
 def stream_estimate(design):

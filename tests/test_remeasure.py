@@ -56,7 +56,7 @@ def test_build_job_runs_the_records_command_in_the_lane():
     assert job.argv == ["-m", "crema_hw.build", "--board", "ulx3s", "--scene", "s.toml",
                         "--seed", "2", "--out", "{build}", "--record", "docs/results/x.json"]
     assert job.minutes == 12.0 and job.record == "docs/results/x.json"
-    with pytest.raises(CremaError, match="not a run of crema_hw.build or sim.frame"):
+    with pytest.raises(CremaError, match="not a run of crema_hw.build, sim.frame, tools.unit_cost"):
         remeasure.build_job("docs/results/y.json", dict(command="rm -rf /"))
 
 
@@ -70,6 +70,17 @@ def test_build_job_reruns_a_simulation_record_into_the_lane():
     assert job.argv == ["-m", "sim.frame", "crema_hw/scenes/knot.toml", "--out",
                         "{build}.png", "--record", "docs/results/sim.json"]
     assert job.minutes == 5.0 and job.kind == "build"
+
+
+def test_build_job_reruns_a_unit_synthesis_record_into_the_lane():
+    """A ray unit's synthesis record (``tools.unit_cost --record``) is re-run by its own
+    command, its yosys folder in the lane; no ray clock applies to it."""
+    rec = dict(kind="synthesis", command="python -m tools.unit_cost crema_hw/scenes/knot.toml "
+               "--out=/tmp/u --record docs/results/unit-cost.json", times_s={"total": 30.0})
+    job = remeasure.build_job("docs/results/unit-cost.json", rec, ray_mhz=60.0)
+    assert job.argv == ["-m", "tools.unit_cost", "crema_hw/scenes/knot.toml", "--out",
+                        "{build}", "--record", "docs/results/unit-cost.json"]
+    assert job.minutes == 0.5 and job.kind == "build"
 
 
 def test_build_job_at_another_ray_clock_replaces_the_commands_own():
@@ -119,12 +130,18 @@ def test_plan_takes_only_the_stale_records(tmp_path):
         kind="simulation", netlist=netlist_digest(), command=sim.format("simnow"))))
     (results / "simold.json").write_text(json.dumps(dict(
         kind="simulation", netlist="000000000000", command=sim.format("simold"))))
+    # nor do synthesis records
+    syn = "python -m tools.unit_cost --record docs/results/{}.json"
+    (results / "unitnow.json").write_text(json.dumps(dict(
+        kind="synthesis", netlist=netlist_digest(), command=syn.format("unitnow"))))
+    (results / "unitold.json").write_text(json.dumps(dict(
+        kind="synthesis", netlist="000000000000", command=syn.format("unitold"))))
     names = [j.name for j in remeasure.plan(str(tmp_path))]
     assert names == ["grid LFE5U-85F 16 slots 1 MAC 10/10 bits", "build heap.json",
-                     "build old.json", "build simold.json"]
-    assert len(remeasure.plan(str(tmp_path), everything=True)) == 8
+                     "build old.json", "build simold.json", "build unitold.json"]
+    assert len(remeasure.plan(str(tmp_path), everything=True)) == 10
     assert [j.name for j in remeasure.plan(str(tmp_path), only=["build"])] == \
-        ["build heap.json", "build old.json", "build simold.json"]
+        ["build heap.json", "build old.json", "build simold.json", "build unitold.json"]
 
 
 def test_every_build_of_a_lane_records_from_a_clean_tree(tmp_path):

@@ -11,7 +11,8 @@ the old digest is stale. This tool re-runs them:
   is also stale when its command would now place with another nextpnr placer than the
   one it names (records without one were placed by nextpnr's default, heap);
 * a **simulation record** (written by ``sim.frame --record``, ``kind`` "simulation") the
-  same way, its picture moved into the lane.
+  same way, its picture moved into the lane, and a **synthesis record** (written by
+  ``tools.unit_cost --record``, ``kind`` "synthesis"), its yosys folder moved there.
 
 Jobs go to ``--lanes`` git worktrees of ``HEAD`` (one heavy job per core), the longest
 first, each lane to the shortest queue (the estimate is the record's own synthesis and
@@ -99,20 +100,22 @@ def grid_job(rec, pnr_minutes=None, router=None):
 
 
 #: The tools whose records :func:`build_job` re-runs, and where each one's ``--out`` goes
-#: in the lane: a build's folder, a simulation's picture.
-RECORDING_TOOLS = {"crema_hw.build": "{build}", "sim.frame": "{build}.png"}
+#: in the lane: a build's folder, a simulation's picture, the unit synthesis's folder.
+RECORDING_TOOLS = {"crema_hw.build": "{build}", "sim.frame": "{build}.png",
+                   "tools.unit_cost": "{build}"}
 
 
 def build_job(record, rec, ray_mhz=None):
     """The job that re-records ``record`` (a path under ``docs/results``) by the record's
-    own command - a build (``crema_hw.build``) or a whole-frame simulation (``sim.frame``)
+    own command - a build (``crema_hw.build``), a whole-frame simulation (``sim.frame``)
+    or a ray unit's synthesis (``tools.unit_cost``)
     - its output moved into the lane (a build at ``ray_mhz``, if given, in place of the
     command's own ray clock)."""
     words = shlex.split(rec.get("command", ""))
     tool = words[2] if words[:2] == ["python", "-m"] and len(words) > 2 else None
     if tool not in RECORDING_TOOLS:
         raise CremaError(f"{record}: its command is not a run of "
-                         f"{' or '.join(RECORDING_TOOLS)}: {rec.get('command')!r}")
+                         f"{', '.join(RECORDING_TOOLS)}: {rec.get('command')!r}")
     argv, skip = [], False
     for w in words[1:]:
         if skip:

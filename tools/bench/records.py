@@ -71,9 +71,9 @@ def command_placer(command):
 def placer_changed(rec):
     """True when the build record ``rec`` names another placer than its ``command`` would
     place with now (:func:`command_placer`; a record naming none was placed by
-    :data:`UNNAMED_PLACER`). A simulation's record (``sim.frame --record``) places
-    nothing: never."""
-    if rec.get("kind") == "simulation":
+    :data:`UNNAMED_PLACER`). A simulation's record (``sim.frame --record``) or a
+    synthesis's (``tools.unit_cost --record``) places nothing: never."""
+    if rec.get("kind") in ("simulation", "synthesis"):
         return False
     return (rec.get("nextpnr") or {}).get("placer", UNNAMED_PLACER) \
         != command_placer(rec.get("command"))

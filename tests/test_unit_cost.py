@@ -1,0 +1,78 @@
+"""``tools.unit_cost``: a ray unit synthesised alone, its compare, the gigatest arithmetic,
+and the record."""
+
+import json
+import math
+
+import pytest
+
+from conftest import box_on_plane, star_mesh, write_scene
+from crema_hw.errors import CremaError
+from tools import unit_cost
+
+
+@pytest.fixture(scope="module")
+def scenes(tmp_path_factory):
+    d = tmp_path_factory.mktemp("unitcost")
+    plain = write_scene(d, star_mesh(3, subdivisions=0), width=8, height=4, name="plain")
+    lit = write_scene(d, box_on_plane(), width=8, height=4, name="lit",
+                      light="position = [0.5, -1.0, 3.0]",
+                      extra="[shading]\nmode = \"diffuse\"\nshadows = true\n")
+    return d, plain, lit
+
+
+def test_a_unit_synthesised_alone_is_what_the_fit_check_estimates(scenes):
+    """The build refuses a scene by the fit estimate (``crema_hw.resources``: ``UNIT_LUT +
+    UNIT_LUT_PER_BIT * b`` a unit, more with shadows); the unit yosys makes at the scene's
+    widths is within a fifth of it, its multipliers are the estimate's, and its compare
+    is part of it."""
+    d, plain, lit = scenes
+    for scene, shadows in ((plain, False), (lit, True)):
+        row = unit_cost.measure_scene(scene, str(d))
+        u, c = row["unit"], row["compare"]
+        assert row["shadows"] is shadows
+        assert abs(u["lut"] - row["fit_estimate_lut"]) < 0.2 * row["fit_estimate_lut"], row
+        assert 0 < c["lut"] < u["lut"] and 0 < c["dsp"] < u["dsp"]
+        assert row["compare_lut_share"] == round(c["lut"] / u["lut"], 3)
+        assert u["dsp"] == row["fit_estimate_multipliers"]
+        assert u["cells"]["MULT18X18D"] == u["dsp"]
+
+
+def test_the_gigatest_arithmetic_takes_the_fewest_units_that_reach_the_goal():
+    peak = unit_cost.peak_tests_per_clock()
+    from crema_hw.gateware.rayunit import CLOCKS_PER_SLOT
+    assert peak == 2 / CLOCKS_PER_SLOT
+    for mhz in (62.5, 75.0, 96.0):
+        g = unit_cost.gigatest({"lut": 1000, "dsp": 2}, {"lut": 300, "dsp": 1}, mhz=mhz)
+        reach = lambda n: n * peak * mhz * 1e6 >= unit_cost.GOAL_TESTS_PER_S
+        assert reach(g["units"]) and not reach(g["units"] - 1)
+        assert g["unit_luts"] == 1000 * g["units"] and g["unit_multipliers"] == 2 * g["units"]
+        assert g["luts_without_compare"] == 700 * g["units"]
+        assert g["multipliers_without_compare"] == g["units"]
+        assert (g["die_luts"], g["die_multipliers"]) == (83_640, 156)
+
+
+def test_the_record_is_written_only_from_a_clean_checkout(scenes, monkeypatch, capsys):
+    import crema_hw.provenance as prov
+    d, plain, _ = scenes
+    record = d / "unit.json"
+    monkeypatch.setattr(prov, "commit", lambda: "0123456789ab+dirty")
+    with pytest.raises(CremaError, match="--record needs a clean git checkout"):
+        unit_cost.main([plain, "--record", str(record)])
+    assert not record.exists()
+    with pytest.raises(CremaError, match="--record"):
+        unit_cost.main([plain, "--record", str(d / "unit.txt")])
+    assert not (d / "unit.txt").exists()
+    monkeypatch.setattr(prov, "commit", lambda: "0123456789ab")
+    out = d / "work"
+    assert unit_cost.main([plain, "--out", str(out), "--record", str(record)]) == 0
+    rec = json.loads(record.read_text())
+    assert rec["kind"] == "synthesis" and rec["netlist"] == prov.netlist_digest()
+    assert rec["commit"] == "0123456789ab"
+    assert rec["command"].startswith("python -m tools.unit_cost ") and "--record" in rec["command"]
+    (row,) = rec["scenes"]
+    assert row["scene"] == plain and row["unit"]["lut"] > 0
+    assert math.isclose(rec["peak_tests_per_clock_per_unit"], unit_cost.peak_tests_per_clock(),
+                        rel_tol=1e-5)
+    assert (out / "unit_plain.rpt").exists()          # the yosys log is kept in --out
+    assert "one ray unit:" in capsys.readouterr().out

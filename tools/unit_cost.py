@@ -1,0 +1,247 @@
+"""Where a ray unit's LUTs go, and what a gigatest would take: ``python -m tools.unit_cost``.
+
+``python -m tools.unit_cost [SCENE ...] [--units N] [--out DIR] [--record FILE.json]``
+synthesises, for each scene (default: the embedded scene and ``crema_hw/scenes/knot.toml``),
+one ray unit of the streaming engine at the scene's own widths
+(:class:`crema_hw.gateware.RayUnit`), and its eq. 3 compare alone (the unit's
+:class:`~crema_hw.gateware.Selector`, and the :class:`~crema_hw.gateware.ShadowCompare`
+of a scene that casts shadows), with the build's own yosys script (``synth_ecp5``, no
+place and route). It prints each one's LUTs (a ``CCU2C`` counts two, as nextpnr counts
+them), flip-flops and multipliers, the compare's share of the unit, and the arithmetic of
+the issue's goal of 10^9 executed ray-triangle tests a second: a unit tests the two
+triangles of a slot in :data:`~crema_hw.gateware.rayunit.CLOCKS_PER_SLOT` clocks at most
+(:func:`peak_tests_per_clock`, an upper bound: a tile's swap and drain are not counted),
+so the units a gigatest needs at a clock, and their LUTs and multipliers against the
+LFE5U-85F's, follow; also with the compare taken out of every unit, the most that sharing
+one compare among units could save.
+
+Every figure is yosys's cell count of a unit synthesised alone; a whole design's units
+come out within a few per cent of it (the build records' LUTs against their units).
+``--record`` (clean checkout only) writes the figures with the commit and netlist digest
+they measured; ``--out`` keeps the RTLIL and yosys logs (default: a temporary folder).
+"""
+
+import argparse
+import math
+import os
+import shlex
+import subprocess
+import sys
+import tempfile
+import time
+
+from crema_hw.errors import CremaError, atomic_write, check_outputs, progress, run_cli
+
+__all__ = ["main", "measure_scene", "peak_tests_per_clock", "gigatest", "GOAL_TESTS_PER_S",
+           "GOAL_MHZ"]
+
+#: The issue's goal: executed ray-triangle tests a second.
+GOAL_TESTS_PER_S = 1e9
+
+#: The ray clock the goal's arithmetic is worked at (the build's ``--ray-mhz`` default).
+GOAL_MHZ = 75.0
+
+#: The die the arithmetic is against.
+VARIANT = "85F"
+
+DEFAULT_SCENES = (None, "crema_hw/scenes/knot.toml")
+
+
+def peak_tests_per_clock():
+    """Ray-triangle tests a ray unit executes a clock at most: two triangles a slot, one
+    slot every :data:`~crema_hw.gateware.rayunit.CLOCKS_PER_SLOT` clocks."""
+    from crema_hw.gateware.rayunit import CLOCKS_PER_SLOT
+    return 2 / CLOCKS_PER_SLOT
+
+
+def gigatest(unit, compare, mhz=GOAL_MHZ, goal=GOAL_TESTS_PER_S, variant=VARIANT):
+    """What ``goal`` tests a second at ``mhz`` takes in units of ``unit`` cost (a dict of
+    ``lut``, ``dsp``), with and without each unit's ``compare``: the units, their LUTs and
+    multipliers, and the die's (the units alone; the rest of a design comes on top)."""
+    from crema_hw.flow import DIE_LUTS, DEVICE_RESOURCES
+    units = math.ceil(goal / (mhz * 1e6 * peak_tests_per_clock()))
+    return {"mhz": mhz, "tests_per_s": goal, "units": units,
+            "unit_luts": units * unit["lut"], "unit_multipliers": units * unit["dsp"],
+            "luts_without_compare": units * (unit["lut"] - compare["lut"]),
+            "multipliers_without_compare": units * (unit["dsp"] - compare["dsp"]),
+            "die_luts": DIE_LUTS[variant], "die_multipliers": DEVICE_RESOURCES[variant]["dsp"]}
+
+
+def compare_demand(design):
+    """How often a unit's eq. 3 compare is needed, in the golden model's stream order
+    (:func:`crema_hw.model.stream.trace_stream`'s, the design's own cull table, the ROM's
+    eye, the primary pass): of the ray-slot pairs a frame streams, those with a candidate
+    (a hit) and those whose candidate meets a running nearest hit already held (only these
+    need the products; a first hit is simply kept). A counterpart of the shared compare's
+    load, not of any gateware."""
+    import numpy as np
+    from crema_hw.model import ray_directions
+    from crema_hw.model.nano import edge_volumes, frame_setup, nano_processor
+    from crema_hw.model.stream import tile_directions
+    from crema_hw.spec import slot_folds
+    qs = design.qscene
+    slots, ids = qs.slots, np.asarray(qs.slot_ids, np.int64)
+    e, a = frame_setup(slots, qs.eye)
+    fold = slot_folds(slots)
+    dirs = tile_directions(ray_directions(qs.rays), design.units)
+    masks = design.masks
+    pairs = hits = compares = 0
+    for t in range(dirs.shape[0]):
+        keep = (np.ones(len(slots), bool) if masks is None
+                else np.repeat(masks[t], design.cluster)[:len(slots)])
+        sel = np.flatnonzero(keep)
+        if len(sel) == 0:
+            continue
+        v = nano_processor(edge_volumes(e[sel], dirs[t]), a[sel], ids[sel], fold[sel]).valid
+        held = np.cumsum(v, axis=1) - v
+        pairs += v.size
+        hits += int(v.sum())
+        compares += int((v & (held > 0)).sum())
+    return {"ray_slot_pairs": int(pairs), "candidates": hits, "compares": compares,
+            "compare_share": round(compares / max(1, pairs), 6)}
+
+
+def multiplier_bound(compare_share, compare_steps, mhz=GOAL_MHZ, variant=VARIANT):
+    """Tests a second the die's multipliers could execute at most, every one busy every
+    clock: a slot's two tests take the fifteen products of eq. 1 and, on
+    ``compare_share`` of the slots, the ``compare_steps`` limb products of eq. 3."""
+    from crema_hw.flow import DEVICE_RESOURCES
+    from crema_hw.gateware.rayunit import CLOCKS_PER_SLOT
+    per_slot = CLOCKS_PER_SLOT + compare_steps * compare_share
+    return DEVICE_RESOURCES[variant]["dsp"] * 2 / per_slot * mhz * 1e6
+
+
+def _synthesise(component, name, work):
+    """yosys's cell counts (:func:`crema_hw.flow.synth_estimate`) of ``component`` alone,
+    through the build's script: read, :data:`crema_hw.flow.YOSYS_AFTER_READ`,
+    ``synth_ecp5``."""
+    from amaranth.back import rtlil
+    from crema_hw.flow import YOSYS_AFTER_READ, synth_cells, synth_estimate, tool_path
+    with open(os.path.join(work, f"{name}.il"), "w") as f:
+        f.write(rtlil.convert(component, name=name))
+    with open(os.path.join(work, f"{name}.ys"), "w") as f:
+        f.write(f"read_rtlil {name}.il\n{YOSYS_AFTER_READ}\nsynth_ecp5 -top {name}\n")
+    r = subprocess.run([tool_path("yosys"), "-q", "-l", f"{name}.rpt", f"{name}.ys"],
+                       cwd=work, capture_output=True, text=True)
+    if r.returncode != 0:
+        tail = (r.stderr or r.stdout).strip().splitlines()[-1:] or ["no output"]
+        raise CremaError(f"yosys failed on {name}: {tail[0]}")
+    cells = synth_cells(os.path.join(work, f"{name}.rpt"))
+    est = synth_estimate(cells)
+    return {"lut": est["lut"], "ff": est["ff"], "dsp": est["dsp"],
+            "cells": {k: v for k, v in sorted(cells.items()) if not k.startswith("$")}}
+
+
+def measure_scene(scene, work, units=None):
+    """Synthesise one ray unit of ``scene``'s streaming design (``units`` ray units, else
+    the scene's own) and its compare alone; returns the figures as a dict."""
+    from crema_hw.gateware import RayUnit, Selector
+    from crema_hw.gateware.selector import ShadowCompare
+    from crema_hw.gateware.rayunit import CLOCKS_PER_SLOT, unit_widths
+    from crema_hw.resources import SHADOW_UNIT_LUT, UNIT_LUT, UNIT_LUT_PER_BIT, unit_multipliers
+    from crema_hw.scene import load_scene
+    from crema_hw.system import design_for_scene
+    design = design_for_scene(load_scene(scene), engine="stream", units=units)
+    w, sw = design.config.widths, design.shadow
+    uw = unit_widths(w, sw)
+    tag = "default" if scene is None else os.path.splitext(os.path.basename(scene))[0]
+    unit = _synthesise(RayUnit(w, 0, design.units, 16, sw), f"unit_{tag}", work)
+    selector = Selector(w.a, w.b, w.id, cycles=CLOCKS_PER_SLOT)
+    compare = _synthesise(selector, f"selector_{tag}", work)
+    if sw is not None:
+        shadow = _synthesise(ShadowCompare(uw.a, w.b, uw.b, cycles=CLOCKS_PER_SLOT),
+                             f"shadow_compare_{tag}", work)
+        compare = {k: compare[k] + shadow[k] for k in ("lut", "ff", "dsp")}
+    progress(f"[unit cost] {tag}: counting the compares a frame needs (golden model)")
+    demand = compare_demand(design)
+    estimate = UNIT_LUT + UNIT_LUT_PER_BIT * uw.b + (SHADOW_UNIT_LUT if sw is not None else 0)
+    return {"scene": scene or "embedded default",
+            "scene_triangles": int(design.qscene.n_used), "units": design.units,
+            "shadows": sw is not None, "denominator_bits": uw.b,
+            "unit": unit, "compare": {k: compare[k] for k in ("lut", "ff", "dsp")},
+            "compare_lut_share": round(compare["lut"] / unit["lut"], 3),
+            "fit_estimate_lut": estimate, "fit_estimate_multipliers": unit_multipliers(design),
+            "gigatest": gigatest(unit, compare),
+            "compare_steps": selector.steps, "compare_demand": demand,
+            "multiplier_bound_tests_per_s": {
+                "every_slot": round(multiplier_bound(1.0, selector.steps)),
+                "held_hits_only": round(multiplier_bound(demand["compare_share"],
+                                                         selector.steps))}}
+
+
+def summary(row):
+    u, c, g = row["unit"], row["compare"], row["gigatest"]
+    return "\n".join([
+        f"{row['scene']} ({row['scene_triangles']} triangles, {row['units']} units"
+        f"{', shadows' if row['shadows'] else ''}; denominators of "
+        f"{row['denominator_bits']} bits):",
+        f"  one ray unit: {u['lut']:,} LUTs, {u['ff']:,} flip-flops, {u['dsp']} multipliers "
+        f"(the fit estimate: {row['fit_estimate_lut']:,} LUTs, "
+        f"{row['fit_estimate_multipliers']} multipliers)",
+        f"  its eq. 3 compare: {c['lut']:,} LUTs, {c['dsp']} multiplier{'s' * (c['dsp'] != 1)} "
+        f"({row['compare_lut_share']:.0%} of the unit's LUTs)",
+        f"  1e9 tests/s at {g['mhz']:g} MHz (modeled peak): {g['units']} units, "
+        f"{g['unit_luts']:,} LUTs and {g['unit_multipliers']} multipliers in units alone "
+        f"({g['luts_without_compare']:,} and {g['multipliers_without_compare']} without "
+        f"their compares); the {VARIANT} has {g['die_luts']:,} and {g['die_multipliers']}",
+        f"  compares a frame needs: {row['compare_demand']['compares']:,} of "
+        f"{row['compare_demand']['ray_slot_pairs']:,} ray-slot pairs "
+        f"({row['compare_demand']['compare_share']:.2%}; {row['compare_demand']['candidates']:,}"
+        f" with a hit)",
+        f"  the {VARIANT}'s multipliers, all busy every clock, at {g['mhz']:g} MHz: "
+        f"{row['multiplier_bound_tests_per_s']['every_slot'] / 1e9:.2f} G tests/s comparing "
+        f"every slot, {row['multiplier_bound_tests_per_s']['held_hits_only'] / 1e9:.2f} G "
+        f"comparing only those",
+    ])
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(prog="python -m tools.unit_cost",
+                                description=__doc__.splitlines()[0])
+    p.add_argument("scenes", nargs="*", metavar="SCENE",
+                   help="scene TOML or mesh files (default: the embedded scene and "
+                        "crema_hw/scenes/knot.toml)")
+    p.add_argument("--units", type=int,
+                   help="ray units of each design (a power of two; default: each scene's)")
+    p.add_argument("--out", help="folder for the RTLIL and yosys logs (default: temporary)")
+    p.add_argument("--record", metavar="FILE.json",
+                   help="write the figures, with the commit and netlist digest they "
+                        "measured, to this record (only from a clean checkout)")
+    args = p.parse_args(argv)
+    check_outputs(("--record", args.record, (".json",)))
+    if args.out is not None and os.path.exists(args.out) and not os.path.isdir(args.out):
+        raise CremaError(f"--out {args.out}: is a file, not a folder")
+    measured = None
+    if args.record is not None:
+        from crema_hw.provenance import clean_commit, netlist_digest
+        measured = (clean_commit("--record"), netlist_digest())
+    scenes = args.scenes or list(DEFAULT_SCENES)
+    t0 = time.perf_counter()
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        work = args.out or tmp
+        os.makedirs(work, exist_ok=True)
+        for scene in scenes:
+            progress(f"[unit cost] {scene or 'embedded default'}: synthesising a ray unit "
+                     "and its compare")
+            rows.append(measure_scene(scene, work, args.units))
+            print(summary(rows[-1]))
+    if args.record is not None:
+        import json
+        from crema_hw.provenance import tool_versions
+        words = list(argv if argv is not None else sys.argv[1:])
+        rec = {"kind": "synthesis", "what": "one ray unit and its eq. 3 compare, each "
+               "synthesised alone by yosys (synth_ecp5), no place and route",
+               "command": "python -m tools.unit_cost " + " ".join(shlex.quote(x) for x in words),
+               "commit": measured[0], "netlist": measured[1], "tools": tool_versions(),
+               "peak_tests_per_clock_per_unit": round(peak_tests_per_clock(), 6),
+               "scenes": rows, "times_s": {"total": round(time.perf_counter() - t0, 1)}}
+        with atomic_write(args.record, "w") as f:
+            json.dump(rec, f, indent=1)
+            f.write("\n")
+        print(f"record: {args.record}")
+    return 0
+
+
+if __name__ == "__main__":
+    run_cli(main)
