@@ -10,8 +10,8 @@ def test_bench_quick_writes_results_and_charts(tmp_path):
                        capture_output=True, text=True)
     assert r.returncode == 0, r.stderr[-2000:]
     md = (tmp_path / "results.md").read_text()
-    for section in ("Speed against accuracy", "Cost against scene size", "Stability",
-                    "Shadow stability"):
+    for section in ("Speed against accuracy", "Cost against scene size",
+                    "Tests per second against area", "Stability", "Shadow stability"):
         assert section in md
     res = tmp_path / "results"
     cols = {
@@ -20,6 +20,7 @@ def test_bench_quick_writes_results_and_charts(tmp_path):
                            "depth_err_max", "default"},
         "scaling": {"kind", "triangles", "model_rays_per_s"},
         "stability": {"offset", "scale", "target", "method", "rays", "leaks", "leak_share"},
+        "throughput": {"design", "engine", "lut", "dsp", "clock_mhz", "tests_per_s", "current"},
     }
     for name, want in cols.items():
         assert (res / f"{name}.png").stat().st_size > 1000
@@ -120,3 +121,40 @@ def test_shadow_stability_sweep_counts_failures_of_each_method():
     no_eps = [r for r in rows if r["method"] == "float64 shadow ray, eps 0"
               and r["case"].startswith("acne")]
     assert no_eps and all(r["failures"] > 0 for r in no_eps)
+
+
+def test_throughput_rows_and_the_line_through_the_knots_units():
+    """Each build record's modeled tests/s at its met clock (and scaled to its fmax), each
+    placed 85F grid's ``2 * slots`` tests a ray at fmax; simulation and synthesis records
+    left out; the line through two builds of one scene that differ in units."""
+    from tools.bench.throughput import throughput_rows, unit_line
+
+    def build(units, lut, tests, netlist="now", **kw):
+        return (f"docs/results/s{units}.json",
+                dict(netlist=netlist, engine="stream", units=units, slots=576, triangles=1152,
+                     shadows=False, target_mhz=75.0, timing_met=True, fmax_mhz=90.0,
+                     tests_per_s=tests, command="python -m crema_hw.build --placer heap",
+                     nextpnr={"placer": "heap"},
+                     utilisation={"lut": {"used": lut}, "dsp": {"used": 2 * units}}, **kw))
+    builds = [build(16, 23_000, 150e6), build(32, 40_000, 300e6),
+              build(8, 20_000, 70e6, netlist="old"),
+              ("docs/results/sim.json", dict(kind="simulation", netlist="now",
+                                            tests_per_s=1))]
+    grids = [dict(device="LFE5U-85F", slots=8, fmax_mhz=100.0, clocks_per_ray=15,
+                  macs_per_np=1, coord_bits=8, triangles=16, lut=9_000, dsp=15,
+                  gateware="g"),
+             dict(device="LFE5U-12F", slots=8, fmax_mhz=100.0, clocks_per_ray=15,
+                  macs_per_np=1, coord_bits=8, triangles=16, lut=9_000, dsp=15),
+             dict(device="LFE5U-85F", slots=64, fmax_mhz=None, clocks_per_ray=15,
+                  macs_per_np=1, coord_bits=8, triangles=128, lut=70_000, dsp=127)]
+    rows = throughput_rows(builds, grids, "now", "g")
+    assert [r["design"] for r in rows] == ["grid 8 slots, 1 MAC, 8-bit", "s8.json", "s16.json",
+                                           "s32.json"]
+    grid, old, b16, b32 = rows
+    assert grid["tests_per_s"] == round(2 * 8 * 100e6 / 15) and grid["current"] == "yes"
+    assert old["current"] == "stale" and b16["current"] == "yes"
+    assert b32["clock_mhz"] == 75.0 and b32["tests_per_s_at_fmax"] == round(300e6 * 90 / 75)
+    per_unit, fixed, tests, ends = unit_line(rows)
+    assert (per_unit, tests) == (17_000 / 16, 150e6 / 16)
+    assert fixed + per_unit * 16 == 23_000 and ends == [b16, b32]
+    assert unit_line(rows[:3]) is None          # one current build of the scene: no line

@@ -11,10 +11,11 @@ import time
 from crema_hw.errors import CremaError, atomic_write, run_cli
 from crema_hw.flow import ROUTABLE_LUT_SHARE
 
-from .charts import charts, write_csv
-from .records import RESULTS, load_records, placed, stream_records
+from .charts import charts, throughput_chart, write_csv
+from .records import RESULTS, build_records, load_records, placed, stream_records
 from .report import table
 from .scenes import bench_scenes
+from .throughput import GOAL, load_unit_cost, throughput_rows, unit_line
 from .sweeps import (EMBREE_CALL, PROTOTYPE_RAYS, embree_version, pareto,
                      pnr_sweep, shadow_stability, software_scaling, speed_accuracy,
                      stability)
@@ -49,6 +50,49 @@ def stream_note(recs, sw, crossover):
             + ("It falls below Embree (serial, this machine) from "
                f"{crossover} triangles." if crossover else
                "It stays above Embree (serial, this machine) over the sweep."))
+
+
+def throughput_note(rows, line, cost, current=None, goal=GOAL):
+    """The section's text: the most measured, the knot's units extrapolated to the goal,
+    and the ray unit's own cost and compare demand (``tools.unit_cost``'s record)."""
+    import math
+    from crema_hw.flow import DIE_LUTS
+    die = DIE_LUTS["85F"]
+    out = []
+    now = [r for r in rows if r["current"] != "stale"]
+    if now:
+        best = max(now, key=lambda r: r["tests_per_s"])
+        out.append(f"The most measured at the current netlists: {best['design']} "
+                   f"({best['engine']}), "
+                   f"{best['tests_per_s'] / 1e6:.0f} M tests/s modeled at "
+                   f"{best['clock_mhz']} MHz ({best['lut']:,} LUTs, {best['dsp']} "
+                   "multipliers).")
+    if line is not None:
+        per_unit, fixed, tests, (lo, hi) = line
+        units = math.ceil(goal / tests)
+        luts = fixed + per_unit * units
+        out.append(f"Through the knot's builds on {lo['units']} and {hi['units']} ray units "
+                   f"(`{lo['design']}`, `{hi['design']}`), a unit costs {per_unit:,.0f} "
+                   f"LUTs and adds {tests / 1e6:.1f} M tests/s at the clock they met: "
+                   f"{goal / 1e9:g} G would take {units} units and about {luts:,.0f} LUTs, "
+                   f"{luts / die:.0%} of the LFE5U-85F's {die:,} (extrapolated).")
+    for row in (cost or {}).get("scenes", []):
+        c, u, d = row["compare"], row["unit"], row["compare_demand"]
+        bound = row["multiplier_bound_tests_per_s"]
+        out.append(
+            f"A ray unit of {row['scene']} synthesised alone (`docs/results/unit-cost.json`, "
+            f"commit {cost['commit']}"
+            + ("" if current is None or cost.get("netlist") == current
+               else ", stale: an earlier netlist") + "): "
+            f"{u['lut']:,} LUTs and {u['dsp']} multipliers, its "
+            f"eq. 3 compare {c['lut']:,} LUTs ({row['compare_lut_share']:.0%}) and "
+            f"{c['dsp']} of the multipliers. A frame needs the compare's products on "
+            f"{d['compare_share']:.2%} of its ray-slot pairs (a hit meeting one already "
+            f"held). The die's multipliers, every one busy every clock at "
+            f"{row['gigatest']['mhz']:g} MHz, bound the tests at "
+            f"{bound['every_slot'] / 1e9:.2f} G with a compare on every slot and "
+            f"{bound['held_hits_only'] / 1e9:.2f} G with compares on those pairs only.")
+    return " ".join(out) if out else "No design is recorded."
 
 
 def main(argv=None):
@@ -122,6 +166,13 @@ def main(argv=None):
     write_csv(os.path.join(out, "scaling.csv"), scaling_rows)
     write_csv(os.path.join(out, "stability.csv"), st)
     charts(sa, sw, hw, st, out)
+    from crema_hw.flow import DEVICE_RESOURCES, DIE_LUTS
+    from crema_hw.provenance import netlist_digest
+    tp = throughput_rows(build_records(), records, netlist_digest(), current)
+    line = unit_line(tp)
+    write_csv(os.path.join(out, "throughput.csv"), tp)
+    throughput_chart(tp, line, out, GOAL, DIE_LUTS["85F"], DEVICE_RESOURCES["85F"]["dsp"],
+                     ROUTABLE_LUT_SHARE)
     wall = time.perf_counter() - t0
     front = pareto(sa)
     md = [f"# CREMA-HW results{' (quick run)' if args.quick else ''}",
@@ -174,7 +225,18 @@ def main(argv=None):
           "`hit_share` is the share of the rays that hit the mesh. The golden model is the "
           "bit-exact numpy twin of the hardware, not a fast renderer.", "",
           f"Reference: the paper's prototype, {PROTOTYPE_RAYS / 1e6:.2f} Mrays/s.", "",
-          "## 3. Stability where methods fail", "",
+          "## 3. Tests per second against area", "",
+          "![throughput](results/throughput.png)", "",
+          "Executed ray-triangle tests a second, modeled (no board): a build record's "
+          "tests a frame (`Design.tests_per_frame`: the culled stream's, or every slot's "
+          "for a grid) at its frames a second at the clock it met; a grid of the grid tool "
+          "(the grid alone) at its fmax, each slot testing its two triangles a ray. "
+          "Faded points are stale records.", "",
+          table(tp, ["design", "engine", "units", "slots", "triangles", "shadows", "lut", "dsp",
+                     "clock_mhz", "fmax_mhz", "tests_per_s", "tests_per_s_at_fmax",
+                     "current"]), "",
+          throughput_note(tp, line, load_unit_cost(), netlist_digest()), "",
+          "## 4. Stability where methods fail", "",
           "Rays aimed exactly at shared edges (through edge midpoints) and shared vertices of a "
           "closed icosphere (320 triangles), for several offsets of the mesh from the origin. "
           "A leak is a ray whose nearest hit is missing or lies behind the aimed point: it "

@@ -1,6 +1,7 @@
 """CSV files and charts of the sweeps."""
 
 import csv
+import math
 import os
 
 from crema_hw.errors import atomic_write
@@ -124,3 +125,53 @@ def charts(sa, sw, hw, st, out):
     fig.savefig(os.path.join(out, "stability.png"), dpi=120)
     plt.close(fig)
 
+
+
+def throughput_chart(rows, line, out, goal, die_luts, die_dsp, routable_share):
+    """Executed tests a second (modeled) against LUTs and against multipliers: every
+    measured design (:func:`tools.bench.throughput.throughput_rows`), the goal, the die,
+    and the knot's ray units extrapolated along ``line``
+    (:func:`tools.bench.throughput.unit_line`)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(1, 2, figsize=(11, 5.4))
+    kinds = (("streaming engine (build, met clock)",
+              lambda r: r["engine"] == "stream" and not r["shadows"], "^"),
+             ("streaming engine with shadows (build, met clock)",
+              lambda r: r["engine"] == "stream" and r["shadows"], "v"),
+             ("CREMA grid alone (grid tool, fmax)", lambda r: r["engine"] != "stream", "o"))
+    for ax, key, limit, what in ((axes[0], "lut", die_luts, "LUTs"),
+                                 (axes[1], "dsp", die_dsp, "multipliers")):
+        for label, pick, marker in kinds:
+            pts = [r for r in rows if pick(r)]
+            if pts:
+                ax.scatter([r[key] for r in pts], [r["tests_per_s"] / 1e9 for r in pts],
+                           marker=marker, label=label,
+                           alpha=[0.4 if r["current"] == "stale" else 1.0 for r in pts])
+        ax.axhline(goal / 1e9, color="C3", ls="--", lw=1, label="goal: 1 G tests/s")
+        ax.axvline(limit, color="k", ls=":", lw=1,
+                   label=f"LFE5U-85F: {die_luts:,} LUTs, {die_dsp} multipliers"
+                   if key == "lut" else None)
+        ax.set_xlabel(f"{what} used")
+        ax.set_ylabel("executed ray-triangle tests/s, modeled (G)")
+        ax.set_ylim(0, max(1.15 * goal / 1e9, ax.get_ylim()[1]))
+    ax = axes[0]
+    ax.axvline(routable_share * die_luts, color="grey", ls=":", lw=1,
+               label=f"{routable_share:.0%} of the die (the fit check's budget)")
+    if line is not None:
+        per_unit, fixed, tests, ends = line
+        reach = fixed + per_unit * math.ceil(goal / tests)      # whole units
+        xs = [ends[0]["lut"], max(reach, die_luts)]
+        ax.plot(xs, [(x - fixed) / per_unit * tests / 1e9 for x in xs], "--", color="C0",
+                alpha=0.6, label=f"knot, more 1-MAC units (extrapolated: {per_unit:,.0f} LUTs, "
+                                 f"{tests / 1e6:.1f} M tests/s a unit)")
+        ax.annotate(f"1 G at {reach:,.0f} LUTs", (reach, goal / 1e9), fontsize=7,
+                    xytext=(-90, 8), textcoords="offset points")
+    ax.set_title("Tests per second against LUTs")
+    axes[1].set_title("Tests per second against multipliers (limit dotted)")
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, fontsize=8, loc="lower center", ncol=2)
+    fig.tight_layout(rect=(0, 0.2, 1, 1))
+    fig.savefig(os.path.join(out, "throughput.png"), dpi=120)
+    plt.close(fig)
