@@ -25,6 +25,11 @@ def _one_decimal(x):
     return str(Decimal(str(x)).quantize(Decimal("0.1"), rounding=ROUND_HALF_UP))
 
 
+def _whole(x):
+    """``x`` to a whole number as a reader rounds it (948.5 -> 949)."""
+    return str(Decimal(str(x)).quantize(Decimal("1"), rounding=ROUND_HALF_UP))
+
+
 def _bullet(readme, record):
     """The README's bullet that quotes ``record``, whitespace folded."""
     for item in re.split(r"\n(?=\* )", readme):
@@ -38,7 +43,8 @@ def _bullet(readme, record):
                                     "docs/results/stream-1152.json",
                                     "docs/results/stream-4000.json",
                                     "docs/results/capacity-1536.json",
-                                    "docs/results/shadow-build.json"])
+                                    "docs/results/shadow-build.json",
+                                    "docs/results/stream-1152-u32.json"])
 def test_readme_quotes_the_recorded_build(record):
     """Every figure the README gives for a recorded build is the record's: the commit,
     the LUTs, multipliers and block RAMs, the clocks, the frame's clocks and the modeled
@@ -57,6 +63,35 @@ def test_readme_quotes_the_recorded_build(record):
     for w in want:
         assert w in text, (record, w)
     assert "modeled" in text
+
+
+def test_readme_first_steps_quote_the_default_builds_time():
+    """The first steps give the default build's synthesis and place-and-route seconds from
+    its record."""
+    with open(os.path.join(ROOT, "docs/results/default-build.json")) as f:
+        t = json.load(f)["times_s"]
+    first = " ".join(_text("README.md").split("## Other commands")[0].split())
+    assert (f"the record's {_whole(t['synth'])} s of synthesis and {_whole(t['pnr'])} s of "
+            "place and route") in first
+
+
+def test_readme_quotes_the_unit_cost_record():
+    """The README's tests-per-second figures are the unit-cost record's (the knot's unit,
+    its compare, the compare demand and the multiplier bounds) and the 32-unit build's."""
+    with open(os.path.join(ROOT, "docs/results/unit-cost.json")) as f:
+        rec = json.load(f)
+    text = " ".join(_text("README.md").split())
+    assert "python -m tools.unit_cost" in text and "docs/results/unit-cost.json" in text
+    knot = next(r for r in rec["scenes"] if r["scene"].endswith("knot.toml"))
+    default = next(r for r in rec["scenes"] if r["scene"] == "embedded default")
+    bounds = knot["multiplier_bound_tests_per_s"]
+    for want in (f"{knot['unit']['lut']:,} LUTs and {knot['unit']['dsp']} multipliers",
+                 f"the compare {knot['compare']['lut']:,} LUTs",
+                 f"{knot['compare_demand']['compare_share']:.2%} of its ray-slot pairs",
+                 f"{default['compare_demand']['compare_share']:.2%} for the default scene",
+                 f"bounds the tests at {bounds['every_slot'] / 1e9:.2f} G",
+                 f"those pairs only at {bounds['held_hits_only'] / 1e9:.2f} G"):
+        assert want in text, want
 
 
 @pytest.mark.parametrize("record", ["docs/results/sim-knot.json",
