@@ -76,3 +76,33 @@ def test_the_record_is_written_only_from_a_clean_checkout(scenes, monkeypatch, c
                         rel_tol=1e-5)
     assert (out / "unit_plain.rpt").exists()          # the yosys log is kept in --out
     assert "one ray unit:" in capsys.readouterr().out
+
+
+def test_the_hold_estimate_works_off_a_shared_compares_backlog():
+    """One compare shared by a group: each request costs ``steps`` clocks; a slot's period
+    works the backlog off; beyond one period the stream holds for the excess."""
+    import numpy as np
+    hold = lambda r: unit_cost.hold_clocks(np.array(r), 8, period=15)
+    assert hold([0, 0, 1, 0]) == 0               # one request fits in a slot
+    assert hold([2]) == 16 - 15                  # two: one clock over
+    assert hold([16]) == 128 - 15                # a whole tile of 16 at once
+    assert hold([16, 16]) == 2 * (128 - 15)      # the backlog left is a period: no credit
+    assert hold([16, 0, 0, 1]) == 128 - 15       # the gap worked it off
+    assert hold([1, 1, 1]) == 0 and hold([]) == 0
+
+
+def test_compare_demand_counts_only_hits_meeting_a_held_one(scenes):
+    """On a scene, the compares a frame needs are its hits less the first of each ray
+    that has one, and the hold estimate names each group no larger than the units."""
+    from crema_hw.model import render
+    from crema_hw.scene import load_scene, quantise
+    from crema_hw.system import design_for_scene
+    _, plain, _ = scenes
+    design = design_for_scene(load_scene(plain), engine="stream")
+    d = unit_cost.compare_demand(design)
+    frame = render(quantise(load_scene(plain)))
+    rays_hit = int((frame.ids >= 0).sum())
+    assert d["candidates"] - d["compares"] == rays_hit > 0
+    assert d["ray_slot_pairs"] >= d["candidates"] >= d["compares"]
+    assert set(d["hold_estimate"]) == {f"{g} units a compare" for g in unit_cost.SHARING
+                                       if g <= design.units}

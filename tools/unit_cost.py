@@ -32,8 +32,8 @@ import time
 
 from crema_hw.errors import CremaError, atomic_write, check_outputs, progress, run_cli
 
-__all__ = ["main", "measure_scene", "peak_tests_per_clock", "gigatest", "GOAL_TESTS_PER_S",
-           "GOAL_MHZ"]
+__all__ = ["main", "measure_scene", "compare_demand", "hold_clocks", "multiplier_bound",
+           "peak_tests_per_clock", "gigatest", "GOAL_TESTS_PER_S", "GOAL_MHZ"]
 
 #: The issue's goal: executed ray-triangle tests a second.
 GOAL_TESTS_PER_S = 1e9
@@ -77,15 +77,20 @@ def compare_demand(design):
     import numpy as np
     from crema_hw.model import ray_directions
     from crema_hw.model.nano import edge_volumes, frame_setup, nano_processor
+    from crema_hw.gateware import Selector
+    from crema_hw.gateware.rayunit import CLOCKS_PER_SLOT
     from crema_hw.model.stream import tile_directions
     from crema_hw.spec import slot_folds
     qs = design.qscene
+    w = design.config.widths
     slots, ids = qs.slots, np.asarray(qs.slot_ids, np.int64)
     e, a = frame_setup(slots, qs.eye)
     fold = slot_folds(slots)
     dirs = tile_directions(ray_directions(qs.rays), design.units)
     masks = design.masks
     pairs = hits = compares = 0
+    steps = Selector(w.a, w.b, w.id, cycles=CLOCKS_PER_SLOT).steps
+    groups = {g: 0 for g in SHARING if g <= design.units}
     for t in range(dirs.shape[0]):
         keep = (np.ones(len(slots), bool) if masks is None
                 else np.repeat(masks[t], design.cluster)[:len(slots)])
@@ -96,9 +101,39 @@ def compare_demand(design):
         held = np.cumsum(v, axis=1) - v
         pairs += v.size
         hits += int(v.sum())
-        compares += int((v & (held > 0)).sum())
+        need = v & (held > 0)
+        compares += int(need.sum())
+        for g in groups:
+            per_group = need.reshape(design.units // g, g, -1).sum(axis=1)
+            groups[g] += sum(hold_clocks(r, steps) for r in per_group)
     return {"ray_slot_pairs": int(pairs), "candidates": hits, "compares": compares,
-            "compare_share": round(compares / max(1, pairs), 6)}
+            "compare_share": round(compares / max(1, pairs), 6),
+            "hold_estimate": {f"{g} units a compare": {
+                "clocks": int(c), "share_of_frame": round(c / design.frame_clocks, 4)}
+                for g, c in groups.items()}}
+
+
+#: Units sharing one compare in the hold estimate of :func:`compare_demand`.
+SHARING = (4, 16, 32)
+
+
+def hold_clocks(requests, steps, period=None):
+    """Clocks a stream would hold its next slot for one compare shared by a group of units,
+    ``requests[k]`` of them at slot ``k``, each taking ``steps`` clocks of the compare's
+    multiplier: the compare's backlog, less a slot's ``period`` each slot; while it is more
+    than a period (the requests left would meet the next slot's), the stream holds, and the
+    compare works the excess off. An estimate of a design not built, not a twin."""
+    from crema_hw.gateware.rayunit import CLOCKS_PER_SLOT
+    period = CLOCKS_PER_SLOT if period is None else period
+    backlog = hold = 0
+    last = 0
+    for k in (int(i) for i in (requests > 0).nonzero()[0]):
+        backlog = max(0, backlog - period * (k - last)) + steps * int(requests[k])
+        last = k
+        if backlog > period:
+            hold += backlog - period
+            backlog = period
+    return hold
 
 
 def multiplier_bound(compare_share, compare_steps, mhz=GOAL_MHZ, variant=VARIANT):
@@ -188,6 +223,9 @@ def summary(row):
         f"{row['compare_demand']['ray_slot_pairs']:,} ray-slot pairs "
         f"({row['compare_demand']['compare_share']:.2%}; {row['compare_demand']['candidates']:,}"
         f" with a hit)",
+        "  the stream held for a compare shared by a group of units (an estimate): "
+        + ", ".join(f"{k}: {v['clocks']:,} clocks ({v['share_of_frame']:.1%} of the frame)"
+                    for k, v in row["compare_demand"]["hold_estimate"].items()),
         f"  the {VARIANT}'s multipliers, all busy every clock, at {g['mhz']:g} MHz: "
         f"{row['multiplier_bound_tests_per_s']['every_slot'] / 1e9:.2f} G tests/s comparing "
         f"every slot, {row['multiplier_bound_tests_per_s']['held_hits_only'] / 1e9:.2f} G "

@@ -91,7 +91,11 @@ def throughput_note(rows, line, cost, current=None, goal=GOAL):
             f"held). The die's multipliers, every one busy every clock at "
             f"{row['gigatest']['mhz']:g} MHz, bound the tests at "
             f"{bound['every_slot'] / 1e9:.2f} G with a compare on every slot and "
-            f"{bound['held_hits_only'] / 1e9:.2f} G with compares on those pairs only.")
+            f"{bound['held_hits_only'] / 1e9:.2f} G with compares on those pairs only. "
+            "A compare shared by a group of units would hold the stream (an estimate of "
+            "a design not built, the primary pass): "
+            + ", ".join(f"{k}, {v['share_of_frame']:.1%} of the frame"
+                        for k, v in d.get("hold_estimate", {}).items()) + ".")
     return " ".join(out) if out else "No design is recorded."
 
 
