@@ -90,7 +90,12 @@ def test_readme_quotes_the_unit_cost_record():
                  f"{knot['compare_demand']['compare_share']:.2%} of its ray-slot pairs",
                  f"{default['compare_demand']['compare_share']:.2%} for the default scene",
                  f"bounds the tests at {bounds['every_slot'] / 1e9:.2f} G",
-                 f"those pairs only at {bounds['held_hits_only'] / 1e9:.2f} G"):
+                 f"those pairs only at {bounds['held_hits_only'] / 1e9:.2f} G",
+                 f"all 16 of the knot's units would hold the stream for about "
+                 f"{knot['compare_demand']['hold_estimate']['16 units a compare']['share_of_frame']:.1%}"
+                 f" of the frame ("
+                 f"{knot['compare_demand']['hold_estimate']['4 units a compare']['share_of_frame']:.1%}"
+                 " with one compare per 4 units)"):
         assert want in text, want
 
 
