@@ -58,7 +58,8 @@ def choose_design(fs, args, capacity):
     """The design for ``--engine``: the grid or the streaming engine, as asked; ``auto``
     (default) takes the grid where the scene fits it (the paper's engine, constant time
     per ray) and the streaming engine otherwise (and always where the scene casts
-    shadows). Too big for both: refused, naming what fits for each engine."""
+    shadows or ``--units`` sizes it). Too big for both: refused, naming what fits for each
+    engine."""
     from .resources import check_fits
     from .system import design_for_scene
     skip = getattr(args, "no_fit_check", False)
@@ -68,8 +69,8 @@ def choose_design(fs, args, capacity):
         raise CremaError("--units sizes the streaming engine; it does not apply to the "
                          "grid engine")
     refusals = []
-    if engine == "auto" and fs.shadows:
-        engine = "stream"           # only the streaming engine casts shadows
+    if engine == "auto" and (fs.shadows or units is not None):
+        engine = "stream"           # only the streaming engine casts shadows; --units sizes it
     if engine in ("auto", "grid"):
         design = design_for_scene(fs, capacity=capacity, macs=args.macs)
         try:
@@ -244,7 +245,7 @@ def main(argv=None):
                         "auto: the grid where the scene fits it (default auto)")
     p.add_argument("--units", type=int, default=None,
                    help="ray units of the streaming engine, a power of two (default: the "
-                        "scene's [engine] units, else 16)")
+                        "scene's [engine] units, else 16); implies --engine stream")
     p.add_argument("--ray-mhz", type=float, default=75.0,
                    help="ray tracer clock in MHz, 5-200 (default 75: the default design "
                         "meets it, see docs/results.md)")

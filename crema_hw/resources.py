@@ -219,6 +219,20 @@ def largest_stream_fit(design, variant):
     return lo
 
 
+def largest_stream_units(design, variant):
+    """The most ray units (a power of two, at most the design's) whose logic, LUTs and
+    multipliers, fits the variant at this design's widths and slots; 0 when not even one
+    does."""
+    res = DEVICE_RESOURCES[variant]
+    units = design.units
+    while units >= 1:
+        est = stream_estimate(dataclasses.replace(design, units=units))
+        if est["lut"] <= lut_budget(variant) and est["dsp"] <= res["dsp"]:
+            return units
+        units //= 2
+    return 0
+
+
 def largest_fit(design, variant):
     """Largest slot count at this design's widths within the variant's LUT budget
     (:func:`~crema_hw.flow.lut_budget`: what nextpnr still routes) and its DSPs."""
@@ -237,6 +251,21 @@ def largest_fit(design, variant):
     return max(0, fit)
 
 
+def _what_fits(design, variant):
+    """The refusal's hint: the largest slot count that fits, or, for a streaming engine
+    whose logic is what does not fit, the most ray units that do."""
+    slots = largest_fit(design, variant)
+    if design.engine != "stream":
+        return f"at most {slots} slots fit at these widths"
+    if slots:
+        return f"at most {slots} slots fit at these widths with {design.units} ray units"
+    units = largest_stream_units(design, variant)
+    if units:
+        return (f"the logic of at most {units} ray units fits at these widths "
+                f"(--units {units})")
+    return "not even one ray unit fits at these widths"
+
+
 def check_fits(design, variant):
     """Raise :class:`CremaError` naming what fits when the design is too big."""
     res = DEVICE_RESOURCES[variant]
@@ -252,8 +281,5 @@ def check_fits(design, variant):
             f"design does not fit ULX3S-{variant} ({res['device']}): needs about "
             f"{est['lut']} LUTs, {est['dsp']} multipliers and {est['ebr']} block RAMs, the "
             f"device routes {lut_budget(variant)} LUTs and has {res['dsp']} multipliers and "
-            f"{res['ebr']} block RAMs; at most "
-            f"{largest_fit(design, variant)} slots fit at these widths"
-            + (f" with {design.units} ray units" if design.engine == "stream" else "")
-            + hint)
+            f"{res['ebr']} block RAMs; " + _what_fits(design, variant) + hint)
     return est

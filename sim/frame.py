@@ -396,7 +396,7 @@ def main(argv=None):
                         "the 85F (default auto)")
     p.add_argument("--units", type=int, default=None,
                    help="ray units of the streaming engine, a power of two (default: the "
-                        "scene's [engine] units, else 16)")
+                        "scene's [engine] units, else 16); implies --geometry stream")
     p.add_argument("--record", metavar="FILE.json",
                    help="also write what was simulated and how long each step took, with "
                         "the commit and netlist digest, to this record (only from a clean "

@@ -107,6 +107,30 @@ def test_design_too_big_is_refused_before_synthesis(tmp_path):
     assert not out.exists() or not any(out.iterdir())       # nothing half-written
 
 
+def test_too_many_ray_units_are_refused_with_the_most_that_fit(tmp_path):
+    """``--units`` sizes the streaming engine (it implies it, where the grid would hold the
+    scene); when the units' logic is what does not fit, the refusal names the most units
+    that do, a number that is then accepted."""
+    import argparse
+    from conftest import star_mesh, write_scene
+    from crema_hw.build import choose_design
+    from crema_hw.errors import CremaError
+    from crema_hw.scene import load_scene
+    fs = load_scene(write_scene(tmp_path, star_mesh(3, subdivisions=0), width=8, height=4))
+
+    def choose(units, variant="12F"):
+        return choose_design(fs, argparse.Namespace(macs=1, variant=variant, engine=None,
+                                                    units=units), None)
+    assert choose(None, "85F").engine == "grid"         # auto: the grid holds it
+    assert (choose(2, "85F").engine, choose(2, "85F").units) == ("stream", 2)
+    with pytest.raises(CremaError, match=r"the logic of at most (\d+) ray units fits") as e:
+        choose(32)
+    most = int(e.value.args[0].split("--units ")[1].split(")")[0])
+    assert 1 <= most < 32 and choose(most).units == most
+    with pytest.raises(CremaError):
+        choose(2 * most)
+
+
 def test_fit_estimate_against_the_fresh_build(raytracer_build):
     """The refusal's estimate, against what this run's synthesis and placement used: the
     multipliers exactly; block RAMs and LUTs as bounds (within 5 blocks: yosys packs the
