@@ -13,7 +13,11 @@ triangles of a slot in :data:`~crema_hw.gateware.rayunit.CLOCKS_PER_SLOT` clocks
 (:func:`peak_tests_per_clock`, an upper bound: a tile's swap and drain are not counted),
 so the units a gigatest needs at a clock, and their LUTs and multipliers against the
 LFE5U-85F's, follow; also with the compare taken out of every unit, the most that sharing
-one compare among units could save.
+one compare among units could save. From the golden model it counts the compares a frame
+needs (a hit meeting a hit already held: :func:`compare_demand`), the bound the die's
+multipliers put on the tests with and without a compare on every slot
+(:func:`multiplier_bound`), and an estimate of how long a stream would hold for one compare
+shared by a group of units (:func:`hold_clocks`; a design not built).
 
 Every figure is yosys's cell count of a unit synthesised alone; a whole design's units
 come out within a few per cent of it (the build records' LUTs against their units).
@@ -47,6 +51,14 @@ VARIANT = "85F"
 DEFAULT_SCENES = (None, "crema_hw/scenes/knot.toml")
 
 
+def _default_path(path):
+    """A default scene as named (from the checkout's root), else the installed copy."""
+    if path is None or os.path.exists(path):
+        return path
+    import crema_hw
+    return os.path.join(os.path.dirname(crema_hw.__file__), os.path.relpath(path, "crema_hw"))
+
+
 def peak_tests_per_clock():
     """Ray-triangle tests a ray unit executes a clock at most: two triangles a slot, one
     slot every :data:`~crema_hw.gateware.rayunit.CLOCKS_PER_SLOT` clocks."""
@@ -77,8 +89,8 @@ def compare_demand(design):
     import numpy as np
     from crema_hw.model import ray_directions
     from crema_hw.model.nano import edge_volumes, frame_setup, nano_processor
-    from crema_hw.gateware import Selector
     from crema_hw.gateware.rayunit import CLOCKS_PER_SLOT
+    from crema_hw.gateware.selector import plan_limbs
     from crema_hw.model.stream import tile_directions
     from crema_hw.spec import slot_folds
     qs = design.qscene
@@ -89,7 +101,8 @@ def compare_demand(design):
     dirs = tile_directions(ray_directions(qs.rays), design.units)
     masks = design.masks
     pairs = hits = compares = 0
-    steps = Selector(w.a, w.b, w.id, cycles=CLOCKS_PER_SLOT).steps
+    limbs = plan_limbs(w.a, w.b, CLOCKS_PER_SLOT)
+    steps = 2 * limbs.na * limbs.nb             # the unit's Selector.steps
     groups = {g: 0 for g in SHARING if g <= design.units}
     for t in range(dirs.shape[0]):
         keep = (np.ones(len(slots), bool) if masks is None
@@ -253,7 +266,7 @@ def main(argv=None):
     if args.record is not None:
         from crema_hw.provenance import clean_commit, netlist_digest
         measured = (clean_commit("--record"), netlist_digest())
-    scenes = args.scenes or list(DEFAULT_SCENES)
+    scenes = args.scenes or [_default_path(p) for p in DEFAULT_SCENES]
     t0 = time.perf_counter()
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
