@@ -85,6 +85,7 @@ def choose_design(fs, args, capacity):
                               units=units)
     try:
         if not skip:
+            design = _fewer_units_if_needed(fs, args, capacity, design, asked=units)
             check_fits(design, args.variant)
     except CremaError as exc:
         if refusals:
@@ -92,6 +93,28 @@ def choose_design(fs, args, capacity):
                 refusals + [f"stream engine: {exc}"])) from None
         raise
     return design
+
+
+def _fewer_units_if_needed(fs, args, capacity, design, *, asked):
+    """A streaming design whose units nobody asked for (no ``--units``, no ``[engine]
+    units`` in the scene) takes the most ray units whose logic fits the variant, when the
+    default's does not (the scene's size and the device's, not a fixed count)."""
+    from .flow import DEVICE_RESOURCES, lut_budget
+    from .resources import estimate, largest_stream_units
+    from .system import design_for_scene
+    if asked is not None or fs.units is not None:
+        return design
+    est = estimate(design)
+    if est["lut"] <= lut_budget(args.variant) and \
+            est["dsp"] <= DEVICE_RESOURCES[args.variant]["dsp"]:
+        return design
+    units = largest_stream_units(design, args.variant)
+    if not 1 <= units < design.units:
+        return design
+    progress(f"[size] the streaming engine on {units} ray units: the logic of "
+             f"{design.units} does not fit the {args.variant}")
+    return design_for_scene(fs, capacity=capacity, engine="stream", macs=args.macs,
+                            units=units)
 
 
 def _report(result, top, variant, extra):

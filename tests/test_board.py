@@ -129,6 +129,9 @@ def test_too_many_ray_units_are_refused_with_the_most_that_fit(tmp_path):
     assert 1 <= most < 32 and choose(most).units == most
     with pytest.raises(CremaError):
         choose(2 * most)
+    # nobody asked for a number (no --units, none in the scene): the most that fit
+    auto = choose(None, "12F")
+    assert (auto.engine, auto.units) == ("stream", most)
 
 
 def test_fit_estimate_against_the_fresh_build(raytracer_build):
