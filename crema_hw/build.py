@@ -268,7 +268,8 @@ def main(argv=None):
                         "auto: the grid where the scene fits it (default auto)")
     p.add_argument("--units", type=int, default=None,
                    help="ray units of the streaming engine, a power of two (default: the "
-                        "scene's [engine] units, else 16); implies --engine stream")
+                        "scene's [engine] units, else 16, or the most whose logic fits the "
+                        "variant); implies --engine stream")
     p.add_argument("--ray-mhz", type=float, default=75.0,
                    help="ray tracer clock in MHz, 5-200 (default 75: the default design "
                         "meets it, see docs/results.md)")
