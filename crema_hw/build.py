@@ -78,7 +78,7 @@ def choose_design(fs, args, capacity):
                 check_fits(design, args.variant)
             return design
         except CremaError as exc:
-            if engine == "grid" or args.macs != 1:
+            if engine == "grid":
                 raise
             refusals.append(f"grid engine: {exc}")
     design = design_for_scene(fs, capacity=capacity, engine="stream", macs=args.macs,
@@ -261,7 +261,8 @@ def main(argv=None):
     p.add_argument("--dir-bits", type=int,
                    help="capacity design: direction precision, 4-18")
     p.add_argument("--macs", type=int, default=None, choices=[1, 3],
-                   help="MACs per nano processor: 1 (15 clocks per ray) or 3 (5) (default 1)")
+                   help="MACs per nano processor (grid) or ray unit (streaming engine): 1 "
+                        "(15 clocks per ray or slot) or 3 (5; no shadows) (default 1)")
     p.add_argument("--engine", choices=["auto", "grid", "stream"], default=None,
                    help="geometry engine: the CREMA grid (one nano processor per slot), "
                         "the streaming engine (ray units, slot tables in block RAM), or "

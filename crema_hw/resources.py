@@ -124,6 +124,11 @@ STREAM_LUT_PER_CLUSTER = 6
 #: already counts. Fitted, rounded up, to nextpnr on LFE5U-85F: the knot on its ground took
 #: 23,991 LUTs at 8 units and 41,059 at 16 (``docs/design.md``, Shadows).
 SHADOW_LUT_FIXED = 2300
+#: What a ray unit's two more MACs, the adds of their products and its hit queue (16
+#: entries of LUT RAM, its pointers, ``hold`` and ``busy``) add to it: an estimate from
+#: their parts (two accumulators and two adds of about 30 bits, about 20 LUT RAM blocks),
+#: before the first three-MAC build.
+THREE_MAC_UNIT_LUT = 300
 SHADOW_UNIT_LUT = 100
 
 
@@ -148,7 +153,12 @@ def stream_memories(design):
     # with shadows, the cluster of every triangle id (t2c)
     t2c = (ebr_blocks(1 << w.id, max(1, (clusters - 1).bit_length()))
            if design.shadow is not None else 0)
-    return (ebr_blocks(s * SLOT_STRIDE, vert) + ebr_blocks(t * s * SLOT_STRIDE, uw.e)
+    if design.macs != 1:      # three columns of eight words a slot (E_COLUMN_STRIDE)
+        from .gateware.stream import E_COLUMN_STRIDE
+        etab = 3 * ebr_blocks(s * E_COLUMN_STRIDE, uw.e)
+    else:
+        etab = ebr_blocks(t * s * SLOT_STRIDE, uw.e)
+    return (ebr_blocks(s * SLOT_STRIDE, vert) + etab
             + ebr_blocks(t * s, meta_layout(uw).size)
             + ebr_blocks(rows, clusters) + t2c)
 
@@ -172,6 +182,7 @@ def unit_multipliers(design):
         mac = multiplier_tiles(a_w + 1, b_w)
     if sw is not None:      # the shadow compare's limb MAC (RayUnit)
         mac += multiplier_tiles(18, 18)
+    mac *= design.macs if design.engine == "stream" else 1    # three MACs: one a component
     return mac + multiplier_tiles(min(limbs.la, w.a), min(limbs.lb, w.b))
 
 
@@ -194,6 +205,8 @@ def stream_estimate(design):
            + design.units * (UNIT_LUT + UNIT_LUT_PER_BIT * uw.b))
     if design.shadow is not None:
         lut += SHADOW_LUT_FIXED + design.units * SHADOW_UNIT_LUT
+    if design.macs != 1:
+        lut += design.units * THREE_MAC_UNIT_LUT
     ebr = _ebr(len(design.words), design.width * design.height) + stream_memories(design)
     return {"lut": int(lut), "dsp": stream_multipliers(design), "ebr": ebr}
 

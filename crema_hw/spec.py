@@ -9,13 +9,16 @@ the model never imports gateware).
 * the edge order of a slot (:data:`EDGES`), which fixes the setup program and eq. 1;
 * the fold sign of a slot (:func:`slot_folds`), which the ROM carries for the pair choice;
 * the shape of the selector tree (:func:`tree_shape`);
+* the clocks a three-MAC streaming engine's hit queues depend on (:class:`QueueTiming`);
 * the TMDS control symbols (:data:`TMDS_CONTROL`) and the test pattern's bars
   (:data:`PATTERN_BARS`) of the video path.
 """
 
+from typing import NamedTuple
+
 import numpy as np
 
-__all__ = ["EDGES", "SLOT_RECORD", "SLOT_WORDS", "SLOT_COORD_WORDS", "SLOT_ID1", "SLOT_ID2",
+__all__ = ["QueueTiming", "EDGES", "SLOT_RECORD", "SLOT_WORDS", "SLOT_COORD_WORDS", "SLOT_ID1", "SLOT_ID2",
            "SLOT_FOLD", "EMPTY_SLOT", "slot_word", "slot_folds", "tree_shape", "TMDS_CONTROL",
            "PATTERN_BARS", "crc32_step", "crc32_masks", "CRC32_RESIDUE", "ROM_OK",
            "ROM_BAD_FORMAT", "ROM_OTHER_DESIGN", "ROM_CORRUPT", "ERROR_PIXEL"]
@@ -137,3 +140,34 @@ ROM_OK, ROM_BAD_FORMAT, ROM_OTHER_DESIGN, ROM_CORRUPT = 0, 1, 2, 3
 #: The frame-buffer word of the error screen shown instead of a frame when the scene ROM
 #: is refused (plain red, RGB565).
 ERROR_PIXEL = 0xF800
+
+
+class QueueTiming(NamedTuple):
+    """The clocks of a three-MAC streaming engine that its hit queues depend on
+    (:attr:`crema_hw.gateware.StreamEngine.queue_timing`), all in the stream source's
+    clocks.
+
+    Members
+    -------
+    clocks_per_slot : int
+        Clocks between the starts of two slots of a cluster.
+    cluster : int
+        Slots of a cluster (a clock between clusters).
+    reach : int
+        From the issue of a slot's first word to the clock its candidate enters a queue.
+    gather : int
+        Register stages of the fan-in trees that bring ``hold`` and ``busy`` back.
+    hold_level : int
+        Queue entries at which a unit holds the stream.
+    compare : int
+        Clocks of one compare (a queued candidate is taken at most this often).
+    drain : int
+        Clocks after the one following a tile's last word issue before its swap may go.
+    """
+    clocks_per_slot: int
+    cluster: int
+    reach: int
+    gather: int
+    hold_level: int
+    compare: int
+    drain: int

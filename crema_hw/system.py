@@ -45,7 +45,7 @@ class Design:
     -------
     qscene : the quantised scene (padded to ``config.n_slots``)
     config : GridConfig
-    macs : MACs per nano processor
+    macs : MACs per nano processor (grid) or per ray unit (streaming engine)
     compare_bits : selector narrowing (None = exact)
     m_width, o_width : shader constant widths
     eye_range : grid units the camera may move from the ROM's eye, per axis
@@ -99,9 +99,10 @@ class Design:
         """The geometry engine this design builds (a :class:`Grid` or a
         :class:`StreamEngine`)."""
         if self.engine == "stream":
+            kw = {} if self.macs == 1 else {"macs": self.macs}
             return StreamEngine(self.config, units=self.units, cluster=self.cluster,
                                 masks=self.masks, tag_width=tag_width, shadow=self.shadow,
-                                shadow_table=self.shadow_table)
+                                shadow_table=self.shadow_table, **kw)
         return Grid(self.config, macs=self.macs, compare_bits=self.compare_bits,
                     tag_width=tag_width)
 
@@ -127,10 +128,35 @@ class Design:
                  else np.zeros(len(prim), np.int64))
         pairs, counts = np.unique(np.stack([prim, shade], axis=1), axis=0,
                                   return_counts=True)
+        if self.macs != 1:
+            return self._queued_frame_clocks()
         return (int(sum(int(n) * tile_clocks(w, self.units, self.cluster, int(c), self.shadow,
                                              int(sc))
                         for (c, sc), n in zip(pairs, counts)))
                 + engine_drain(w, self.shadow) + self.units)
+
+    @functools.cached_property
+    def queue_clocks(self):
+        """(three MACs a ray unit) The clocks the units' hit queues add to a frame at the
+        ROM's eye: the golden twin of the queues and the stream's hold
+        (:func:`crema_hw.model.stream.stream_clocks`)."""
+        from .model import ray_directions
+        from .model.stream import stream_clocks
+        qs = self.qscene
+        timing = self.engine_component(16).queue_timing
+        return stream_clocks(qs.slots, qs.slot_ids, qs.eye, ray_directions(qs.rays),
+                             self.masks, self.units, self.cluster, timing)
+
+    def _queued_frame_clocks(self):
+        from .gateware.stream import queue_drain, tile_clocks
+        w = self.config.widths
+        prim = self.masks.sum(axis=1) if self.masks is not None else None
+        if prim is None:
+            n_tiles = self.pixels // self.units
+            prim = np.full(n_tiles, self.config.n_slots // self.cluster)
+        return (int(sum(tile_clocks(w, self.units, self.cluster, int(c), macs=self.macs)
+                        for c in prim)) + self.queue_clocks
+                + queue_drain(w, self.units) + self.units)
 
     @functools.cached_property
     def shadow_clusters(self):
@@ -220,6 +246,8 @@ class Design:
                     rom_swappable=not self.shadows and ecpbram_clash(whiten(self.words)) is None,
                     cull_rows=self.cull_shape[0], frame_clocks=self.frame_clocks,
                     tests_per_frame=self.tests_per_frame,
+                    **({"queue_clocks": self.queue_clocks}
+                       if self.engine == "stream" and self.macs != 1 else {}),
                     widths=self.config.widths.as_dict(), eye_range=self.eye_range,
                     shader_widths={"m": self.m_width, "o": self.o_width})
 
@@ -261,9 +289,11 @@ def design_for_scene(fscene, *, n_slots=None, capacity=None, macs=1, compare_bit
         if cb != fscene.coord_bits or db != fscene.dir_bits:
             fscene = dataclasses.replace(fscene, coord_bits=cb, dir_bits=db)
     if engine == "stream":
-        if macs != 1 or compare_bits is not None:
-            raise CremaError("the streaming engine uses one MAC per ray unit and exact eq. 3 "
-                             "(no --macs 3, no compare narrowing)")
+        if compare_bits is not None:
+            raise CremaError("the streaming engine compares exactly (no compare narrowing)")
+        if macs != 1 and fscene.shadows:
+            raise CremaError(f"{fscene.source}: ray units with three MACs cast no shadows "
+                             f"(--macs 1, or [shading] shadows = false)")
         if units is None:
             units = fscene.units or STREAM_UNITS
         if units < 1 or units & (units - 1):

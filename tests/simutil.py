@@ -6,7 +6,9 @@ from amaranth.sim import Simulator
 from crema_hw.model import Hit, slot_folds  # noqa: F401  (re-exported for the tests)
 
 
-def run(dut, testbench, *, vcd=None):
+def run(dut, testbench, *watchers, vcd=None):
+    """Simulate ``dut`` under ``testbench``; ``watchers`` run beside it in the background
+    (checks on every clock)."""
     from amaranth import Module, Signal
     top = Module()
     top.submodules.dut = dut
@@ -15,6 +17,8 @@ def run(dut, testbench, *, vcd=None):
     sim = Simulator(top)
     sim.add_clock(1e-8)
     sim.add_testbench(testbench)
+    for w in watchers:
+        sim.add_testbench(w, background=True)
     if vcd:
         with sim.write_vcd(vcd):
             sim.run()

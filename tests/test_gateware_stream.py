@@ -16,15 +16,26 @@ from simutil import load_slots_and_setup, model_records, read_hit, run, same
 
 
 def run_stream(widths, frames, *, units, cluster, masks=None, tag_width=12, shadow=None,
-               light=None, shadows_on=None, shadow_table=None):
+               light=None, shadows_on=None, shadow_table=None, macs=1):
     """frames: list of (slots, ids, eye, rays); rays are whole tiles, tags their index.
     With ``shadow`` widths, ``light`` is the point light and ``shadows_on[f]`` says whether
-    frame ``f`` casts shadows; each result then carries its ``lit`` flag."""
+    frame ``f`` casts shadows; each result then carries its ``lit`` flag. With three MACs
+    a unit, the most entries any unit's hit queue held is checked against its depth."""
     n = len(frames[0][0])
     dut = StreamEngine(GridConfig(n, widths, 12, 12), units=units, cluster=cluster,
                        masks=masks, tag_width=tag_width, shadow=shadow,
-                       shadow_table=shadow_table)
+                       shadow_table=shadow_table, macs=macs)
     results = []
+    dut.queue_peak = 0
+    dut.hit_clocks = []
+
+    async def watch(ctx):
+        # every clock, the fullest queue (the hold must keep it from overflowing)
+        from crema_hw.gateware.rayunit import HIT_QUEUE_DEPTH
+        async for _ in ctx.tick():
+            peak = max(ctx.get(u.queue_level) for u in dut._units)
+            dut.queue_peak = max(dut.queue_peak, peak)
+            assert peak <= HIT_QUEUE_DEPTH
 
     async def tb(ctx):
         for f, (slots, ids, eye, rays) in enumerate(frames):
@@ -45,6 +56,7 @@ def run_stream(widths, frames, *, units, cluster, masks=None, tag_width=12, shad
                     got.append((ctx.get(dut.hits.payload.tag),
                                 read_hit(ctx, dut.hits.payload.hit),
                                 bool(ctx.get(dut.hits.payload.lit))))
+                    dut.hit_clocks.append(cyc)
                 if send and ctx.get(dut.rays.ready):
                     k += 1
                 await ctx.tick()
@@ -55,7 +67,7 @@ def run_stream(widths, frames, *, units, cluster, masks=None, tag_width=12, shad
                 assert not ctx.get(dut.hits.valid)
                 await ctx.tick()
             results.append((got, cyc))
-    run(dut, tb)
+    run(dut, tb, *([watch] if macs != 1 else []))
     return dut, results
 
 
@@ -73,15 +85,17 @@ def widest(*ws):
     return type(ws[0])(**{k: max(getattr(w, k) for w in ws) for k in ws[0].as_dict()})
 
 
-def test_stream_unculled_two_eyes(tmp_path):
-    """Every cluster for every tile; a second frame with a moved eye re-runs the setup."""
+@pytest.mark.parametrize("macs", [1, 3])
+def test_stream_unculled_two_eyes(tmp_path, macs):
+    """Every cluster for every tile; a second frame with a moved eye re-runs the setup.
+    With three MACs a unit, in a third of the clocks a slot."""
     fs = load_scene(write_scene(tmp_path, star_mesh(3, subdivisions=0), width=12, height=8))
     qs = quantise(fs, n_slots=10)
     eye2 = qs.eye + np.array([30, -20, 12])
     w = widest(derive_widths(qs), derive_widths(dataclasses.replace(qs, eye=eye2)))
     rays = model.ray_directions(qs.rays)
     dut, res = check(w, [(qs.slots, qs.slot_ids, qs.eye, rays),
-                         (qs.slots, qs.slot_ids, eye2, rays)], units=4, cluster=2)
+                         (qs.slots, qs.slot_ids, eye2, rays)], units=4, cluster=2, macs=macs)
     assert sum(h[1][0] for h in res[0][0]) >= 12
     assert sum(h[1][0] for h in res[1][0]) >= 12
 
@@ -181,3 +195,48 @@ def test_lowest_set_bit_in_groups(width):
             assert ctx.get(index) == (want.bit_length() - 1 if v else 0)
         run(m, tb)
     check()
+
+
+def stacked_quads(n, tie=True):
+    """``n`` square quads facing the eye one behind the other (every ray meets every
+    one), and with ``tie`` a copy of the second at its very place (exact ties)."""
+    import trimesh
+    verts, faces = [], []
+    depths = [0.05 * i for i in range(n)] + ([0.05] if tie else [])
+    for y in depths:
+        b = len(verts)
+        verts += [(-5.0, y, -5.0), (5.0, y, -5.0), (5.0, y, 5.0), (-5.0, y, 5.0)]
+        faces += [(b, b + 1, b + 2), (b, b + 2, b + 3)]
+    return trimesh.Trimesh(np.array(verts), np.array(faces), process=False)
+
+
+def test_stream_three_macs_hold_the_stream(tmp_path):
+    """Three MACs a unit, every ray meeting every slot: the hit queues fill faster than
+    their compares empty them, so the units hold the stream; no queue overflows, every
+    record equals the model's (the exact tie included), and the frame's clocks are the
+    count without queues plus what the golden twin of the queues
+    (:func:`crema_hw.model.stream.queue_delay`) adds, clock for clock."""
+    from crema_hw.model.stream import queue_delay, stream_candidates
+    fs = load_scene(write_scene(tmp_path, stacked_quads(40), eye=(0.1, -3.0, 0.2),
+                                target=(0.0, 0.0, 0.0), width=8, height=4))
+    qs = quantise(fs, n_slots=42)
+    w = derive_widths(qs)
+    rays = model.ray_directions(qs.rays)
+    units, cluster = 4, 2
+    dut, res = check(w, [(qs.slots, qs.slot_ids, qs.eye, rays)], units=units,
+                     cluster=cluster, macs=3)
+    got, cyc = res[0]
+    assert sum(h[1][0] for h in got) >= 0.9 * len(got)     # nearly every ray hits
+    assert dut.queue_peak >= dut.hold_level                # the hold was needed
+    delay = [queue_delay(v, dut.queue_timing) for v in stream_candidates(
+        qs.slots, qs.slot_ids, qs.eye, rays, None, units, cluster)]
+    assert min(delay) > 0
+    assert_tile_clocks(dut, units, delay)
+
+
+def assert_tile_clocks(dut, units, delay):
+    """Each tile's clocks (between the first results of two tiles) are the count without
+    queues plus the twin's ``delay`` for that tile."""
+    periods = np.diff(dut.hit_clocks[::units])
+    want = [dut.tile_clocks(dut.n_clusters) + d for d in delay[1:]]
+    assert list(periods) == want

@@ -2,9 +2,10 @@
 units) through flip-flop stages, no flip-flop driving more than a few others, so that no net
 spans the die. The grid's ray broadcast and load bus and the streaming engine's bus use it."""
 
-from amaranth import Signal
+from amaranth import Cat, Signal
 
-__all__ = ["fan_out", "fan_out_depth", "fan_out_branching", "MAX_FAN_OUT_DEPTH"]
+__all__ = ["fan_out", "fan_out_depth", "fan_out_branching", "fan_in_any", "fan_in_depth",
+           "MAX_FAN_OUT_DEPTH"]
 
 
 #: Flip-flop stages of a fan-out tree at most. Yosys 0.70 (``synth_ecp5``) stops on an
@@ -74,3 +75,33 @@ def fan_out_depth(n_leaves, branching=4):
     while b ** depth < n_leaves:
         depth += 1
     return depth
+
+
+def fan_in_depth(n_leaves, branching=4):
+    """Register stages of :func:`fan_in_any`: one per level of ``branching``-input ORs (at
+    least one)."""
+    depth, width = 1, -(-n_leaves // branching)
+    while width > 1:
+        width = -(-width // branching)
+        depth += 1
+    return depth
+
+
+def fan_in_any(m, leaves, *, branching=4, name="any"):
+    """The mirror of :func:`fan_out`: whether any of ``leaves`` (one-bit signals, one per
+    unit) is high, gathered through a registered tree of ``branching``-input ORs, so that
+    no net spans the die in one clock. The result is the OR as it was
+    :func:`fan_in_depth` clocks ago."""
+    if branching < 2:
+        raise ValueError(f"a fan-in tree needs a branching of at least 2, not {branching}")
+    level, s = list(leaves), 0
+    while True:
+        nxt = []
+        for i in range(0, len(level), branching):
+            r = Signal(name=f"{name}{s}_{i // branching}")
+            m.d.sync += r.eq(Cat(*level[i:i + branching]).any())
+            nxt.append(r)
+        level, s = nxt, s + 1
+        if len(level) == 1:
+            assert s == fan_in_depth(len(leaves), branching)
+            return level[0]

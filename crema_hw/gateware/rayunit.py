@@ -5,6 +5,7 @@ from types import SimpleNamespace
 
 from amaranth import Module, Mux, Signal, signed, unsigned
 from amaranth.lib import data, wiring
+from amaranth.lib.fifo import SyncFIFO
 from amaranth.lib.wiring import In, Out
 
 from ..widths import ShadowWidths, Widths
@@ -16,7 +17,8 @@ from .selector import Selector, ShadowCompare, plan_limbs
 from .setup import meta_layout
 
 __all__ = ["RayUnit", "bus_layout", "chain_layout", "probe_layout", "unit_widths",
-           "CLOCKS_PER_SLOT", "META_DELAY", "PREP_STEPS"]
+           "clocks_per_slot", "CLOCKS_PER_SLOT", "META_DELAY", "PREP_STEPS", "DOT_STAGES",
+           "HIT_QUEUE_DEPTH", "UNIT_MACS"]
 
 #: Clocks per slot in a ray unit: the fifteen products ``D[c] * E[k][c]`` of eq. 1 on one
 #: MAC, one edge-term component per clock (the order of ``ray_program(1)``).
@@ -29,6 +31,26 @@ META_DELAY = 12
 
 #: Register stages of the ray unit's MAC (operands registered).
 MAC_PIPELINE = 2
+
+#: MACs a ray unit may have: one (15 clocks a slot) or three (5 clocks a slot).
+UNIT_MACS = (1, 3)
+
+#: Register stages behind a three-MAC unit's products: ``s = (p0 + p1) + p2`` in two
+#: registered adds, so that no carry chain follows another in one clock.
+DOT_STAGES = 2
+
+#: Entries of a three-MAC unit's hit queue (its candidates wait there for the compare; one
+#: LUT RAM of 16 words).
+HIT_QUEUE_DEPTH = 16
+
+
+def clocks_per_slot(macs=1):
+    """Clocks a slot occupies a ray unit with ``macs`` MACs: the fifteen products of eq. 1
+    over the MACs (:func:`~crema_hw.gateware.nano.ray_program`)."""
+    if macs not in UNIT_MACS:
+        raise ValueError(f"a ray unit has 1 or 3 MACs, not {macs!r}")
+    return len(ray_program(macs))
+
 
 #: Bus clocks of a shadow pass's preparation: per component ``c`` of the shadow
 #: direction, ``a D_c`` and then ``+ b (P - L)_c`` on the unit's MAC.
@@ -47,13 +69,14 @@ def unit_widths(widths, shadow=None):
                      for k in widths.as_dict()})
 
 
-def bus_layout(widths, n_units, tag_width, shadow=None):
+def bus_layout(widths, n_units, tag_width, shadow=None, macs=1):
     """What the stream carries to every ray unit, one value per clock.
 
     Members
     -------
-    word : 1, an edge-term component is on ``e`` (slot word ``3 k + c``)
-    e : signed ``widths.e``
+    word : 1, an edge-term component is on ``e`` (slot word ``3 k + c``); with three MACs
+        a unit, edge ``k``'s three components
+    e : signed ``widths.e``; with three MACs a vec3 of them
     k : edge 0..4, c : component 0..2
     meta : :func:`~crema_hw.gateware.setup.meta_layout`, the slot's metadata, held from
         :data:`META_DELAY` clocks after the slot's first word until the next slot's
@@ -70,8 +93,9 @@ def bus_layout(widths, n_units, tag_width, shadow=None):
     are :func:`unit_widths` wide (the light's tables stream on the same bus).
     """
     uw = unit_widths(widths, shadow)
+    e = signed(max(uw.e, _pl_width(shadow)))
     return data.StructLayout({
-        "word": 1, "e": signed(max(uw.e, _pl_width(shadow))), "k": range(5), "c": range(3),
+        "word": 1, "e": e if macs == 1 else vec3(e), "k": range(5), "c": range(3),
         "meta": meta_layout(uw),
         "ray_we": 1, "ray_unit": range(max(2, n_units)), "ray_d": vec3(signed(widths.d)),
         "ray_tag": tag_width, "swap": 1, "latch": 1, "prep": 1, "prep_term": 1,
@@ -121,6 +145,21 @@ class RayUnit(wiring.Component):
     :func:`crema_hw.model.nano_processor`; shadows: :func:`crema_hw.model.shadow_directions`
     and :func:`crema_hw.model.occluded_by`.
 
+    With three MACs (``macs=3``, no shadows) the unit tests a slot in five clocks: the bus
+    carries edge ``k``'s three components a clock, three MACs form their products and two
+    registered adds their sum ``s_k = D . E_k`` (:data:`DOT_STAGES`). The compare of eq. 3
+    stays at fifteen clocks on one multiplier (:class:`Selector`, 2 x 2 limbs): a hit
+    candidate waits in a queue of :data:`HIT_QUEUE_DEPTH` entries until the compare is
+    free (a miss is dropped: it cannot be nearer). Hits are rare among ray-slot tests, so
+    the queue is nearly always empty; when it holds ``hold_level`` entries the unit raises
+    ``hold`` and the engine starts no new slot until it falls, so the queue never
+    overflows (:meth:`StreamEngine.hold_level` bounds the candidates still on their way).
+    The nearest of a set of hits does not depend on the order they are folded in (eq. 3
+    with the lower id on an exact tie is a total order), and the queue keeps the stream's
+    order anyway. ``busy`` says a candidate is queued or being compared.
+
+    Golden twin of the queue's timing: :func:`crema_hw.model.stream.stream_clocks`.
+
     Parameters
     ----------
     widths : Widths
@@ -128,6 +167,10 @@ class RayUnit(wiring.Component):
         The unit's number (the ``ray_unit`` it answers to).
     n_units, tag_width : int
     shadow : ShadowWidths or None
+    macs : int
+        MACs of the unit, 1 or 3 (:data:`UNIT_MACS`; 3 without shadows).
+    hold_level : int or None
+        (three MACs) queue entries at which ``hold`` rises.
 
     Members
     -------
@@ -138,13 +181,26 @@ class RayUnit(wiring.Component):
     probe_in, probe_out : In, Out(probe_layout) (shadows)
         The probe chain: on ``latch`` each unit puts its primary hit's triangle on it;
         it then moves one unit a clock towards unit 0, like the output chain.
+    hold, busy : Out(1) (three MACs)
+        Registered: the hit queue holds ``hold_level`` entries or more; a candidate is
+        queued or being compared.
     """
 
-    def __init__(self, widths, index, n_units, tag_width, shadow=None):
+    def __init__(self, widths, index, n_units, tag_width, shadow=None, *, macs=1,
+                 hold_level=None):
         if not isinstance(widths, Widths):
             raise TypeError("widths must be a crema_hw.widths.Widths")
         if not 0 <= index < n_units:
             raise ValueError(f"unit index {index} outside 0..{n_units - 1}")
+        clocks_per_slot(macs)
+        if macs != 1 and shadow is not None:
+            raise ValueError("a ray unit with three MACs casts no shadows (use one MAC)")
+        if macs != 1 and not (isinstance(hold_level, int)
+                              and 1 <= hold_level <= HIT_QUEUE_DEPTH):
+            raise ValueError(f"a three-MAC unit needs a hold_level of 1 to "
+                             f"{HIT_QUEUE_DEPTH}, not {hold_level!r}")
+        self.macs = macs
+        self.hold_level = hold_level
         self.widths = widths
         self.shadow = shadow
         self.uw = unit_widths(widths, shadow)
@@ -153,10 +209,12 @@ class RayUnit(wiring.Component):
         self.tag_width = tag_width
         self.limbs = plan_limbs(widths.a, widths.b, CLOCKS_PER_SLOT)
         members = {
-            "bus": In(bus_layout(widths, n_units, tag_width, shadow)),
+            "bus": In(bus_layout(widths, n_units, tag_width, shadow, macs)),
             "chain_in": In(chain_layout(widths, tag_width)),
             "chain_out": Out(chain_layout(widths, tag_width)),
         }
+        if macs != 1:
+            members.update(hold=Out(1), busy=Out(1))
         if shadow is not None:
             members.update(probe_in=In(probe_layout(widths)),
                            probe_out=Out(probe_layout(widths)))
@@ -191,23 +249,44 @@ class RayUnit(wiring.Component):
         return MAC.latency_for(MAC_PIPELINE, RayUnit.mac_shape(widths, shadow)[3])
 
     @staticmethod
-    def candidate_delay(widths, shadow=None):
-        """Clocks from a slot's last word on the bus to its candidate record: the MAC's
-        latency, the edge-volume register, the sums, the record register."""
-        return RayUnit.mac_latency(widths, shadow) + 3
+    def dot_latency(widths, shadow=None, macs=1):
+        """Clocks from an edge volume's last word on the bus to ``s``: the MAC's latency,
+        and with three MACs the two adds of their products (:data:`DOT_STAGES`)."""
+        return RayUnit.mac_latency(widths, shadow) + (0 if macs == 1 else DOT_STAGES)
 
     @staticmethod
-    def meta_window(widths, shadow=None):
+    def candidate_delay(widths, shadow=None, macs=1):
+        """Clocks from a slot's last word on the bus to its candidate record: the MAC's
+        latency (:meth:`dot_latency`), the edge-volume register, the sums, the record
+        register."""
+        return RayUnit.dot_latency(widths, shadow, macs) + 3
+
+    @staticmethod
+    def meta_window(widths, shadow=None, macs=1):
         """Clocks after a slot's first word at which the unit reads its metadata."""
-        last = CLOCKS_PER_SLOT - 1
-        d = RayUnit.candidate_delay(widths, shadow)
+        last = clocks_per_slot(macs) - 1
+        d = RayUnit.candidate_delay(widths, shadow, macs)
         return (last + d - 2, last + d - 1)
+
+    @staticmethod
+    def meta_delay(widths, shadow=None, macs=1):
+        """Clocks from a slot's first word to its metadata on the bus: :data:`META_DELAY`
+        with one MAC; with three, the start of :meth:`meta_window`. The metadata stays
+        until the next slot's, at least a slot's clocks later."""
+        return META_DELAY if macs == 1 else RayUnit.meta_window(widths, shadow, macs)[0]
+
+    @staticmethod
+    def compare_latency(widths):
+        """Clocks of a three-MAC unit's compare (eq. 3 on one multiplier, within the
+        fifteen clocks of a one-MAC slot): a queued candidate is taken at most this often."""
+        return plan_limbs(widths.a, widths.b, CLOCKS_PER_SLOT).latency
 
     @staticmethod
     def drain_for(widths, shadow=None):
         """Clocks from the last word of a tile's last slot until ``swap`` (or ``latch``)
         may arrive: the candidate, then the selector's decision (eq. 3 limb plan at the
-        unit's widths) and its registered outcome."""
+        unit's widths) and its registered outcome. (One MAC; a three-MAC unit's drain
+        waits for ``busy`` instead: :meth:`StreamEngine.drain`.)"""
         decide = plan_limbs(widths.a, widths.b, CLOCKS_PER_SLOT).latency
         if shadow is not None:
             uw = unit_widths(widths, shadow)
@@ -224,16 +303,10 @@ class RayUnit(wiring.Component):
         MAC's latency and the register of ``Ds``)."""
         return RayUnit.mac_latency(widths, shadow) + 1
 
-    def elaborate(self, platform):
-        m = Module()
+    def _rays(self, m):
+        """The ray now traced and the next one (written through ``ray_we``)."""
         w = self.widths
-        uw = self.uw
-        sw = self.shadow
         bus = self.bus
-        window = self.meta_window(w, sw)
-        assert META_DELAY <= window[0] and window[1] < META_DELAY + CLOCKS_PER_SLOT
-
-        # the ray now traced and the next one
         cur_d = Signal(vec3(signed(w.d)))
         cur_tag = Signal(self.tag_width)
         cur_valid = Signal()
@@ -242,6 +315,54 @@ class RayUnit(wiring.Component):
         nxt_valid = Signal()
         with m.If(bus.ray_we & (bus.ray_unit == self.index)):
             m.d.sync += [nxt_d.eq(bus.ray_d), nxt_tag.eq(bus.ray_tag), nxt_valid.eq(1)]
+        return SimpleNamespace(cur_d=cur_d, cur_tag=cur_tag, cur_valid=cur_valid,
+                               nxt_d=nxt_d, nxt_tag=nxt_tag, nxt_valid=nxt_valid)
+
+    def _slot_tail(self, m, p):
+        """The slot's metadata from the bus (valid in the unit's meta window), then the
+        nano processor's builders: eq. 2's denominators, the hit rule and the pair choice.
+        Returns the candidate record and its strobe."""
+        uw = self.uw
+        meta = self.bus.meta
+        p.a_abs = [meta.a1, meta.a2]
+        p.a_pos = [meta.a1_pos, meta.a2_pos]
+        p.a_neg = [meta.a1_neg, meta.a2_neg]
+        p.id1, p.id2 = meta.id1, meta.id2
+        p.has1, p.has2 = meta.has1, meta.has2
+        p.fold_pos, p.fold_neg = meta.fold_pos, meta.fold_neg
+        build_denominators(m, p, uw)
+        build_hit_rule(m, p)
+        cand = Signal(hit_layout(uw.a, uw.b, uw.id))
+        cand_stb = Signal()
+        build_pair_choice(m, p, cand, cand_stb)
+        return cand, cand_stb
+
+    def _swap(self, m, r, result, lit, resets):
+        """On ``swap`` the result onto the chain and the next ray in (``resets`` beside);
+        otherwise the chain moves one unit towards unit 0."""
+        with m.If(self.bus.swap):
+            m.d.sync += [self.chain_out.valid.eq(r.cur_valid),
+                         self.chain_out.hit.eq(result),
+                         self.chain_out.lit.eq(lit),
+                         self.chain_out.tag.eq(r.cur_tag),
+                         r.cur_d.eq(r.nxt_d), r.cur_tag.eq(r.nxt_tag),
+                         r.cur_valid.eq(r.nxt_valid), r.nxt_valid.eq(0)] + resets
+        with m.Else():
+            m.d.sync += self.chain_out.eq(self.chain_in)
+
+    def elaborate(self, platform):
+        if self.macs != 1:
+            return self._elaborate_three()
+        m = Module()
+        w = self.widths
+        uw = self.uw
+        sw = self.shadow
+        bus = self.bus
+        window = self.meta_window(w, sw)
+        assert META_DELAY <= window[0] and window[1] < META_DELAY + CLOCKS_PER_SLOT
+
+        r = self._rays(m)
+        cur_d = r.cur_d
 
         # eq. 1 on one MAC: D[c] * E[k][c], accumulated over c (the shadow pass: Ds[c])
         p = SimpleNamespace()
@@ -288,19 +409,7 @@ class RayUnit(wiring.Component):
         p.rtag_valid = delay_line(m, last_word, mac.latency, name="rtv")
         p.rtag_k = delay_line(m, bus.k, mac.latency, name="rtk")
 
-        # the slot's metadata, from the bus (valid in the unit's meta window)
-        meta = bus.meta
-        p.a_abs = [meta.a1, meta.a2]
-        p.a_pos = [meta.a1_pos, meta.a2_pos]
-        p.a_neg = [meta.a1_neg, meta.a2_neg]
-        p.id1, p.id2 = meta.id1, meta.id2
-        p.has1, p.has2 = meta.has1, meta.has2
-        p.fold_pos, p.fold_neg = meta.fold_pos, meta.fold_neg
-        build_denominators(m, p, uw)
-        build_hit_rule(m, p)
-        cand = Signal(hit_layout(uw.a, uw.b, uw.id))
-        cand_stb = Signal()
-        build_pair_choice(m, p, cand, cand_stb)
+        cand, cand_stb = self._slot_tail(m, p)
 
         # eq. 3: the running nearest hit, the selector's output fed back (at the primary
         # widths: the candidates of the primary pass fit them)
@@ -335,15 +444,70 @@ class RayUnit(wiring.Component):
                 m.d.sync += self.probe_out.eq(self.probe_in)
 
         # swap: the result onto the chain, the next ray in
-        with m.If(bus.swap):
-            result = prim if sw is not None else Mux(fresh, 0, sel.out)
-            m.d.sync += [self.chain_out.valid.eq(cur_valid),
-                         self.chain_out.hit.eq(result),
-                         self.chain_out.lit.eq(prim.valid & ~occluded if sw is not None
-                                               else ~fresh & sel.out.valid),
-                         self.chain_out.tag.eq(cur_tag),
-                         cur_d.eq(nxt_d), cur_tag.eq(nxt_tag), cur_valid.eq(nxt_valid),
-                         nxt_valid.eq(0), fresh.eq(1), shadow_mode.eq(0)]
-        with m.Else():
-            m.d.sync += self.chain_out.eq(self.chain_in)
+        self._swap(m, r, prim if sw is not None else Mux(fresh, 0, sel.out),
+                   prim.valid & ~occluded if sw is not None else ~fresh & sel.out.valid,
+                   [fresh.eq(1), shadow_mode.eq(0)])
+        return m
+
+    def _elaborate_three(self):
+        """Three MACs: an edge volume a clock, five clocks a slot; the hit queue and the
+        compare beside it (see the class's docstring)."""
+        m = Module()
+        w = self.widths
+        bus = self.bus
+        window = self.meta_window(w, None, 3)
+        delay = self.meta_delay(w, None, 3)
+        assert delay <= window[0] and window[1] < delay + clocks_per_slot(3)
+        r = self._rays(m)
+
+        # eq. 1: s_k = D . E_k, the three products of edge k in one clock, then two adds
+        p = SimpleNamespace()
+        a_w, b_w, acc_w, split = self.mac_shape(w)
+        macs = []
+        for c in range(3):
+            mac = MAC(a_w, b_w, acc_w, pipeline=MAC_PIPELINE, split_product=split)
+            m.submodules[f"mac{c}"] = mac
+            m.d.comb += [mac.a.eq(bus.e[c]), mac.b.eq(r.cur_d[c]), mac.valid.eq(bus.word),
+                         mac.base.eq(MAC.ZERO)]
+            macs.append(mac)
+        assert mac.latency == self.mac_latency(w)
+        pair = Signal(signed(acc_w))
+        third = Signal(signed(acc_w))
+        dot = Signal(signed(acc_w))
+        assert DOT_STAGES == 2
+        m.d.sync += [pair.eq(macs[0].acc + macs[1].acc), third.eq(macs[2].acc),
+                     dot.eq(pair + third)]
+        p.macs = [SimpleNamespace(acc=dot)]
+        lat = self.dot_latency(w, None, 3)
+        p.rtag_valid = delay_line(m, bus.word, lat, name="rtv")
+        p.rtag_k = delay_line(m, bus.k, lat, name="rtk")
+        cand, cand_stb = self._slot_tail(m, p)
+
+        # the hit queue: a hit candidate waits for the compare (a miss cannot be nearer)
+        layout = hit_layout(w.a, w.b, w.id)
+        m.submodules.queue = queue = SyncFIFO(width=layout.size, depth=HIT_QUEUE_DEPTH)
+        m.d.comb += [queue.w_en.eq(cand_stb & cand.valid), queue.w_data.eq(cand)]
+        head = Signal(layout)
+        m.d.comb += head.eq(queue.r_data)
+        self.queue_level = queue.level      # for a simulation to watch
+
+        # eq. 3: the running nearest hit, the selector's output fed back, one compare at a
+        # time (``wait`` counts down its clocks)
+        sel = Selector(w.a, w.b, w.id, cycles=CLOCKS_PER_SLOT)
+        m.submodules.sel = sel
+        assert sel.latency == self.compare_latency(w)
+        fresh = Signal(init=1)      # no hit folded in yet in this tile
+        wait = Signal(range(sel.latency))
+        take = Signal()
+        m.d.comb += [take.eq(queue.r_rdy & (wait == 0)), queue.r_en.eq(take),
+                     sel.tick.eq(take), sel.right.eq(head),
+                     sel.left.eq(Mux(fresh, 0, sel.out))]
+        with m.If(take):
+            m.d.sync += [wait.eq(sel.latency - 1), fresh.eq(0)]
+        with m.Elif(wait != 0):
+            m.d.sync += wait.eq(wait - 1)
+        m.d.sync += [self.hold.eq(queue.level >= self.hold_level),
+                     self.busy.eq((queue.level != 0) | (wait != 0) | take)]
+
+        self._swap(m, r, Mux(fresh, 0, sel.out), ~fresh & sel.out.valid, [fresh.eq(1)])
         return m

@@ -9,18 +9,24 @@ from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
 from ..rom import cull_table_rows
-from ..spec import SLOT_ID1, SLOT_ID2
+from ..spec import SLOT_ID1, SLOT_ID2, QueueTiming
 from ..widths import GridConfig
 from .banks import READ_LATENCY as TABLE_LATENCY
 from .banks import BankedMemory
 from .pipeline import delay_line
-from .fanout import fan_out, fan_out_depth
-from .rayunit import CLOCKS_PER_SLOT, META_DELAY, PREP_STEPS, RayUnit, bus_layout, unit_widths
+from .fanout import fan_in_any, fan_in_depth, fan_out, fan_out_depth
+from .rayunit import (CLOCKS_PER_SLOT, HIT_QUEUE_DEPTH, META_DELAY, PREP_STEPS, RayUnit,
+                      bus_layout, clocks_per_slot, unit_widths)
 from .records import SceneLoadSignature, hit_stream, ray_stream, vec3
 from .setup import SLOT_STRIDE, SlotSetup, meta_layout
 
 __all__ = ["StreamEngine", "MAX_CLUSTERS", "TABLE_LATENCY", "SOURCE_STAGES", "CULL_LATENCY",
-           "bus_depth", "tile_clocks", "gather_clocks", "engine_drain"]
+           "E_COLUMN_STRIDE", "bus_depth", "tile_clocks", "gather_clocks", "engine_drain",
+           "queue_drain", "queue_inflight"]
+
+#: Words per slot in each edge-term column of a three-MAC engine (edge ``k`` at
+#: ``slot * 8 + k``; five used).
+E_COLUMN_STRIDE = 8
 
 #: Clusters a cull-table row names at most (four 32-bit ROM words).
 MAX_CLUSTERS = 128
@@ -50,6 +56,28 @@ def engine_drain(widths, shadow=None):
     return TABLE_LATENCY - 1 + RayUnit.drain_for(widths, shadow)
 
 
+def queue_drain(widths, units, branching=4):
+    """(three MACs) Clocks after the clock following a tile's last word issue until its
+    swap may go, when no unit is ``busy``: the word's read (:data:`TABLE_LATENCY`) and its
+    way to the units (:func:`bus_depth`), the candidate (:meth:`RayUnit.candidate_delay`),
+    its entry in the queue, and the units' ``busy`` back through the fan-in tree
+    (:func:`fan_in_depth`). A swap then finds every compare of the tile done."""
+    return (TABLE_LATENCY + bus_depth(units, branching) + RayUnit.candidate_delay(widths, None, 3)
+            + 1 + fan_in_depth(units, branching))
+
+
+def queue_inflight(widths, units, branching=4):
+    """(three MACs) Candidates that can still reach a unit's queue after it first holds
+    ``hold_level`` entries: every slot started from the one whose candidate is just beyond
+    the queue to the last the source starts before it sees ``hold`` (a slot's words, their
+    read and way, the candidate, its entry; ``hold`` back through the fan-in tree), one a
+    slot at most, slots at least :func:`clocks_per_slot` apart."""
+    cps = clocks_per_slot(3)
+    reach = (cps - 1 + TABLE_LATENCY + bus_depth(units, branching)
+             + RayUnit.candidate_delay(widths, None, 3) + 1)
+    return -(-(reach + fan_in_depth(units, branching)) // cps)
+
+
 def gather_clocks(units, branching=4):
     """Clocks from a tile's ``latch`` until its shadow mask is complete: the bus to the
     units (:func:`bus_depth`), the probe chain (one unit a clock), the cluster lookup of
@@ -59,14 +87,26 @@ def gather_clocks(units, branching=4):
 
 
 def tile_clocks(widths, units, cluster, clusters, shadow=None, shadow_clusters=0,
-                branching=4):
+                branching=4, macs=1):
     """Clocks of a tile whose cull row names ``clusters`` clusters, in stream order: the
     swap, the row's read (:data:`CULL_LATENCY`) and its latch, per cluster a pick and its slots' words, the drain, the swap; at least
     ``units + 1`` (the output chain and the next tile's rays). With shadows (``shadow``
     given) the primary pass's drain is followed by the latch, the six preparation steps
     and their settling, or the gathering of the tile's shadow mask where that is longer
     (:func:`gather_clocks`), and the shadow pass over the ``shadow_clusters`` clusters of
-    that mask (none for a tile without a hit, or a frame without shadows)."""
+    that mask (none for a tile without a hit, or a frame without shadows).
+
+    (The count with one MAC is two clocks more than a tile takes: the swap goes in the
+    clock ``drain`` after the one following the last word, not two later.)
+
+    With three MACs a unit (``macs=3``) a slot takes :func:`clocks_per_slot` clocks and the
+    drain is :func:`queue_drain`; the count is exact when no unit holds the stream and
+    every compare is done by the end of the drain, and
+    :func:`crema_hw.model.stream.queue_delay` adds the rest, clock for clock."""
+    if macs != 1:
+        drain = queue_drain(widths, units, branching)
+        body = 1 + CULL_LATENCY + 1 + clusters * (1 + cluster * clocks_per_slot(macs)) + drain
+        return max(body, units + 1)
     drain = engine_drain(widths, shadow)
     body = 1 + CULL_LATENCY + 1 + clusters * (1 + cluster * CLOCKS_PER_SLOT) + 1 + drain + 1
     if shadow is not None:
@@ -146,6 +186,11 @@ class StreamEngine(wiring.Component):
         Cast shadows from ``load.light``: the setup fills a second pair of slot tables for
         the light, and every tile (while ``load.shadows`` is high) gets a shadow pass after
         its primary pass (:class:`RayUnit`); ``hits.payload.lit``.
+    macs : int
+        MACs per ray unit: 1 (a slot in fifteen clocks) or 3 (in five; no shadows): each
+        unit queues its hits for its compare and raises ``hold`` before its queue could
+        overflow (:class:`RayUnit`); the source then starts no slot until every unit's
+        ``hold`` is low, and a tile's swap waits until no unit is ``busy``.
     shadow_table : bool array (clusters, clusters) or None
         With shadows, which clusters can shadow a point of which
         (:func:`crema_hw.model.stream.shadow_table`); None: every cluster every point. Its
@@ -162,9 +207,13 @@ class StreamEngine(wiring.Component):
     """
 
     def __init__(self, config, *, units, cluster, masks=None, tag_width=16, branching=4,
-                 shadow=None, shadow_table=None):
+                 shadow=None, shadow_table=None, macs=1):
         if not isinstance(config, GridConfig):
             raise TypeError("config must be a crema_hw.widths.GridConfig")
+        clocks_per_slot(macs)
+        if macs != 1 and shadow is not None:
+            raise ValueError("ray units with three MACs cast no shadows (use one MAC)")
+        self.macs = macs
         if units < 1 or units & (units - 1):
             raise ValueError(f"units must be a power of two, not {units!r}")
         if cluster < 1 or cluster & (cluster - 1):
@@ -205,7 +254,11 @@ class StreamEngine(wiring.Component):
         self.branching = branching
         self.shadow = shadow
         w = config.widths
-        self._drain = engine_drain(w, shadow)
+        self._drain = (engine_drain(w, shadow) if macs == 1
+                       else queue_drain(w, units, branching))
+        if macs != 1 and self.hold_level < 1:
+            raise ValueError(f"{queue_inflight(w, units, branching)} candidates may be on "
+                             f"their way to a queue of {HIT_QUEUE_DEPTH}")
         super().__init__({
             "load": In(SceneLoadSignature(config.n_slots, w.coord, self.cull_words)),
             "rays": In(ray_stream(w.d, tag_width)),
@@ -229,8 +282,28 @@ class StreamEngine(wiring.Component):
 
     @property
     def clocks_per_slot(self):
-        """Clocks a slot occupies the stream: its fifteen edge-term words."""
-        return CLOCKS_PER_SLOT
+        """Clocks a slot occupies the stream: its fifteen edge-term words (five with three
+        MACs a unit, three components a word)."""
+        return clocks_per_slot(self.macs)
+
+    @property
+    def queue_timing(self):
+        """(three MACs) The clocks the golden twin of the queues needs
+        (:class:`crema_hw.spec.QueueTiming`)."""
+        w = self.config.widths
+        cps = self.clocks_per_slot
+        return QueueTiming(
+            clocks_per_slot=cps, cluster=self.cluster,
+            reach=(cps - 1 + TABLE_LATENCY + self.bus_depth
+                   + RayUnit.candidate_delay(w, None, self.macs)),
+            gather=fan_in_depth(self.units, self.branching), hold_level=self.hold_level,
+            compare=RayUnit.compare_latency(w), drain=self.drain)
+
+    @property
+    def hold_level(self):
+        """(three MACs) Queue entries at which a unit holds the stream: the queue's depth
+        less the candidates that may still arrive (:func:`queue_inflight`)."""
+        return HIT_QUEUE_DEPTH - queue_inflight(self.config.widths, self.units, self.branching)
 
     @property
     def bus_depth(self):
@@ -240,7 +313,7 @@ class StreamEngine(wiring.Component):
     @property
     def drain(self):
         """Clocks from the issue of a tile's last slot word until its swap
-        (:func:`engine_drain`)."""
+        (:func:`engine_drain`; three MACs: :func:`queue_drain`, and no unit ``busy``)."""
         return self._drain
 
     @property
@@ -264,7 +337,7 @@ class StreamEngine(wiring.Component):
         """Clocks of a tile whose cull row names ``clusters`` clusters and whose shadow
         mask ``shadow_clusters`` (:func:`tile_clocks`)."""
         return tile_clocks(self.config.widths, self.units, self.cluster, clusters,
-                           self.shadow, shadow_clusters, self.branching)
+                           self.shadow, shadow_clusters, self.branching, self.macs)
 
     def elaborate(self, platform):
         m = Module()
@@ -282,9 +355,17 @@ class StreamEngine(wiring.Component):
         # the slot tables in banks, read through registered multiplexers (TABLE_LATENCY);
         # the setup's last write lands WRITE_LATENCY clocks after it, long before a tile's
         # first read (a swap with rays, MASK, LATCH and PICK come after ``busy`` falls)
-        m.submodules.etab = etab = BankedMemory(signed(uw.e), T * S * SLOT_STRIDE)
-        e_wr = etab.write
-        e_rd = etab.read[0]
+        if self.macs == 1:
+            m.submodules.etab = etab = BankedMemory(signed(uw.e), T * S * SLOT_STRIDE)
+            e_wr = etab.write
+            e_rd = etab.read[0]
+        else:
+            # three MACs: one column per component, edge k of a slot at slot * 8 + k
+            cols = []
+            for c in range(3):
+                mem = BankedMemory(signed(uw.e), S * E_COLUMN_STRIDE)
+                m.submodules[f"etab{c}"] = mem
+                cols.append(mem)
         m.submodules.mtab = mtab = BankedMemory(meta_layout(uw), T * S)
         mt_wr = mtab.write
         mt_rd = mtab.read[0]
@@ -344,18 +425,35 @@ class StreamEngine(wiring.Component):
                 m.d.sync += [half.eq(0), second.eq(1)]
             with m.Elif(start2):
                 m.d.sync += [half.eq(1), second.eq(0)]
+        if self.macs == 1:
+            e_conn = [e_wr.addr.eq(su.e_addr + Mux(half, S * SLOT_STRIDE, 0)),
+                      e_wr.data.eq(su.e_data), e_wr.en.eq(su.e_en)]
+        else:
+            # the setup's address slot * 16 + 3 k + c: column c, slot * 8 + k
+            assert SLOT_STRIDE == 16 and E_COLUMN_STRIDE == 8
+            e_k = Signal(3)
+            e_c = Signal(2)
+            with m.Switch(su.e_addr[:4]):
+                for kk in range(5):
+                    for cc in range(3):
+                        with m.Case(3 * kk + cc):
+                            m.d.comb += [e_k.eq(kk), e_c.eq(cc)]
+            for c in range(3):
+                m.d.comb += [cols[c].write.addr.eq(Cat(e_k, su.e_addr[4:])),
+                             cols[c].write.data.eq(su.e_data),
+                             cols[c].write.en.eq(su.e_en & (e_c == c))]
+            e_conn = []
         m.d.comb += [su.start.eq(load.setup | start2),
                      su.eye.eq(Mux(half | start2, load.light, load.eye)),
                      v_rd.addr.eq(su.vert_addr), su.vert_data.eq(v_rd.data),
-                     e_wr.addr.eq(su.e_addr + Mux(half, S * SLOT_STRIDE, 0)),
-                     e_wr.data.eq(su.e_data), e_wr.en.eq(su.e_en),
+                     *e_conn,
                      mt_wr.addr.eq(su.meta_addr + Mux(half, S, 0)),
                      mt_wr.data.eq(su.meta_data), mt_wr.en.eq(su.meta_en)]
         busy = Signal()
         m.d.comb += [busy.eq(su.busy | load.setup | second), load.busy.eq(busy)]
 
         # ------------------------------------------------------- the stream's source
-        src = Signal(bus_layout(w, U, self.tag_width, self.shadow))
+        src = Signal(bus_layout(w, U, self.tag_width, self.shadow, self.macs))
         drain = self.drain
         nload = Signal(range(U + 1))       # rays written for the next tile
         ntile = Signal.like(c_rd.addr)
@@ -366,10 +464,12 @@ class StreamEngine(wiring.Component):
         pending = Signal(self.n_clusters)
         base = Signal(range(S))
         j = Signal(range(C))
-        step = Signal(range(CLOCKS_PER_SLOT))
+        step = Signal(range(self.clocks_per_slot))
         k = Signal(range(5))
         c = Signal(range(3))
         issue = Signal()
+        if self.macs != 1:
+            edge = Signal(range(5))        # three MACs: the edge whose components issue
         swap = Signal()
         light_pass = Signal()              # the light's tables stream (shadow pass)
         latch = Signal()
@@ -404,6 +504,14 @@ class StreamEngine(wiring.Component):
 
         can_swap = (since_swap >= U) & (since_word >= drain) & ((nload == U) | (nload == 0)) \
             & (ccount | (nload != 0)) & ~busy
+        if self.macs != 1:
+            # three MACs: the units' queues, gathered (fan_in_any): ``hold`` stops the
+            # stream before its next slot, ``busy`` keeps the swap waiting
+            units_hold = [Signal(name=f"unit{i}_hold") for i in range(U)]
+            units_busy = [Signal(name=f"unit{i}_busy") for i in range(U)]
+            hold = fan_in_any(m, units_hold, branching=self.branching, name="hold")
+            units_active = fan_in_any(m, units_busy, branching=self.branching, name="active")
+            can_swap = can_swap & ~units_active
         with m.FSM(name="stream"):
             with m.State("IDLE"):
                 with m.If(can_swap):
@@ -431,16 +539,27 @@ class StreamEngine(wiring.Component):
                                  j.eq(0), step.eq(0), k.eq(0), c.eq(0)]
                     m.next = "STREAM"
             with m.State("STREAM"):
-                m.d.comb += issue.eq(1)
-                m.d.sync += step.eq(step + 1)
-                with m.If(c == 2):
-                    m.d.sync += [c.eq(0), k.eq(k + 1)]
-                with m.Else():
-                    m.d.sync += c.eq(c + 1)
-                with m.If(step == CLOCKS_PER_SLOT - 1):
-                    m.d.sync += [step.eq(0), k.eq(0), c.eq(0), j.eq(j + 1)]
-                    with m.If(j == C - 1):
-                        m.next = "PICK"
+                if self.macs == 1:
+                    m.d.comb += issue.eq(1)
+                    m.d.sync += step.eq(step + 1)
+                    with m.If(c == 2):
+                        m.d.sync += [c.eq(0), k.eq(k + 1)]
+                    with m.Else():
+                        m.d.sync += c.eq(c + 1)
+                    with m.If(step == CLOCKS_PER_SLOT - 1):
+                        m.d.sync += [step.eq(0), k.eq(0), c.eq(0), j.eq(j + 1)]
+                        with m.If(j == C - 1):
+                            m.next = "PICK"
+                else:
+                    # edge ``step`` of the slot, its three components a word; a slot starts
+                    # only while no unit holds the stream
+                    with m.If((step != 0) | ~hold):
+                        m.d.comb += [issue.eq(1), edge.eq(step)]
+                        m.d.sync += step.eq(step + 1)
+                        with m.If(step == self.clocks_per_slot - 1):
+                            m.d.sync += [step.eq(0), j.eq(j + 1)]
+                            with m.If(j == C - 1):
+                                m.next = "PICK"
             if self.shadow is not None:
                 with m.State("SDRAIN"):    # the primary pass's last decision
                     with m.If(since_word >= drain):
@@ -471,12 +590,21 @@ class StreamEngine(wiring.Component):
         # edge-term words: issued this clock, at the source TABLE_LATENCY clocks later, with
         # their k and c, which travel beside the read
         slot = Signal(range(T * S))
-        m.d.comb += [slot.eq(base + j + Mux(light_pass, S, 0)),
-                     e_rd.addr.eq(slot * SLOT_STRIDE + step)]
+        if self.macs == 1:
+            m.d.comb += [slot.eq(base + j + Mux(light_pass, S, 0)),
+                         e_rd.addr.eq(slot * SLOT_STRIDE + step)]
+        else:
+            m.d.comb += slot.eq(base + j)
+            for col in cols:
+                m.d.comb += col.read[0].addr.eq(Cat(step, slot))
         word_r = delay_line(m, issue, TABLE_LATENCY, name="word")[-1]
-        k_r = delay_line(m, k, TABLE_LATENCY, name="word_k")[-1]
+        k_r = delay_line(m, k if self.macs == 1 else edge, TABLE_LATENCY, name="word_k")[-1]
         c_r = delay_line(m, c, TABLE_LATENCY, name="word_c")[-1]
-        m.d.comb += [src.word.eq(word_r), src.e.eq(e_rd.data), src.k.eq(k_r), src.c.eq(c_r),
+        if self.macs == 1:
+            e_word = e_rd.data
+        else:
+            e_word = Cat(*[col.read[0].data for col in cols])
+        m.d.comb += [src.word.eq(word_r), src.e.eq(e_word), src.k.eq(k_r), src.c.eq(c_r),
                      src.swap.eq(swap)]
         if self.shadow is not None:
             # the preparation steps: component pstep // 2, term pstep % 2, (P - L)[c] on e
@@ -495,8 +623,9 @@ class StreamEngine(wiring.Component):
         # TABLE_LATENCY clocks) until the next slot's
         first_word = Signal()
         m.d.comb += first_word.eq(issue & (step == 0))
-        req = delay_line(m, first_word, META_DELAY - 1, name="meta_req")
-        req_slot = delay_line(m, slot, META_DELAY - 1, name="meta_slot")
+        meta_delay = RayUnit.meta_delay(w, self.shadow, self.macs)
+        req = delay_line(m, first_word, meta_delay - 1, name="meta_req")
+        req_slot = delay_line(m, slot, meta_delay - 1, name="meta_slot")
         meta_addr = Signal.like(mt_rd.addr)
         with m.If(req[-1]):
             m.d.sync += meta_addr.eq(req_slot[-1])
@@ -508,10 +637,16 @@ class StreamEngine(wiring.Component):
         leaves = fan_out(m, src_r, U, branching=self.branching, name="bus", platform=platform)
         units = []
         for i in range(U):
-            u = RayUnit(w, i, U, self.tag_width, self.shadow)
+            if self.macs == 1:
+                u = RayUnit(w, i, U, self.tag_width, self.shadow)
+            else:
+                u = RayUnit(w, i, U, self.tag_width, macs=self.macs,
+                            hold_level=self.hold_level)
+                m.d.comb += [units_hold[i].eq(u.hold), units_busy[i].eq(u.busy)]
             m.submodules[f"unit{i}"] = u
             m.d.comb += u.bus.eq(leaves[i])
             units.append(u)
+        self._units = units
         for i in range(U - 1):
             m.d.comb += units[i].chain_in.eq(units[i + 1].chain_out)
         if self.shadow is not None:

@@ -21,11 +21,12 @@ import numpy as np
 
 from .nano import edge_volumes, frame_setup, nano_processor
 from .select import Hit, selector
-from ..spec import slot_folds
+from ..spec import QueueTiming, slot_folds
 
 __all__ = ["cluster_order", "tile_directions", "tile_planes", "cull_masks", "stream_reduce",
            "trace_stream", "PLANE_MARGINS", "cluster_boxes", "shadow_table", "hit_clusters",
-           "shadow_masks", "trace_shadows_stream"]
+           "shadow_masks", "trace_shadows_stream", "queue_delay",
+           "stream_candidates", "stream_clocks"]
 
 #: Pixel margins tried for a tile's side planes, nearest first: a side plane passes
 #: through the eye and the row (or column) ``margin`` pixels outside the tile; the first
@@ -208,6 +209,119 @@ def trace_stream(slots, ids, eye, d, masks, units, cluster):
         out = nano_processor(s, a[sel], ids[sel], fold[sel])
         parts.append(stream_reduce(out))
     return Hit(*(np.concatenate(f) for f in zip(*parts)))
+
+
+# ----------------------------------------------------------------- three-MAC units' queues
+
+def queue_delay(valid, timing):
+    """Clocks a tile takes beyond its count without queues (:func:`tile_clocks` of the
+    gateware), the twin of the units' hit queues and the source's hold: ``valid`` is a
+    bool array (units, slots) of the units' candidates in stream order (the tile's
+    clusters one after another), ``timing`` a :class:`crema_hw.spec.QueueTiming`.
+
+    Each unit takes a queued candidate when its compare is free (one every
+    ``timing.compare`` clocks); a unit whose queue holds ``hold_level`` entries holds
+    the stream, seen by the source ``gather + 1`` clocks later, before a slot's first word;
+    the tile's swap waits until every unit was idle ``gather + 1`` clocks before. Without
+    a hold this is worked out per unit from its candidates' times; with one, clock by
+    clock."""
+    valid = np.asarray(valid, bool)
+    units, n = valid.shape
+    if n == 0 or not valid.any():
+        return 0
+    t = timing
+    starts = [(k // t.cluster) * (1 + t.cluster * t.clocks_per_slot) + (k % t.cluster)
+              * t.clocks_per_slot for k in range(n)]
+    end = starts[-1] + t.clocks_per_slot - 1 + 1 + t.drain
+    fast = _queues_unheld(valid, starts, t)
+    if fast is not None:
+        return max(0, fast - end)
+    return _queues_by_clock(valid, t) - end
+
+
+def _queues_unheld(valid, starts, t):
+    """The swap's earliest clock if no queue reaches ``hold_level`` (None if one does)."""
+    last_busy = -1
+    for u in np.flatnonzero(valid.any(axis=1)):
+        writes = [starts[k] + t.reach for k in np.flatnonzero(valid[u])]
+        takes, prev = [], None
+        for w in writes:
+            prev = w + 1 if prev is None else max(w + 1, prev + t.compare)
+            takes.append(prev)
+        # the level at the clock after each write: writes so far less takes before it
+        for i, w in enumerate(writes):
+            if (i + 1) - sum(1 for x in takes if x < w + 1) >= t.hold_level:
+                return None
+        last_busy = max(last_busy, takes[-1] + t.compare - 1)
+    return last_busy + 1 + t.gather + 1
+
+
+def _queues_by_clock(valid, t):
+    """The swap's clock, simulated clock by clock (source, queues, hold, busy)."""
+    units, n = valid.shape
+    cps, C = t.clocks_per_slot, t.cluster
+    level = np.zeros(units, np.int64)
+    wait = np.zeros(units, np.int64)
+    writes = {}                  # clock -> units whose candidate enters then
+    hold_hist, busy_hist = [], []   # per clock: some unit's hold / busy register input
+    slot = step = 0
+    gap = False                  # the clock between two clusters
+    t_last = None
+    clock = 0
+    while True:
+        # the source at this clock: the hold and busy seen are ``gather + 1`` clocks old
+        seen = clock - t.gather - 1
+        held = seen >= 0 and hold_hist[seen]
+        if slot < n:
+            if gap:
+                gap = False
+            elif step != 0 or not held:
+                if step == 0:
+                    w = clock + t.reach
+                    for u in np.flatnonzero(valid[:, slot]):
+                        writes.setdefault(w, []).append(u)
+                step += 1
+                if step == cps:
+                    step, slot = 0, slot + 1
+                    t_last = clock
+                    gap = slot % C == 0
+        elif clock >= t_last + 1 + t.drain and not (seen >= 0 and busy_hist[seen]):
+            return clock
+        # the units at this clock
+        take = (level > 0) & (wait == 0)
+        hold_hist.append(bool((level >= t.hold_level).any()))
+        busy_hist.append(bool(((level != 0) | (wait != 0) | take).any()))
+        wait = np.where(take, t.compare - 1, np.maximum(wait - 1, 0))
+        level = level - take
+        for u in writes.pop(clock, ()):
+            level[u] += 1
+        clock += 1
+
+
+def stream_candidates(slots, ids, eye, d, masks, units, cluster):
+    """Per tile, the units' candidates in stream order: a bool array (units, slots
+    streamed) of whether the slot's pair choice is a hit (what a three-MAC unit queues)."""
+    e, a = frame_setup(slots, eye)
+    fold = slot_folds(slots)
+    ids = np.asarray(ids, np.int64)
+    dirs = tile_directions(d, units)
+    for t in range(dirs.shape[0]):
+        row = None if masks is None else masks[t if t < len(masks) else 0]
+        keep = (np.ones(len(slots), bool) if row is None
+                else np.repeat(row, cluster)[:len(slots)])
+        sel = np.flatnonzero(keep)
+        if len(sel) == 0:
+            yield np.zeros((units, 0), bool)
+            continue
+        yield nano_processor(edge_volumes(e[sel], dirs[t]), a[sel], ids[sel],
+                             fold[sel]).valid
+
+
+def stream_clocks(slots, ids, eye, d, masks, units, cluster, timing):
+    """The clocks the queues add to a frame of rays ``d`` (:func:`queue_delay` summed over
+    the tiles of :func:`stream_candidates`)."""
+    return sum(queue_delay(v, timing)
+               for v in stream_candidates(slots, ids, eye, d, masks, units, cluster))
 
 
 # ----------------------------------------------------------------- the shadow pass's cull
