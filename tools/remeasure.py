@@ -328,6 +328,130 @@ def carry_over(rev, root=ROOT):
     return Carry(len(same), len(records), old, new, by, len(candidates) - len(same))
 
 
+#: Run in a tree by its own code: for each build record's command given (a JSON object of
+#: key -> command on stdin), the digest of what ``crema_hw.build`` would measure: the
+#: build plan of its design (RTLIL without ``src`` attributes, the yosys script, the
+#: constraints) and the design's report facts (``build_engine``'s, with the frame clocks
+#: and tests a frame the record's modeled figures come from). The run of the flow itself
+#: is left out (``build`` is replaced by a catcher), so nothing is synthesised.
+_DESIGN_PLAN_SCRIPT = r"""
+import hashlib, json, re, shlex, sys
+from crema_hw import build as b
+from crema_hw.flow import YOSYS_AFTER_READ
+from boards.ulx3s import platform_for
+SRC = re.compile(r"^[ \t]*attribute \\src .*\n", re.M)
+out = {}
+for key, command in json.load(sys.stdin).items():
+    argv = shlex.split(command)[3:]
+    for flag in ("--record", "--out"):
+        if flag in argv:
+            i = argv.index(flag)
+            del argv[i:i + 2]
+    caught = []
+    b.build = caught.append
+    b.main(argv)
+    args = caught[0]
+    args.macs = 1 if args.macs is None else args.macs
+    top, facts = b.build_engine(args)
+    plan = platform_for(args.variant).prepare(top, "top", script_after_read=YOSYS_AFTER_READ)
+    h = hashlib.sha256()
+    for name in sorted(plan.files):
+        body = plan.files[name]
+        if name.endswith(".il"):
+            body = SRC.sub("", body)
+        if isinstance(body, str):
+            body = body.encode()
+        h.update(name.encode() + b"\0" + body + b"\0")
+    h.update(json.dumps(facts, sort_keys=True, default=str).encode())
+    out[key] = h.hexdigest()
+print(json.dumps(out))
+"""
+
+#: Sources that decide how a build runs the flow and what its record holds beyond its
+#: design's plan and facts: a design carry across a change to one is refused.
+DESIGN_CARRY_FIXED = ("crema_hw/flow.py",)
+
+
+def _design_digest(tree, who):
+    """The whole-design digest (:func:`crema_hw.provenance.netlist_digest`) of ``tree``, by
+    its own code."""
+    code = ("import crema_hw.provenance as p; print(p.__file__); "
+            "print(p.netlist_digest())")
+    r = subprocess.run([sys.executable, "-c", code], cwd=tree, capture_output=True,
+                       text=True, env=dict(os.environ, PYTHONPATH=tree))
+    if r.returncode != 0:
+        raise CremaError(f"{who}: its design digest could not be read "
+                         f"({(r.stderr.strip().splitlines() or ['no output'])[-1]})")
+    where, digest = r.stdout.split()
+    if not os.path.realpath(where).startswith(os.path.realpath(tree) + os.sep):
+        raise CremaError(f"{who}: its own code was not the one imported ({where})")
+    return digest
+
+
+def _design_plans(tree, commands, who):
+    """:data:`_DESIGN_PLAN_SCRIPT` run in ``tree`` on ``commands``: key -> digest."""
+    r = subprocess.run([sys.executable, "-c", _DESIGN_PLAN_SCRIPT], cwd=tree,
+                       input=json.dumps(commands), capture_output=True, text=True,
+                       env=dict(os.environ, PYTHONPATH=tree))
+    if r.returncode != 0:
+        raise CremaError(f"{who}: its design build plans could not be made "
+                         f"({(r.stderr.strip().splitlines() or ['no output'])[-1]})")
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+def carry_designs(rev, root=ROOT):
+    """Carry the build records (``crema_hw.build --record``) made at commit ``rev``'s
+    whole-design digest over to the current one, without rebuilding, where what they
+    measured is unchanged: each record's command makes the same build plan (RTLIL but
+    for its ``src`` annotations, yosys script, constraints) and the same design facts (the
+    frame clocks, tests a frame and the rest its modeled figures come from) by ``rev``'s
+    own code and by the checkout's. An edit to :data:`DESIGN_CARRY_FIXED` is refused in
+    one line; simulation and synthesis records are never carried (re-measure them). A
+    carried record gets the current digest and a ``carried`` entry naming ``rev``, the
+    digest it had and ``by`` "build plans". Returns a :class:`Carry`."""
+    import tarfile
+    from crema_hw.errors import atomic_write
+    who = f"--carry-from {rev}"
+    if _git("status", "--porcelain", "--untracked-files=no", root=root).strip():
+        raise CremaError(f"{who} needs a clean git checkout (commit first)")
+    r = subprocess.run(["git", "rev-parse", "--verify", "--quiet", f"{rev}^{{commit}}"],
+                       cwd=root, capture_output=True, text=True)
+    if r.returncode != 0:
+        raise CremaError(f"{who}: no such commit")
+    full = r.stdout.strip()
+    changed = _git("diff", "--name-only", full, "HEAD", "--", *DESIGN_CARRY_FIXED,
+                   root=root).split()
+    if changed:
+        raise CremaError(f"{who}: the build's flow changed since: " + ", ".join(changed)
+                         + " (re-measure instead)")
+    with tempfile.TemporaryDirectory(prefix="crema-carry-") as tmp:
+        archive = os.path.join(tmp, "tree.tar")
+        with open(archive, "wb") as f:
+            subprocess.run(["git", "archive", full], cwd=root, stdout=f, check=True)
+        tree = os.path.join(tmp, "tree")
+        with tarfile.open(archive) as t:
+            t.extractall(tree, filter="data")
+        old = _design_digest(tree, who)
+        new = _design_digest(root, "HEAD")
+        records = [(path, rec) for path, rec in build_records(os.path.join(root, RESULTS))
+                   if rec.get("netlist") == old and old != new and "crema_hw.build"
+                   in rec.get("command", "") and rec.get("kind") is None]
+        same = []
+        if records:
+            commands = {os.path.basename(p): rec["command"] for p, rec in records}
+            progress(f"[carry] {len(commands)} design build plan(s) at {rev} and at HEAD")
+            before = _design_plans(tree, commands, who)
+            after = _design_plans(root, commands, "HEAD")
+            same = [(p, rec) for p, rec in records
+                    if before[os.path.basename(p)] == after[os.path.basename(p)]]
+    for path, rec in same:
+        rec = dict(rec, netlist=new, carried={"from_netlist": old, "commit": full[:12],
+                                              "by": "build plans"})
+        with atomic_write(path, "w") as f:
+            json.dump(rec, f, indent=2)
+    return Carry(len(same), len(records), old, new, "build plans", len(records) - len(same))
+
+
 def lanes(jobs, n):
     """``jobs`` in ``n`` queues: the longest first, each to the shortest queue."""
     queues = [[] for _ in range(max(1, n))]
@@ -432,7 +556,9 @@ def main(argv=None):
                    help="instead of measuring: give the grid records made at commit REV "
                         "the current digest, where no source the grid tool reaches by its "
                         "imports has changed since REV, or the records' build plans are "
-                        "identical at REV and now")
+                        "identical at REV and now; and the build records at REV's "
+                        "whole-design digest, where their commands' build plans and "
+                        "design facts are identical")
     p.add_argument("--dry-run", action="store_true", help="print the plan and stop")
     p.add_argument("--keep", action="store_true", help="keep the lanes' worktrees")
     args = p.parse_args(argv)
@@ -451,6 +577,11 @@ def main(argv=None):
               f"{args.carry_from}) to {c.new}: {why}")
         if c.unequal:
             print(f"  {c.unequal} record(s) at {c.old} left stale: their build plans differ")
+        d = carry_designs(args.carry_from)
+        print(f"{d.carried} of {d.records} build records carried from {d.old} to {d.new}: "
+              f"their build plans and design facts are identical")
+        if d.unequal:
+            print(f"  {d.unequal} build record(s) left stale: their plans or facts differ")
         return 0
     jobs = plan(everything=args.all, only=args.only, pnr_minutes=args.pnr_minutes,
                 router=args.router, ray_mhz=args.ray_mhz)
