@@ -256,7 +256,7 @@ class Carry:
     unequal: int = 0
 
 
-def carry_over(rev, root=ROOT):
+def carry_over(rev, root=ROOT, *, require_clean=True):
     """Carry the grid records made at commit ``rev`` over to the current digest, without
     rebuilding, where nothing they measured has changed since.
 
@@ -283,13 +283,7 @@ def carry_over(rev, root=ROOT):
     from crema_hw.errors import atomic_write
     from crema_hw.provenance import import_closure
     who = f"--carry-from {rev}"
-    if _git("status", "--porcelain", "--untracked-files=no", root=root).strip():
-        raise CremaError(f"{who} needs a clean git checkout (commit first)")
-    r = subprocess.run(["git", "rev-parse", "--verify", "--quiet", f"{rev}^{{commit}}"],
-                       cwd=root, capture_output=True, text=True)
-    if r.returncode != 0:
-        raise CremaError(f"{who}: no such commit")
-    full = r.stdout.strip()
+    full = _carry_start(rev, root, require_clean)
     files = import_closure(GRID_ENTRIES, root=root)
     changed = _git("diff", "--name-only", full, "HEAD", "--", *files, root=root).split()
     fixed = [f for f in changed if f in CARRY_FIXED]
@@ -399,7 +393,21 @@ def _design_plans(tree, commands, who):
     return json.loads(r.stdout.strip().splitlines()[-1])
 
 
-def carry_designs(rev, root=ROOT):
+def _carry_start(rev, root, require_clean):
+    """The full commit of ``rev`` for a carry; refused in one line on an unclean checkout
+    (with ``require_clean``) or an unknown commit."""
+    who = f"--carry-from {rev}"
+    if require_clean and _git("status", "--porcelain", "--untracked-files=no",
+                              root=root).strip():
+        raise CremaError(f"{who} needs a clean git checkout (commit first)")
+    r = subprocess.run(["git", "rev-parse", "--verify", "--quiet", f"{rev}^{{commit}}"],
+                       cwd=root, capture_output=True, text=True)
+    if r.returncode != 0:
+        raise CremaError(f"{who}: no such commit")
+    return r.stdout.strip()
+
+
+def carry_designs(rev, root=ROOT, *, require_clean=True):
     """Carry the build records (``crema_hw.build --record``) made at commit ``rev``'s
     whole-design digest over to the current one, without rebuilding, where what they
     measured is unchanged: each record's command makes the same build plan (RTLIL but
@@ -412,13 +420,7 @@ def carry_designs(rev, root=ROOT):
     import tarfile
     from crema_hw.errors import atomic_write
     who = f"--carry-from {rev}"
-    if _git("status", "--porcelain", "--untracked-files=no", root=root).strip():
-        raise CremaError(f"{who} needs a clean git checkout (commit first)")
-    r = subprocess.run(["git", "rev-parse", "--verify", "--quiet", f"{rev}^{{commit}}"],
-                       cwd=root, capture_output=True, text=True)
-    if r.returncode != 0:
-        raise CremaError(f"{who}: no such commit")
-    full = r.stdout.strip()
+    full = _carry_start(rev, root, require_clean)
     changed = _git("diff", "--name-only", full, "HEAD", "--", *DESIGN_CARRY_FIXED,
                    root=root).split()
     if changed:
@@ -570,14 +572,15 @@ def main(argv=None):
         from crema_hw.build import check_ray_mhz
         check_ray_mhz(args.ray_mhz)
     if args.carry_from is not None:
-        c = carry_over(args.carry_from)
+        _carry_start(args.carry_from, ROOT, True)       # clean, before either writes
+        c = carry_over(args.carry_from, require_clean=False)
         why = ("the sources the grid tool imports are unchanged since" if c.by == "sources"
                else "their build plans are identical")
         print(f"{c.carried} of {c.records} grid records carried from {c.old} (at "
               f"{args.carry_from}) to {c.new}: {why}")
         if c.unequal:
             print(f"  {c.unequal} record(s) at {c.old} left stale: their build plans differ")
-        d = carry_designs(args.carry_from)
+        d = carry_designs(args.carry_from, require_clean=False)
         print(f"{d.carried} of {d.records} build records carried from {d.old} to {d.new}: "
               f"their build plans and design facts are identical")
         if d.unequal:
