@@ -96,13 +96,21 @@ def test_stream_unculled_two_eyes(tmp_path, macs):
     rays = model.ray_directions(qs.rays)
     dut, res = check(w, [(qs.slots, qs.slot_ids, qs.eye, rays),
                          (qs.slots, qs.slot_ids, eye2, rays)], units=4, cluster=2, macs=macs)
+    if macs == 3:
+        from crema_hw.model.stream import queue_delay, stream_candidates
+        for f, eye in enumerate((qs.eye, eye2)):
+            delay = [queue_delay(v, dut.queue_timing) for v in
+                     stream_candidates(qs.slots, qs.slot_ids, eye, rays, None, 4, 2)]
+            assert_tile_clocks(dut, 4, delay, frame=f)
     assert sum(h[1][0] for h in res[0][0]) >= 12
     assert sum(h[1][0] for h in res[1][0]) >= 12
 
 
-def test_stream_culled_equals_unculled(tmp_path):
+@pytest.mark.parametrize("macs", [1, 3])
+def test_stream_culled_equals_unculled(tmp_path, macs):
     """The cull table of the model's culling: the frame is the unculled one, bit for bit,
-    and it takes fewer clocks."""
+    and it takes fewer clocks. With three MACs a unit, each tile takes the clocks the
+    golden twin of the queues says, culled and unculled."""
     fs = load_scene(write_scene(tmp_path, star_mesh(5, subdivisions=1), width=16, height=8))
     qs = quantise(fs)
     order = cluster_order(qs.slots, qs.slot_ids)
@@ -112,10 +120,17 @@ def test_stream_culled_equals_unculled(tmp_path):
     masks = cull_masks(slots, ids, qs.eye, qs.eye, qs.rays, 8, 4)
     assert 0.05 < masks.mean() < 0.95
     assert_model_twin(slots, ids, qs.eye, rays, masks, 8, 4)
-    _, res = check(w, [(slots, ids, qs.eye, rays)], units=8, cluster=4, masks=masks)
-    _, res_all = check(w, [(slots, ids, qs.eye, rays)], units=8, cluster=4)
+    dut, res = check(w, [(slots, ids, qs.eye, rays)], units=8, cluster=4, masks=masks,
+                     macs=macs)
+    dut_all, res_all = check(w, [(slots, ids, qs.eye, rays)], units=8, cluster=4, macs=macs)
     assert res[0][1] < res_all[0][1]
     assert sum(h[1][0] for h in res[0][0]) >= 12
+    if macs == 3:
+        from crema_hw.model.stream import queue_delay, stream_candidates
+        for d, m in ((dut, masks), (dut_all, None)):
+            delay = [queue_delay(v, d.queue_timing) for v in
+                     stream_candidates(slots, ids, qs.eye, rays, m, 8, 4)]
+            assert_tile_clocks(d, 8, delay, None if m is None else m.sum(axis=1))
 
 
 def assert_model_twin(slots, ids, eye, rays, masks, units, cluster):
@@ -234,9 +249,39 @@ def test_stream_three_macs_hold_the_stream(tmp_path):
     assert_tile_clocks(dut, units, delay)
 
 
-def assert_tile_clocks(dut, units, delay):
-    """Each tile's clocks (between the first results of two tiles) are the count without
-    queues plus the twin's ``delay`` for that tile."""
-    periods = np.diff(dut.hit_clocks[::units])
-    want = [dut.tile_clocks(dut.n_clusters) + d for d in delay[1:]]
+def assert_tile_clocks(dut, units, delay, clusters=None, frame=0):
+    """Each tile's clocks in frame ``frame`` (between the first results of two tiles) are
+    the count without queues for its ``clusters`` (default: all) plus the twin's
+    ``delay`` for that tile."""
+    n = len(delay) * units
+    periods = np.diff(dut.hit_clocks[frame * n:(frame + 1) * n:units])
+    if clusters is None:
+        clusters = [dut.n_clusters] * len(delay)
+    want = [dut.tile_clocks(int(c)) + d for c, d in zip(clusters[1:], delay[1:])]
     assert list(periods) == want
+
+
+def test_three_mac_units_are_checked(tmp_path):
+    """A ray unit has one MAC or three, three only without shadows, and a hold level
+    within its queue; the engine's drain is exactly long enough for the twin."""
+    from crema_hw.gateware.rayunit import HIT_QUEUE_DEPTH, RayUnit
+    from crema_hw.widths import derive_shadow_widths
+    fs = load_scene(write_scene(tmp_path, star_mesh(3, subdivisions=0), width=8, height=4,
+                                light="position = [-0.7, 0.4, 3.0]"))
+    qs = quantise(fs, n_slots=10)
+    w, sw = derive_widths(qs), derive_shadow_widths(qs)
+    with pytest.raises(ValueError, match="1 or 3 MACs, not 2"):
+        RayUnit(w, 0, 4, 8, macs=2)
+    with pytest.raises(ValueError, match="casts no shadows"):
+        RayUnit(w, 0, 4, 8, sw, macs=3, hold_level=4)
+    for bad in (None, 0, HIT_QUEUE_DEPTH + 1):
+        with pytest.raises(ValueError, match="hold_level"):
+            RayUnit(w, 0, 4, 8, macs=3, hold_level=bad)
+    cfg = GridConfig(10, w, 12, 12)
+    with pytest.raises(ValueError, match="cast no shadows"):
+        StreamEngine(cfg, units=4, cluster=2, shadow=sw, macs=3)
+    for units in (1, 4, 32, 64):
+        t = StreamEngine(GridConfig(10, w, 12, 12), units=units, cluster=2,
+                         macs=3).queue_timing
+        assert t.drain == t.reach - t.clocks_per_slot + 2 + t.gather
+        assert 1 <= t.hold_level < HIT_QUEUE_DEPTH and t.clocks_per_slot == 5

@@ -230,6 +230,38 @@ def test_fan_out_reaches_every_leaf_within_two_stages(n_leaves, branching, depth
         assert seen[k] == [17 * (k - depth + 1) + 3] * n_leaves
 
 
+@pytest.mark.parametrize("n_leaves,branching,depth", [(1, 4, 1), (4, 4, 1), (5, 4, 2),
+                                                    (32, 4, 3), (17, 2, 5)])
+def test_fan_in_any_is_the_or_some_clocks_late(n_leaves, branching, depth):
+    """The registered fan-in tree (the three-MAC engine's ``hold`` and ``busy``): its
+    output is the OR of random leaf bits exactly :func:`fan_in_depth` clocks earlier."""
+    from amaranth import Module, Signal
+    from crema_hw.gateware.fanout import fan_in_any, fan_in_depth
+    assert fan_in_depth(n_leaves, branching) == depth
+    rng = np.random.default_rng(n_leaves)
+    m = Module()
+    leaves = [Signal(name=f"leaf{i}") for i in range(n_leaves)]
+    out = fan_in_any(m, leaves, branching=branching)
+    bits = rng.random((40, n_leaves)) < 0.5 / n_leaves
+    seen = []
+
+    async def tb(ctx):
+        for row in bits:
+            for leaf, b in zip(leaves, row):
+                ctx.set(leaf, int(b))
+            seen.append(ctx.get(out))
+            await ctx.tick()
+    sim = Simulator(m)
+    sim.add_clock(1e-8)
+    sim.add_testbench(tb)
+    sim.run()
+    want = bits.any(axis=1)
+    assert any(want) and not all(want)
+    assert seen[depth:] == [int(v) for v in want[:-depth]]
+    with pytest.raises(ValueError, match="branching of at least 2"):
+        fan_in_any(Module(), leaves, branching=1)
+
+
 # ------------------------------------------------------------------ delay_line
 
 @pytest.mark.parametrize("n", [0, 1, 3])

@@ -248,3 +248,44 @@ def test_shadow_table_touching_and_just_apart():
         slots[1, 2:] = [shift + 3, 2, 6]              # ... to (shift + 3, 2, 6)
         assert shadow_table(slots, ids, 1, light, light)[0, 1] == keep
         assert not shadow_table(slots, ids, 1, light, light)[1, 0] or keep
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(1, 6), st.integers(1, 12), st.sampled_from([1, 2, 4]),
+       st.floats(0.0, 0.6), st.integers(0, 2 ** 32 - 1))
+def test_queue_twin_by_candidates_equals_clock_by_clock(units, slots, cluster, rate, seed):
+    """The golden twin of the three-MAC units' hit queues (at timings of the engine's
+    kind: the drain long enough for a tile's last candidate to be seen busy): where no
+    queue reaches the hold level, the swap worked out from each unit's candidates is the clock-by-clock
+    simulation's; with a hold level of one, every second candidate of a unit holds the
+    stream, and the tile takes at least as long as without holds (a hold only delays)."""
+    from crema_hw.model.stream import _queues_by_clock, _queues_unheld, queue_delay
+    from crema_hw.spec import QueueTiming
+    rng = np.random.default_rng(seed)
+    valid = rng.random((units, slots)) < rate
+    t = QueueTiming(clocks_per_slot=5, cluster=cluster, reach=19, gather=2,
+                    hold_level=1000, compare=12, drain=19 - 5 + 2 + 2)
+    starts = [(k // cluster) * (1 + cluster * 5) + (k % cluster) * 5 for k in range(slots)]
+    end = starts[-1] + 5 + t.drain
+    free = queue_delay(valid, t)
+    assert free >= 0
+    if valid.any():
+        fast = _queues_unheld(valid, starts, t)
+        assert fast is not None and max(0, fast - end) == free
+        assert _queues_by_clock(valid, t) - end == free
+    else:
+        assert free == 0
+    held = queue_delay(valid, t._replace(hold_level=1))
+    assert held >= free
+    if (valid.sum(axis=1) >= 2).any():
+        assert _queues_unheld(valid, starts, t._replace(hold_level=1)) is None
+
+
+def test_queue_twin_refuses_a_drain_shorter_than_the_candidates_way():
+    from crema_hw.model.stream import queue_delay
+    from crema_hw.spec import QueueTiming
+    t = QueueTiming(clocks_per_slot=5, cluster=2, reach=19, gather=2, hold_level=8,
+                    compare=12, drain=17)
+    import pytest
+    with pytest.raises(ValueError, match="drain of 17 clocks"):
+        queue_delay(np.ones((2, 3), bool), t)

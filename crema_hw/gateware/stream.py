@@ -100,13 +100,15 @@ def tile_clocks(widths, units, cluster, clusters, shadow=None, shadow_clusters=0
     clock ``drain`` after the one following the last word, not two later.)
 
     With three MACs a unit (``macs=3``) a slot takes :func:`clocks_per_slot` clocks and the
-    drain is :func:`queue_drain`; the count is exact when no unit holds the stream and
+    drain is :func:`queue_drain` (none for a tile without clusters, whose swap waits only
+    for the output chain); the count is exact when no unit holds the stream and
     every compare is done by the end of the drain, and
     :func:`crema_hw.model.stream.queue_delay` adds the rest, clock for clock."""
     if macs != 1:
-        drain = queue_drain(widths, units, branching)
-        body = 1 + CULL_LATENCY + 1 + clusters * (1 + cluster * clocks_per_slot(macs)) + drain
-        return max(body, units + 1)
+        # a tile without clusters: its PICK finds none, and the drain has long passed
+        words = (clusters * (1 + cluster * clocks_per_slot(macs)) + queue_drain(
+            widths, units, branching)) if clusters else 1
+        return max(1 + CULL_LATENCY + 1 + words, units + 1)
     drain = engine_drain(widths, shadow)
     body = 1 + CULL_LATENCY + 1 + clusters * (1 + cluster * CLOCKS_PER_SLOT) + 1 + drain + 1
     if shadow is not None:

@@ -224,12 +224,18 @@ def queue_delay(valid, timing):
     the stream, seen by the source ``gather + 1`` clocks later, before a slot's first word;
     the tile's swap waits until every unit was idle ``gather + 1`` clocks before. Without
     a hold this is worked out per unit from its candidates' times; with one, clock by
-    clock."""
+    clock. ``timing.drain`` must be at least ``reach - clocks_per_slot + 2 + gather`` (the
+    engine's is exactly that: a tile's last candidate then shows in ``busy`` by the end
+    of the drain)."""
     valid = np.asarray(valid, bool)
     units, n = valid.shape
     if n == 0 or not valid.any():
         return 0
     t = timing
+    least = t.reach - t.clocks_per_slot + 2 + t.gather
+    if t.drain < least:
+        raise ValueError(f"a drain of {t.drain} clocks ends before a tile's last candidate "
+                         f"is seen busy (at least {least})")
     starts = [(k // t.cluster) * (1 + t.cluster * t.clocks_per_slot) + (k % t.cluster)
               * t.clocks_per_slot for k in range(n)]
     end = starts[-1] + t.clocks_per_slot - 1 + 1 + t.drain
