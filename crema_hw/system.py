@@ -121,6 +121,8 @@ class Design:
         they are those of the ROM's eye and light (:attr:`shadow_clusters`)."""
         if self.engine != "stream":
             return self.pixels * self.clocks_per_ray
+        if self.macs != 1:
+            return self._queued_frame_clocks()
         from .gateware.stream import engine_drain, tile_clocks
         w = self.config.widths
         prim = self.masks.sum(axis=1)
@@ -128,8 +130,6 @@ class Design:
                  else np.zeros(len(prim), np.int64))
         pairs, counts = np.unique(np.stack([prim, shade], axis=1), axis=0,
                                   return_counts=True)
-        if self.macs != 1:
-            return self._queued_frame_clocks()
         return (int(sum(int(n) * tile_clocks(w, self.units, self.cluster, int(c), self.shadow,
                                              int(sc))
                         for (c, sc), n in zip(pairs, counts)))
@@ -148,15 +148,16 @@ class Design:
                              self.masks, self.units, self.cluster, timing)
 
     def _queued_frame_clocks(self):
+        """:attr:`frame_clocks` with three MACs a unit (no shadows): each tile's count
+        without queues, the queues' twin (:attr:`queue_clocks`), the last drain and the
+        output chain."""
         from .gateware.stream import queue_drain, tile_clocks
         w = self.config.widths
-        prim = self.masks.sum(axis=1) if self.masks is not None else None
-        if prim is None:
-            n_tiles = self.pixels // self.units
-            prim = np.full(n_tiles, self.config.n_slots // self.cluster)
-        return (int(sum(tile_clocks(w, self.units, self.cluster, int(c), macs=self.macs)
-                        for c in prim)) + self.queue_clocks
-                + queue_drain(w, self.units) + self.units)
+        clusters, counts = np.unique(self.masks.sum(axis=1), return_counts=True)
+        return (int(sum(int(n) * tile_clocks(w, self.units, self.cluster, int(c),
+                                             macs=self.macs)
+                        for c, n in zip(clusters, counts)))
+                + self.queue_clocks + queue_drain(w, self.units) + self.units)
 
     @functools.cached_property
     def shadow_clusters(self):
