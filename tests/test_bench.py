@@ -158,3 +158,9 @@ def test_throughput_rows_and_the_line_through_the_knots_units():
     assert (per_unit, tests) == (17_000 / 16, 150e6 / 16)
     assert fixed + per_unit * 16 == 23_000 and ends == [b16, b32]
     assert unit_line(rows[:3]) is None          # one current build of the scene: no line
+    # a build of three-MAC units (same units, more LUTs) is its own kind: not on the line
+    three = build(32, 46_000, 900e6, macs_per_np=3)
+    rows3 = throughput_rows(builds + [three], grids, "now", "g")
+    assert [r["macs"] for r in rows3 if r["design"] == "s32.json"] == [1, 3]
+    assert unit_line(rows3) == (per_unit, fixed, tests, ends)
+    assert unit_line(rows3, macs=3) is None

@@ -136,8 +136,11 @@ def throughput_chart(rows, line, out, goal, die_luts, die_dsp, routable_share):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     fig, axes = plt.subplots(1, 2, figsize=(11, 5.4))
-    kinds = (("streaming engine (build, met clock)",
-              lambda r: r["engine"] == "stream" and not r["shadows"], "^"),
+    kinds = (("streaming engine, 1 MAC a unit (build, met clock)",
+              lambda r: r["engine"] == "stream" and not r["shadows"]
+              and r.get("macs", 1) == 1, "^"),
+             ("streaming engine, 3 MACs a unit (build, met clock)",
+              lambda r: r["engine"] == "stream" and r.get("macs", 1) == 3, "s"),
              ("streaming engine with shadows (build, met clock)",
               lambda r: r["engine"] == "stream" and r["shadows"], "v"),
              ("CREMA grid alone (grid tool, fmax)", lambda r: r["engine"] != "stream", "o"))

@@ -94,12 +94,14 @@ def stream_records(results=RESULTS):
     """The streaming engine's build records (:func:`build_records`) that measured a
     design without shadows and are current (:func:`build_record_current`: the netlist and
     the placer its command builds now): the clocks the stream columns may be charted at,
-    fewest slots first. A record at another netlist or placer, or of a shadow design (a
-    different engine: two MACs a unit and the light's tables), is no stand-in."""
+    fewest slots first. A record at another netlist or placer, of a shadow design (a
+    different engine: two MACs a unit and the light's tables) or of three-MAC units (the
+    sweeps model one-MAC units), is no stand-in."""
     from crema_hw.provenance import netlist_digest
     current = netlist_digest()
     recs = [dict(rec, record=os.path.basename(path)) for path, rec in build_records(results)
             if rec.get("engine") == "stream" and not rec.get("shadows")
+            and rec.get("macs_per_np", 1) == 1
             and build_record_current(rec, current) and rec.get("fmax_mhz")]
     return sorted(recs, key=lambda r: (r["slots"], r["record"]))
 

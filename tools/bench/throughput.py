@@ -25,8 +25,8 @@ def throughput_rows(builds, grids, current=None, grid_current=None):
         u = r["utilisation"]
         rows.append({
             "design": os.path.basename(path), "engine": r.get("engine", "grid"),
-            "units": r.get("units") or None, "slots": r["slots"],
-            "triangles": r["triangles"], "shadows": bool(r.get("shadows")),
+            "units": r.get("units") or None, "macs": r.get("macs_per_np", 1),
+            "slots": r["slots"], "triangles": r["triangles"], "shadows": bool(r.get("shadows")),
             "lut": u["lut"]["used"], "dsp": u["dsp"]["used"],
             "clock_mhz": round(r["target_mhz"], 1) if r.get("timing_met") else r["fmax_mhz"],
             "fmax_mhz": r["fmax_mhz"], "tests_per_s": r["tests_per_s"],
@@ -43,7 +43,8 @@ def throughput_rows(builds, grids, current=None, grid_current=None):
                       f"{'s' if r['macs_per_np'] > 1 else ''}, {r['coord_bits']}-bit"
                       + ("" if r.get("compare_bits", "exact") == "exact"
                          else f", compare {r['compare_bits']} bits"),
-            "engine": "grid (alone)", "units": None, "slots": r["slots"],
+            "engine": "grid (alone)", "units": None, "macs": r["macs_per_np"],
+            "slots": r["slots"],
             "triangles": r["triangles"], "shadows": False, "lut": r["lut"], "dsp": r["dsp"],
             "clock_mhz": r["fmax_mhz"], "fmax_mhz": r["fmax_mhz"], "tests_per_s": t,
             "tests_per_s_at_fmax": t,
@@ -53,13 +54,14 @@ def throughput_rows(builds, grids, current=None, grid_current=None):
     return sorted(rows, key=lambda r: (r["engine"], r["lut"]))
 
 
-def unit_line(rows, scene_triangles=1152):
+def unit_line(rows, scene_triangles=1152, macs=1):
     """The straight line through the streaming builds of one scene that differ only in
-    their units (the knot's, by default): ``(luts_per_unit, luts_fixed, tests_per_unit,
-    rows)``, tests a second per unit at the met clock; None with fewer than two."""
+    their units (the knot's, by default, with ``macs`` MACs a unit): ``(luts_per_unit,
+    luts_fixed, tests_per_unit, rows)``, tests a second per unit at the met clock; None
+    with fewer than two."""
     same = sorted((r for r in rows if r["engine"] == "stream" and not r["shadows"]
                    and r["triangles"] == scene_triangles and r["current"] != "stale"
-                   and r["units"]), key=lambda r: r["units"])
+                   and r["units"] and r.get("macs", 1) == macs), key=lambda r: r["units"])
     by_units = {r["units"]: r for r in same}
     if len(by_units) < 2:
         return None
