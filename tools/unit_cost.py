@@ -1,6 +1,6 @@
 """Where a ray unit's LUTs go, and what a gigatest would take: ``python -m tools.unit_cost``.
 
-``python -m tools.unit_cost [SCENE ...] [--units N] [--out DIR] [--record FILE.json]``
+``python -m tools.unit_cost [SCENE ...] [--units N] [--macs 1|3] [--out DIR] [--record FILE.json]``
 synthesises, for each scene (default: the embedded scene and ``crema_hw/scenes/knot.toml``),
 one ray unit of the streaming engine at the scene's own widths
 (:class:`crema_hw.gateware.RayUnit`), and its eq. 3 compare alone (the unit's
@@ -10,7 +10,8 @@ place and route). It prints each one's LUTs (a ``CCU2C`` counts two, as nextpnr 
 them), flip-flops and multipliers, the compare's share of the unit, and the arithmetic of
 the issue's goal of 10^9 executed ray-triangle tests a second: a unit tests the two
 triangles of a slot in :data:`~crema_hw.gateware.rayunit.CLOCKS_PER_SLOT` clocks at most
-(:func:`peak_tests_per_clock`, an upper bound: a tile's swap and drain are not counted),
+(five with ``--macs 3``: :func:`peak_tests_per_clock`, an upper bound: a tile's swap and
+drain are not counted),
 so the units a gigatest needs at a clock, and their LUTs and multipliers against the
 LFE5U-85F's, follow; also with the compare taken out of every unit, the most that sharing
 one compare among units could save. From the golden model it counts the compares a frame
@@ -59,19 +60,21 @@ def _default_path(path):
     return os.path.join(os.path.dirname(crema_hw.__file__), os.path.relpath(path, "crema_hw"))
 
 
-def peak_tests_per_clock():
-    """Ray-triangle tests a ray unit executes a clock at most: two triangles a slot, one
-    slot every :data:`~crema_hw.gateware.rayunit.CLOCKS_PER_SLOT` clocks."""
-    from crema_hw.gateware.rayunit import CLOCKS_PER_SLOT
-    return 2 / CLOCKS_PER_SLOT
+def peak_tests_per_clock(macs=1):
+    """Ray-triangle tests a ray unit with ``macs`` MACs executes a clock at most: two
+    triangles a slot, one slot every :func:`~crema_hw.gateware.rayunit.clocks_per_slot`
+    clocks (15 with one MAC, 5 with three)."""
+    from crema_hw.gateware.rayunit import clocks_per_slot
+    return 2 / clocks_per_slot(macs)
 
 
-def gigatest(unit, compare, mhz=GOAL_MHZ, goal=GOAL_TESTS_PER_S, variant=VARIANT):
+def gigatest(unit, compare, mhz=GOAL_MHZ, goal=GOAL_TESTS_PER_S, variant=VARIANT, macs=1):
     """What ``goal`` tests a second at ``mhz`` takes in units of ``unit`` cost (a dict of
-    ``lut``, ``dsp``), with and without each unit's ``compare``: the units, their LUTs and
-    multipliers, and the die's (the units alone; the rest of a design comes on top)."""
+    ``lut``, ``dsp``) with ``macs`` MACs a unit, with and without each unit's ``compare``:
+    the units, their LUTs and multipliers, and the die's (the units alone; the rest of a
+    design comes on top)."""
     from crema_hw.flow import DIE_LUTS, DEVICE_RESOURCES
-    units = math.ceil(goal / (mhz * 1e6 * peak_tests_per_clock()))
+    units = math.ceil(goal / (mhz * 1e6 * peak_tests_per_clock(macs)))
     return {"mhz": mhz, "tests_per_s": goal, "units": units,
             "unit_luts": units * unit["lut"], "unit_multipliers": units * unit["dsp"],
             "luts_without_compare": units * (unit["lut"] - compare["lut"]),
@@ -180,20 +183,28 @@ def _synthesise(component, name, work):
             "cells": {k: v for k, v in sorted(cells.items()) if not k.startswith("$")}}
 
 
-def measure_scene(scene, work, units=None):
+def measure_scene(scene, work, units=None, macs=1):
     """Synthesise one ray unit of ``scene``'s streaming design (``units`` ray units, else
-    the scene's own) and its compare alone; returns the figures as a dict."""
+    the scene's own; ``macs`` MACs a unit) and its compare alone; returns the figures as
+    a dict."""
     from crema_hw.gateware import RayUnit, Selector
     from crema_hw.gateware.selector import ShadowCompare
     from crema_hw.gateware.rayunit import CLOCKS_PER_SLOT, unit_widths
-    from crema_hw.resources import SHADOW_UNIT_LUT, UNIT_LUT, UNIT_LUT_PER_BIT, unit_multipliers
+    from crema_hw.resources import (SHADOW_UNIT_LUT, THREE_MAC_UNIT_LUT, UNIT_LUT,
+                                    UNIT_LUT_PER_BIT, unit_multipliers)
     from crema_hw.scene import load_scene
     from crema_hw.system import design_for_scene
-    design = design_for_scene(load_scene(scene), engine="stream", units=units)
+    design = design_for_scene(load_scene(scene), engine="stream", units=units, macs=macs)
     w, sw = design.config.widths, design.shadow
     uw = unit_widths(w, sw)
     tag = "default" if scene is None else os.path.splitext(os.path.basename(scene))[0]
-    unit = _synthesise(RayUnit(w, 0, design.units, 16, sw), f"unit_{tag}", work)
+    if macs == 1:
+        ray_unit = RayUnit(w, 0, design.units, 16, sw)
+    else:
+        tag += f"_{macs}mac"
+        ray_unit = RayUnit(w, 0, design.units, 16, macs=macs,
+                           hold_level=design.engine_component(16).hold_level)
+    unit = _synthesise(ray_unit, f"unit_{tag}", work)
     selector = Selector(w.a, w.b, w.id, cycles=CLOCKS_PER_SLOT)
     compare = _synthesise(selector, f"selector_{tag}", work)
     if sw is not None:
@@ -202,14 +213,16 @@ def measure_scene(scene, work, units=None):
         compare = {k: compare[k] + shadow[k] for k in ("lut", "ff", "dsp")}
     progress(f"[unit cost] {tag}: counting the compares a frame needs (golden model)")
     demand = compare_demand(design)
-    estimate = UNIT_LUT + UNIT_LUT_PER_BIT * uw.b + (SHADOW_UNIT_LUT if sw is not None else 0)
+    estimate = (UNIT_LUT + UNIT_LUT_PER_BIT * uw.b + (SHADOW_UNIT_LUT if sw is not None else 0)
+                + (THREE_MAC_UNIT_LUT if macs != 1 else 0))
     return {"scene": scene or "embedded default",
             "scene_triangles": int(design.qscene.n_used), "units": design.units,
+            "macs": macs, "peak_tests_per_clock": round(peak_tests_per_clock(macs), 6),
             "shadows": sw is not None, "denominator_bits": uw.b,
             "unit": unit, "compare": {k: compare[k] for k in ("lut", "ff", "dsp")},
             "compare_lut_share": round(compare["lut"] / unit["lut"], 3),
             "fit_estimate_lut": estimate, "fit_estimate_multipliers": unit_multipliers(design),
-            "gigatest": gigatest(unit, compare),
+            "gigatest": gigatest(unit, compare, macs=macs),
             "compare_steps": selector.steps, "compare_demand": demand,
             "multiplier_bound_tests_per_s": {
                 "every_slot": round(multiplier_bound(1.0, selector.steps)),
@@ -220,7 +233,8 @@ def measure_scene(scene, work, units=None):
 def summary(row):
     u, c, g = row["unit"], row["compare"], row["gigatest"]
     return "\n".join([
-        f"{row['scene']} ({row['scene_triangles']} triangles, {row['units']} units"
+        f"{row['scene']} ({row['scene_triangles']} triangles, {row['units']} units of "
+        f"{row.get('macs', 1)} MAC{'s' * (row.get('macs', 1) != 1)}"
         f"{', shadows' if row['shadows'] else ''}; denominators of "
         f"{row['denominator_bits']} bits):",
         f"  one ray unit: {u['lut']:,} LUTs, {u['ff']:,} flip-flops, {u['dsp']} multipliers "
@@ -254,6 +268,9 @@ def main(argv=None):
                         "crema_hw/scenes/knot.toml)")
     p.add_argument("--units", type=int,
                    help="ray units of each design (a power of two; default: each scene's)")
+    p.add_argument("--macs", type=int, choices=(1, 3), default=1,
+                   help="MACs per ray unit: 1 (a slot in 15 clocks) or 3 (in 5; no "
+                        "shadows) (default 1)")
     p.add_argument("--out", help="folder for the RTLIL and yosys logs (default: temporary)")
     p.add_argument("--record", metavar="FILE.json",
                    help="write the figures, with the commit and netlist digest they "
@@ -275,7 +292,7 @@ def main(argv=None):
         for scene in scenes:
             progress(f"[unit cost] {scene or 'embedded default'}: synthesising a ray unit "
                      "and its compare")
-            rows.append(measure_scene(scene, work, args.units))
+            rows.append(measure_scene(scene, work, args.units, args.macs))
             print(summary(rows[-1]))
     if args.record is not None:
         import json
@@ -285,7 +302,7 @@ def main(argv=None):
                "synthesised alone by yosys (synth_ecp5), no place and route",
                "command": "python -m tools.unit_cost " + " ".join(shlex.quote(x) for x in words),
                "commit": measured[0], "netlist": measured[1], "tools": tool_versions(),
-               "peak_tests_per_clock_per_unit": round(peak_tests_per_clock(), 6),
+               "peak_tests_per_clock_per_unit": round(peak_tests_per_clock(args.macs), 6),
                "scenes": rows, "times_s": {"total": round(time.perf_counter() - t0, 1)}}
         with atomic_write(args.record, "w") as f:
             json.dump(rec, f, indent=1)
