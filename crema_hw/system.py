@@ -140,10 +140,11 @@ class Design:
         """(three MACs a ray unit) The clocks the units' hit queues add to a frame at the
         ROM's eye: the golden twin of the queues and the stream's hold
         (:func:`crema_hw.model.stream.stream_clocks`)."""
+        from .gateware.stream import queue_timing
         from .model import ray_directions
         from .model.stream import stream_clocks
         qs = self.qscene
-        timing = self.engine_component(16).queue_timing
+        timing = queue_timing(self.config.widths, self.units, self.cluster)
         return stream_clocks(qs.slots, qs.slot_ids, qs.eye, ray_directions(qs.rays),
                              self.masks, self.units, self.cluster, timing)
 

@@ -202,8 +202,9 @@ def measure_scene(scene, work, units=None, macs=1):
         ray_unit = RayUnit(w, 0, design.units, 16, sw)
     else:
         tag += f"_{macs}mac"
+        from crema_hw.gateware.stream import queue_timing
         ray_unit = RayUnit(w, 0, design.units, 16, macs=macs,
-                           hold_level=design.engine_component(16).hold_level)
+                           hold_level=queue_timing(w, design.units, design.cluster).hold_level)
     unit = _synthesise(ray_unit, f"unit_{tag}", work)
     selector = Selector(w.a, w.b, w.id, cycles=CLOCKS_PER_SLOT)
     compare = _synthesise(selector, f"selector_{tag}", work)

@@ -22,7 +22,7 @@ from .setup import SLOT_STRIDE, SlotSetup, meta_layout
 
 __all__ = ["StreamEngine", "MAX_CLUSTERS", "TABLE_LATENCY", "SOURCE_STAGES", "CULL_LATENCY",
            "E_COLUMN_STRIDE", "bus_depth", "tile_clocks", "gather_clocks", "engine_drain",
-           "queue_drain", "queue_inflight"]
+           "queue_drain", "queue_inflight", "queue_timing"]
 
 #: Words per slot in each edge-term column of a three-MAC engine (edge ``k`` at
 #: ``slot * 8 + k``; five used).
@@ -76,6 +76,23 @@ def queue_inflight(widths, units, branching=4):
     reach = (cps - 1 + TABLE_LATENCY + bus_depth(units, branching)
              + RayUnit.candidate_delay(widths, None, 3) + 1)
     return -(-(reach + fan_in_depth(units, branching)) // cps)
+
+
+def queue_timing(widths, units, cluster, branching=4):
+    """(three MACs) The clocks the golden twin of the queues needs
+    (:class:`crema_hw.spec.QueueTiming`) for an engine of these widths, units and clusters,
+    without building it: a slot's clocks, a candidate's way from its slot's first word
+    (the words, their read and way to the units, the candidate), the fan-in trees' stages,
+    the hold level (the queue's depth less :func:`queue_inflight`), the compare's clocks
+    and :func:`queue_drain`."""
+    cps = clocks_per_slot(3)
+    return QueueTiming(
+        clocks_per_slot=cps, cluster=cluster,
+        reach=(cps - 1 + TABLE_LATENCY + bus_depth(units, branching)
+               + RayUnit.candidate_delay(widths, None, 3)),
+        gather=fan_in_depth(units, branching),
+        hold_level=HIT_QUEUE_DEPTH - queue_inflight(widths, units, branching),
+        compare=RayUnit.compare_latency(widths), drain=queue_drain(widths, units, branching))
 
 
 def gather_clocks(units, branching=4):
@@ -291,15 +308,8 @@ class StreamEngine(wiring.Component):
     @property
     def queue_timing(self):
         """(three MACs) The clocks the golden twin of the queues needs
-        (:class:`crema_hw.spec.QueueTiming`)."""
-        w = self.config.widths
-        cps = self.clocks_per_slot
-        return QueueTiming(
-            clocks_per_slot=cps, cluster=self.cluster,
-            reach=(cps - 1 + TABLE_LATENCY + self.bus_depth
-                   + RayUnit.candidate_delay(w, None, self.macs)),
-            gather=fan_in_depth(self.units, self.branching), hold_level=self.hold_level,
-            compare=RayUnit.compare_latency(w), drain=self.drain)
+        (:func:`queue_timing`)."""
+        return queue_timing(self.config.widths, self.units, self.cluster, self.branching)
 
     @property
     def hold_level(self):
