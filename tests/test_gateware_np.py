@@ -17,9 +17,12 @@ from simutil import load_slot, model_records, read_hit, run, same, slot_words, s
                           st.integers(-(1 << 11), (1 << 11) - 1),
                           st.sampled_from([MAC.ZERO, MAC.SELF]), st.booleans()),
                 min_size=1, max_size=12),
-       st.sampled_from([1, 2]))
-def test_mac_accumulates_exactly(ops, pipeline):
-    dut = MAC(18, 12, 40, pipeline=pipeline)
+       st.sampled_from([1, 2]), st.booleans())
+def test_mac_accumulates_exactly(ops, pipeline, retime):
+    """Every operation's accumulator, one a clock; with ``retime`` (a register on each
+    side of the multiplier) the same results two clocks later."""
+    dut = MAC(18, 12, 40, pipeline=pipeline, retime=retime)
+    assert dut.latency == pipeline + 1 + 2 * retime
     assert run_mac(dut, ops) == mac_reference(ops)
 
 
@@ -55,14 +58,16 @@ def run_mac(dut, ops):
 
 @settings(max_examples=200, deadline=None)
 @given(st.data(), st.sampled_from([(25, 30), (18, 18), (36, 12), (40, 19)]), st.booleans(),
-       st.sampled_from([1, 2]))
-def test_split_product_mac_accumulates_exactly(data, widths, signed_operands, pipeline):
+       st.sampled_from([1, 2]), st.booleans())
+def test_split_product_mac_accumulates_exactly(data, widths, signed_operands, pipeline,
+                                               retime):
     """Partial products of at most 18 x 18 bits, registered and summed: the same results
-    as one product, one clock later; operands at their extremes included."""
+    as one product, one clock later (three with ``retime``); operands at their extremes
+    included."""
     wa, wb = widths
     dut = MAC(wa, wb, wa + wb + 8, signed_operands=signed_operands, pipeline=pipeline,
-              split_product=True)
-    assert dut.latency == pipeline + 2
+              split_product=True, retime=retime)
+    assert dut.latency == pipeline + 2 + 2 * retime
 
     def operand(w):
         lo, hi = (-(1 << (w - 1)), (1 << (w - 1)) - 1) if signed_operands else (0, (1 << w) - 1)

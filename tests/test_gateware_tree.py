@@ -27,18 +27,25 @@ def model_select(left, right, compare_bits=None):
 
 def run_tree(n, leaves_per_round, cycles, compare_bits=None):
     dut = SelectorTree(n, AW, BW, IW, cycles=cycles, compare_bits=compare_bits)
+    return run_selecting(dut, leaves_per_round, cycles)
+
+
+def run_selecting(dut, leaves_per_round, cycles):
+    """Rounds of leaves into a SelectorTree (or a Selector: its ``left`` and ``right``),
+    one round every ``cycles`` clocks; each round's result ``latency`` clocks later."""
     out = []
 
     async def tb(ctx):
         rounds = len(leaves_per_round)
-        for cyc in range((rounds + dut.stages + 1) * cycles):
+        for cyc in range((rounds + getattr(dut, "stages", 1) + 1) * cycles):
             r = cyc // cycles
             tick = cyc % cycles == 0
             ctx.set(dut.tick, tick)
             if tick and r < rounds:
+                ports = dut.leaves if hasattr(dut, "leaves") else (dut.left, dut.right)
                 for i, leaf in enumerate(leaves_per_round[r]):
                     for f, v in zip(("valid", "a", "b", "id", "back"), leaf):
-                        ctx.set(getattr(dut.leaves[i], f), v)
+                        ctx.set(getattr(ports[i], f), v)
             # the result of round r shows `latency` cycles after its tick
             rr = (cyc - dut.latency) / cycles
             if rr == int(rr) and 0 <= rr < rounds:
@@ -62,6 +69,22 @@ def test_selector_is_eq3(pairs, compare_bits, cycles):
     got = run_tree(2, [list(p) for p in pairs], cycles, compare_bits)
     for (l, r), g in zip(pairs, got):
         assert same(g, model_select(l, r, compare_bits))
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(rec, rec), min_size=1, max_size=4))
+def test_retimed_selector_is_eq3_two_clocks_later(pairs):
+    """The three-MAC unit's compare: a register on each side of its multiplier, the same
+    limbs, two clocks more, within the fifteen."""
+    from crema_hw.gateware import Selector
+    plain = Selector(AW, BW, IW, cycles=15)
+    dut = Selector(AW, BW, IW, cycles=15, retime=True)
+    assert dut.latency == plain.latency + 2 <= 15
+    assert dut.latency == Selector.latency_for(AW, BW, 15, retime=True)
+    assert (dut.na, dut.nb) == (plain.na, plain.nb)
+    got = run_selecting(dut, [list(p) for p in pairs], 15)
+    for (l, r), g in zip(pairs, got):
+        assert same(g, model_select(l, r))
 
 
 def test_selector_exact_ties_and_invalid_inputs():

@@ -43,6 +43,11 @@ class MAC(wiring.Component):
         each: 17-bit unsigned pieces, the sign in the top one), each registered, then
         summed into the product register: one more clock of :attr:`latency`, and no
         adder behind a multiplier in the same clock (for operands wider than 18 bits).
+    retime : bool
+        One more register in front of the multiplier and one behind it: two more clocks
+        of :attr:`latency`, so that the wires to a multiplier placed far from its operands
+        and back from it to the accumulator each have a clock of their own (a design that
+        uses most of the die's multipliers cannot keep them all beside their logic).
 
     Members
     -------
@@ -70,7 +75,8 @@ class MAC(wiring.Component):
     ZERO, SELF, CHAIN, SHIFT = 0, 1, 2, 3
 
     def __init__(self, a_width, b_width, acc_width, *, signed_operands=True, pipeline=1,
-                 shifts=(0,), acc_shift=0, sub_at="operand", split_product=False):
+                 shifts=(0,), acc_shift=0, sub_at="operand", split_product=False,
+                 retime=False):
         for name, w in (("a_width", a_width), ("b_width", b_width), ("acc_width", acc_width)):
             if not isinstance(w, int) or w < 1:
                 raise ValueError(f"{name} must be a positive integer, not {w!r}")
@@ -87,6 +93,7 @@ class MAC(wiring.Component):
             raise ValueError("sub_at must be 'operand' or 'acc'")
         self.sub_at = sub_at
         self.split_product = bool(split_product)
+        self.retime = bool(retime)
         op = signed if signed_operands else unsigned
         super().__init__({
             "a": In(op(a_width)), "b": In(op(b_width)), "valid": In(1), "sub": In(1),
@@ -98,12 +105,12 @@ class MAC(wiring.Component):
     @property
     def latency(self):
         """Cycles from an operation entering to its result in ``acc``."""
-        return self.latency_for(self.pipeline, self.split_product)
+        return self.latency_for(self.pipeline, self.split_product, self.retime)
 
     @staticmethod
-    def latency_for(pipeline, split_product=False):
+    def latency_for(pipeline, split_product=False, retime=False):
         """:attr:`latency` of a MAC with these parameters."""
-        return pipeline + 1 + (1 if split_product else 0)
+        return pipeline + 1 + (1 if split_product else 0) + (2 if retime else 0)
 
     #: Width of the low (unsigned) pieces of a split operand: with a sign bit added they
     #: fit the multiplier's 18-bit signed input.
@@ -155,6 +162,12 @@ class MAC(wiring.Component):
             ctl_r = [Signal.like(c) for c in ctl]
             m.d.sync += [a_r.eq(a), b_r.eq(b)] + [r.eq(c) for r, c in zip(ctl_r, ctl)]
             a, b, ctl = a_r, b_r, ctl_r
+        if self.retime:         # a register by the multiplier (the placer may move it there)
+            a_t = Signal.like(a, name="a_t")
+            b_t = Signal.like(b, name="b_t")
+            ctl_t = [Signal.like(c, name=f"ctl_t{i}") for i, c in enumerate(ctl)]
+            m.d.sync += [a_t.eq(a), b_t.eq(b)] + [r.eq(c) for r, c in zip(ctl_t, ctl)]
+            a, b, ctl = a_t, b_t, ctl_t
         prod = Signal(signed(self.product_width + 1))
         if self.split_product:
             # partial products, one multiplier each, registered; summed the next clock
@@ -179,6 +192,11 @@ class MAC(wiring.Component):
             m.d.sync += prod.eq(a * b)
         p_ctl = [Signal.like(c) for c in ctl]
         m.d.sync += [r.eq(c) for r, c in zip(p_ctl, ctl)]
+        if self.retime:         # ... and one behind it, on the way to the accumulator
+            prod_t = Signal.like(prod, name="prod_t")
+            t_ctl = [Signal.like(c, name=f"prod_ctl_t{i}") for i, c in enumerate(p_ctl)]
+            m.d.sync += [prod_t.eq(prod)] + [r.eq(c) for r, c in zip(t_ctl, p_ctl)]
+            prod, p_ctl = prod_t, t_ctl
         valid, base, shift, sub = p_ctl
         shifted = Signal(signed(self.acc_width))
         if len(self.shifts) == 1:

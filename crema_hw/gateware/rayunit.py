@@ -147,8 +147,10 @@ class RayUnit(wiring.Component):
 
     With three MACs (``macs=3``, no shadows) the unit tests a slot in five clocks: the bus
     carries edge ``k``'s three components a clock, three MACs form their products and two
-    registered adds their sum ``s_k = D . E_k`` (:data:`DOT_STAGES`). The compare of eq. 3
-    stays at fifteen clocks on one multiplier (:class:`Selector`, 2 x 2 limbs): a hit
+    registered adds their sum ``s_k = D . E_k`` (:data:`DOT_STAGES`); each MAC has a
+    register on both sides of its multiplier (:meth:`three_mac_latency`). The compare of
+    eq. 3 stays within fifteen clocks on one multiplier (:class:`Selector`, 2 x 2 limbs,
+    retimed the same way): a hit
     candidate waits in a queue of :data:`HIT_QUEUE_DEPTH` entries until the compare is
     free (a miss is dropped: it cannot be nearer). Hits are rare among ray-slot tests, so
     the queue is nearly always empty; when it holds ``hold_level`` entries the unit raises
@@ -249,10 +251,20 @@ class RayUnit(wiring.Component):
         return MAC.latency_for(MAC_PIPELINE, RayUnit.mac_shape(widths, shadow)[3])
 
     @staticmethod
+    def three_mac_latency(widths):
+        """Latency of each of a three-MAC unit's MACs: :data:`MAC_PIPELINE` stages and a
+        register on each side of the multiplier (``MAC(retime=True)``: 32 units use most of
+        the die's multipliers, and some sit far from their unit)."""
+        return MAC.latency_for(MAC_PIPELINE, RayUnit.mac_shape(widths)[3], retime=True)
+
+    @staticmethod
     def dot_latency(widths, shadow=None, macs=1):
         """Clocks from an edge volume's last word on the bus to ``s``: the MAC's latency,
-        and with three MACs the two adds of their products (:data:`DOT_STAGES`)."""
-        return RayUnit.mac_latency(widths, shadow) + (0 if macs == 1 else DOT_STAGES)
+        and with three MACs (:meth:`three_mac_latency`) the two adds of their products
+        (:data:`DOT_STAGES`)."""
+        if macs == 1:
+            return RayUnit.mac_latency(widths, shadow)
+        return RayUnit.three_mac_latency(widths) + DOT_STAGES
 
     @staticmethod
     def candidate_delay(widths, shadow=None, macs=1):
@@ -277,9 +289,10 @@ class RayUnit(wiring.Component):
 
     @staticmethod
     def compare_latency(widths):
-        """Clocks of a three-MAC unit's compare (eq. 3 on one multiplier, within the
-        fifteen clocks of a one-MAC slot): a queued candidate is taken at most this often."""
-        return plan_limbs(widths.a, widths.b, CLOCKS_PER_SLOT).latency
+        """Clocks of a three-MAC unit's compare (eq. 3 on one multiplier, a register on
+        each side of it, within the fifteen clocks of a one-MAC slot): a queued candidate
+        is taken at most this often."""
+        return Selector.latency_for(widths.a, widths.b, CLOCKS_PER_SLOT, retime=True)
 
     @staticmethod
     def drain_for(widths, shadow=None):
@@ -465,12 +478,13 @@ class RayUnit(wiring.Component):
         a_w, b_w, acc_w, split = self.mac_shape(w)
         macs = []
         for c in range(3):
-            mac = MAC(a_w, b_w, acc_w, pipeline=MAC_PIPELINE, split_product=split)
+            mac = MAC(a_w, b_w, acc_w, pipeline=MAC_PIPELINE, split_product=split,
+                      retime=True)
             m.submodules[f"mac{c}"] = mac
             m.d.comb += [mac.a.eq(bus.e[c]), mac.b.eq(r.cur_d[c]), mac.valid.eq(bus.word),
                          mac.base.eq(MAC.ZERO)]
             macs.append(mac)
-        assert mac.latency == self.mac_latency(w)
+        assert mac.latency == self.three_mac_latency(w)
         pair = Signal(signed(acc_w))
         third = Signal(signed(acc_w))
         dot = Signal(signed(acc_w))
@@ -493,7 +507,7 @@ class RayUnit(wiring.Component):
 
         # eq. 3: the running nearest hit, the selector's output fed back, one compare at a
         # time (``wait`` counts down its clocks)
-        sel = Selector(w.a, w.b, w.id, cycles=CLOCKS_PER_SLOT)
+        sel = Selector(w.a, w.b, w.id, cycles=CLOCKS_PER_SLOT, retime=True)
         m.submodules.sel = sel
         assert sel.latency == self.compare_latency(w)
         fresh = Signal(init=1)      # no hit folded in yet in this tile

@@ -146,6 +146,9 @@ class Selector(wiring.Component):
     cycles : int
         Clocks per macro cycle available for the compare.
     compare_bits : int or None
+    retime : bool
+        The MAC with a register on each side of its multiplier (``MAC(retime=True)``): two
+        of the ``cycles`` go to them (:meth:`latency_for`).
 
     Members
     -------
@@ -156,7 +159,8 @@ class Selector(wiring.Component):
         The nearer record, :attr:`latency` cycles after ``tick``.
     """
 
-    def __init__(self, a_width, b_width, id_width, *, cycles, compare_bits=None):
+    def __init__(self, a_width, b_width, id_width, *, cycles, compare_bits=None,
+                 retime=False):
         if compare_bits is not None and not (2 <= compare_bits <= max(a_width, b_width)):
             raise ValueError(f"compare_bits must be None or 2..{max(a_width, b_width)}, "
                              f"not {compare_bits!r}")
@@ -165,7 +169,8 @@ class Selector(wiring.Component):
         self.compare_bits = compare_bits
         self.op_a = compare_bits or a_width
         self.op_b = compare_bits or b_width
-        self.limbs = plan_limbs(self.op_a, self.op_b, cycles)
+        self.retime = bool(retime)
+        self.limbs = plan_limbs(self.op_a, self.op_b, cycles - self._retime_clocks(retime))
         self.na, self.nb, self.la, self.lb, self.mac_latency = self.limbs
         layout = hit_layout(a_width, b_width, id_width)
         super().__init__({"tick": In(1), "left": In(layout), "right": In(layout),
@@ -179,7 +184,17 @@ class Selector(wiring.Component):
     @property
     def latency(self):
         """Cycles from ``tick`` until ``out`` shows the result (at most ``cycles``)."""
-        return self.limbs.latency
+        return self.limbs.latency + self._retime_clocks(self.retime)
+
+    @staticmethod
+    def _retime_clocks(retime):
+        return MAC.latency_for(1, retime=True) - MAC.latency_for(1) if retime else 0
+
+    @staticmethod
+    def latency_for(a_width, b_width, cycles, retime=False):
+        """:attr:`latency` of an exact selector of these widths and cycles."""
+        extra = Selector._retime_clocks(retime)
+        return plan_limbs(a_width, b_width, cycles - extra).latency + extra
 
     def _narrow(self, m, rec, name):
         """Comb narrowing of one record's (a, b) to compare_bits."""
@@ -204,8 +219,12 @@ class Selector(wiring.Component):
         la, lb, na, nb = self.la, self.lb, self.na, self.nb
         acc_w = self.op_a + self.op_b + 3
         limb = la
-        mac = MAC(la, lb, acc_w, signed_operands=False, acc_shift=limb, sub_at="acc",
-                  pipeline=self.mac_latency - 1)
+        if self.retime:
+            mac = MAC(la, lb, acc_w, signed_operands=False, acc_shift=limb, sub_at="acc",
+                      pipeline=self.mac_latency - 1, retime=True)
+        else:
+            mac = MAC(la, lb, acc_w, signed_operands=False, acc_shift=limb, sub_at="acc",
+                      pipeline=self.mac_latency - 1)
         m.submodules.mac = mac
         l = Signal(layout)
         r = Signal(layout)
