@@ -143,18 +143,25 @@ def test_cxxrtl_torus_grid_frame_cycles():
     assert res["stats"]["frame_cycles"] < 32 * 16 * 15 + 2000
 
 
-def test_cxxrtl_stream_engine_frame_cycles(tmp_path):
+@pytest.mark.parametrize("macs", [1, 3])
+def test_cxxrtl_stream_engine_frame_cycles(tmp_path, macs):
     """A CXXRTL frame of the streaming engine equals the model; the simulated frame takes
-    no more clocks than the design's modeled frame clocks (plus load and setup)."""
+    no more clocks than the design's modeled frame clocks (plus load and setup). With
+    three MACs a unit the frame clocks count the queues' twin, and the frame takes them
+    to within the machine's own few clocks (the rays' way in, the shader's way out)."""
     fs = load_scene(write_scene(tmp_path, star_mesh(6, subdivisions=2), width=64, height=32))
-    design = design_for_scene(fs, engine="stream", units=16)
+    design = design_for_scene(fs, engine="stream", units=16, macs=macs)
     res, want = check_frame(design, "cxxrtl", mode=capture_mode(64, 32))
     assert (want.ids >= 0).sum() >= 200
     from crema_hw.gateware.setup import SlotSetup
     frame = res["stats"]["frame_cycles"]
     budget = design.frame_clocks + SlotSetup.cycles_for(design.config.n_slots)
     load = RayTracer(design).loader.load_cycles
-    assert 0.95 * budget < frame - load <= budget
+    if macs == 1:
+        assert 0.95 * budget < frame - load <= budget
+    else:
+        assert design.queue_clocks > 0
+        assert budget <= frame - load <= budget + 64
 
 
 def test_cxxrtl_random_small_scene_full_640x480_dvi(tmp_path):
