@@ -126,3 +126,20 @@ def test_rom_format_page_lists_the_header():
     kinds = {"s": "signed", "u": "unsigned"}
     assert [(int(i), n, k) for i, n, k in rows] == [
         (i, name, kinds[kind]) for i, (name, kind) in enumerate(HEADER_FIELDS)]
+
+
+def test_readme_quotes_the_three_mac_knots_modeled_clocks():
+    """The README's three-MAC figures are the design's own: the knot on 32 three-MAC units,
+    its modeled frame clocks, the queues' share by their twin, the tests a clock and the
+    clock a gigatest needs."""
+    from crema_hw.scene import load_scene
+    from crema_hw.system import design_for_scene
+    d = design_for_scene(load_scene(os.path.join(ROOT, "crema_hw/scenes/knot.toml")),
+                         engine="stream", units=32, macs=3)
+    text = " ".join(_text("README.md").split())
+    per_clock = d.tests_per_frame / d.frame_clocks
+    for want in (f"{d.frame_clocks:,} clocks a frame by the model",
+                 f"({d.queue_clocks} of them the queues'",
+                 f"{per_clock:.1f} executed tests a clock",
+                 f"10^9 tests/s from {1e3 / per_clock:.0f} MHz"):
+        assert want in text, want
