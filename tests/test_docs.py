@@ -100,7 +100,8 @@ def test_readme_quotes_the_unit_cost_record():
 
 
 @pytest.mark.parametrize("record", ["docs/results/sim-knot.json",
-                                    "docs/results/sim-default.json"])
+                                    "docs/results/sim-default.json",
+                                    "docs/results/sim-knot-u32m3.json"])
 def test_readme_quotes_the_recorded_simulation(record):
     """Every figure the README gives for a recorded whole-frame simulation is the
     record's: the commit, the clocks simulated and modeled, the compile and the whole
