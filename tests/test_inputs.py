@@ -474,7 +474,7 @@ def test_multiplier_estimate_equals_the_stream_build_records():
             continue
         assert stream_multipliers(design) == rec["utilisation"]["dsp"]["used"], path
         seen.add((design.macs, design.shadows))
-    assert {(1, False), (1, True)} <= seen
+    assert {(1, False), (1, True), (3, False)} <= seen
 
 
 @pytest.mark.parametrize("wa,wb,signed_", [(18, 18, 0), (19, 19, 0), (21, 21, 0), (21, 11, 1),
