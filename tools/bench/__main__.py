@@ -236,9 +236,9 @@ def main(argv=None):
           "for a grid) at its frames a second at the clock it met; a grid of the grid tool "
           "(the grid alone) at its fmax, each slot testing its two triangles a ray. "
           "Faded points are stale records.", "",
-          table(tp, ["design", "engine", "units", "macs", "slots", "triangles", "shadows", "lut", "dsp",
-                     "clock_mhz", "fmax_mhz", "tests_per_s", "tests_per_s_at_fmax",
-                     "current"]), "",
+          table(tp, ["design", "engine", "units", "macs", "slots", "triangles", "shadows",
+                     "lut", "dsp", "clock_mhz", "fmax_mhz", "tests_per_s",
+                     "tests_per_s_at_fmax", "current"]), "",
           throughput_note(tp, line, load_unit_cost(), netlist_digest()), "",
           "## 4. Stability where methods fail", "",
           "Rays aimed exactly at shared edges (through edge midpoints) and shared vertices of a "
