@@ -171,18 +171,43 @@ def _git(*args, root=ROOT):
     return r.stdout
 
 
-def _tree_digest(tree, who):
-    """The grid digest of the checkout or exported tree ``tree``, by its own code."""
-    code = "import tools.grid_ecp5 as g; print(g.__file__); print(g.gateware_hash())"
-    r = subprocess.run([sys.executable, "-c", code], cwd=tree, capture_output=True,
-                       text=True, env=dict(os.environ, PYTHONPATH=tree))
+def _run_in_tree(tree, code, who, what, stdin=None):
+    """``code`` run by ``python -c`` in the checkout or exported tree ``tree``, its own
+    packages first on the path; its standard output, or CremaError naming ``who`` and
+    what failed (``what``)."""
+    r = subprocess.run([sys.executable, "-c", code], cwd=tree, input=stdin,
+                       capture_output=True, text=True, env=dict(os.environ, PYTHONPATH=tree))
     if r.returncode != 0:
-        raise CremaError(f"{who}: its grid digest could not be read "
+        raise CremaError(f"{who}: {what} "
                          f"({(r.stderr.strip().splitlines() or ['no output'])[-1]})")
-    where, digest = r.stdout.split()
+    return r.stdout
+
+
+def _own_digest(tree, who, module, call, what):
+    """``module.call()`` of ``tree`` by its own code (checked to be the tree's module)."""
+    code = f"import {module} as m; print(m.__file__); print(m.{call}())"
+    where, digest = _run_in_tree(tree, code, who, what).split()
     if not os.path.realpath(where).startswith(os.path.realpath(tree) + os.sep):
         raise CremaError(f"{who}: its own code was not the one imported ({where})")
     return digest
+
+
+def _tree_digest(tree, who):
+    """The grid digest of the checkout or exported tree ``tree``, by its own code."""
+    return _own_digest(tree, who, "tools.grid_ecp5", "gateware_hash",
+                       "its grid digest could not be read")
+
+
+def _exported_tree(full, root, tmp):
+    """Commit ``full`` of the repository at ``root`` exported into ``tmp``; its path."""
+    import tarfile
+    archive = os.path.join(tmp, "tree.tar")
+    with open(archive, "wb") as f:
+        subprocess.run(["git", "archive", full], cwd=root, stdout=f, check=True)
+    tree = os.path.join(tmp, "tree")
+    with tarfile.open(archive) as t:
+        t.extractall(tree, filter="data")
+    return tree
 
 
 #: Sources that decide how the grid tool runs yosys and nextpnr and what its records hold,
@@ -234,12 +259,9 @@ def plan_config(rec):
 
 def _plan_digests(tree, configs, who):
     """:data:`_PLAN_SCRIPT` run in ``tree`` on ``configs``: key -> build-plan digest."""
-    r = subprocess.run([sys.executable, "-c", _PLAN_SCRIPT], cwd=tree, input=json.dumps(configs),
-                       capture_output=True, text=True, env=dict(os.environ, PYTHONPATH=tree))
-    if r.returncode != 0:
-        raise CremaError(f"{who}: its grid build plans could not be made "
-                         f"({(r.stderr.strip().splitlines() or ['no output'])[-1]})")
-    return json.loads(r.stdout.strip().splitlines()[-1])
+    out = _run_in_tree(tree, _PLAN_SCRIPT, who, "its grid build plans could not be made",
+                       json.dumps(configs))
+    return json.loads(out.strip().splitlines()[-1])
 
 
 @dataclasses.dataclass
@@ -279,7 +301,6 @@ def carry_over(rev, root=ROOT, *, require_clean=True):
     A carried record gets the current digest and a ``carried`` entry naming ``rev``, the
     digest it had and how it was carried. An unclean checkout is refused. Returns a
     :class:`Carry`."""
-    import tarfile
     from crema_hw.errors import atomic_write
     from crema_hw.provenance import import_closure
     who = f"--carry-from {rev}"
@@ -294,12 +315,7 @@ def carry_over(rev, root=ROOT, *, require_clean=True):
     with open(path) as f:
         records = json.load(f)
     with tempfile.TemporaryDirectory(prefix="crema-carry-") as tmp:
-        archive = os.path.join(tmp, "tree.tar")
-        with open(archive, "wb") as f:
-            subprocess.run(["git", "archive", full], cwd=root, stdout=f, check=True)
-        tree = os.path.join(tmp, "tree")
-        with tarfile.open(archive) as t:
-            t.extractall(tree, filter="data")
+        tree = _exported_tree(full, root, tmp)
         old = _tree_digest(tree, who)
         new = _tree_digest(root, "HEAD")
         candidates = [i for i, rec in enumerate(records)
@@ -369,28 +385,15 @@ DESIGN_CARRY_FIXED = ("crema_hw/flow.py",)
 def _design_digest(tree, who):
     """The whole-design digest (:func:`crema_hw.provenance.netlist_digest`) of ``tree``, by
     its own code."""
-    code = ("import crema_hw.provenance as p; print(p.__file__); "
-            "print(p.netlist_digest())")
-    r = subprocess.run([sys.executable, "-c", code], cwd=tree, capture_output=True,
-                       text=True, env=dict(os.environ, PYTHONPATH=tree))
-    if r.returncode != 0:
-        raise CremaError(f"{who}: its design digest could not be read "
-                         f"({(r.stderr.strip().splitlines() or ['no output'])[-1]})")
-    where, digest = r.stdout.split()
-    if not os.path.realpath(where).startswith(os.path.realpath(tree) + os.sep):
-        raise CremaError(f"{who}: its own code was not the one imported ({where})")
-    return digest
+    return _own_digest(tree, who, "crema_hw.provenance", "netlist_digest",
+                       "its design digest could not be read")
 
 
 def _design_plans(tree, commands, who):
     """:data:`_DESIGN_PLAN_SCRIPT` run in ``tree`` on ``commands``: key -> digest."""
-    r = subprocess.run([sys.executable, "-c", _DESIGN_PLAN_SCRIPT], cwd=tree,
-                       input=json.dumps(commands), capture_output=True, text=True,
-                       env=dict(os.environ, PYTHONPATH=tree))
-    if r.returncode != 0:
-        raise CremaError(f"{who}: its design build plans could not be made "
-                         f"({(r.stderr.strip().splitlines() or ['no output'])[-1]})")
-    return json.loads(r.stdout.strip().splitlines()[-1])
+    out = _run_in_tree(tree, _DESIGN_PLAN_SCRIPT, who, "its design build plans could not be made",
+                       json.dumps(commands))
+    return json.loads(out.strip().splitlines()[-1])
 
 
 def _carry_start(rev, root, require_clean):
@@ -417,7 +420,6 @@ def carry_designs(rev, root=ROOT, *, require_clean=True):
     one line; simulation and synthesis records are never carried (re-measure them). A
     carried record gets the current digest and a ``carried`` entry naming ``rev``, the
     digest it had and ``by`` "build plans". Returns a :class:`Carry`."""
-    import tarfile
     from crema_hw.errors import atomic_write
     who = f"--carry-from {rev}"
     full = _carry_start(rev, root, require_clean)
@@ -427,12 +429,7 @@ def carry_designs(rev, root=ROOT, *, require_clean=True):
         raise CremaError(f"{who}: the build's flow changed since: " + ", ".join(changed)
                          + " (re-measure instead)")
     with tempfile.TemporaryDirectory(prefix="crema-carry-") as tmp:
-        archive = os.path.join(tmp, "tree.tar")
-        with open(archive, "wb") as f:
-            subprocess.run(["git", "archive", full], cwd=root, stdout=f, check=True)
-        tree = os.path.join(tmp, "tree")
-        with tarfile.open(archive) as t:
-            t.extractall(tree, filter="data")
+        tree = _exported_tree(full, root, tmp)
         old = _design_digest(tree, who)
         new = _design_digest(root, "HEAD")
         records = [(path, rec) for path, rec in build_records(os.path.join(root, RESULTS))
