@@ -275,3 +275,64 @@ def test_carry_over_keeps_grid_records_only_while_the_grid_builds_the_same(tmp_p
     stream.write_text(stream.read_text() + "\n# uncommitted\n")
     with pytest.raises(CremaError, match="clean git checkout"):
         remeasure.carry_over("HEAD~1", root=str(repo))
+
+
+def test_carry_designs_keeps_build_records_only_while_their_build_plans_stay(tmp_path):
+    """A copy of this project in a fresh repository, with a build record of the torus on
+    two ray units at its whole-design digest. A comment added to the streaming engine
+    changes the digest but not the build: the record is carried, naming the commit and
+    the digest it had. A delay line renamed changes the netlist: the record stays where it
+    was. An edit to the flow is refused in one line, and so is an unclean checkout."""
+    repo = tmp_path / "repo"
+    tracked = subprocess.run(["git", "ls-files", "crema_hw", "boards", "tools"],
+                             cwd=remeasure.ROOT, capture_output=True, text=True,
+                             check=True).stdout.split()
+    for rel in tracked:
+        (repo / rel).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(os.path.join(remeasure.ROOT, rel), repo / rel)
+    code = "from crema_hw.provenance import netlist_digest; print(netlist_digest())"
+    digest = lambda: subprocess.run([sys.executable, "-c", code], cwd=repo, check=True,
+                                    capture_output=True, text=True,
+                                    env=dict(os.environ, PYTHONPATH=str(repo))).stdout.strip()
+    path = repo / remeasure.RESULTS / "torus-u2.json"
+    path.parent.mkdir(parents=True)
+    first = digest()
+    record = {"engine": "stream", "units": 2, "netlist": first, "fmax_mhz": 90.0,
+              "command": "python -m crema_hw.build --board ulx3s --scene "
+                         "crema_hw/scenes/torus.toml --units 2 --record "
+                         "docs/results/torus-u2.json"}
+    path.write_text(json.dumps(record))
+    _git(repo, "init", "-q")
+    _git(repo, "add", "-A")
+    _git(repo, "commit", "-q", "-m", "one")
+    stream = repo / "crema_hw" / "gateware" / "stream.py"
+    stream.write_text("# a line on top: the digest changes, the build does not\n"
+                      + stream.read_text())
+    _git(repo, "commit", "-q", "-am", "two")
+    second = digest()
+    assert second != first
+    c = remeasure.carry_designs("HEAD~1", root=str(repo))
+    assert (c.carried, c.records, c.old, c.new, c.by, c.unequal) == (
+        1, 1, first, second, "build plans", 0)
+    carried = json.loads(path.read_text())
+    assert carried["netlist"] == second and carried["fmax_mhz"] == 90.0
+    assert carried["carried"]["from_netlist"] == first
+    assert carried["carried"]["by"] == "build plans"
+    _git(repo, "commit", "-q", "-am", "three: carried")
+    text = stream.read_text()
+    assert text.count('name="meta_req"') == 1
+    stream.write_text(text.replace('name="meta_req"', 'name="meta_request"'))
+    _git(repo, "commit", "-q", "-am", "four: the engine's netlist changes")
+    before = path.read_text()
+    c = remeasure.carry_designs("HEAD~1", root=str(repo))
+    assert (c.carried, c.records, c.unequal) == (0, 1, 1)
+    assert path.read_text() == before
+    flow = repo / "crema_hw" / "flow.py"
+    flow.write_text(flow.read_text() + "\n# an edit to the flow\n")
+    _git(repo, "commit", "-q", "-am", "five")
+    with pytest.raises(CremaError, match="build's flow changed since: crema_hw/flow.py"):
+        remeasure.carry_designs("HEAD~1", root=str(repo))
+    stream.write_text(stream.read_text() + "\n# uncommitted\n")
+    with pytest.raises(CremaError, match="clean git checkout"):
+        remeasure.carry_designs("HEAD~1", root=str(repo))
+    assert path.read_text() == before
