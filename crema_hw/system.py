@@ -447,10 +447,13 @@ class RayTracer(wiring.Component):
         m.submodules.grid = grid = self.grid
         m.submodules.loader = ld = self.loader
         m.submodules.raygen = rg = RayGenerator(d.width, d.height, qs.rays.frac_bits, w.d)
+        # with three MACs a unit the engine takes most of the die's multipliers and the
+        # shader's are placed far away: registers beside them (Shader's ``retime``)
         m.submodules.shader = sh = Shader(w.a, w.b, w.id, tag_width(d.pixels),
                                           m_width=d.m_width, o_width=d.o_width,
                                           shadows=d.shadows,
-                                          colour_latency=ld.colour_latency)
+                                          colour_latency=ld.colour_latency,
+                                          retime=d.macs != 1)
         # Figure 1, one direction: ROM -> camera -> grid -> shader -> frame buffer
         wiring.connect(m, ld.load, grid.load)
         wiring.connect(m, ld.camera, rg.camera)

@@ -66,14 +66,14 @@ def test_ray_generator_whole_raster_equals_the_model(default_scene):
 
 # ------------------------------------------------------------------ Shader
 
-def shader_case(mode, a, b, ids, back, valid, colours, depth_params):
+def shader_case(mode, a, b, ids, back, valid, colours, depth_params, retime=False):
     """Run records through the Shader; return the RGB565 words in order of their tags."""
     aw = max(1, int(max(a.max(), 1)).bit_length())
     bw = max(1, int(max(b.max(), 1)).bit_length())
     idw = max(1, int(max(len(colours) - 1, 1)).bit_length())
     m, o, g = depth_params
     sh = Shader(aw, bw, idw, 8, m_width=max(16, m.bit_length() + 1),
-                o_width=max(24, o.bit_length() + 1))
+                o_width=max(24, o.bit_length() + 1), retime=retime)
     table = [int(f) | (int(bk) << 16) for f, bk in model.pack_pixel(colours).tolist()]
     out = {}
     n = len(a)
@@ -115,8 +115,13 @@ def shade_model(mode, a, b, ids, back, valid, colours, depth_params):
     return model.pack_pixel(model.shade(hit, colours, bg, mode, depth_params))
 
 
+@pytest.mark.parametrize("retime", [False, True])
 @pytest.mark.parametrize("mode", ["diffuse", "depth"])
-def test_shader_random_records(mode):
+def test_shader_random_records(mode, retime):
+    """Random records against the model; with ``retime`` (the three-MAC designs'
+    shader: a register on each side of its multipliers) two clocks later."""
+    base = Shader(8, 8, 4, 8).latency
+    assert Shader(8, 8, 4, 8, retime=retime).latency == base + (2 if retime else 0)
     rng = np.random.default_rng(1 if mode == "depth" else 2)
     n = 120
     colours = rng.integers(0, 256, (40, 2, 3)).astype(np.uint8)
@@ -126,7 +131,7 @@ def test_shader_random_records(mode):
     back = rng.random(n) < 0.5
     valid = rng.random(n) < 0.8
     params = (7919, 3000, 6)
-    got = shader_case(mode, a, b, ids, back, valid, colours, params)
+    got = shader_case(mode, a, b, ids, back, valid, colours, params, retime)
     assert np.array_equal(got, shade_model(mode, a, b, ids, back, valid, colours, params))
     assert len(np.unique(got)) > 10
 

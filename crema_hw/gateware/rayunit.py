@@ -147,10 +147,10 @@ class RayUnit(wiring.Component):
 
     With three MACs (``macs=3``, no shadows) the unit tests a slot in five clocks: the bus
     carries edge ``k``'s three components a clock, three MACs form their products and two
-    registered adds their sum ``s_k = D . E_k`` (:data:`DOT_STAGES`); each MAC has a
-    register on both sides of its multiplier (:meth:`three_mac_latency`). The compare of
-    eq. 3 stays within fifteen clocks on one multiplier (:class:`Selector`, 2 x 2 limbs,
-    retimed the same way): a hit
+    registered adds their sum ``s_k = D . E_k`` (:data:`DOT_STAGES`; the MACs'
+    latency: :meth:`three_mac_latency`). The compare of eq. 3 stays within fifteen clocks
+    on one multiplier (:class:`Selector`, 2 x 2 limbs, a register on each side of its
+    multiplier: :meth:`compare_latency`): a hit
     candidate waits in a queue of :data:`HIT_QUEUE_DEPTH` entries until the compare is
     free (a miss is dropped: it cannot be nearer). Hits are rare among ray-slot tests, so
     the queue is nearly always empty; when it holds ``hold_level`` entries the unit raises
@@ -252,10 +252,13 @@ class RayUnit(wiring.Component):
 
     @staticmethod
     def three_mac_latency(widths):
-        """Latency of each of a three-MAC unit's MACs: :data:`MAC_PIPELINE` stages and a
-        register on each side of the multiplier (``MAC(retime=True)``: 32 units use most of
-        the die's multipliers, and some sit far from their unit)."""
-        return MAC.latency_for(MAC_PIPELINE, RayUnit.mac_shape(widths)[3], retime=True)
+        """Latency of each of a three-MAC unit's MACs: :data:`MAC_PIPELINE` stages, no
+        register beside the multiplier. Measured on the knot's 32 three-MAC units (LFE5U-85F,
+        nextpnr's static placer): with a register on each side of every eq. 1 multiplier
+        the design took 57,176 flip-flops (68%) and did not legalise; without them 51,522
+        (61%), placed and routed (the compare keeps its registers: without those it was
+        the critical path, its operand 52 columns from its multiplier, 77.8 MHz)."""
+        return MAC.latency_for(MAC_PIPELINE, RayUnit.mac_shape(widths)[3])
 
     @staticmethod
     def dot_latency(widths, shadow=None, macs=1):
@@ -478,8 +481,7 @@ class RayUnit(wiring.Component):
         a_w, b_w, acc_w, split = self.mac_shape(w)
         macs = []
         for c in range(3):
-            mac = MAC(a_w, b_w, acc_w, pipeline=MAC_PIPELINE, split_product=split,
-                      retime=True)
+            mac = MAC(a_w, b_w, acc_w, pipeline=MAC_PIPELINE, split_product=split)
             m.submodules[f"mac{c}"] = mac
             m.d.comb += [mac.a.eq(bus.e[c]), mac.b.eq(r.cur_d[c]), mac.valid.eq(bus.word),
                          mac.base.eq(MAC.ZERO)]

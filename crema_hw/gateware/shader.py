@@ -28,6 +28,15 @@ class Shader(wiring.Component):
 
     Golden twin: :func:`crema_hw.model.shade` followed by :func:`~crema_hw.model.pack_pixel`.
 
+    Parameters
+    ----------
+    retime : bool
+        Each product MAC with a register on both sides of its multipliers
+        (``MAC(retime=True)``, two clocks more). For a design whose engine takes most of
+        the die's multipliers: the shader's are then placed far from it (measured on 32
+        three-MAC ray units, 135 of the 156 multipliers: the shader's product 49 rows
+        from its operand register was the critical path, 80.5 MHz).
+
     Members
     -------
     hits : In(hit_stream)
@@ -47,7 +56,8 @@ class Shader(wiring.Component):
     G_MAX = 16
 
     def __init__(self, a_width, b_width, id_width, tag_width, *, m_width=24, o_width=48,
-                 shadows=False, colour_latency=COLOUR_READ_LATENCY):
+                 shadows=False, colour_latency=COLOUR_READ_LATENCY, retime=False):
+        self.retime = bool(retime)
         # the colour word must arrive before the output register's last stage but one
         if not 1 <= colour_latency <= self.latency - 2:
             raise ValueError(f"the colour read's latency must be 1 to {self.latency - 2} "
@@ -73,7 +83,8 @@ class Shader(wiring.Component):
         """Clocks from a record on ``hits`` to its word on ``pixels``: the two products
         (the MACs' latency), the difference, the clamp flags, eight quotient bits, the
         output register."""
-        return MAC.latency_for(self.MAC_PIPELINE, split_product=True) + 1 + 1 + 8 + 1
+        return (MAC.latency_for(self.MAC_PIPELINE, split_product=True, retime=self.retime)
+                + 1 + 1 + 8 + 1)
 
     def elaborate(self, platform):
         m = Module()
@@ -83,9 +94,9 @@ class Shader(wiring.Component):
         rw = max(aw + self.m_width, bw + self.o_width, bw + self.G_MAX + 8) + 2
         # the products a*M and O*b on two MACs; the colour read in parallel
         mac_a = MAC(aw + 1, self.m_width + 1, rw, pipeline=self.MAC_PIPELINE,
-                    split_product=True)
+                    split_product=True, retime=self.retime)
         mac_b = MAC(self.o_width + 1, bw + 1, rw, pipeline=self.MAC_PIPELINE,
-                    split_product=True)
+                    split_product=True, retime=self.retime)
         m.submodules.mac_am, m.submodules.mac_ob = mac_a, mac_b
         m.d.comb += [mac_a.a.eq(rec.a), mac_a.b.eq(prm.depth_m), mac_a.valid.eq(1),
                      mac_b.a.eq(prm.depth_o), mac_b.b.eq(rec.b), mac_b.valid.eq(1),
