@@ -72,10 +72,16 @@ def queue_inflight(widths, units, branching=4):
     the queue to the last the source starts before it sees ``hold`` (a slot's words, their
     read and way, the candidate, its entry; ``hold`` back through the fan-in tree), one a
     slot at most, slots at least :func:`clocks_per_slot` apart."""
-    cps = clocks_per_slot(3)
-    reach = (cps - 1 + TABLE_LATENCY + bus_depth(units, branching)
-             + RayUnit.candidate_delay(widths, None, 3) + 1)
-    return -(-(reach + fan_in_depth(units, branching)) // cps)
+    entry = _candidate_reach(widths, units, branching) + 1
+    return -(-(entry + fan_in_depth(units, branching)) // clocks_per_slot(3))
+
+
+def _candidate_reach(widths, units, branching):
+    """(three MACs) Clocks from a slot's first word issue to its candidate record: the
+    slot's words, their read (:data:`TABLE_LATENCY`) and way to the units
+    (:func:`bus_depth`), the candidate (:meth:`RayUnit.candidate_delay`)."""
+    return (clocks_per_slot(3) - 1 + TABLE_LATENCY + bus_depth(units, branching)
+            + RayUnit.candidate_delay(widths, None, 3))
 
 
 def queue_timing(widths, units, cluster, branching=4):
@@ -88,8 +94,7 @@ def queue_timing(widths, units, cluster, branching=4):
     cps = clocks_per_slot(3)
     return QueueTiming(
         clocks_per_slot=cps, cluster=cluster,
-        reach=(cps - 1 + TABLE_LATENCY + bus_depth(units, branching)
-               + RayUnit.candidate_delay(widths, None, 3)),
+        reach=_candidate_reach(widths, units, branching),
         gather=fan_in_depth(units, branching),
         hold_level=HIT_QUEUE_DEPTH - queue_inflight(widths, units, branching),
         compare=RayUnit.compare_latency(widths), drain=queue_drain(widths, units, branching))
@@ -315,7 +320,8 @@ class StreamEngine(wiring.Component):
     def hold_level(self):
         """(three MACs) Queue entries at which a unit holds the stream: the queue's depth
         less the candidates that may still arrive (:func:`queue_inflight`)."""
-        return HIT_QUEUE_DEPTH - queue_inflight(self.config.widths, self.units, self.branching)
+        return queue_timing(self.config.widths, self.units, self.cluster,
+                            self.branching).hold_level
 
     @property
     def bus_depth(self):
