@@ -203,6 +203,25 @@ def _git(cwd, *args):
                    check=True, capture_output=True)
 
 
+def _project_copy(tmp_path):
+    """This project's tracked code (crema_hw, boards, tools) copied to a new folder; its path."""
+    repo = tmp_path / "repo"
+    tracked = subprocess.run(["git", "ls-files", "crema_hw", "boards", "tools"],
+                             cwd=remeasure.ROOT, capture_output=True, text=True,
+                             check=True).stdout.split()
+    for rel in tracked:
+        (repo / rel).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(os.path.join(remeasure.ROOT, rel), repo / rel)
+    return repo
+
+
+def _printed_in(repo, code):
+    """What ``code`` prints when run by the copy's own packages."""
+    return subprocess.run([sys.executable, "-c", code], cwd=repo, check=True,
+                          capture_output=True, text=True,
+                          env=dict(os.environ, PYTHONPATH=str(repo))).stdout.strip()
+
+
 def test_carry_over_keeps_grid_records_only_while_the_grid_builds_the_same(tmp_path):
     """A copy of this project in a fresh repository. An edit to the streaming engine
     (outside the grid tool's import closure) leaves the grid digest as it was. A new
@@ -211,18 +230,10 @@ def test_carry_over_keeps_grid_records_only_while_the_grid_builds_the_same(tmp_p
     grid that moves its code but builds the same (a line added on top) is carried by the
     build plans; one that changes the grid's netlist (a register renamed) leaves the
     record stale; one to the flow is refused, and so is an unclean checkout."""
-    repo = tmp_path / "repo"
-    tracked = subprocess.run(["git", "ls-files", "crema_hw", "boards", "tools"],
-                             cwd=remeasure.ROOT, capture_output=True, text=True,
-                             check=True).stdout.split()
-    for rel in tracked:
-        (repo / rel).parent.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(os.path.join(remeasure.ROOT, rel), repo / rel)
+    repo = _project_copy(tmp_path)
     (repo / remeasure.GRID_RECORDS).parent.mkdir(parents=True)
-    code = "import tools.grid_ecp5 as g; print(g.gateware_hash())"
-    digest = lambda: subprocess.run([sys.executable, "-c", code], cwd=repo, check=True,
-                                    capture_output=True, text=True,
-                                    env=dict(os.environ, PYTHONPATH=str(repo))).stdout.strip()
+    digest = lambda: _printed_in(repo, "import tools.grid_ecp5 as g; "
+                                       "print(g.gateware_hash())")
     records = lambda: json.loads((repo / remeasure.GRID_RECORDS).read_text())
     first = digest()
     grid = [_grid(slots=4, coord_bits=8, dir_bits=8, gateware=first), _grid(slots=16)]
@@ -283,17 +294,9 @@ def test_carry_designs_keeps_build_records_only_while_their_build_plans_stay(tmp
     changes the digest but not the build: the record is carried, naming the commit and
     the digest it had. A delay line renamed changes the netlist: the record stays where it
     was. An edit to the flow is refused in one line, and so is an unclean checkout."""
-    repo = tmp_path / "repo"
-    tracked = subprocess.run(["git", "ls-files", "crema_hw", "boards", "tools"],
-                             cwd=remeasure.ROOT, capture_output=True, text=True,
-                             check=True).stdout.split()
-    for rel in tracked:
-        (repo / rel).parent.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(os.path.join(remeasure.ROOT, rel), repo / rel)
-    code = "from crema_hw.provenance import netlist_digest; print(netlist_digest())"
-    digest = lambda: subprocess.run([sys.executable, "-c", code], cwd=repo, check=True,
-                                    capture_output=True, text=True,
-                                    env=dict(os.environ, PYTHONPATH=str(repo))).stdout.strip()
+    repo = _project_copy(tmp_path)
+    digest = lambda: _printed_in(repo, "from crema_hw.provenance import netlist_digest; "
+                                       "print(netlist_digest())")
     path = repo / remeasure.RESULTS / "torus-u2.json"
     path.parent.mkdir(parents=True)
     first = digest()
