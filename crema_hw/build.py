@@ -69,8 +69,9 @@ def choose_design(fs, args, capacity):
         raise CremaError("--units sizes the streaming engine; it does not apply to the "
                          "grid engine")
     refusals = []
-    if engine == "auto" and (fs.shadows or units is not None):
-        engine = "stream"           # only the streaming engine casts shadows; --units sizes it
+    if engine == "auto" and (fs.shadows or units is not None or args.macs == 4):
+        engine = "stream"    # only the streaming engine casts shadows; --units sizes it; and
+        #                      four MACs are a ray unit's
     if engine in ("auto", "grid"):
         design = design_for_scene(fs, capacity=capacity, macs=args.macs)
         try:
@@ -260,9 +261,10 @@ def main(argv=None):
                    help="capacity design: coordinate precision, 4-18")
     p.add_argument("--dir-bits", type=int,
                    help="capacity design: direction precision, 4-18")
-    p.add_argument("--macs", type=int, default=None, choices=[1, 3],
+    p.add_argument("--macs", type=int, default=None, choices=[1, 3, 4],
                    help="MACs per nano processor (grid) or ray unit (streaming engine): 1 "
-                        "(15 clocks per ray or slot) or 3 (5; no shadows) (default 1)")
+                        "(15 clocks per ray or slot), 3 (5; no shadows) or, for ray units "
+                        "only, 4 (4 clocks a slot, the compare in LUTs) (default 1)")
     p.add_argument("--engine", choices=["auto", "grid", "stream"], default=None,
                    help="geometry engine: the CREMA grid (one nano processor per slot), "
                         "the streaming engine (ray units, slot tables in block RAM), or "

@@ -129,6 +129,13 @@ SHADOW_LUT_FIXED = 2300
 #: their parts (two accumulators and two adds of about 30 bits, about 20 LUT RAM blocks),
 #: before the first three-MAC build.
 THREE_MAC_UNIT_LUT = 300
+#: The same for a four-MAC unit (a fourth MAC, its operand's multiplexer, ``s_4`` and its
+#: sum with ``s_3``; the selector in LUTs, :class:`~crema_hw.gateware.selector.
+#: SerialSelector`, instead of on a multiplier): the three-MAC unit's and the 66 LUTs more
+#: that ``tools.unit_cost`` measured for a four-MAC unit at the knot's widths (1,211
+#: against 1,145; its compare 331 LUTs against 360 and a multiplier), rounded up, before
+#: the first four-MAC build.
+FOUR_MAC_UNIT_LUT = 370
 SHADOW_UNIT_LUT = 100
 
 
@@ -154,8 +161,10 @@ def stream_memories(design):
     t2c = (ebr_blocks(1 << w.id, max(1, (clusters - 1).bit_length()))
            if design.shadow is not None else 0)
     if design.macs != 1:      # three columns of eight words a slot (E_COLUMN_STRIDE)
-        from .gateware.stream import E_COLUMN_STRIDE
+        from .gateware.stream import E4_STRIDE, E_COLUMN_STRIDE
         etab = 3 * ebr_blocks(s * E_COLUMN_STRIDE, uw.e)
+        if design.macs == 4:  # and edge 4's column, four words a slot
+            etab += ebr_blocks(s * E4_STRIDE, uw.e)
     else:
         etab = ebr_blocks(t * s * SLOT_STRIDE, uw.e)
     return (ebr_blocks(s * SLOT_STRIDE, vert) + etab
@@ -166,7 +175,8 @@ def stream_memories(design):
 def unit_multipliers(design):
     """Multipliers of one ray unit of a streaming-engine design: its MAC (``E[k][c] *
     D[c]``, split into pieces for the shadow pass's wide operands), its selector's MAC
-    (eq. 3 limbs) and, with shadows, its shadow compare's."""
+    (eq. 3 limbs; none with four MACs, whose selector is in LUTs) and, with shadows, its
+    shadow compare's."""
     from .gateware.mac import MAC
     from .gateware.rayunit import CLOCKS_PER_SLOT, RayUnit
     from .gateware.selector import plan_limbs
@@ -183,6 +193,8 @@ def unit_multipliers(design):
     if sw is not None:      # the shadow compare's limb MAC (RayUnit)
         mac += multiplier_tiles(18, 18)
     mac *= design.macs if design.engine == "stream" else 1    # three MACs: one a component
+    if design.macs == 4:
+        return mac
     return mac + multiplier_tiles(min(limbs.la, w.a), min(limbs.lb, w.b))
 
 
@@ -206,7 +218,7 @@ def stream_estimate(design):
     if design.shadow is not None:
         lut += SHADOW_LUT_FIXED + design.units * SHADOW_UNIT_LUT
     if design.macs != 1:
-        lut += design.units * THREE_MAC_UNIT_LUT
+        lut += design.units * (FOUR_MAC_UNIT_LUT if design.macs == 4 else THREE_MAC_UNIT_LUT)
     ebr = _ebr(len(design.words), design.width * design.height) + stream_memories(design)
     return {"lut": int(lut), "dsp": stream_multipliers(design), "ebr": ebr}
 

@@ -144,7 +144,7 @@ class Design:
         from .model import ray_directions
         from .model.stream import stream_clocks
         qs = self.qscene
-        timing = queue_timing(self.config.widths, self.units, self.cluster)
+        timing = queue_timing(self.config.widths, self.units, self.cluster, macs=self.macs)
         return stream_clocks(qs.slots, qs.slot_ids, qs.eye, ray_directions(qs.rays),
                              self.masks, self.units, self.cluster, timing)
 
@@ -158,7 +158,7 @@ class Design:
         return (int(sum(int(n) * tile_clocks(w, self.units, self.cluster, int(c),
                                              macs=self.macs)
                         for c, n in zip(clusters, counts)))
-                + self.queue_clocks + queue_drain(w, self.units) + self.units)
+                + self.queue_clocks + queue_drain(w, self.units, macs=self.macs) + self.units)
 
     @functools.cached_property
     def shadow_clusters(self):
@@ -294,7 +294,7 @@ def design_for_scene(fscene, *, n_slots=None, capacity=None, macs=1, compare_bit
         if compare_bits is not None:
             raise CremaError("the streaming engine compares exactly (no compare narrowing)")
         if macs != 1 and fscene.shadows:
-            raise CremaError(f"{fscene.source}: ray units with three MACs cast no shadows "
+            raise CremaError(f"{fscene.source}: ray units with {macs} MACs cast no shadows "
                              f"(--macs 1, or [shading] shadows = false)")
         if units is None:
             units = fscene.units or STREAM_UNITS
@@ -311,6 +311,9 @@ def design_for_scene(fscene, *, n_slots=None, capacity=None, macs=1, compare_bit
         if qs.n_slots % cluster:            # pad to whole clusters
             qs = quantise(fscene, n_slots=-(-qs.n_slots // cluster) * cluster)
     else:
+        if macs not in (1, 3):
+            raise CremaError(f"a nano processor has 1 or 3 MACs, not {macs} (four MACs are "
+                             f"a ray unit's: --engine stream)")
         qs = quantise(fscene, n_slots=n_slots)
     if engine == "stream":
         from .model.stream import cluster_order

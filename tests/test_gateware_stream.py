@@ -85,7 +85,7 @@ def widest(*ws):
     return type(ws[0])(**{k: max(getattr(w, k) for w in ws) for k in ws[0].as_dict()})
 
 
-@pytest.mark.parametrize("macs", [1, 3])
+@pytest.mark.parametrize("macs", [1, 3, 4])
 def test_stream_unculled_two_eyes(tmp_path, macs):
     """Every cluster for every tile; a second frame with a moved eye re-runs the setup.
     With three MACs a unit, in a third of the clocks a slot."""
@@ -96,7 +96,7 @@ def test_stream_unculled_two_eyes(tmp_path, macs):
     rays = model.ray_directions(qs.rays)
     dut, res = check(w, [(qs.slots, qs.slot_ids, qs.eye, rays),
                          (qs.slots, qs.slot_ids, eye2, rays)], units=4, cluster=2, macs=macs)
-    if macs == 3:
+    if macs != 1:
         from crema_hw.model.stream import queue_delay, stream_candidates
         for f, eye in enumerate((qs.eye, eye2)):
             delay = [queue_delay(v, dut.queue_timing) for v in
@@ -106,7 +106,7 @@ def test_stream_unculled_two_eyes(tmp_path, macs):
     assert sum(h[1][0] for h in res[1][0]) >= 12
 
 
-@pytest.mark.parametrize("macs", [1, 3])
+@pytest.mark.parametrize("macs", [1, 3, 4])
 def test_stream_culled_equals_unculled(tmp_path, macs):
     """The cull table of the model's culling: the frame is the unculled one, bit for bit,
     and it takes fewer clocks. With three MACs a unit, each tile takes the clocks the
@@ -125,7 +125,7 @@ def test_stream_culled_equals_unculled(tmp_path, macs):
     dut_all, res_all = check(w, [(slots, ids, qs.eye, rays)], units=8, cluster=4, macs=macs)
     assert res[0][1] < res_all[0][1]
     assert sum(h[1][0] for h in res[0][0]) >= 12
-    if macs == 3:
+    if macs != 1:
         from crema_hw.model.stream import queue_delay, stream_candidates
         for d, m in ((dut, masks), (dut_all, None)):
             delay = [queue_delay(v, d.queue_timing) for v in
@@ -225,8 +225,9 @@ def stacked_quads(n, tie=True):
     return trimesh.Trimesh(np.array(verts), np.array(faces), process=False)
 
 
-def test_stream_three_macs_hold_the_stream(tmp_path):
-    """Three MACs a unit, every ray meeting every slot: the hit queues fill faster than
+@pytest.mark.parametrize("macs", [3, 4])
+def test_stream_queued_units_hold_the_stream(tmp_path, macs):
+    """Three or four MACs a unit, every ray meeting every slot: the hit queues fill faster than
     their compares empty them, so the units hold the stream; no queue overflows, every
     record equals the model's (the exact tie included), and the frame's clocks are the
     count without queues plus what the golden twin of the queues
@@ -239,7 +240,7 @@ def test_stream_three_macs_hold_the_stream(tmp_path):
     rays = model.ray_directions(qs.rays)
     units, cluster = 4, 2
     dut, res = check(w, [(qs.slots, qs.slot_ids, qs.eye, rays)], units=units,
-                     cluster=cluster, macs=3)
+                     cluster=cluster, macs=macs)
     got, cyc = res[0]
     assert sum(h[1][0] for h in got) >= 0.9 * len(got)     # nearly every ray hits
     assert dut.queue_peak >= dut.hold_level                # the hold was needed
@@ -262,26 +263,30 @@ def assert_tile_clocks(dut, units, delay, clusters=None, frame=0):
 
 
 def test_three_mac_units_are_checked(tmp_path):
-    """A ray unit has one MAC or three, three only without shadows, and a hold level
-    within its queue; the engine's drain is exactly long enough for the twin."""
+    """A ray unit has one MAC, three or four, three and four only without shadows, and a
+    hold level within its queue; the engine's drain is exactly long enough for the twin,
+    and a four-MAC unit's slot takes four clocks and its compare no multiplier's."""
     from crema_hw.gateware.rayunit import HIT_QUEUE_DEPTH, RayUnit
     from crema_hw.widths import derive_shadow_widths
     fs = load_scene(write_scene(tmp_path, star_mesh(3, subdivisions=0), width=8, height=4,
                                 light="position = [-0.7, 0.4, 3.0]"))
     qs = quantise(fs, n_slots=10)
     w, sw = derive_widths(qs), derive_shadow_widths(qs)
-    with pytest.raises(ValueError, match="1 or 3 MACs, not 2"):
+    with pytest.raises(ValueError, match="1, 3 or 4 MACs, not 2"):
         RayUnit(w, 0, 4, 8, macs=2)
-    with pytest.raises(ValueError, match="casts no shadows"):
-        RayUnit(w, 0, 4, 8, sw, macs=3, hold_level=4)
-    for bad in (None, 0, HIT_QUEUE_DEPTH + 1):
-        with pytest.raises(ValueError, match="hold_level"):
-            RayUnit(w, 0, 4, 8, macs=3, hold_level=bad)
-    cfg = GridConfig(10, w, 12, 12)
-    with pytest.raises(ValueError, match="cast no shadows"):
-        StreamEngine(cfg, units=4, cluster=2, shadow=sw, macs=3)
-    for units in (1, 4, 32, 64):
-        t = StreamEngine(GridConfig(10, w, 12, 12), units=units, cluster=2,
-                         macs=3).queue_timing
-        assert t.drain == t.reach - t.clocks_per_slot + 2 + t.gather
-        assert 1 <= t.hold_level < HIT_QUEUE_DEPTH and t.clocks_per_slot == 5
+    for macs in (3, 4):
+        with pytest.raises(ValueError, match=f"with {macs} MACs casts no shadows"):
+            RayUnit(w, 0, 4, 8, sw, macs=macs, hold_level=4)
+        for bad in (None, 0, HIT_QUEUE_DEPTH + 1):
+            with pytest.raises(ValueError, match="hold_level"):
+                RayUnit(w, 0, 4, 8, macs=macs, hold_level=bad)
+        cfg = GridConfig(10, w, 12, 12)
+        with pytest.raises(ValueError, match="cast no shadows"):
+            StreamEngine(cfg, units=4, cluster=2, shadow=sw, macs=macs)
+        for units in (1, 4, 32, 64):
+            t = StreamEngine(GridConfig(10, w, 12, 12), units=units, cluster=2,
+                             macs=macs).queue_timing
+            assert t.drain == t.reach - t.clocks_per_slot + 2 + t.gather
+            assert 1 <= t.hold_level < HIT_QUEUE_DEPTH
+            assert t.clocks_per_slot == {3: 5, 4: 4}[macs]
+            assert t.compare == (w.b + 3 if macs == 4 else RayUnit.compare_latency(w))

@@ -100,6 +100,44 @@ def test_selector_exact_ties_and_invalid_inputs():
         assert same(g, model_select(*c))
 
 
+@settings(max_examples=80, deadline=None)
+@given(st.lists(st.tuples(rec, rec), min_size=1, max_size=4))
+def test_serial_selector_is_eq3(pairs):
+    """The four-MAC unit's compare, shift and add in LUTs: the same records as the model's
+    selector, one compare every :attr:`latency` clocks, its output fed to nothing."""
+    from crema_hw.gateware.selector import SerialSelector
+    dut = SerialSelector(AW, BW, IW)
+    assert dut.latency == SerialSelector.latency_for(AW, BW) == BW + 3
+    got = run_selecting(dut, [list(p) for p in pairs], dut.latency)
+    for (l, r), g in zip(pairs, got):
+        assert same(g, model_select(l, r))
+
+
+def test_serial_selector_ties_extremes_and_invalid_inputs():
+    """Exact ties (the lower id wins, either side), the largest and smallest operands
+    (the difference of the products at its extremes, and one that is zero only in the
+    bits shifted out), and invalid inputs."""
+    from crema_hw.gateware.selector import SerialSelector
+    top_a, top_b = (1 << AW) - 1, (1 << BW) - 1
+    same_t = [(True, 6, 4, 9, False), (True, 3, 2, 4, True)]
+    cases = [same_t, same_t[::-1],
+             [(True, top_a, 1, 1, 0), (True, 1, top_b, 2, 0)],
+             [(True, 1, top_b, 2, 0), (True, top_a, 1, 1, 0)],
+             [(True, top_a, top_b, 5, 0), (True, top_a, top_b, 3, 1)],
+             [(True, top_a, top_b, 3, 0), (True, top_a, top_b - 1, 5, 1)],
+             # a_l b_r - a_r b_l = 1 (only the lowest bit differs)
+             [(True, 2, 3, 1, 0), (True, 1, 1, 0, 0)], [(True, 1, 1, 0, 0), (True, 2, 3, 1, 0)],
+             [(False, 0, 0, 0, 0), (True, 5, 7, 3, 0)], [(True, 5, 7, 3, 0), (False, 0, 0, 0, 0)],
+             [(False, 0, 0, 1, 0)] * 2]
+    dut = SerialSelector(AW, BW, IW)
+    got = run_selecting(dut, cases, dut.latency)
+    assert got[0][3] == 4 and got[1][3] == 4 and got[4][3] == 3 and not got[-1][0]
+    for c, g in zip(cases, got):
+        assert same(g, model_select(*c)), (c, g)
+    with pytest.raises(ValueError, match="b_width must be a positive integer"):
+        SerialSelector(AW, 0, IW)
+
+
 @pytest.mark.parametrize("n", [1, 2, 3, 5, 6, 7])
 def test_tree_any_slot_count_full_throughput(n):
     rng = np.random.default_rng(n)

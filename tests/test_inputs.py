@@ -407,7 +407,11 @@ def test_a_scene_too_big_for_both_engines_names_what_fits_for_each(tmp_path):
 @pytest.mark.parametrize("args,needle", [
     (["--engine", "stream", "--units", "12"], "--units must be a power of two"),
     (["--engine", "grid", "--units", "8"], "does not apply to the grid engine"),
-    (["--engine", "stream", "--macs", "3"], "three MACs cast no shadows"),
+    (["--engine", "stream", "--macs", "3"], "3 MACs cast no shadows"),
+    (["--engine", "stream", "--macs", "4"], "4 MACs cast no shadows"),
+    (["--engine", "grid", "--macs", "4", "--scene", os.path.join(
+        os.path.dirname(__file__), "..", "crema_hw", "scenes", "knot.toml")],
+     "a nano processor has 1 or 3 MACs, not 4"),
 ])
 def test_engine_option_refusals(args, needle):
     here = os.path.dirname(__file__)

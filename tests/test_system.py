@@ -143,11 +143,11 @@ def test_cxxrtl_torus_grid_frame_cycles():
     assert res["stats"]["frame_cycles"] < 32 * 16 * 15 + 2000
 
 
-@pytest.mark.parametrize("macs", [1, 3])
+@pytest.mark.parametrize("macs", [1, 3, 4])
 def test_cxxrtl_stream_engine_frame_cycles(tmp_path, macs):
     """A CXXRTL frame of the streaming engine equals the model; the simulated frame takes
     no more clocks than the design's modeled frame clocks (plus load and setup). With
-    three MACs a unit the frame clocks count the queues' twin, and the frame takes them
+    three or four MACs a unit the frame clocks count the queues' twin, and the frame takes them
     to within the machine's own few clocks (the rays' way in, the shader's way out)."""
     fs = load_scene(write_scene(tmp_path, star_mesh(6, subdivisions=2), width=64, height=32))
     design = design_for_scene(fs, engine="stream", units=16, macs=macs)

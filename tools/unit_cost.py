@@ -1,6 +1,6 @@
 """Where a ray unit's LUTs go, and what a gigatest would take: ``python -m tools.unit_cost``.
 
-``python -m tools.unit_cost [SCENE ...] [--units N] [--macs 1|3] [--out DIR] [--record FILE.json]``
+``python -m tools.unit_cost [SCENE ...] [--units N] [--macs 1|3|4] [--out DIR] [--record FILE.json]``
 synthesises, for each scene (default: the embedded scene and ``crema_hw/scenes/knot.toml``),
 one ray unit of the streaming engine at the scene's own widths
 (:class:`crema_hw.gateware.RayUnit`), and its eq. 3 compare alone (the unit's
@@ -10,8 +10,9 @@ place and route). It prints each one's LUTs (a ``CCU2C`` counts two, as nextpnr 
 them), flip-flops and multipliers, the compare's share of the unit, and the arithmetic of
 the issue's goal of 10^9 executed ray-triangle tests a second: a unit tests the two
 triangles of a slot in :data:`~crema_hw.gateware.rayunit.CLOCKS_PER_SLOT` clocks at most
-(five with ``--macs 3``: :func:`peak_tests_per_clock`, an upper bound: a tile's swap and
-drain are not counted),
+(five with ``--macs 3``, four with ``--macs 4``, whose compare is the
+:class:`~crema_hw.gateware.selector.SerialSelector` in LUTs: :func:`peak_tests_per_clock`,
+an upper bound: a tile's swap and drain are not counted),
 so the units a gigatest needs at a clock, and their LUTs and multipliers against the
 LFE5U-85F's, follow; also with the compare taken out of every unit, the most that sharing
 one compare among units could save. From the golden model it counts the compares a frame
@@ -188,10 +189,10 @@ def measure_scene(scene, work, units=None, macs=1):
     the scene's own; ``macs`` MACs a unit) and its compare alone; returns the figures as
     a dict."""
     from crema_hw.gateware import RayUnit, Selector
-    from crema_hw.gateware.selector import ShadowCompare
+    from crema_hw.gateware.selector import SerialSelector, ShadowCompare
     from crema_hw.gateware.rayunit import CLOCKS_PER_SLOT, unit_widths
-    from crema_hw.resources import (SHADOW_UNIT_LUT, THREE_MAC_UNIT_LUT, UNIT_LUT,
-                                    UNIT_LUT_PER_BIT, unit_multipliers)
+    from crema_hw.resources import (FOUR_MAC_UNIT_LUT, SHADOW_UNIT_LUT, THREE_MAC_UNIT_LUT,
+                                    UNIT_LUT, UNIT_LUT_PER_BIT, unit_multipliers)
     from crema_hw.scene import load_scene
     from crema_hw.system import design_for_scene
     design = design_for_scene(load_scene(scene), engine="stream", units=units, macs=macs)
@@ -203,11 +204,13 @@ def measure_scene(scene, work, units=None, macs=1):
     else:
         tag += f"_{macs}mac"
         from crema_hw.gateware.stream import queue_timing
-        ray_unit = RayUnit(w, 0, design.units, 16, macs=macs,
-                           hold_level=queue_timing(w, design.units, design.cluster).hold_level)
+        timing = queue_timing(w, design.units, design.cluster, macs=macs)
+        ray_unit = RayUnit(w, 0, design.units, 16, macs=macs, hold_level=timing.hold_level)
     unit = _synthesise(ray_unit, f"unit_{tag}", work)
+    # the unit's compare: eq. 3 on a multiplier, or (four MACs) in LUTs
     selector = Selector(w.a, w.b, w.id, cycles=CLOCKS_PER_SLOT)
-    compare = _synthesise(selector, f"selector_{tag}", work)
+    compare = _synthesise(SerialSelector(w.a, w.b, w.id) if macs == 4 else selector,
+                          f"selector_{tag}", work)
     if sw is not None:
         shadow = _synthesise(ShadowCompare(uw.a, w.b, uw.b, cycles=CLOCKS_PER_SLOT),
                              f"shadow_compare_{tag}", work)
@@ -215,7 +218,7 @@ def measure_scene(scene, work, units=None, macs=1):
     progress(f"[unit cost] {tag}: counting the compares a frame needs (golden model)")
     demand = compare_demand(design)
     estimate = (UNIT_LUT + UNIT_LUT_PER_BIT * uw.b + (SHADOW_UNIT_LUT if sw is not None else 0)
-                + (THREE_MAC_UNIT_LUT if macs != 1 else 0))
+                + {1: 0, 3: THREE_MAC_UNIT_LUT, 4: FOUR_MAC_UNIT_LUT}[macs])
     return {"scene": scene or "embedded default",
             "scene_triangles": int(design.qscene.n_used), "units": design.units,
             "macs": macs, "peak_tests_per_clock": round(peak_tests_per_clock(macs), 6),
@@ -269,7 +272,7 @@ def main(argv=None):
                         "crema_hw/scenes/knot.toml)")
     p.add_argument("--units", type=int,
                    help="ray units of each design (a power of two; default: each scene's)")
-    p.add_argument("--macs", type=int, choices=(1, 3), default=1,
+    p.add_argument("--macs", type=int, choices=(1, 3, 4), default=1,
                    help="MACs per ray unit: 1 (a slot in 15 clocks) or 3 (in 5; no "
                         "shadows) (default 1)")
     p.add_argument("--out", help="folder for the RTLIL and yosys logs (default: temporary)")

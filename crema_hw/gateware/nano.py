@@ -444,21 +444,33 @@ def build_denominators(m, p, widths):
     """Eq. 2's denominators from the edge volumes, adds only:
     ``b1 = s_AB + s_BC + s_CA`` and ``b2 = -s_BC + s_BD + s_DC``, with the sign flags
     of every edge volume collected per triangle for the hit rule. The edge volume and
-    its negation are registered beside the sums (the MAC may sit far away)."""
+    its negation are registered beside the sums (the MAC may sit far away).
+
+    With ``p.s4`` (the four-MAC ray unit: ``value``, ``ge``, ``le`` of ``s_DC``, held from
+    before ``s_BD`` arrives until after it) the volumes come for edges 0 to 3 only, and
+    ``s_BD + s_DC`` (registered beside ``s``) completes ``b2`` in the step of ``s_BD``."""
     w = widths
     last = p.macs[-1]
+    four = getattr(p, "s4", None)
+    last_k = 4 if four is None else 3
     s = Signal(signed(w.s))
     minus_s = Signal(signed(w.s + 1))
     s_valid = Signal()
     k = Signal(range(5))
     m.d.sync += [s.eq(last.acc), minus_s.eq(-last.acc), s_valid.eq(p.rtag_valid[-1]),
                  k.eq(p.rtag_k[-1])]
+    if four is None:
+        s_tail = s              # what k >= 3 adds to b2
+    else:
+        s_tail = Signal(signed(w.s + 1), name="s_bd_dc")
+        m.d.sync += s_tail.eq(last.acc + four.value)
     s_zero = Signal()
     s_neg = Signal()
     m.d.comb += [s_zero.eq(s == 0), s_neg.eq(s < 0)]
     s_ge = Signal()   # s >= 0
     s_le = Signal()   # s <= 0
     m.d.comb += [s_ge.eq(~s_neg), s_le.eq(s_neg | s_zero)]
+    tail_ge, tail_le = (s_ge, s_le) if four is None else (s_ge & four.ge, s_le & four.le)
     b1 = Signal(signed(w.b))
     b2 = Signal(signed(w.b))
     p.ge1, p.le1, p.ge2, p.le2, p.sbc0 = (Signal(name=n) for n in
@@ -469,7 +481,7 @@ def build_denominators(m, p, widths):
     b1_next = Signal(signed(w.b))
     b2_next = Signal(signed(w.b))
     m.d.comb += [b1_next.eq(Mux(k == 0, 0, b1) + s),
-                 b2_next.eq(Mux(k == 1, 0, b2) + Mux(k == 1, minus_s, s))]
+                 b2_next.eq(Mux(k == 1, 0, b2) + Mux(k == 1, minus_s, s_tail))]
     # when a b is complete (b1 after s_CA, b2 after s_DC) its sign flags are
     # registered: the hit rule then reads flags only. b1 and b2 still hold the ray's
     # values in the cycle after the last edge volume, when the record is registered.
@@ -487,13 +499,13 @@ def build_denominators(m, p, widths):
             m.d.sync += [b1.eq(b1_next), ge1.eq(Mux(k == 0, 1, ge1) & s_ge),
                          le1.eq(Mux(k == 0, 1, le1) & s_le)]
         with m.If((k == 1) | (k >= 3)):
-            m.d.sync += [b2.eq(b2_next), ge2.eq(Mux(k == 1, s_le, ge2 & s_ge)),
-                         le2.eq(Mux(k == 1, s_ge, le2 & s_le))]
+            m.d.sync += [b2.eq(b2_next), ge2.eq(Mux(k == 1, s_le, ge2 & tail_ge)),
+                         le2.eq(Mux(k == 1, s_ge, le2 & tail_le))]
         with m.If(k == 1):
             m.d.sync += p.sbc0.eq(s_zero)
         with m.If(k == 2):
             m.d.sync += complete(0, b1_next)
-        with m.If(k == 4):
+        with m.If(k == last_k):
             m.d.sync += complete(1, b2_next)
             m.d.sync += p.fin.eq(1)
 

@@ -13,12 +13,12 @@ from .mac import MAC
 from .pipeline import delay_line
 from .nano import build_denominators, build_hit_rule, build_pair_choice, ray_program
 from .records import hit_layout, vec3
-from .selector import Selector, ShadowCompare, plan_limbs
+from .selector import Selector, SerialSelector, ShadowCompare, plan_limbs
 from .setup import meta_layout
 
 __all__ = ["RayUnit", "bus_layout", "chain_layout", "probe_layout", "unit_widths",
            "clocks_per_slot", "CLOCKS_PER_SLOT", "META_DELAY", "PREP_STEPS", "DOT_STAGES",
-           "HIT_QUEUE_DEPTH", "UNIT_MACS"]
+           "HIT_QUEUE_DEPTH", "UNIT_MACS", "FOUR_MAC_PROGRAM"]
 
 #: Clocks per slot in a ray unit: the fifteen products ``D[c] * E[k][c]`` of eq. 1 on one
 #: MAC, one edge-term component per clock (the order of ``ray_program(1)``).
@@ -32,8 +32,15 @@ META_DELAY = 12
 #: Register stages of the ray unit's MAC (operands registered).
 MAC_PIPELINE = 2
 
-#: MACs a ray unit may have: one (15 clocks a slot) or three (5 clocks a slot).
-UNIT_MACS = (1, 3)
+#: MACs a ray unit may have: one (15 clocks a slot), three (5) or four (4).
+UNIT_MACS = (1, 3, 4)
+
+#: The four-MAC unit's program: per clock of a slot, the ``(edge, component)`` of each
+#: MAC's product ``D[c] * E[k][c]``. MACs 0 to 2 form edge ``t``'s three products in clock
+#: ``t`` (edges 0 to 3), MAC 3 accumulates edge 4's over clocks 0 to 2 and rests in the
+#: fourth: fifteen products in four clocks.
+FOUR_MAC_PROGRAM = tuple(tuple((t, c) for c in range(3)) + (((4, t),) if t < 3 else ())
+                         for t in range(4))
 
 #: Register stages behind a three-MAC unit's products: ``s = (p0 + p1) + p2`` in two
 #: registered adds, so that no carry chain follows another in one clock.
@@ -46,10 +53,11 @@ HIT_QUEUE_DEPTH = 16
 
 def clocks_per_slot(macs=1):
     """Clocks a slot occupies a ray unit with ``macs`` MACs: the fifteen products of eq. 1
-    over the MACs (:func:`~crema_hw.gateware.nano.ray_program`)."""
+    over the MACs (:func:`~crema_hw.gateware.nano.ray_program`; four MACs:
+    :data:`FOUR_MAC_PROGRAM`)."""
     if macs not in UNIT_MACS:
-        raise ValueError(f"a ray unit has 1 or 3 MACs, not {macs!r}")
-    return len(ray_program(macs))
+        raise ValueError(f"a ray unit has 1, 3 or 4 MACs, not {macs!r}")
+    return len(FOUR_MAC_PROGRAM) if macs == 4 else len(ray_program(macs))
 
 
 #: Bus clocks of a shadow pass's preparation: per component ``c`` of the shadow
@@ -74,10 +82,11 @@ def bus_layout(widths, n_units, tag_width, shadow=None, macs=1):
 
     Members
     -------
-    word : 1, an edge-term component is on ``e`` (slot word ``3 k + c``); with three MACs
-        a unit, edge ``k``'s three components
-    e : signed ``widths.e``; with three MACs a vec3 of them
-    k : edge 0..4, c : component 0..2
+    word : 1, an edge-term component is on ``e`` (slot word ``3 k + c``); with three or
+        four MACs a unit, edge ``k``'s three components
+    e : signed ``widths.e``; with three or four MACs a vec3 of them
+    e4 : (four MACs) component ``k`` of edge 4 (``k`` 0..2; nothing for ``k = 3``)
+    k : edge 0..4 (four MACs: the slot's clock 0..3), c : component 0..2
     meta : :func:`~crema_hw.gateware.setup.meta_layout`, the slot's metadata, held from
         :data:`META_DELAY` clocks after the slot's first word until the next slot's
     ray_we : 1, a ray for unit ``ray_unit`` (its next ray)
@@ -95,7 +104,8 @@ def bus_layout(widths, n_units, tag_width, shadow=None, macs=1):
     uw = unit_widths(widths, shadow)
     e = signed(max(uw.e, _pl_width(shadow)))
     return data.StructLayout({
-        "word": 1, "e": e if macs == 1 else vec3(e), "k": range(5), "c": range(3),
+        "word": 1, "e": e if macs == 1 else vec3(e), **({"e4": e} if macs == 4 else {}),
+        "k": range(5), "c": range(3),
         "meta": meta_layout(uw),
         "ray_we": 1, "ray_unit": range(max(2, n_units)), "ray_d": vec3(signed(widths.d)),
         "ray_tag": tag_width, "swap": 1, "latch": 1, "prep": 1, "prep_term": 1,
@@ -162,6 +172,16 @@ class RayUnit(wiring.Component):
 
     Golden twin of the queue's timing: :func:`crema_hw.model.stream.stream_clocks`.
 
+    With four MACs (``macs=4``, no shadows) a slot takes four clocks
+    (:data:`FOUR_MAC_PROGRAM`): in clock ``t`` the bus carries edge ``t``'s three
+    components to MACs 0 to 2 (``s_t`` as with three) and component ``t`` of edge 4 to
+    MAC 3, which accumulates ``s_4 = D . E_4`` over clocks 0 to 2; ``s_4`` is registered
+    with its sign flags and joins ``s_3`` in the denominators' last step
+    (:func:`~crema_hw.gateware.nano.build_denominators`), so the slot's candidate comes as
+    early after its last word as with three MACs. The compare goes to a
+    :class:`SerialSelector` (shift and add in LUTs, about ``b`` clocks), so that every
+    multiplier of the unit works on eq. 1: the queue and the hold are as with three.
+
     Parameters
     ----------
     widths : Widths
@@ -170,9 +190,9 @@ class RayUnit(wiring.Component):
     n_units, tag_width : int
     shadow : ShadowWidths or None
     macs : int
-        MACs of the unit, 1 or 3 (:data:`UNIT_MACS`; 3 without shadows).
+        MACs of the unit, 1, 3 or 4 (:data:`UNIT_MACS`; 3 and 4 without shadows).
     hold_level : int or None
-        (three MACs) queue entries at which ``hold`` rises.
+        (three or four MACs) queue entries at which ``hold`` rises.
 
     Members
     -------
@@ -183,7 +203,7 @@ class RayUnit(wiring.Component):
     probe_in, probe_out : In, Out(probe_layout) (shadows)
         The probe chain: on ``latch`` each unit puts its primary hit's triangle on it;
         it then moves one unit a clock towards unit 0, like the output chain.
-    hold, busy : Out(1) (three MACs)
+    hold, busy : Out(1) (three or four MACs)
         Registered: the hit queue holds ``hold_level`` entries or more; a candidate is
         queued or being compared.
     """
@@ -196,10 +216,10 @@ class RayUnit(wiring.Component):
             raise ValueError(f"unit index {index} outside 0..{n_units - 1}")
         clocks_per_slot(macs)
         if macs != 1 and shadow is not None:
-            raise ValueError("a ray unit with three MACs casts no shadows (use one MAC)")
+            raise ValueError(f"a ray unit with {macs} MACs casts no shadows (use one MAC)")
         if macs != 1 and not (isinstance(hold_level, int)
                               and 1 <= hold_level <= HIT_QUEUE_DEPTH):
-            raise ValueError(f"a three-MAC unit needs a hold_level of 1 to "
+            raise ValueError(f"a ray unit with {macs} MACs needs a hold_level of 1 to "
                              f"{HIT_QUEUE_DEPTH}, not {hold_level!r}")
         self.macs = macs
         self.hold_level = hold_level
@@ -252,7 +272,7 @@ class RayUnit(wiring.Component):
 
     @staticmethod
     def three_mac_latency(widths):
-        """Latency of each of a three-MAC unit's MACs: :data:`MAC_PIPELINE` stages, no
+        """Latency of each of a three-MAC (or four-MAC) unit's MACs: :data:`MAC_PIPELINE` stages, no
         register beside the multiplier. Measured on the knot's 32 three-MAC units (LFE5U-85F,
         nextpnr's static placer): with a register on each side of every eq. 1 multiplier
         the design took 57,176 flip-flops (68%) and did not legalise; without them 51,522
@@ -291,10 +311,13 @@ class RayUnit(wiring.Component):
         return META_DELAY if macs == 1 else RayUnit.meta_window(widths, shadow, macs)[0]
 
     @staticmethod
-    def compare_latency(widths):
-        """Clocks of a three-MAC unit's compare (eq. 3 on one multiplier, a register on
-        each side of it, within the fifteen clocks of a one-MAC slot): a queued candidate
+    def compare_latency(widths, macs=3):
+        """Clocks of a queued unit's compare: with three MACs eq. 3 on one multiplier, a
+        register on each side of it, within the fifteen clocks of a one-MAC slot; with
+        four the :class:`SerialSelector`'s (a bit of ``b`` a clock). A queued candidate
         is taken at most this often."""
+        if macs == 4:
+            return SerialSelector.latency_for(widths.a, widths.b)
         return Selector.latency_for(widths.a, widths.b, CLOCKS_PER_SLOT, retime=True)
 
     @staticmethod
@@ -368,7 +391,7 @@ class RayUnit(wiring.Component):
 
     def elaborate(self, platform):
         if self.macs != 1:
-            return self._elaborate_three()
+            return self._elaborate_queued()
         m = Module()
         w = self.widths
         uw = self.uw
@@ -465,15 +488,16 @@ class RayUnit(wiring.Component):
                    [fresh.eq(1), shadow_mode.eq(0)])
         return m
 
-    def _elaborate_three(self):
-        """Three MACs: an edge volume a clock, five clocks a slot; the hit queue and the
-        compare beside it (see the class's docstring)."""
+    def _elaborate_queued(self):
+        """Three or four MACs: an edge volume a clock (and edge 4 beside, with four), five
+        or four clocks a slot; the hit queue and the compare beside it (see the class's
+        docstring)."""
         m = Module()
         w = self.widths
         bus = self.bus
-        window = self.meta_window(w, None, 3)
-        delay = self.meta_delay(w, None, 3)
-        assert delay <= window[0] and window[1] < delay + clocks_per_slot(3)
+        window = self.meta_window(w, None, self.macs)
+        delay = self.meta_delay(w, None, self.macs)
+        assert delay <= window[0] and window[1] < delay + clocks_per_slot(self.macs)
         r = self._rays(m)
 
         # eq. 1: s_k = D . E_k, the three products of edge k in one clock, then two adds
@@ -494,7 +518,25 @@ class RayUnit(wiring.Component):
         m.d.sync += [pair.eq(macs[0].acc + macs[1].acc), third.eq(macs[2].acc),
                      dot.eq(pair + third)]
         p.macs = [SimpleNamespace(acc=dot)]
-        lat = self.dot_latency(w, None, 3)
+        lat = self.dot_latency(w, None, self.macs)
+        if self.macs == 4:
+            # edge 4 on MAC 3: D[t] * E_4[t] accumulated over the slot's clocks 0..2, then
+            # registered with its sign flags until the denominators' last step
+            mac = MAC(a_w, b_w, acc_w, pipeline=MAC_PIPELINE, split_product=split)
+            m.submodules.mac3 = mac
+            d_t = Signal(signed(w.d))
+            with m.Switch(bus.k):
+                for c in range(3):
+                    with m.Case(c):
+                        m.d.comb += d_t.eq(r.cur_d[c])
+            m.d.comb += [mac.a.eq(bus.e4), mac.b.eq(d_t), mac.valid.eq(bus.word & (bus.k != 3)),
+                         mac.base.eq(Mux(bus.k == 0, MAC.ZERO, MAC.SELF))]
+            done = delay_line(m, bus.word & (bus.k == 2), mac.latency, name="e4_done")[-1]
+            p.s4 = SimpleNamespace(value=Signal(signed(acc_w), name="s4"),
+                                   ge=Signal(name="s4_ge"), le=Signal(name="s4_le"))
+            with m.If(done):
+                m.d.sync += [p.s4.value.eq(mac.acc), p.s4.ge.eq(mac.acc >= 0),
+                             p.s4.le.eq(mac.acc <= 0)]
         p.rtag_valid = delay_line(m, bus.word, lat, name="rtv")
         p.rtag_k = delay_line(m, bus.k, lat, name="rtk")
         cand, cand_stb = self._slot_tail(m, p)
@@ -509,9 +551,12 @@ class RayUnit(wiring.Component):
 
         # eq. 3: the running nearest hit, the selector's output fed back, one compare at a
         # time (``wait`` counts down its clocks)
-        sel = Selector(w.a, w.b, w.id, cycles=CLOCKS_PER_SLOT, retime=True)
+        if self.macs == 4:
+            sel = SerialSelector(w.a, w.b, w.id)
+        else:
+            sel = Selector(w.a, w.b, w.id, cycles=CLOCKS_PER_SLOT, retime=True)
         m.submodules.sel = sel
-        assert sel.latency == self.compare_latency(w)
+        assert sel.latency == self.compare_latency(w, self.macs)
         fresh = Signal(init=1)      # no hit folded in yet in this tile
         wait = Signal(range(sel.latency))
         take = Signal()

@@ -3,7 +3,7 @@
 import math
 from typing import NamedTuple
 
-from amaranth import Cat, Module, Mux, Signal
+from amaranth import Cat, Module, Mux, Signal, signed
 from amaranth.lib import data, wiring
 from amaranth.lib.wiring import In, Out
 
@@ -11,7 +11,7 @@ from ..spec import tree_shape
 from .mac import MAC
 from .records import hit_layout
 
-__all__ = ["Selector", "SelectorTree", "ShadowCompare", "LimbPlan", "plan_limbs",
+__all__ = ["Selector", "SerialSelector", "SelectorTree", "ShadowCompare", "LimbPlan", "plan_limbs",
            "selector_latency", "tree_latency", "MIN_CYCLES"]
 
 
@@ -250,6 +250,89 @@ class Selector(wiring.Component):
         with m.If(finish):
             m.d.sync += self.out.eq(Mux(left_wins, l, r))
             m.d.sync += self.out.valid.eq(l.valid | r.valid)
+        return m
+
+
+class SerialSelector(wiring.Component):
+    """A selector without a multiplier: eq. 3 by shift and add in LUTs, a bit of ``b`` a
+    clock.
+
+    Like :class:`Selector` it keeps the nearer of ``left`` and ``right`` by the sign of
+    ``diff = a_l b_r - a_r b_l`` (exact; an exact tie to the lower id, an invalid input
+    loses). It forms ``diff`` least significant bit first over the ``b_width`` bits of the
+    two ``b``: step ``i`` adds ``a_l b_r[i] - a_r b_l[i]`` to a register ``h`` and shifts
+    the sum right by one, its low bit out. After the last step
+    ``diff = h 2^b_width + l`` with ``0 <= l < 2^b_width`` the bits shifted out, so
+    ``diff < 0`` exactly when ``h < 0``, and ``diff == 0`` when ``h`` is zero and no bit
+    shifted out was set. The adds are ``a_width + 3`` bits wide, not the product's width;
+    the latched ``b`` rotate right a bit a step, so that bit ``i`` is always bit 0 (no
+    multiplexer) and after the ``b_width`` steps they are whole again. Built for the
+    four-MAC ray unit, whose compares are rare (its multipliers all go to eq. 1):
+    :attr:`latency` is about ``b_width`` clocks, against :class:`Selector`'s fifteen on a
+    multiplier.
+
+    Golden twin: :func:`crema_hw.model.selector` (exact).
+
+    Parameters
+    ----------
+    a_width, b_width, id_width : int
+        Record field widths.
+
+    Members
+    -------
+    tick : In(1)
+        Latch ``left`` and ``right`` this cycle and start comparing; the next ``tick``
+        may come :attr:`latency` clocks later (``out`` is then complete).
+    left, right : In(hit_layout)
+    out : Out(hit_layout)
+        The nearer record, :attr:`latency` cycles after ``tick``.
+    """
+
+    def __init__(self, a_width, b_width, id_width):
+        for name, v in (("a_width", a_width), ("b_width", b_width), ("id_width", id_width)):
+            if not isinstance(v, int) or v < 1:
+                raise ValueError(f"{name} must be a positive integer, not {v!r}")
+        self.a_width, self.b_width, self.id_width = a_width, b_width, id_width
+        layout = hit_layout(a_width, b_width, id_width)
+        super().__init__({"tick": In(1), "left": In(layout), "right": In(layout),
+                          "out": Out(layout)})
+
+    @staticmethod
+    def latency_for(a_width, b_width):
+        """Clocks from ``tick`` until ``out`` shows the result: the latch, the clock that
+        clears ``h`` and compares the ids, a step per bit of ``b``, the output register.
+        (Clearing ``h`` in the latch's clock instead saves that clock, but yosys then
+        made 773 LUTs of it at the knot's widths, against 329.)"""
+        return 1 + 1 + b_width + 1
+
+    @property
+    def latency(self):
+        return self.latency_for(self.a_width, self.b_width)
+
+    def elaborate(self, platform):
+        m = Module()
+        aw, bw = self.a_width, self.b_width
+        layout = hit_layout(aw, bw, self.id_width)
+        l = Signal(layout)
+        r = Signal(layout)
+        h = Signal(signed(aw + 3))
+        low_set = Signal()                    # a bit shifted out of h was set
+        id_less = Signal()
+        phase = Signal(range(bw + 3))         # 1: clear, 2..bw + 1: the steps, bw + 2: decide
+        total = Signal(signed(aw + 3))
+        m.d.comb += total.eq(h + Mux(r.b[0], l.a, 0) - Mux(l.b[0], r.a, 0))
+        with m.If(self.tick):
+            m.d.sync += [l.eq(self.left), r.eq(self.right), phase.eq(1)]
+        with m.Elif(phase == 1):
+            m.d.sync += [h.eq(0), low_set.eq(0), id_less.eq(l.id < r.id), phase.eq(2)]
+        with m.Elif(phase == bw + 2):
+            left_wins = l.valid & (~r.valid | (h < 0) | ((h == 0) & ~low_set & id_less))
+            m.d.sync += [self.out.eq(Mux(left_wins, l, r)),
+                         self.out.valid.eq(l.valid | r.valid), phase.eq(0)]
+        with m.Elif(phase != 0):
+            m.d.sync += [h.eq(total >> 1), low_set.eq(low_set | total[0]),
+                         l.b.eq(Cat(l.b[1:], l.b[0])), r.b.eq(Cat(r.b[1:], r.b[0])),
+                         phase.eq(phase + 1)]
         return m
 
 

@@ -3,7 +3,7 @@ slot tables stream past from block RAM; its triangle count is bounded by block R
 logic."""
 
 import numpy as np
-from amaranth import Cat, Module, Mux, Signal, signed
+from amaranth import Cat, Const, Module, Mux, Signal, signed
 from amaranth.lib import wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
@@ -21,12 +21,16 @@ from .records import SceneLoadSignature, hit_stream, ray_stream, vec3
 from .setup import SLOT_STRIDE, SlotSetup, meta_layout
 
 __all__ = ["StreamEngine", "MAX_CLUSTERS", "TABLE_LATENCY", "SOURCE_STAGES", "CULL_LATENCY",
-           "E_COLUMN_STRIDE", "bus_depth", "tile_clocks", "gather_clocks", "engine_drain",
+           "E_COLUMN_STRIDE", "E4_STRIDE", "bus_depth", "tile_clocks", "gather_clocks", "engine_drain",
            "queue_drain", "queue_inflight", "queue_timing"]
 
-#: Words per slot in each edge-term column of a three-MAC engine (edge ``k`` at
+#: Words per slot in each edge-term column of a three- or four-MAC engine (edge ``k`` at
 #: ``slot * 8 + k``; five used).
 E_COLUMN_STRIDE = 8
+
+#: Words per slot in a four-MAC engine's fourth column: edge 4's component ``c`` at
+#: ``slot * 4 + c`` (three used), read beside edge ``c``'s three components.
+E4_STRIDE = 4
 
 #: Clusters a cull-table row names at most (four 32-bit ROM words).
 MAX_CLUSTERS = 128
@@ -56,48 +60,50 @@ def engine_drain(widths, shadow=None):
     return TABLE_LATENCY - 1 + RayUnit.drain_for(widths, shadow)
 
 
-def queue_drain(widths, units, branching=4):
-    """(three MACs) Clocks after the clock following a tile's last word issue until its
+def queue_drain(widths, units, branching=4, macs=3):
+    """(three or four MACs) Clocks after the clock following a tile's last word issue until its
     swap may go, when no unit is ``busy``: the word's read (:data:`TABLE_LATENCY`) and its
     way to the units (:func:`bus_depth`), the candidate (:meth:`RayUnit.candidate_delay`),
     its entry in the queue, and the units' ``busy`` back through the fan-in tree
     (:func:`fan_in_depth`). A swap then finds every compare of the tile done."""
-    return (TABLE_LATENCY + bus_depth(units, branching) + RayUnit.candidate_delay(widths, None, 3)
-            + 1 + fan_in_depth(units, branching))
+    return (TABLE_LATENCY + bus_depth(units, branching)
+            + RayUnit.candidate_delay(widths, None, macs) + 1 + fan_in_depth(units, branching))
 
 
-def queue_inflight(widths, units, branching=4):
-    """(three MACs) Candidates that can still reach a unit's queue after it first holds
+def queue_inflight(widths, units, branching=4, macs=3):
+    """(three or four MACs) Candidates that can still reach a unit's queue after it first holds
     ``hold_level`` entries: every slot started from the one whose candidate is just beyond
     the queue to the last the source starts before it sees ``hold`` (a slot's words, their
     read and way, the candidate, its entry; ``hold`` back through the fan-in tree), one a
     slot at most, slots at least :func:`clocks_per_slot` apart."""
-    entry = _candidate_reach(widths, units, branching) + 1
-    return -(-(entry + fan_in_depth(units, branching)) // clocks_per_slot(3))
+    entry = _candidate_reach(widths, units, branching, macs) + 1
+    return -(-(entry + fan_in_depth(units, branching)) // clocks_per_slot(macs))
 
 
-def _candidate_reach(widths, units, branching):
-    """(three MACs) Clocks from a slot's first word issue to its candidate record: the
+def _candidate_reach(widths, units, branching, macs):
+    """(three or four MACs) Clocks from a slot's first word issue to its candidate record: the
     slot's words, their read (:data:`TABLE_LATENCY`) and way to the units
     (:func:`bus_depth`), the candidate (:meth:`RayUnit.candidate_delay`)."""
-    return (clocks_per_slot(3) - 1 + TABLE_LATENCY + bus_depth(units, branching)
-            + RayUnit.candidate_delay(widths, None, 3))
+    return (clocks_per_slot(macs) - 1 + TABLE_LATENCY + bus_depth(units, branching)
+            + RayUnit.candidate_delay(widths, None, macs))
 
 
-def queue_timing(widths, units, cluster, branching=4):
-    """(three MACs) The clocks the golden twin of the queues needs
+def queue_timing(widths, units, cluster, branching=4, macs=3):
+    """(three or four MACs) The clocks the golden twin of the queues needs
     (:class:`crema_hw.spec.QueueTiming`) for an engine of these widths, units and clusters,
     without building it: a slot's clocks, a candidate's way from its slot's first word
     (the words, their read and way to the units, the candidate), the fan-in trees' stages,
     the hold level (the queue's depth less :func:`queue_inflight`), the compare's clocks
     and :func:`queue_drain`."""
-    cps = clocks_per_slot(3)
+    if macs == 1:
+        raise ValueError("a one-MAC engine has no hit queues")
     return QueueTiming(
-        clocks_per_slot=cps, cluster=cluster,
-        reach=_candidate_reach(widths, units, branching),
+        clocks_per_slot=clocks_per_slot(macs), cluster=cluster,
+        reach=_candidate_reach(widths, units, branching, macs),
         gather=fan_in_depth(units, branching),
-        hold_level=HIT_QUEUE_DEPTH - queue_inflight(widths, units, branching),
-        compare=RayUnit.compare_latency(widths), drain=queue_drain(widths, units, branching))
+        hold_level=HIT_QUEUE_DEPTH - queue_inflight(widths, units, branching, macs),
+        compare=RayUnit.compare_latency(widths, macs),
+        drain=queue_drain(widths, units, branching, macs))
 
 
 def gather_clocks(units, branching=4):
@@ -121,7 +127,7 @@ def tile_clocks(widths, units, cluster, clusters, shadow=None, shadow_clusters=0
     (The count with one MAC is two clocks more than a tile takes: the swap goes in the
     clock ``drain`` after the one following the last word, not two later.)
 
-    With three MACs a unit (``macs=3``) a slot takes :func:`clocks_per_slot` clocks and the
+    With three or four MACs a unit (``macs=3`` or ``4``) a slot takes :func:`clocks_per_slot` clocks and the
     drain is :func:`queue_drain` (none for a tile without clusters, whose swap waits only
     for the output chain); the count is exact when no unit holds the stream and
     every compare is done by the end of the drain, and
@@ -129,7 +135,7 @@ def tile_clocks(widths, units, cluster, clusters, shadow=None, shadow_clusters=0
     if macs != 1:
         # a tile without clusters: its PICK finds none, and the drain has long passed
         words = (clusters * (1 + cluster * clocks_per_slot(macs)) + queue_drain(
-            widths, units, branching)) if clusters else 1
+            widths, units, branching, macs)) if clusters else 1
         return max(1 + CULL_LATENCY + 1 + words, units + 1)
     drain = engine_drain(widths, shadow)
     body = 1 + CULL_LATENCY + 1 + clusters * (1 + cluster * CLOCKS_PER_SLOT) + 1 + drain + 1
@@ -211,8 +217,8 @@ class StreamEngine(wiring.Component):
         the light, and every tile (while ``load.shadows`` is high) gets a shadow pass after
         its primary pass (:class:`RayUnit`); ``hits.payload.lit``.
     macs : int
-        MACs per ray unit: 1 (a slot in fifteen clocks) or 3 (in five; no shadows): each
-        unit queues its hits for its compare and raises ``hold`` before its queue could
+        MACs per ray unit: 1 (a slot in fifteen clocks), 3 (in five) or 4 (in four; its
+        compare in LUTs), 3 and 4 without shadows: each unit queues its hits for its compare and raises ``hold`` before its queue could
         overflow (:class:`RayUnit`); the source then starts no slot until every unit's
         ``hold`` is low, and a tile's swap waits until no unit is ``busy``.
     shadow_table : bool array (clusters, clusters) or None
@@ -236,7 +242,7 @@ class StreamEngine(wiring.Component):
             raise TypeError("config must be a crema_hw.widths.GridConfig")
         clocks_per_slot(macs)
         if macs != 1 and shadow is not None:
-            raise ValueError("ray units with three MACs cast no shadows (use one MAC)")
+            raise ValueError(f"ray units with {macs} MACs cast no shadows (use one MAC)")
         self.macs = macs
         if units < 1 or units & (units - 1):
             raise ValueError(f"units must be a power of two, not {units!r}")
@@ -279,9 +285,9 @@ class StreamEngine(wiring.Component):
         self.shadow = shadow
         w = config.widths
         self._drain = (engine_drain(w, shadow) if macs == 1
-                       else queue_drain(w, units, branching))
+                       else queue_drain(w, units, branching, macs))
         if macs != 1 and self.hold_level < 1:
-            raise ValueError(f"{queue_inflight(w, units, branching)} candidates may be on "
+            raise ValueError(f"{queue_inflight(w, units, branching, macs)} candidates may be on "
                              f"their way to a queue of {HIT_QUEUE_DEPTH}")
         super().__init__({
             "load": In(SceneLoadSignature(config.n_slots, w.coord, self.cull_words)),
@@ -312,16 +318,16 @@ class StreamEngine(wiring.Component):
 
     @property
     def queue_timing(self):
-        """(three MACs) The clocks the golden twin of the queues needs
+        """(three or four MACs) The clocks the golden twin of the queues needs
         (:func:`queue_timing`)."""
-        return queue_timing(self.config.widths, self.units, self.cluster, self.branching)
+        return queue_timing(self.config.widths, self.units, self.cluster, self.branching,
+                            self.macs)
 
     @property
     def hold_level(self):
-        """(three MACs) Queue entries at which a unit holds the stream: the queue's depth
+        """(three or four MACs) Queue entries at which a unit holds the stream: the queue's depth
         less the candidates that may still arrive (:func:`queue_inflight`)."""
-        return queue_timing(self.config.widths, self.units, self.cluster,
-                            self.branching).hold_level
+        return self.queue_timing.hold_level
 
     @property
     def bus_depth(self):
@@ -331,7 +337,7 @@ class StreamEngine(wiring.Component):
     @property
     def drain(self):
         """Clocks from the issue of a tile's last slot word until its swap
-        (:func:`engine_drain`; three MACs: :func:`queue_drain`, and no unit ``busy``)."""
+        (:func:`engine_drain`; three or four MACs: :func:`queue_drain`, and no unit ``busy``)."""
         return self._drain
 
     @property
@@ -378,12 +384,15 @@ class StreamEngine(wiring.Component):
             e_wr = etab.write
             e_rd = etab.read[0]
         else:
-            # three MACs: one column per component, edge k of a slot at slot * 8 + k
+            # three or four MACs: one column per component, edge k of a slot at slot * 8 +
+            # k; four: edge 4 also in a fourth column, component c at slot * 4 + c
             cols = []
             for c in range(3):
                 mem = BankedMemory(signed(uw.e), S * E_COLUMN_STRIDE)
                 m.submodules[f"etab{c}"] = mem
                 cols.append(mem)
+            if self.macs == 4:
+                m.submodules.etab4 = e4_col = BankedMemory(signed(uw.e), S * E4_STRIDE)
         m.submodules.mtab = mtab = BankedMemory(meta_layout(uw), T * S)
         mt_wr = mtab.write
         mt_rd = mtab.read[0]
@@ -460,6 +469,11 @@ class StreamEngine(wiring.Component):
                 m.d.comb += [cols[c].write.addr.eq(Cat(e_k, su.e_addr[4:])),
                              cols[c].write.data.eq(su.e_data),
                              cols[c].write.en.eq(su.e_en & (e_c == c))]
+            if self.macs == 4:
+                assert E4_STRIDE == 4
+                m.d.comb += [e4_col.write.addr.eq(Cat(e_c, su.e_addr[4:])),
+                             e4_col.write.data.eq(su.e_data),
+                             e4_col.write.en.eq(su.e_en & (e_k == 4))]
             e_conn = []
         m.d.comb += [su.start.eq(load.setup | start2),
                      su.eye.eq(Mux(half | start2, load.light, load.eye)),
@@ -487,7 +501,7 @@ class StreamEngine(wiring.Component):
         c = Signal(range(3))
         issue = Signal()
         if self.macs != 1:
-            edge = Signal(range(5))        # three MACs: the edge whose components issue
+            edge = Signal(range(5))        # three or four MACs: the edge whose components issue
         swap = Signal()
         light_pass = Signal()              # the light's tables stream (shadow pass)
         latch = Signal()
@@ -523,7 +537,7 @@ class StreamEngine(wiring.Component):
         can_swap = (since_swap >= U) & (since_word >= drain) & ((nload == U) | (nload == 0)) \
             & (ccount | (nload != 0)) & ~busy
         if self.macs != 1:
-            # three MACs: the units' queues, gathered (fan_in_any): ``hold`` stops the
+            # three or four MACs: the units' queues, gathered (fan_in_any): ``hold`` stops the
             # stream before its next slot, ``busy`` keeps the swap waiting
             units_hold = [Signal(name=f"unit{i}_hold") for i in range(U)]
             units_busy = [Signal(name=f"unit{i}_busy") for i in range(U)]
@@ -613,8 +627,12 @@ class StreamEngine(wiring.Component):
                          e_rd.addr.eq(slot * SLOT_STRIDE + step)]
         else:
             m.d.comb += slot.eq(base + j)
+            # the edge: step, 0..4 (0..3 with four MACs, a bit narrower)
+            edge_addr = step if self.macs == 3 else Cat(step, Const(0, 1))
             for col in cols:
-                m.d.comb += col.read[0].addr.eq(Cat(step, slot))
+                m.d.comb += col.read[0].addr.eq(Cat(edge_addr, slot))
+            if self.macs == 4:
+                m.d.comb += e4_col.read[0].addr.eq(Cat(edge_addr[:2], slot))
         word_r = delay_line(m, issue, TABLE_LATENCY, name="word")[-1]
         k_r = delay_line(m, k if self.macs == 1 else edge, TABLE_LATENCY, name="word_k")[-1]
         c_r = delay_line(m, c, TABLE_LATENCY, name="word_c")[-1]
@@ -624,6 +642,8 @@ class StreamEngine(wiring.Component):
             e_word = Cat(*[col.read[0].data for col in cols])
         m.d.comb += [src.word.eq(word_r), src.e.eq(e_word), src.k.eq(k_r), src.c.eq(c_r),
                      src.swap.eq(swap)]
+        if self.macs == 4:
+            m.d.comb += src.e4.eq(e4_col.read[0].data)
         if self.shadow is not None:
             # the preparation steps: component pstep // 2, term pstep % 2, (P - L)[c] on e
             pl = Signal(vec3(signed(self.shadow.pl)))
