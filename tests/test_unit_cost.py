@@ -38,29 +38,32 @@ def test_a_unit_synthesised_alone_is_what_the_fit_check_estimates(scenes):
         assert u["cells"]["MULT18X18D"] == u["dsp"]
 
 
-def test_a_three_mac_unit_is_estimated_and_refused_with_shadows(scenes):
-    """``--macs 3``: the unit (three MACs, the hit queue) synthesised alone is within a
-    fifth of the fit estimate with :data:`crema_hw.resources.THREE_MAC_UNIT_LUT`, has its
-    three MACs' multipliers and its compare's, and tests at most 2/5 of a test a clock;
-    a scene that casts shadows is refused in one line."""
+@pytest.mark.parametrize("macs", [3, 4])
+def test_a_queued_unit_is_estimated_and_refused_with_shadows(scenes, macs):
+    """``--macs 3`` and ``4``: the unit (its MACs, the hit queue) synthesised alone is
+    within a fifth of the fit estimate with :data:`crema_hw.resources.THREE_MAC_UNIT_LUT`
+    (or ``FOUR_MAC_UNIT_LUT``), has its MACs' multipliers and its compare's (none for the
+    four-MAC unit's, in LUTs), and tests at most 2/5 (1/2) of a test a clock; a scene
+    that casts shadows is refused in one line."""
     d, plain, lit = scenes
-    row = unit_cost.measure_scene(plain, str(d), macs=3)
+    row = unit_cost.measure_scene(plain, str(d), macs=macs)
     u, c = row["unit"], row["compare"]
-    assert row["macs"] == 3 and row["peak_tests_per_clock"] == 0.4
+    assert row["macs"] == macs and row["peak_tests_per_clock"] == {3: 0.4, 4: 0.5}[macs]
     assert abs(u["lut"] - row["fit_estimate_lut"]) < 0.2 * row["fit_estimate_lut"], row
     one = unit_cost.measure_scene(plain, str(d))
     mac = one["unit"]["dsp"] - one["compare"]["dsp"]
-    assert u["dsp"] == row["fit_estimate_multipliers"] == 3 * mac + c["dsp"]
+    assert u["dsp"] == row["fit_estimate_multipliers"] == macs * mac + c["dsp"]
+    assert (c["dsp"] == 0) == (macs == 4) and c["lut"] > 0
     assert one["unit"]["lut"] < u["lut"] < 2 * one["unit"]["lut"]
-    with pytest.raises(CremaError, match="three MACs cast no shadows"):
-        unit_cost.measure_scene(lit, str(d), macs=3)
+    with pytest.raises(CremaError, match=f"{macs} MACs cast no shadows"):
+        unit_cost.measure_scene(lit, str(d), macs=macs)
 
 
-@pytest.mark.parametrize("macs", [1, 3])
+@pytest.mark.parametrize("macs", [1, 3, 4])
 def test_the_gigatest_arithmetic_takes_the_fewest_units_that_reach_the_goal(macs):
     peak = unit_cost.peak_tests_per_clock(macs)
     from crema_hw.gateware.rayunit import clocks_per_slot
-    assert peak == 2 / clocks_per_slot(macs) == 2 / (15 if macs == 1 else 5)
+    assert peak == 2 / clocks_per_slot(macs) == 2 / {1: 15, 3: 5, 4: 4}[macs]
     for mhz in (62.5, 75.0, 96.0):
         g = unit_cost.gigatest({"lut": 1000, "dsp": 2}, {"lut": 300, "dsp": 1}, mhz=mhz,
                                macs=macs)
