@@ -388,8 +388,9 @@ def main(argv=None):
                    help="cxxrtl: compiled C++ (whole frames; compiles once per design, "
                         "minutes); pysim: the Amaranth simulator (tiny frames) "
                         "(default cxxrtl)")
-    p.add_argument("--macs", type=int, choices=(1, 3), default=1,
-                   help="MACs per nano processor: 1 (K = 15) or 3 (K = 5) (default 1)")
+    p.add_argument("--macs", type=int, choices=(1, 3, 4), default=1,
+                   help="MACs per nano processor (K = 15 or 5) or ray unit (15, 5 or 4 "
+                        "clocks a slot; 4: ray units only) (default 1)")
     p.add_argument("--geometry", choices=("auto", "grid", "stream"), default="auto",
                    help="geometry engine, as the build's --engine: the CREMA grid, the "
                         "streaming engine, or auto: the grid where the scene fits it on "
