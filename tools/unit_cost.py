@@ -189,7 +189,7 @@ def measure_scene(scene, work, units=None, macs=1):
     the scene's own; ``macs`` MACs a unit) and its compare alone; returns the figures as
     a dict."""
     from crema_hw.gateware import RayUnit, Selector
-    from crema_hw.gateware.selector import SerialSelector, ShadowCompare
+    from crema_hw.gateware.selector import SerialSelector, ShadowCompare, plan_limbs
     from crema_hw.gateware.rayunit import CLOCKS_PER_SLOT, unit_widths
     from crema_hw.resources import (FOUR_MAC_UNIT_LUT, SHADOW_UNIT_LUT, THREE_MAC_UNIT_LUT,
                                     UNIT_LUT, UNIT_LUT_PER_BIT, unit_multipliers)
@@ -207,9 +207,12 @@ def measure_scene(scene, work, units=None, macs=1):
         timing = queue_timing(w, design.units, design.cluster, macs=macs)
         ray_unit = RayUnit(w, 0, design.units, 16, macs=macs, hold_level=timing.hold_level)
     unit = _synthesise(ray_unit, f"unit_{tag}", work)
-    # the unit's compare: eq. 3 on a multiplier, or (four MACs) in LUTs
-    selector = Selector(w.a, w.b, w.id, cycles=CLOCKS_PER_SLOT)
-    compare = _synthesise(SerialSelector(w.a, w.b, w.id) if macs == 4 else selector,
+    # the unit's compare: eq. 3 on a multiplier, or (four MACs) in LUTs; the multiplier
+    # compare's limb products are what the bounds below count either way
+    limbs = plan_limbs(w.a, w.b, CLOCKS_PER_SLOT)
+    steps = 2 * limbs.na * limbs.nb
+    compare = _synthesise(SerialSelector(w.a, w.b, w.id) if macs == 4
+                          else Selector(w.a, w.b, w.id, cycles=CLOCKS_PER_SLOT),
                           f"selector_{tag}", work)
     if sw is not None:
         shadow = _synthesise(ShadowCompare(uw.a, w.b, uw.b, cycles=CLOCKS_PER_SLOT),
@@ -227,11 +230,10 @@ def measure_scene(scene, work, units=None, macs=1):
             "compare_lut_share": round(compare["lut"] / unit["lut"], 3),
             "fit_estimate_lut": estimate, "fit_estimate_multipliers": unit_multipliers(design),
             "gigatest": gigatest(unit, compare, macs=macs),
-            "compare_steps": selector.steps, "compare_demand": demand,
+            "compare_steps": steps, "compare_demand": demand,
             "multiplier_bound_tests_per_s": {
-                "every_slot": round(multiplier_bound(1.0, selector.steps)),
-                "held_hits_only": round(multiplier_bound(demand["compare_share"],
-                                                         selector.steps))}}
+                "every_slot": round(multiplier_bound(1.0, steps)),
+                "held_hits_only": round(multiplier_bound(demand["compare_share"], steps))}}
 
 
 def summary(row):
