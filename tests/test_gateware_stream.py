@@ -274,6 +274,10 @@ def test_three_mac_units_are_checked(tmp_path):
     w, sw = derive_widths(qs), derive_shadow_widths(qs)
     with pytest.raises(ValueError, match="1, 3 or 4 MACs, not 2"):
         RayUnit(w, 0, 4, 8, macs=2)
+    from crema_hw.gateware.rayunit import FOUR_MAC_PROGRAM
+    products = [p for step in FOUR_MAC_PROGRAM for p in step]
+    assert sorted(products) == [(k, c) for k in range(5) for c in range(3)]
+    assert [len(step) for step in FOUR_MAC_PROGRAM] == [4, 4, 4, 3]
     for macs in (3, 4):
         with pytest.raises(ValueError, match=f"with {macs} MACs casts no shadows"):
             RayUnit(w, 0, 4, 8, sw, macs=macs, hold_level=4)
