@@ -46,7 +46,8 @@ def _bullet(readme, record):
                                     "docs/results/shadow-build.json",
                                     "docs/results/stream-1152-u32.json",
                                     "docs/results/stream-1152-u16m3.json",
-                                    "docs/results/stream-1152-u32m3.json"])
+                                    "docs/results/stream-1152-u32m3.json",
+                                    "docs/results/stream-1152-u32m4.json"])
 def test_readme_quotes_the_recorded_build(record):
     """Every figure the README gives for a recorded build is the record's: the commit,
     the LUTs, multipliers and block RAMs, the clocks, the frame's clocks and the modeled
