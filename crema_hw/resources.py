@@ -207,18 +207,25 @@ def stream_multipliers(design):
     return design.units * unit_multipliers(design) + setup + shader_multipliers(design)
 
 
+def unit_luts(design):
+    """LUTs of one ray unit of a streaming-engine design: :data:`UNIT_LUT` and
+    :data:`UNIT_LUT_PER_BIT` per bit of its denominators, and what shadows
+    (:data:`SHADOW_UNIT_LUT`) or three or four MACs (:data:`THREE_MAC_UNIT_LUT`,
+    :data:`FOUR_MAC_UNIT_LUT`) add."""
+    from .gateware.rayunit import unit_widths
+    uw = unit_widths(design.config.widths, design.shadow)
+    return (UNIT_LUT + UNIT_LUT_PER_BIT * uw.b
+            + (SHADOW_UNIT_LUT if design.shadow is not None else 0)
+            + {1: 0, 3: THREE_MAC_UNIT_LUT, 4: FOUR_MAC_UNIT_LUT}[design.macs])
+
+
 def stream_estimate(design):
     """LUTs, multipliers and block RAMs of a streaming-engine design."""
-    w = design.config.widths
     n_clusters = design.config.n_slots // design.cluster
-    from .gateware.rayunit import unit_widths
-    uw = unit_widths(w, design.shadow)
     lut = (LUT_FIXED + STREAM_LUT_FIXED + STREAM_LUT_PER_CLUSTER * n_clusters
-           + design.units * (UNIT_LUT + UNIT_LUT_PER_BIT * uw.b))
+           + design.units * unit_luts(design))
     if design.shadow is not None:
-        lut += SHADOW_LUT_FIXED + design.units * SHADOW_UNIT_LUT
-    if design.macs != 1:
-        lut += design.units * (FOUR_MAC_UNIT_LUT if design.macs == 4 else THREE_MAC_UNIT_LUT)
+        lut += SHADOW_LUT_FIXED
     ebr = _ebr(len(design.words), design.width * design.height) + stream_memories(design)
     return {"lut": int(lut), "dsp": stream_multipliers(design), "ebr": ebr}
 

@@ -191,8 +191,7 @@ def measure_scene(scene, work, units=None, macs=1):
     from crema_hw.gateware import RayUnit, Selector
     from crema_hw.gateware.selector import SerialSelector, ShadowCompare, plan_limbs
     from crema_hw.gateware.rayunit import CLOCKS_PER_SLOT, unit_widths
-    from crema_hw.resources import (FOUR_MAC_UNIT_LUT, SHADOW_UNIT_LUT, THREE_MAC_UNIT_LUT,
-                                    UNIT_LUT, UNIT_LUT_PER_BIT, unit_multipliers)
+    from crema_hw.resources import unit_luts, unit_multipliers
     from crema_hw.scene import load_scene
     from crema_hw.system import design_for_scene
     design = design_for_scene(load_scene(scene), engine="stream", units=units, macs=macs)
@@ -220,8 +219,7 @@ def measure_scene(scene, work, units=None, macs=1):
         compare = {k: compare[k] + shadow[k] for k in ("lut", "ff", "dsp")}
     progress(f"[unit cost] {tag}: counting the compares a frame needs (golden model)")
     demand = compare_demand(design)
-    estimate = (UNIT_LUT + UNIT_LUT_PER_BIT * uw.b + (SHADOW_UNIT_LUT if sw is not None else 0)
-                + {1: 0, 3: THREE_MAC_UNIT_LUT, 4: FOUR_MAC_UNIT_LUT}[macs])
+    estimate = unit_luts(design)
     return {"scene": scene or "embedded default",
             "scene_triangles": int(design.qscene.n_used), "units": design.units,
             "macs": macs, "peak_tests_per_clock": round(peak_tests_per_clock(macs), 6),
