@@ -111,11 +111,16 @@ class GridConfig:
 
 
 class _I:
-    """Integer interval arrays (int64); exact for the ranges this project allows."""
+    """Integer interval arrays of Python integers: exact at any magnitude.
+
+    The bounds of the shadow pass (a shadow direction of about 48 bits times an edge term of
+    about 25) pass 2^63; in int64 they wrapped without a word and the derived widths came
+    out too narrow (the 12-bit shadow bug of ``docs/design.md``, "Widths"), so no bound here
+    is ever held in a fixed-width integer."""
 
     def __init__(self, lo, hi=None):
-        self.lo = np.asarray(lo, dtype=np.int64)
-        self.hi = self.lo if hi is None else np.asarray(hi, dtype=np.int64)
+        self.lo = _exact(lo)
+        self.hi = self.lo if hi is None else _exact(hi)
 
     def __add__(self, o):
         return _I(self.lo + o.lo, self.hi + o.hi)
@@ -134,10 +139,18 @@ class _I:
         return _I(self.lo[k], self.hi[k])
 
     def width(self):
-        return signed_width(self.lo.min(), self.hi.max())
+        return signed_width(np.min(self.lo), np.max(self.hi))
 
     def absmax(self):
-        return max(abs(int(self.lo.min())), abs(int(self.hi.max())))
+        return max(abs(int(np.min(self.lo))), abs(int(np.max(self.hi))))
+
+
+def _exact(v):
+    """``v`` as an array of Python integers (object dtype), whatever its integer dtype."""
+    a = np.asarray(v)
+    if a.dtype != object and not np.issubdtype(a.dtype, np.integer):
+        raise TypeError(f"interval bounds must be integers, not {a.dtype}")
+    return a.astype(object)
 
 
 def _cross(x, y):

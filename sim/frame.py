@@ -50,12 +50,16 @@ class EngineTop(wiring.Component):
         self.engine = RayTracer(design)
         aw = len(self.engine.pixels.addr)
         self.cd_sync = ClockDomain("sync")
+        hits = self.engine.grid.hits.payload.shape()
         super().__init__({"frame_done": Out(1), "fb_we": Out(1), "fb_addr": Out(aw),
-                          "fb_data": Out(16)})
+                          "fb_data": Out(16), "hit_seen": Out(1),
+                          "hit_tag": Out(hits["tag"].shape), "hit_valid": Out(1),
+                          "hit_id": Out(hits["hit"].shape["id"].shape), "hit_lit": Out(1)})
 
     @property
     def ports(self):
-        return [self.frame_done, self.fb_we, self.fb_addr, self.fb_data, self.cd_sync.clk,
+        return [self.frame_done, self.fb_we, self.fb_addr, self.fb_data, self.hit_seen,
+                self.hit_tag, self.hit_valid, self.hit_id, self.hit_lit, self.cd_sync.clk,
                 self.cd_sync.rst]
 
     def elaborate(self, platform):
@@ -65,6 +69,13 @@ class EngineTop(wiring.Component):
         px = eng.pixels
         m.d.comb += [self.frame_done.eq(eng.frame_done), self.fb_we.eq(px.en),
                      self.fb_addr.eq(px.addr), self.fb_data.eq(px.data)]
+        # the geometry engine's hit records, as the shader takes them: which triangle each
+        # ray met and whether its hit point is lit (the pixels alone hide an id error
+        # between two triangles of one colour)
+        hits = eng.grid.hits
+        m.d.comb += [self.hit_seen.eq(hits.valid), self.hit_tag.eq(hits.payload.tag),
+                     self.hit_valid.eq(hits.payload.hit.valid),
+                     self.hit_id.eq(hits.payload.hit.id), self.hit_lit.eq(hits.payload.lit)]
         return m
 
 
@@ -137,16 +148,24 @@ def simulate_pysim(design, mode):
     from amaranth.sim import Simulator
     n = design.width * design.height
     fb = np.zeros(n, np.int64)
+    hits = {"ids": np.full(n, -1, np.int64), "lit": np.zeros(n, bool),
+            "seen": np.zeros(n, np.int64)}
     stats = {}
     top = EngineTop(design)
 
     async def ray_tb(ctx):
         cycles = 0
-        async for clk_edge, rst, done, we, addr, data in ctx.tick().sample(
-                top.frame_done, top.fb_we, top.fb_addr, top.fb_data):
+        async for clk_edge, rst, done, we, addr, data, seen, tag, valid, tid, lit in \
+                ctx.tick().sample(top.frame_done, top.fb_we, top.fb_addr, top.fb_data,
+                                  top.hit_seen, top.hit_tag, top.hit_valid, top.hit_id,
+                                  top.hit_lit):
             cycles += 1
             if we:
                 fb[addr] = data
+            if seen and tag < n:
+                hits["ids"][tag] = tid if valid else -1
+                hits["lit"][tag] = lit
+                hits["seen"][tag] += 1
             if done:
                 stats["frame_cycles"] = cycles
                 break
@@ -180,7 +199,7 @@ def simulate_pysim(design, mode):
     sim.run()
     stats["sim_seconds"] = time.perf_counter() - t0
     stats["total_cycles"] = stats["frame_cycles"] + n + mode.h_total * mode.v_total
-    return fb, lanes, stats
+    return fb, hits, lanes, stats
 
 
 # --------------------------------------------------------------------------- cxxrtl
@@ -195,6 +214,8 @@ int main(int argc, char **argv) {
     cxxrtl_design::p_top top;
     const long pixels = %(pixels)d, limit = %(limit)dL;
     std::vector<uint16_t> buf(pixels, 0);
+    std::vector<int32_t> ids(pixels, -1);
+    std::vector<uint8_t> lit(pixels, 0), seen(pixels, 0);
     top.p_rst.set<bool>(true);
     for (int i = 0; i < 4; i++) {
         top.p_clk.set<bool>(false); top.step(); top.p_clk.set<bool>(true); top.step();
@@ -207,6 +228,14 @@ int main(int argc, char **argv) {
             uint32_t a = top.p_fb__addr.get<uint32_t>();
             if (a < (uint32_t)pixels) buf[a] = top.p_fb__data.get<uint16_t>();
         }
+        if (top.p_hit__seen.get<bool>()) {
+            uint32_t t = top.p_hit__tag.get<uint32_t>();
+            if (t < (uint32_t)pixels) {
+                ids[t] = top.p_hit__valid.get<bool>() ? (int32_t)top.p_hit__id.get<uint32_t>() : -1;
+                lit[t] = top.p_hit__lit.get<bool>();
+                if (seen[t] < 255) seen[t]++;
+            }
+        }
         bool done = top.p_frame__done.get<bool>();
         top.p_clk.set<bool>(true); top.step(); top.p_clk.set<bool>(false); top.step();
         cycles++;
@@ -216,6 +245,11 @@ int main(int argc, char **argv) {
     FILE *fb = fopen(argv[1], "wb");
     fwrite(buf.data(), 2, pixels, fb);
     fclose(fb);
+    FILE *hf = fopen(argv[2], "wb");
+    fwrite(ids.data(), 4, pixels, hf);
+    fwrite(lit.data(), 1, pixels, hf);
+    fwrite(seen.data(), 1, pixels, hf);
+    fclose(hf);
     printf("%%ld\n", cycles);
     return 0;
 }
@@ -339,8 +373,9 @@ def simulate_cxxrtl(design, mode, rebuild=False):
                        rebuild=rebuild, times=built)
     with tempfile.TemporaryDirectory() as tmp:
         fbp, dvp = os.path.join(tmp, "fb.bin"), os.path.join(tmp, "dvi.bin")
+        hitp = os.path.join(tmp, "hits.bin")
         t0 = time.perf_counter()
-        r = subprocess.run([eng, fbp], capture_output=True, text=True)
+        r = subprocess.run([eng, fbp, hitp], capture_output=True, text=True)
         if r.returncode != 0:
             raise CremaError(f"cxxrtl simulation failed: {r.stderr.strip()}")
         frame_cycles = int(r.stdout.split()[0])
@@ -351,7 +386,10 @@ def simulate_cxxrtl(design, mode, rebuild=False):
         dt = time.perf_counter() - t0
         fb = np.fromfile(fbp, np.uint16).astype(np.int64)
         rec = np.fromfile(dvp, np.uint16).reshape(-1, 5)
-    return fb, [tuple(int(v) for v in row) for row in rec], {
+        raw = np.fromfile(hitp, np.uint8)
+        hits = {"ids": raw[:4 * n].view(np.int32).astype(np.int64),
+                "lit": raw[4 * n:5 * n].astype(bool), "seen": raw[5 * n:].astype(np.int64)}
+    return fb, hits, [tuple(int(v) for v in row) for row in rec], {
         "frame_cycles": frame_cycles, "sim_seconds": dt, "engine_seconds": t_engine,
         "total_cycles": frame_cycles + n + total, "built": built}
 
@@ -365,14 +403,17 @@ def simulate(design, *, engine="cxxrtl", mode=None, rebuild=False):
     if mode is None:
         mode = MODE_640x480_60 if engine == "cxxrtl" else capture_mode(design.width, design.height)
     if engine == "pysim":
-        fb, lanes, stats = simulate_pysim(design, mode)
+        fb, hits, lanes, stats = simulate_pysim(design, mode)
     elif engine == "cxxrtl":
-        fb, lanes, stats = simulate_cxxrtl(design, mode, rebuild)
+        fb, hits, lanes, stats = simulate_cxxrtl(design, mode, rebuild)
     else:
         raise CremaError(f"unknown engine {engine!r}; choose cxxrtl or pysim")
     dvi = decode_dvi(lanes, design, mode)
     pixels = fb.reshape(design.height, design.width).astype(np.uint16)
-    return dict(pixels=pixels, dvi=dvi, stats=stats, mode=mode)
+    shape = (design.height, design.width)
+    return dict(pixels=pixels, dvi=dvi, stats=stats, mode=mode,
+                ids=hits["ids"].reshape(shape), lit=hits["lit"].reshape(shape),
+                seen=hits["seen"].reshape(shape))
 
 
 def main(argv=None):
