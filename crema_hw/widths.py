@@ -335,16 +335,11 @@ def derive_shadow_widths(qscene):
              for c in range(3))
     out = ShadowWidths(light=light, ds_term=max(t.width() for t in terms),
                        compare=signed_width(0, amax_l * bmax), pl=pl)
-    # what the model's arithmetic holds (crema_hw.model.shadow): int64 for the setup and
-    # the directions, two limbs for the edge volumes, which multiply a direction
-    # (|Ds| < 2^62) by an edge term (|E| < 2^31)
-    from .model.shadow import WIDE_BITS
-    limits = {"xp": MODEL_INT64_BITS, "e_prod": MODEL_INT64_BITS, "e": 32,
-              "a_acc": MODEL_INT64_BITS, "a": MODEL_INT64_BITS, "d": MODEL_INT64_BITS,
-              "s_prod": WIDE_BITS, "s_acc": WIDE_BITS, "s": WIDE_BITS, "b": WIDE_BITS}
+    # the light's setup is int64 in the model (as the eye's); the shadow directions and
+    # edge volumes are exact at any width there (limbs, else Python integers)
+    limits = {"xp": MODEL_INT64_BITS, "e_prod": MODEL_INT64_BITS, "e": MODEL_INT64_BITS,
+              "a_acc": MODEL_INT64_BITS, "a": MODEL_INT64_BITS}
     over = {k: getattr(light, k) for k, lim in limits.items() if getattr(light, k) > lim}
-    if out.ds_term > MODEL_INT64_BITS:
-        over["ds_term"] = out.ds_term
     if over:
         raise CremaError(f"shadows need wider values than the model holds ({over}); lower "
                          f"coord_bits or dir_bits, or set [shading] shadows = false")

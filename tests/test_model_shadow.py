@@ -255,21 +255,107 @@ def test_shadows_default_on_for_a_point_light_and_off_on_request(tmp_path):
     assert np.array_equal(frame.lit, frame.ids >= 0)
 
 
-def test_shadow_widths_hold_every_value(tmp_path):
-    """The derived shadow widths bound the values the model forms on a real frame."""
-    from crema_hw.widths import signed_width
-    fs, qs = _scene(tmp_path, box_on_plane(), (-1.5, 1.0, 3.0), width=64, height=32,
-                    coord_bits=10, dir_bits=10, eye=(3, -4, 3), target=(0, 0, 0.3))
+def _exact_shadow_values(qs, frame, d):
+    """Every value the shadow pass forms on a frame's real hits, in Python integers, by
+    the width name that must hold it (the hardware's own order of sums)."""
+    hit = frame.hit
+    v = hit.valid
+    ds = np.asarray(shadow_directions(hit, d, qs.eye, qs.light)).astype(object)[v]
+    pl = (np.asarray(qs.eye, np.int64) - np.asarray(qs.light, np.int64)).astype(object)
+    a = hit.a[v].astype(object)[:, None]
+    b = hit.b[v].astype(object)[:, None]
+    e, al = frame_setup(qs.slots, qs.light)
+    e, al = e.astype(object), al.astype(object)
+    prods = ds[:, None, None, :] * e[None]                      # (R, S, 5, 3)
+    s = prods.sum(axis=-1)
+    out = {
+        "pl": pl, "d": ds,
+        "ds_term": np.concatenate([b * pl[None, :], a * d[v].astype(object)]),
+        "e": e, "a": al,
+        "s_prod": prods, "s_acc": prods[..., 0] + prods[..., 1], "s": s,
+        "b": np.stack([s[..., 0] + s[..., 1], s[..., 0] + s[..., 1] + s[..., 2],
+                       s[..., 3] - s[..., 1], s[..., 3] - s[..., 1] + s[..., 4]]),
+        "compare": np.abs(al)[None] * b[:, :, None],
+    }
+    return out
+
+
+def _fits(values, width):
+    flat = [int(x) for x in np.ravel(values)]
+    return not flat or (-(1 << (width - 1)) <= min(flat) and max(flat) < (1 << (width - 1)))
+
+
+def _check_shadow_widths(qs):
     sw = derive_shadow_widths(qs)
     frame = model.render(qs)
-    d = model.ray_directions(qs.rays)
-    ds = shadow_directions(frame.hit, d, qs.eye, qs.light)
-    assert signed_width(ds.min(), ds.max()) <= sw.light.d
-    e, a = frame_setup(qs.slots, qs.light)
-    assert signed_width(e.min(), e.max()) <= sw.light.e
-    assert signed_width(a.min(), a.max()) <= sw.light.a
-    s = edge_volumes(e, ds)
-    assert signed_width(s.min(), s.max()) <= sw.light.s
+    vals = _exact_shadow_values(qs, frame, model.ray_directions(qs.rays))
+    for name, v in vals.items():
+        width = getattr(sw, name) if name in ("pl", "ds_term", "compare") else \
+            getattr(sw.light, name)
+        assert _fits(v, width), (name, width)
+    return sw, frame
+
+
+def test_shadow_widths_hold_the_values_of_a_12_bit_box_on_a_ground(tmp_path):
+    """The regression of the 12-bit shadow bug: a box on a ground under a point light
+    (the scene of the report). The bounds of the shadow edge volumes (a 48-bit direction
+    times a 25-bit edge term) passed 2^63 and wrapped in int64, so the engine was built
+    with 64-bit edge volumes where the frame forms 70-bit ones, and painted lit ground
+    dark. Exact bounds hold every value."""
+    b = trimesh.creation.box(extents=[0.6, 0.9, 0.6])
+    b.apply_translation([0, 0.45, 0])
+    g = trimesh.Trimesh([[-2, 0, -2], [2, 0, -2], [2, 0, 2], [-2, 0, 2]], [[0, 2, 1], [0, 3, 2]])
+    mesh = trimesh.util.concatenate([b, g])
+    path = write_scene(tmp_path, mesh, light="position = [-1.5, 2.5, 1.0]", width=64,
+                       height=48, eye=(2.0, 1.8, 2.6), target=(0.0, 0.3, 0.0),
+                       extra="[shading]\nshadows = true\n")
+    text = open(path).read().replace("up = [0.0, 0.0, 1.0]", "up = [0.0, 1.0, 0.0]")
+    text = text.replace("fov = 50.0", "fov = 45.0")
+    open(path, "w").write(text)
+    sw, frame = _check_shadow_widths(quantise(load_scene(path)))
+    assert sw.light.s >= 71                     # the frame's own values reach 70 bits
+    assert (frame.lit != (frame.ids >= 0)).any()   # some of it is in shadow
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 10**6), st.integers(8, 16), st.integers(8, 16),
+       st.tuples(st.floats(-3, 3), st.floats(-3, 3), st.floats(0.05, 4)))
+def test_shadow_widths_hold_every_value_at_every_precision(tmp_path_factory, seed, cb, db,
+                                                             light):
+    """Random closed meshes on a ground, lights anywhere above it (close to it too), 8 to
+    16 bits: every value of the shadow pass fits its derived width, in exact integers."""
+    tmp = tmp_path_factory.mktemp("sw")
+    star = star_mesh(seed % 97, subdivisions=0)
+    star.apply_translation((0, 0, 1.2))
+    plane = trimesh.Trimesh(np.array([[-2, -2, 0], [2, -2, 0], [2, 2, 0], [-2, 2, 0]], float),
+                            np.array([[0, 1, 2], [0, 2, 3]]), process=False)
+    path = write_scene(tmp, trimesh.util.concatenate([star, plane]), width=24, height=16,
+                       light=f"position = {list(map(float, light))}", coord_bits=cb,
+                       dir_bits=db, eye=(3.0, -4.0, 3.0), target=(0, 0, 0.5),
+                       extra="[shading]\nshadows = true\n")
+    _check_shadow_widths(quantise(load_scene(path)))
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 10**6))
+def test_exact_integer_path_equals_the_limbs(seed):
+    """The model's two shadow paths (int64 limbs; Python integers past them) give the
+    same occlusion on random edge terms, directions and hits, ties included."""
+    from crema_hw.model.shadow import _wide_edge_volumes, edge_volumes_exact
+    rng = np.random.default_rng(seed)
+    e = rng.integers(-(1 << 20), 1 << 20, (6, 5, 3))
+    ds = rng.integers(-(1 << 40), 1 << 40, (9, 3))
+    ds[0] = 0
+    e[1, 2] = 0                                      # a zero edge volume: on the edge
+    a = rng.integers(-(1 << 30), 1 << 30, (6, 2))
+    ids = rng.integers(-1, 12, (6, 2))
+    b_hit = rng.integers(0, 1 << 20, 9)
+    s = edge_volumes_exact(e, ds)
+    b1 = s[..., 0] + s[..., 1] + s[..., 2]
+    b_hit[1] = 1
+    a[2, 0] = int(b1[1, 2])                          # a' b = b': the tie never shadows
+    want = occluded_by(_wide_edge_volumes(e, ds), a, b_hit, ids)
+    assert np.array_equal(occluded_by(s, a, b_hit, ids), want)
 
 
 def test_ground_plane_section(tmp_path):

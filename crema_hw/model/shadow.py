@@ -34,25 +34,33 @@ import numpy as np
 from .nano import frame_setup
 from .select import wide_mul
 
-__all__ = ["shadow_directions", "occluded_by", "trace_shadows", "lit_flags", "WIDE_BITS"]
+__all__ = ["shadow_directions", "occluded_by", "trace_shadows", "lit_flags", "WIDE_BITS",
+           "edge_volumes_exact", "shadow_edge_volumes"]
 
 
 def shadow_directions(hit, d, eye, light):
     """``Ds = b (P - L) + a D`` for every valid hit (sign-normalised ``a, b``); rows of
-    zeros where the primary ray missed. ``d`` (R, 3) the primary directions; (R, 3) int64.
+    zeros where the primary ray missed. ``d`` (R, 3) the primary directions; (R, 3) int64,
+    or Python integers (object dtype) where a component passes 62 bits (16-bit scenes).
     """
+    pl = [int(v) for v in np.asarray(eye, np.int64) - np.asarray(light, np.int64)]
+    a = np.where(hit.valid, hit.a, 0).astype(np.int64)
+    b = np.where(hit.valid, hit.b, 0).astype(np.int64)
     d = np.asarray(d, np.int64)
-    pl = np.asarray(eye, np.int64) - np.asarray(light, np.int64)
-    a = np.where(hit.valid, hit.a, 0).astype(np.int64)[:, None]
-    b = np.where(hit.valid, hit.b, 0).astype(np.int64)[:, None]
-    return b * pl[None, :] + a * d
+    bound = (int(np.abs(b).max(initial=0)) * max(map(abs, pl))
+             + int(np.abs(a).max(initial=0)) * int(np.abs(d).max(initial=0)))
+    if bound < (1 << 62):
+        return b[:, None] * np.array(pl, np.int64)[None, :] + a[:, None] * d
+    ob = b.astype(object)[:, None]
+    return ob * np.array(pl, dtype=object)[None, :] + a.astype(object)[:, None] * d.astype(object)
 
 
 # Shadow-ray values reach past 64 bits (an edge volume ``Ds . E`` is about five
-# coordinate widths plus a direction width): they are kept exactly as two int64 limbs,
-# ``value = hi * 2^31 + lo`` with ``0 <= lo < 2^31`` (so ``value < 0`` exactly when
-# ``hi < 0``), which holds every value below 2^92 (:func:`crema_hw.widths.
-# derive_shadow_widths` checks the scene's widths against :data:`WIDE_BITS`).
+# coordinate widths plus a direction width): the fast path keeps them exactly as two
+# int64 limbs, ``value = hi * 2^31 + lo`` with ``0 <= lo < 2^31`` (so ``value < 0``
+# exactly when ``hi < 0``), which holds every value below 2^92 while ``|Ds| < 2^62`` and
+# ``|E| < 2^31``; past that (16-bit scenes) the model takes Python integers, slower and
+# exact at any width (:func:`shadow_edge_volumes` chooses).
 _SHIFT = 31
 _MASK = (1 << _SHIFT) - 1
 
@@ -94,6 +102,50 @@ def _less_product(x, y, z):
     return (hi < z_hi) | ((hi == z_hi) & (lo < z_lo))
 
 
+def _limbs_hold(e, ds):
+    """Whether the two-limb arithmetic holds ``Ds . E``: ``|Ds| < 2^62``, ``|E| < 2^31``."""
+    ds = np.asarray(ds)
+    return (ds.dtype != object and int(np.abs(ds).max(initial=0)) < (1 << 62)
+            and int(np.abs(np.asarray(e)).max(initial=0)) < (1 << _SHIFT))
+
+
+def edge_volumes_exact(e, ds):
+    """Eq. 1 for shadow rays in Python integers (object dtype), any width: (R, S, 5)."""
+    ds = np.asarray(ds).astype(object)[:, None, None, :]
+    e = np.asarray(e).astype(object)[None]
+    return ds[..., 0] * e[..., 0] + ds[..., 1] * e[..., 1] + ds[..., 2] * e[..., 2]
+
+
+def shadow_edge_volumes(e, ds):
+    """Eq. 1 for shadow rays: limbs where they hold the values (the fast path), else
+    Python integers; either form goes to :func:`occluded_by`."""
+    return _wide_edge_volumes(e, ds) if _limbs_hold(e, ds) else edge_volumes_exact(e, ds)
+
+
+def _occluded_exact(s, a, b_hit, ids):
+    """:func:`occluded_by` for edge volumes in Python integers (object dtype)."""
+    sk = [s[..., k] for k in range(5)]
+    b1 = sk[0] + sk[1] + sk[2]
+    b2 = sk[3] - sk[1] + sk[4]
+
+    def sign(v):
+        return (v > 0).astype(np.int64) - (v < 0).astype(np.int64)
+    sg = [sign(v) for v in sk]
+    a = np.asarray(a, np.int64).astype(object)
+    bh = np.asarray(b_hit, np.int64).astype(object)[:, None]
+    out = np.zeros(b1.shape, bool)
+    for k, (b, edges) in enumerate(((b1, (sg[0], sg[1], sg[2])),
+                                    (b2, (-sg[1], sg[3], sg[4])))):
+        sb = sign(b)
+        ak = a[None, :, k]
+        inside = ((edges[0] * sb >= 0) & (edges[1] * sb >= 0) & (edges[2] * sb >= 0)
+                  & (sb != 0) & (sign(ak) == sb) & (ids[None, :, k] >= 0))
+        # sign-normalised |a'| b < |b'|: the occluder lies strictly before the hit point
+        strict = (np.abs(ak) * bh) < (b * sb)
+        out |= inside & strict & (bh > 0)
+    return out
+
+
 def occluded_by(s, a, b_hit, ids):
     """Which slots hold a triangle strictly between the light and each hit point.
 
@@ -103,6 +155,8 @@ def occluded_by(s, a, b_hit, ids):
     the primary ray missed, which then tests nothing); ``ids`` (S, 2). Returns bool
     (R, S): some triangle of the slot has ``0 < a'/b' < 1/b``.
     """
+    if not isinstance(s, tuple) and np.asarray(s).dtype == object:
+        return _occluded_exact(np.asarray(s), a, b_hit, np.asarray(ids, np.int64))
     if not isinstance(s, tuple):
         s = np.asarray(s, np.int64)
         s = (s >> _SHIFT, s & _MASK)
@@ -138,14 +192,15 @@ def trace_shadows(slots, ids, light, ds, b_hit, *, chunk=None):
     (0 for a miss). The light's setup is :func:`frame_setup` with ``L`` as the origin."""
     e, a = frame_setup(slots, light)
     ids = np.asarray(ids, np.int64)
-    ds = np.asarray(ds, np.int64)
+    ds = np.asarray(ds)
+    ds = ds if ds.dtype == object else ds.astype(np.int64)
     b_hit = np.asarray(b_hit, np.int64)
     n_slots = max(1, e.shape[0])
     chunk = chunk or max(64, (1 << 20) // n_slots)
     out = np.zeros(len(ds), bool)
     for start in range(0, len(ds), chunk):
         sl = slice(start, start + chunk)
-        s = _wide_edge_volumes(e, ds[sl])
+        s = shadow_edge_volumes(e, ds[sl])
         out[sl] = occluded_by(s, a, b_hit[sl], ids).any(axis=-1)
     return out
 
@@ -155,8 +210,6 @@ def lit_flags(qscene, hit, d):
     when the scene casts no shadows)."""
     if not getattr(qscene, "shadows", False):
         return np.asarray(hit.valid, bool).copy()
-    from ..widths import derive_shadow_widths
-    derive_shadow_widths(qscene)        # refuses widths past the model's arithmetic
     ds = shadow_directions(hit, d, qscene.eye, qscene.light)
     b_hit = np.where(hit.valid, hit.b, 0)
     shadow = trace_shadows(qscene.slots, qscene.slot_ids, qscene.light, ds, b_hit)

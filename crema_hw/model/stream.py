@@ -426,15 +426,16 @@ def trace_shadows_stream(slots, ids, light, ds, b_hit, masks, units, cluster):
     shadow mask names (:func:`shadow_masks`), each shadow ray's any-hit among them. Equal
     to :func:`crema_hw.model.trace_shadows` when the masks come from the table of a light
     box holding ``light`` (tested)."""
-    from .shadow import _wide_edge_volumes, occluded_by
+    from .shadow import occluded_by, shadow_edge_volumes
     e, a = frame_setup(slots, light)
     ids = np.asarray(ids, np.int64)
-    ds = np.asarray(ds, np.int64).reshape(-1, units, 3)
+    ds = np.asarray(ds)
+    ds = (ds if ds.dtype == object else ds.astype(np.int64)).reshape(-1, units, 3)
     bh = np.asarray(b_hit, np.int64).reshape(-1, units)
     out = np.zeros(ds.shape[:2], bool)
     for t in range(ds.shape[0]):
         sel = np.flatnonzero(np.repeat(masks[t], cluster)[:len(slots)])
         if len(sel):
-            s = _wide_edge_volumes(e[sel], ds[t])
+            s = shadow_edge_volumes(e[sel], ds[t])
             out[t] = occluded_by(s, a[sel], bh[t], ids[sel]).any(axis=-1)
     return out.reshape(-1)
