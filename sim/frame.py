@@ -42,7 +42,9 @@ def capture_mode(width, height):
 
 
 class EngineTop(wiring.Component):
-    """Simulation top of the ray tracer (one clock): its frame-buffer writes as ports."""
+    """Simulation top of the ray tracer (one clock): its frame-buffer writes and the
+    geometry engine's hit records (``hit_seen`` in the clock a record goes to the shader,
+    with the ray's ``hit_tag``, ``hit_valid``, ``hit_id`` and ``hit_lit``) as ports."""
 
     def __init__(self, design):
         from crema_hw.system import RayTracer
@@ -397,8 +399,10 @@ def simulate_cxxrtl(design, mode, rebuild=False):
 # --------------------------------------------------------------------------- frame
 
 def simulate(design, *, engine="cxxrtl", mode=None, rebuild=False):
-    """Simulate the machine on ``design``; returns a dict with the frame-buffer words, the
-    DVI-decoded RGB image, the ``ids``-style hit records are not visible in hardware.
+    """Simulate the machine on ``design``; returns a dict with the frame-buffer words
+    (``pixels``), the DVI-decoded RGB image (``dvi``), the geometry engine's hit records
+    per pixel as the shader took them (``ids``, -1 for a miss; ``lit``; ``seen``, how many
+    records each ray got), the simulator's ``stats`` and the video ``mode``.
     ``rebuild``: compile the CXXRTL simulators afresh, not from the cache."""
     if mode is None:
         mode = MODE_640x480_60 if engine == "cxxrtl" else capture_mode(design.width, design.height)
@@ -414,6 +418,34 @@ def simulate(design, *, engine="cxxrtl", mode=None, rebuild=False):
     return dict(pixels=pixels, dvi=dvi, stats=stats, mode=mode,
                 ids=hits["ids"].reshape(shape), lit=hits["lit"].reshape(shape),
                 seen=hits["seen"].reshape(shape))
+
+
+def compare_with_model(design, res, frame=None):
+    """Compare a simulated frame (:func:`simulate`) with the golden model of the same
+    design, record by record: the frame-buffer words, and the engine's hit records (the
+    triangle id each ray met and its lit flag: two triangles of one colour hide an id error
+    in the pixels). Returns the model's frame and a dict of counts: ``pixels_compared``,
+    ``pixels_differ``, ``ids_differ``, ``lit_differ``, ``records_not_once`` (rays whose hit
+    record came other than exactly once) and ``equal``."""
+    from crema_hw import model
+    want = model.render(design.qscene) if frame is None else frame
+    out = {"pixels_compared": int(want.pixels.size),
+           "pixels_differ": int(np.count_nonzero(want.pixels != res["pixels"])),
+           "ids_differ": int(np.count_nonzero(want.ids != res["ids"])),
+           "lit_differ": int(np.count_nonzero(want.lit != res["lit"])),
+           "records_not_once": int(np.count_nonzero(res["seen"] != 1))}
+    out["equal"] = not any(v for k, v in out.items() if k != "pixels_compared")
+    return want, out
+
+
+def describe_difference(cmp):
+    """One line naming what differs (for an error)."""
+    parts = [f"{cmp[k]} {what}" for k, what in (
+        ("pixels_differ", "pixels"), ("ids_differ", "triangle ids"),
+        ("lit_differ", "lit flags"), ("records_not_once", "rays without exactly one hit "
+                                                          "record")) if cmp[k]]
+    return (f"simulated frame differs from the golden model ({', '.join(parts)} of "
+            f"{cmp['pixels_compared']})")
 
 
 def main(argv=None):
@@ -467,15 +499,21 @@ def main(argv=None):
     rgb = model.unpack_pixel(res["pixels"])
     if not np.array_equal(rgb, res["dvi"]):
         raise CremaError("the DVI-decoded picture differs from the frame buffer")
-    ids = depth = lit = None
-    if args.ids:
-        # the hardware keeps no ids; the npz comes from the golden model of the same
-        # design, after checking that the model's frame equals the simulated one
-        fr = model.render(design.qscene)
-        if not np.array_equal(fr.pixels, res["pixels"]):
-            raise CremaError("simulated frame differs from the golden model")
-        ids, depth, lit = fr.ids, fr.depth, fr.lit
-    write_frame(args.out, rgb, args.ids, ids, depth, lit)
+    # every simulated frame is compared with the golden model, hit record by hit record
+    fr, cmp = compare_with_model(design, res)
+    if measured is not None:
+        # the record says what was compared, equal or not
+        rec = simulation_record(args, words, design, res, measured, t_design,
+                                time.perf_counter() - t_start, cmp)
+        from crema_hw.errors import atomic_write
+        with atomic_write(args.record, "w") as f:
+            json.dump(rec, f, indent=1)
+            f.write("\n")
+    if not cmp["equal"]:
+        raise CremaError(describe_difference(cmp))
+    # the ids and lit flags are the engine's own hit records; depth (which the hardware
+    # does not keep) is the model's, whose frame is equal
+    write_frame(args.out, rgb, args.ids, res["ids"], fr.depth, res["lit"])
     st = res["stats"]
     n = design.width * design.height
     engine = (f"K = {design.clocks_per_ray}" if design.engine == "grid" else
@@ -488,13 +526,9 @@ def main(argv=None):
     print(f"simulator: {st['sim_seconds']:.1f} s, {sim_cycles / st['sim_seconds'] / 1e3:.1f} k "
           f"cycles/s; DVI output decoded ({res['mode'].name}) equals the frame buffer "
           f"-> {args.out}")
+    print(f"golden model: equal ({cmp['pixels_compared']} pixels, triangle ids and lit flags "
+          f"compared)")
     if measured is not None:
-        rec = simulation_record(args, words, design, res, measured, t_design,
-                                time.perf_counter() - t_start)
-        from crema_hw.errors import atomic_write
-        with atomic_write(args.record, "w") as f:
-            json.dump(rec, f, indent=1)
-            f.write("\n")
         print(f"record: {args.record} ({rec['times_s']['total']:.0f} s in all)")
     return 0
 
@@ -516,7 +550,7 @@ def _machine():
     return {"cpu": name, "cores": cores}
 
 
-def simulation_record(args, words, design, res, measured, t_design, t_total):
+def simulation_record(args, words, design, res, measured, t_design, t_total, cmp):
     """The record of one ``sim.frame --record`` run: what was simulated (scene, engine,
     design size), the clocks of the frame (simulated, and the design's modeled count), and
     the seconds of each step: the design (scene, widths, tables), each simulator's RTLIL
@@ -546,6 +580,7 @@ def simulation_record(args, words, design, res, measured, t_design, t_total):
         "simulated_cycles": cycles, "modeled_frame_clocks": design.frame_clocks,
         "cycles_per_s": round(cycles / st["sim_seconds"]),
         "times_s": times,
+        "golden_model": cmp,
     }
     return rec
 
