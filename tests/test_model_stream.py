@@ -35,22 +35,54 @@ def _same(got, want):
         assert (f[v] == g[v]).all()
 
 
-@settings(max_examples=60, deadline=None)
-@given(st.integers(0, 7), st.sampled_from([4, 8, 16]), st.sampled_from([1, 2, 4]),
-       st.tuples(*[st.integers(0, 60)] * 3), st.tuples(*[st.integers(-1, 1)] * 3))
+@functools.lru_cache(maxsize=None)
+def _close_scene(seed, subdivisions, far):
+    """A star mesh seen from close by (most rays hit it) or from farther away."""
+    import tempfile
+    tmp = tempfile.mkdtemp()
+    eye = (0.5, -4.0, 1.8) if far else (0.2, -1.7, 0.4)
+    return quantise(load_scene(write_scene(tmp, star_mesh(seed, subdivisions=subdivisions),
+                                           eye=eye, width=32, height=16,
+                                           name=f"c{seed}")))
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.integers(0, 11), st.sampled_from([4, 8, 16, 32]), st.sampled_from([1, 2, 4, 8]),
+       st.tuples(*[st.integers(0, 512)] * 3), st.data())
 def test_culled_frame_equals_unculled_for_every_eye_of_the_box(seed, units, cluster, half,
-                                                               corner):
-    """The cull table is made for the eye box ``eye +- half``; the frame from any eye in
-    the box (a corner, the centre) is the unculled frame, bit for bit."""
-    qs = _scene(seed % 4, 1 + seed // 4)
+                                                               data):
+    """The cull table is made for the eye box ``eye +- half`` (up to an eighth of the
+    coordinate range on each axis); the frame from any eye of the box (drawn anywhere in
+    it, corners included) is the unculled frame, bit for bit. Scenes where most rays hit
+    and scenes seen from afar; clusters of 1 to 8 slots, tiles of 4 to 32 rays.
+
+    Its power, checked by mutation: a cull that keeps a cluster only for the most
+    favourable eye of the box (``max`` for ``min`` over the box's corners) fails it, and
+    so does one that leaves out a cluster touching a tile's plane (``<=`` for ``<``)."""
+    qs = _close_scene(seed % 4, seed // 4 % 3, seed >= 8)
     order = cluster_order(qs.slots, qs.slot_ids)
     slots, ids = qs.slots[order], qs.slot_ids[order]
-    lo, hi = qs.eye - np.array(half), qs.eye + np.array(half)
+    half = np.array(half)
+    lim = (1 << (qs.quant.coord_bits - 1)) - 1
+    lo = np.clip(qs.eye - half, -lim, lim)
+    hi = np.clip(qs.eye + half, -lim, lim)
     masks = cull_masks(slots, ids, lo, hi, qs.rays, units, cluster)
-    eye = qs.eye + np.array(corner) * np.array(half)
+    corner = data.draw(st.booleans())
+    if corner:
+        eye = np.array([data.draw(st.sampled_from([int(a), int(b)])) for a, b in zip(lo, hi)])
+    else:
+        eye = np.array([data.draw(st.integers(int(a), int(b))) for a, b in zip(lo, hi)])
     d = model.ray_directions(qs.rays)
-    _same(trace_stream(slots, ids, eye, d, masks, units, cluster),
-          model.trace(qs.slots, qs.slot_ids, eye, d))
+    want = model.trace(qs.slots, qs.slot_ids, eye, d)
+    _same(trace_stream(slots, ids, eye, d, masks, units, cluster), want)
+
+
+def test_culling_property_scenes_are_mostly_hit():
+    """The close scenes of the property above: most rays hit, so a wrong cull shows."""
+    for seed in range(4):
+        qs = _close_scene(seed, 1, False)
+        hit = model.trace(qs.slots, qs.slot_ids, qs.eye, model.ray_directions(qs.rays))
+        assert hit.valid.mean() > 0.5
 
 
 def test_culling_leaves_out_most_of_a_mesh_for_small_tiles():

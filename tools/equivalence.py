@@ -13,8 +13,10 @@ its frame-buffer words, triangle ids and lit flags are compared with
 :func:`crema_hw.model.render` of the same design. A case that differs prints its seed and
 scene and the campaign exits non-zero, so ``--seed S --cases 1`` replays it.
 
-The campaign's plan (:func:`campaign_cases`) walks every precision from 8 to 16 bits with
-every engine configuration (:data:`CONFIGS`) before repeating one; ``--cases`` bounds it.
+The campaign's plan (:func:`campaign_cases`) covers every precision from 8 to 16 bits in
+its first nine cases, every engine configuration (:data:`CONFIGS`) in its first eight, and
+every pair of the two in 72; ``--cases`` bounds it (a case takes one to five minutes: most
+of it compiling the design's simulator).
 """
 
 import argparse
@@ -161,18 +163,13 @@ def draw_case(seed, *, bits=None, config=None):
 
 
 def campaign_cases(seed, n):
-    """``n`` cases from ``seed``: every precision of :data:`BITS` with every configuration
-    of :data:`CONFIGS` once (in an order drawn from ``seed``), then again."""
+    """``n`` cases from ``seed``: case ``k`` takes precision ``BITS[k % 9]`` and
+    configuration ``CONFIGS[k % 8]`` (nine and eight are coprime, so the first nine cases
+    cover every precision, the first eight every configuration, and the first 72 every
+    pair once); all else is drawn from a seed of its own."""
     rng = np.random.default_rng(seed)
-    plan = [(b, c) for b in BITS for c in CONFIGS]
-    out = []
-    while len(out) < n:
-        for k in rng.permutation(len(plan)):
-            if len(out) == n:
-                break
-            b, c = plan[k]
-            out.append(draw_case(int(rng.integers(1 << 31)), bits=b, config=c))
-    return out
+    return [draw_case(int(rng.integers(1 << 31)), bits=BITS[k % len(BITS)],
+                      config=CONFIGS[k % len(CONFIGS)]) for k in range(n)]
 
 
 def _mesh(case):
@@ -293,9 +290,9 @@ def main(argv=None):
         prog="python -m tools.equivalence",
         description="Random small scenes through the simulated machine (CXXRTL), each frame "
                     "compared with the golden model: pixels, triangle ids, lit flags.")
-    p.add_argument("--cases", type=int, default=len(BITS) * len(CONFIGS),
-                   help=f"cases to run (default {len(BITS) * len(CONFIGS)}: every precision "
-                        f"8-16 with every engine configuration once)")
+    p.add_argument("--cases", type=int, default=len(BITS),
+                   help=f"cases to run (default {len(BITS)}: every precision 8-16 and every "
+                        f"engine configuration; {len(BITS) * len(CONFIGS)} cover every pair)")
     p.add_argument("--seed", type=int, default=None,
                    help="the campaign's seed (default: a new one, printed)")
     p.add_argument("--one", action="store_true",
