@@ -8,7 +8,7 @@ is the exact hull-meets-box test."""
 import functools
 
 import numpy as np
-from hypothesis import given, settings, strategies as st
+from hypothesis import assume, given, settings, strategies as st
 
 from crema_hw import model
 from crema_hw.model.shadow import shadow_directions, trace_shadows
@@ -137,6 +137,39 @@ def test_a_triangle_touching_a_tile_plane_is_kept_and_one_beyond_it_is_left_out(
         d = model.ray_directions(RAYS)
         _same(trace_stream(slots, ids, np.zeros(3, np.int64), d, masks, 4, 1),
               model.trace(slots, ids, np.zeros(3, np.int64), d))
+
+
+# A camera whose truncation puts every ray of tile 0 exactly on that tile's upper plane:
+# G(x, 0) = (-32 + 16 x, 160, 17) truncates (>> 4) to (x - 2, 10, 1) = G(x, -1) / 16, and
+# the plane through the eye and row -1 (margin 1) holds G(x, -1).
+ON_PLANE = RayBasis(d0=(-32, 160, 17), du=(16, 0, 0), dv=(0, 0, 1), frac_bits=4, width=8,
+                    height=4)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 3), st.integers(1, 40), st.tuples(st.integers(-6, 6), st.integers(-3, 3)),
+       st.tuples(st.integers(-9, 9), st.integers(1, 30), st.integers(-9, 9)))
+def test_a_ray_on_a_tile_plane_hits_what_touches_the_plane(x0, t, v, w):
+    """Rays that lie exactly on their tile's side plane (``n . D = 0``) hit a triangle
+    whose edge lies in that plane and whose third vertex lies behind it: the cull keeps the
+    slot (``max n . X = n . P`` is not separation) and the culled frame is the unculled
+    one. The property that fails a cull using ``<=`` for ``<``."""
+    planes = tile_planes(ON_PLANE, 4)[0]
+    d = model.ray_directions(ON_PLANE)
+    assert any((d[:4].astype(object) @ n == 0).all() for n in planes)
+    h = t * d[x0]                                    # a point on ray x0, on the plane
+    a, c = v
+    edge = np.array([a, 10 * c, c])                  # in the plane -y + 10 z = 0
+    third = np.array([w[0], 10 * w[2] + w[1], w[2]])  # -y + 10 z = -w1 < 0: behind it
+    tri = (h - edge, h + edge, h + third)
+    slots = np.array([list(tri) + [tri[2]]], np.int64)
+    ids = np.array([[0, -1]], np.int64)
+    eye = np.zeros(3, np.int64)
+    want = model.trace(slots, ids, eye, d)
+    assume(want.valid[x0])                           # not parallel, not degenerate
+    masks = cull_masks(slots, ids, eye, eye, ON_PLANE, 4, 1)
+    assert masks[0, 0]
+    _same(trace_stream(slots, ids, eye, d, masks, 4, 1), want)
 
 
 def test_a_triangle_in_a_plane_through_the_eye_is_kept():
