@@ -106,7 +106,8 @@ def test_model_and_reference_write_lit_flags_of_a_shadow_scene(tmp_path):
 
 def test_sim_frame_writes_the_lit_flags_of_a_shadow_scene(tmp_path):
     """sim.frame on a shadow scene: the simulated picture is the golden model's and its
-    --ids file carries the model's lit flags (checked against the simulated frame)."""
+    --ids file carries the engine's own hit records (ids and lit flags), equal to the
+    model's."""
     import trimesh
     from conftest import box_on_plane
     from crema_hw import model
@@ -154,3 +155,23 @@ def test_sim_frame_records_what_it_simulated_only_from_a_clean_checkout(tmp_path
     t = rec["times_s"]
     assert t["total"] >= t["simulate"] > 0 and t["total"] >= t["design"]
     assert rec["machine"]["cores"] >= 1 and rec["tools"]["amaranth"]
+    # what was compared with the golden model, and that it was equal
+    assert rec["golden_model"] == {"pixels_compared": 32, "pixels_differ": 0, "ids_differ": 0,
+                                   "lit_differ": 0, "records_not_once": 0, "equal": True}
+    # a frame whose hit records differ (one id, the pixels equal) is refused, and the
+    # record says what differed
+    import sim.frame as sf
+    real = sf.simulate
+
+    def wrong_id(*a, **k):
+        res = real(*a, **k)
+        res["ids"] = res["ids"].copy()
+        res["ids"][0, 0] += 1
+        return res
+    monkeypatch.setattr(sf, "simulate", wrong_id)
+    png.unlink()
+    with pytest.raises(CremaError, match="1 triangle ids of 32"):
+        main([scene, "--engine", "pysim", "--out", str(png), "--record", str(record)])
+    assert not png.exists()
+    rec = json.loads(record.read_text())
+    assert rec["golden_model"]["ids_differ"] == 1 and not rec["golden_model"]["equal"]

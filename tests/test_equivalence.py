@@ -1,0 +1,71 @@
+"""The equivalence campaign (tools.equivalence): its plan, and CI's slice of it: the scene
+of the 12-bit shadow report at 12 and 16 bits and one random case with a new seed every
+run, each CXXRTL frame equal to the golden model in pixels, triangle ids and lit flags."""
+
+import os
+
+import numpy as np
+import pytest
+import trimesh
+
+from crema_hw.scene import load_scene
+from crema_hw.system import design_for_scene
+from conftest import write_scene
+from sim.frame import compare_with_model, describe_difference, simulate
+from tools.equivalence import BITS, CONFIGS, campaign_cases, draw_case, run_case
+
+
+def test_the_plan_covers_every_precision_and_configuration():
+    cases = campaign_cases(1, len(BITS) * len(CONFIGS))
+    assert {c.coord_bits for c in cases[:len(BITS)]} == set(BITS)
+    assert {(c.engine, c.macs, c.shadows, c.cull) for c in cases[:len(CONFIGS)]} == set(CONFIGS)
+    assert len({(c.coord_bits, c.engine, c.macs, c.shadows, c.cull) for c in cases}) == 72
+    for c in cases:
+        assert c.units in ((0,) if c.engine == "grid" else (4, 8, 16, 32))
+        assert not c.shadows or (c.light[0] == "point" and c.macs == 1)
+
+
+def test_a_case_is_its_seed():
+    assert draw_case(12345) == draw_case(12345)
+    assert draw_case(12345) != draw_case(12346)
+
+
+def _box_on_ground(tmp_path, bits):
+    """The scene of the report: a box on a ground plane under a point light, 64 x 48."""
+    b = trimesh.creation.box(extents=[0.6, 0.9, 0.6])
+    b.apply_translation([0, 0.45, 0])
+    g = trimesh.Trimesh([[-2, 0, -2], [2, 0, -2], [2, 0, 2], [-2, 0, 2]], [[0, 2, 1], [0, 3, 2]])
+    path = write_scene(tmp_path, trimesh.util.concatenate([b, g]), width=64, height=48,
+                       eye=(2.0, 1.8, 2.6), target=(0.0, 0.3, 0.0), coord_bits=bits,
+                       dir_bits=bits, light="position = [-1.5, 2.5, 1.0]",
+                       extra="[shading]\nshadows = true\n", name=f"box{bits}")
+    text = open(path).read().replace("up = [0.0, 0.0, 1.0]", "up = [0.0, 1.0, 0.0]")
+    open(path, "w").write(text.replace("fov = 50.0", "fov = 45.0"))
+    return load_scene(path)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("bits", [12, 16])
+def test_box_on_a_ground_with_shadows_equals_the_model(tmp_path, bits):
+    """Before the width fix, 142 of 3,072 pixels of this frame came out dark at 12 bits
+    (64-bit shadow edge volumes where 70 bits are formed)."""
+    design = design_for_scene(_box_on_ground(tmp_path, bits), engine="stream", units=16)
+    res = simulate(design, engine="cxxrtl")
+    frame, cmp = compare_with_model(design, res)
+    assert cmp["equal"], describe_difference(cmp)
+    hit = frame.ids >= 0
+    assert (hit & ~frame.lit).sum() > 100 and (hit & frame.lit).sum() > 500
+
+
+@pytest.mark.slow
+def test_a_random_case_of_the_campaign():
+    """One case with a new seed each run (``CREMA_EQUIVALENCE_SEED`` fixes it); a failure
+    names the seed, the scene and the command that replays it."""
+    seed = int(os.environ.get("CREMA_EQUIVALENCE_SEED") or
+               int.from_bytes(os.urandom(4), "little"))
+    case = draw_case(seed)
+    print(f"equivalence case: {case.describe()}")
+    r = run_case(case)
+    assert r["equal"], (f"{describe_difference(r)}; {case.describe()}; replay: python -m "
+                        f"tools.equivalence --one --seed {seed}")
+    assert r["pixels_compared"] == case.width * case.height
