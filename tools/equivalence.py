@@ -326,17 +326,10 @@ def main(argv=None):
             failed.append(case)
             progress(f"[equivalence] DIFFERS: {describe_difference(r)}; replay: python -m "
                      f"tools.equivalence --one --seed {case.seed}")
+        if measured is not None:
+            _write_record(args.record, argv, seed, measured, args.sim, len(cases), results,
+                          time.perf_counter() - t0)
     summ = summary(results)
-    if measured is not None:
-        from crema_hw.provenance import tool_versions
-        words = list(sys.argv[1:] if argv is None else argv)
-        rec = {"kind": "equivalence", "command": "python -m tools.equivalence " + " ".join(words),
-               "campaign_seed": seed, "commit": measured, "tools": tool_versions(),
-               "simulator": args.sim, "seconds": round(time.perf_counter() - t0, 1),
-               "summary": summ, "results": results}
-        with atomic_write(args.record, "w") as f:
-            json.dump(rec, f, indent=1)
-            f.write("\n")
     print(f"{summ['frames_equal']} of {summ['cases']} frames equal the golden model "
           f"({summ['pixels_compared']} pixels, ids and lit flags; bits "
           f"{summ['coord_bits'][0]}-{summ['coord_bits'][-1]}; campaign seed {seed})")
@@ -344,6 +337,22 @@ def main(argv=None):
         raise CremaError(f"{len(failed)} case(s) differ: seeds "
                          f"{', '.join(str(c.seed) for c in failed)}")
     return 0
+
+
+def _write_record(path, argv, seed, measured, sim, planned, results, seconds):
+    """The campaign's record so far (rewritten after every case, so that a campaign cut
+    short still says what it tried): the command, the seed, the commit, the tools, how
+    many cases were planned and run, the summary and every case's result."""
+    from crema_hw.provenance import tool_versions
+    from sim.frame import CXX_OPT
+    words = list(sys.argv[1:] if argv is None else argv)
+    rec = {"kind": "equivalence", "command": "python -m tools.equivalence " + " ".join(words),
+           "campaign_seed": seed, "commit": measured, "tools": tool_versions(),
+           "simulator": sim, "cxx_opt": CXX_OPT, "cases_planned": planned,
+           "seconds": round(seconds, 1), "summary": summary(results), "results": results}
+    with atomic_write(path, "w") as f:
+        json.dump(rec, f, indent=1)
+        f.write("\n")
 
 
 if __name__ == "__main__":
