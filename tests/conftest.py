@@ -104,7 +104,10 @@ def _uses_build(item):
 
 
 def pytest_collection_modifyitems(session, config, items):
-    """The tests of the bitstream last: they wait for the build."""
+    """The tests of the bitstream last: they wait for the build (and are ``slow``)."""
+    for item in items:
+        if _uses_build(item):
+            item.add_marker(pytest.mark.slow)
     items.sort(key=_uses_build)          # stable: each group keeps its order
 
 

@@ -120,6 +120,7 @@ def test_camera_move_reruns_setup_and_matches_model(engine):
     assert not np.array_equal(fb0, fb1)
 
 
+@pytest.mark.slow
 def test_cxxrtl_default_scene_frame_and_dvi():
     """The embedded default scene (the 1,152-triangle knot on its ground, shadows) as the
     build makes it: the streaming engine of 8 units, culled, with the shadow pass; a whole
@@ -137,12 +138,14 @@ def test_cxxrtl_default_scene_frame_and_dvi():
     assert 0.95 * budget < res["stats"]["frame_cycles"] <= budget
 
 
+@pytest.mark.slow
 def test_cxxrtl_torus_grid_frame_cycles():
     design = design_for_scene(load_scene(TORUS, width=32, height=16))
     res, _ = check_frame(design, "cxxrtl", mode=capture_mode(32, 16))
     assert res["stats"]["frame_cycles"] < 32 * 16 * 15 + 2000
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("macs", [1, 3, 4])
 def test_cxxrtl_stream_engine_frame_cycles(tmp_path, macs):
     """A CXXRTL frame of the streaming engine equals the model; the simulated frame takes
@@ -164,6 +167,7 @@ def test_cxxrtl_stream_engine_frame_cycles(tmp_path, macs):
         assert budget <= frame - load <= budget + 64
 
 
+@pytest.mark.slow
 def test_cxxrtl_random_small_scene_full_640x480_dvi(tmp_path):
     res, _ = check_frame(design_for_scene(small_random_scene(tmp_path, 5, 24, 16)), "cxxrtl")
     assert res["mode"].name == "640x480@60"
@@ -294,6 +298,7 @@ def test_second_fire_button_moves_the_light_and_toggles_shadows(tmp_path):
     assert not np.array_equal(model.render(moved).pixels, model.render(plain).pixels)
 
 
+@pytest.mark.slow
 def test_cxxrtl_shadow_frame_equals_the_model_within_its_clocks(tmp_path):
     """A CXXRTL frame with shadows (16 ray units, every tile's shadow pass) is the model's
     bit for bit, and takes no more clocks than modeled, nor 5 % fewer."""

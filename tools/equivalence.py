@@ -265,6 +265,19 @@ def run_case(case, *, sim="cxxrtl"):
     return out
 
 
+def _run_all(cases, sim, jobs):
+    """``(case, result)`` for every case, in the order they finish (``jobs`` at once)."""
+    if jobs == 1:
+        for case in cases:
+            yield case, run_case(case, sim=sim)
+        return
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+    with ProcessPoolExecutor(jobs) as pool:
+        futures = {pool.submit(run_case, case, sim=sim): case for case in cases}
+        for f in as_completed(futures):
+            yield futures[f], f.result()
+
+
 def summary(results):
     """What a campaign covered and found."""
     cases = [r["case"] for r in results]
@@ -299,11 +312,15 @@ def main(argv=None):
                    help="run the single case of --seed (as a failure prints it)")
     p.add_argument("--sim", choices=("cxxrtl", "pysim"), default="cxxrtl",
                    help="simulator (default cxxrtl)")
+    p.add_argument("--jobs", type=int, default=1,
+                   help="cases simulated at once, each in a process of its own (default 1)")
     p.add_argument("--record", metavar="FILE.json",
                    help="write the campaign's record (from a clean checkout only)")
     args = p.parse_args(argv)
     if args.cases < 1:
         raise CremaError(f"--cases must be at least 1, not {args.cases}")
+    if args.jobs < 1:
+        raise CremaError(f"--jobs must be at least 1, not {args.jobs}")
     if args.one and args.seed is None:
         raise CremaError("--one needs --seed")
     measured = None
@@ -317,9 +334,9 @@ def main(argv=None):
     progress(f"[equivalence] campaign seed {seed}: {len(cases)} cases ({args.sim})")
     results, failed = [], []
     t0 = time.perf_counter()
-    for k, case in enumerate(cases, 1):
-        progress(f"[equivalence] {k}/{len(cases)} {case.describe()}")
-        r = run_case(case, sim=args.sim)
+    for k, (case, r) in enumerate(_run_all(cases, args.sim, args.jobs), 1):
+        progress(f"[equivalence] {k}/{len(cases)} {'equal' if r['equal'] else 'DIFFERS'} "
+                 f"({r['seconds']:.0f} s): {case.describe()}")
         results.append(r)
         if not r["equal"]:
             from sim.frame import describe_difference
