@@ -57,13 +57,15 @@ def run_mac(dut, ops):
 
 
 @settings(max_examples=200, deadline=None)
-@given(st.data(), st.sampled_from([(25, 30), (18, 18), (36, 12), (40, 19)]), st.booleans(),
+@given(st.data(), st.sampled_from([(25, 30), (18, 18), (36, 12), (40, 19), (49, 17), (64, 34),
+                                   (72, 25)]), st.booleans(),
        st.sampled_from([1, 2]), st.booleans())
 def test_split_product_mac_accumulates_exactly(data, widths, signed_operands, pipeline,
                                                retime):
     """Partial products of at most 18 x 18 bits, registered and summed: the same results
     as one product, one clock later (three with ``retime``); operands at their extremes
-    included."""
+    included. Widths up to the 16-bit shadow pass's (a 64-bit direction times a 34-bit
+    edge term: four by two pieces)."""
     wa, wb = widths
     dut = MAC(wa, wb, wa + wb + 8, signed_operands=signed_operands, pipeline=pipeline,
               split_product=True, retime=retime)

@@ -267,3 +267,37 @@ def test_grid_odd_slot_count_and_new_scene(tmp_path):
     check_grid(qs, wide, [(qs.slots, qs.slot_ids, qs.eye, rays),
                           (qs2.slots, qs2.slot_ids, qs2.eye,
                            model.ray_directions(qs2.rays)[::2])])
+
+
+#: A 16-bit scene's eq. 3 operands (the widest the campaign reaches: a 48-bit numerator,
+#: a 49-bit denominator, 95-bit products).
+WIDE_AW, WIDE_BW = 48, 49
+
+
+def _wide_records(draw_n):
+    top_a, top_b = (1 << WIDE_AW) - 1, (1 << WIDE_BW) - 1
+    value = st.tuples(st.just(True), st.one_of(st.integers(1, top_a), st.just(top_a)),
+                      st.one_of(st.integers(1, top_b), st.just(top_b)),
+                      st.integers(0, (1 << IW) - 1), st.booleans())
+    return st.lists(st.tuples(value, value), min_size=1, max_size=draw_n)
+
+
+@settings(max_examples=40, deadline=None)
+@given(_wide_records(3), st.sampled_from([15, 5]), st.booleans())
+def test_selectors_are_eq3_at_16_bit_widths(pairs, cycles, serial):
+    """The limb steps of the widest compares: the selector (15 or 5 clocks, as one and
+    three MACs give it) and the serial one at a 16-bit scene's widths, against the model;
+    a tie at the top of the range included."""
+    from crema_hw.gateware.selector import Selector, SerialSelector
+    top = (True, (1 << WIDE_AW) - 1, (1 << WIDE_BW) - 1, 3, False)
+    pairs = list(pairs) + [(top, top[:3] + (1, True))]
+    if serial:
+        dut = SerialSelector(WIDE_AW, WIDE_BW, IW)
+        cycles = dut.latency
+    else:
+        dut = Selector(WIDE_AW, WIDE_BW, IW, cycles=cycles)
+    got = run_selecting(dut, [list(p) for p in pairs], cycles)
+    assert len(got) == len(pairs)
+    for (l, r), g in zip(pairs, got):
+        assert same(g, model_select(l, r))
+    assert got[-1][3] == 1                        # the exact tie: the lower id
