@@ -302,8 +302,10 @@ def derive_shadow_widths(qscene):
     ``eye_box``). A shadow direction is ``Ds = b (X - L)`` with ``0 < b <= max |b|`` of the primary pass
     and ``X`` on a triangle, so inside the slots' bounding box: its interval is
     ``[0, bmax] * [vmin - L, vmax - L]`` per component. The light's setup is the primary
-    setup's derivation with ``L`` as the origin. Raises :class:`CremaError` when a width
-    exceeds what the golden model keeps exact.
+    setup's derivation with ``L`` as the origin. Every bound is an exact integer (the
+    shadow edge volumes' pass 2^63 from 12-bit scenes on). Raises :class:`CremaError`
+    when the light's setup exceeds the model's int64 (the shadow rays' own values are
+    exact at any width there).
     """
     if qscene.light is None:
         raise ValueError("the scene casts no shadows")
