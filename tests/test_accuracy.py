@@ -18,6 +18,7 @@ def check(fs, qs, min_agree=0.99):
     return diff, rel_max
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("which,min_agree", [("torus", 0.99), ("default", 0.975)])
 def test_embedded_scenes_agree_with_float64(which, min_agree, torus_scene, default_scene):
     """Both embedded scenes at 10 bits: the knot's 1,152 small triangles have more edge
@@ -61,6 +62,7 @@ def test_coarse_precision_disagreements_are_still_explained(tmp_path):
     assert ok.all()
 
 
+@pytest.mark.slow
 def test_explain_rejects_an_unjustified_difference(default_scene):
     fs, qs = default_scene
     frame = model.render(qs)

@@ -106,6 +106,7 @@ def test_stream_unculled_two_eyes(tmp_path, macs):
     assert sum(h[1][0] for h in res[1][0]) >= 12
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("macs", [1, 3, 4])
 def test_stream_culled_equals_unculled(tmp_path, macs):
     """The cull table of the model's culling: the frame is the unculled one, bit for bit,
@@ -225,6 +226,7 @@ def stacked_quads(n, tie=True):
     return trimesh.Trimesh(np.array(verts), np.array(faces), process=False)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("macs", [3, 4])
 def test_stream_queued_units_hold_the_stream(tmp_path, macs):
     """Three or four MACs a unit, every ray meeting every slot: the hit queues fill faster than

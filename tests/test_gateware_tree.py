@@ -228,6 +228,7 @@ def widest(*ws):
     return type(ws[0])(**{k: max(getattr(w, k) for w in ws) for k in ws[0].as_dict()})
 
 
+@pytest.mark.slow
 def test_grid_torus_scene_bit_exact_with_reload(torus_scene):
     import dataclasses
     fs, qs = torus_scene

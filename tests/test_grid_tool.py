@@ -57,6 +57,7 @@ def test_synth_cells_reads_yosys_stat(tmp_path):
     assert est["ff"] == cells["TRELLIS_FF"] > 0
 
 
+@pytest.mark.slow
 def test_grid_that_does_not_fit_gives_a_record(tmp_path):
     # 16 slots need 16 + 15 multipliers; the 12F has 28: refused after synthesis, no PnR
     rec = grid_ecp5.measure(16, 1, variant="12F", build_root=str(tmp_path))
@@ -164,6 +165,7 @@ def test_yosys_script_hides_indexed_wire_names(tmp_path):
     assert rec["lut"] > 0
 
 
+@pytest.mark.slow
 def test_grid_stopped_in_pnr_gives_a_record_without_fmax(tmp_path):
     rec = grid_ecp5.measure(2, 1, variant="12F", build_root=str(tmp_path), pnr_minutes=0.02)
     assert rec["fits"] is None and rec["fmax_mhz"] is None

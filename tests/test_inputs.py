@@ -457,6 +457,7 @@ def _record_design(command):
     return b.build_engine(args)[0].engine.design
 
 
+@pytest.mark.slow
 def test_multiplier_estimate_equals_the_stream_build_records():
     """The fit check's multipliers of a streaming-engine design (one MAC or three a unit,
     shadows or none) equal what nextpnr placed, for every scene-built stream record. (A

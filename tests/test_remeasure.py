@@ -222,6 +222,7 @@ def _printed_in(repo, code):
                           env=dict(os.environ, PYTHONPATH=str(repo))).stdout.strip()
 
 
+@pytest.mark.slow
 def test_carry_over_keeps_grid_records_only_while_the_grid_builds_the_same(tmp_path):
     """A copy of this project in a fresh repository. An edit to the streaming engine
     (outside the grid tool's import closure) leaves the grid digest as it was. A new
@@ -288,6 +289,7 @@ def test_carry_over_keeps_grid_records_only_while_the_grid_builds_the_same(tmp_p
         remeasure.carry_over("HEAD~1", root=str(repo))
 
 
+@pytest.mark.slow
 def test_carry_designs_keeps_build_records_only_while_their_build_plans_stay(tmp_path):
     """A copy of this project in a fresh repository, with a build record of the torus on
     two ray units at its whole-design digest. A comment added to the streaming engine

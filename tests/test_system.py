@@ -27,6 +27,7 @@ def check_frame(design, engine, mode=None):
     return res, want
 
 
+@pytest.mark.slow
 def test_pysim_torus_grid_frame_and_dvi():
     design = design_for_scene(load_scene(TORUS, width=12, height=6))
     res, want = check_frame(design, "pysim")
@@ -50,6 +51,7 @@ def test_pysim_stream_engine_culled_frame(tmp_path):
     assert (want.ids >= 0).sum() >= 10
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("subdivisions,cluster", [(0, None), (1, 1)])
 def test_stream_engine_takes_its_cull_table_from_the_rom(tmp_path, subdivisions, cluster):
     """The ROM's cull table, not the one the engine was built with, decides what streams:
@@ -89,6 +91,7 @@ async def render_into(ctx, rt, fb, n, limit):
         assert n < limit
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("engine", ["grid", "stream"])
 def test_camera_move_reruns_setup_and_matches_model(engine):
     design = design_for_scene(load_scene(TORUS, width=16, height=8), eye_range=0.5,
@@ -249,6 +252,7 @@ def shadow_scene(tmp_path, width=16, height=8, **kw):
                                   light="position = [-0.7, 0.4, 3.0]", name="shadow", **kw))
 
 
+@pytest.mark.slow
 def test_pysim_shadow_frame_equals_the_model(tmp_path):
     """Shadows in the whole machine (ROM light and dark table, the engine's shadow pass,
     the shader's dark colours): the frame is the model's, and some of it is in shadow."""
@@ -259,6 +263,7 @@ def test_pysim_shadow_frame_equals_the_model(tmp_path):
     assert shadowed.sum() >= 10 and ((want.ids >= 0) & want.lit).sum() >= 10
 
 
+@pytest.mark.slow
 def test_second_fire_button_moves_the_light_and_toggles_shadows(tmp_path):
     """The second fire button steps through its modes: in mode 1 the arrows move the light
     (the frame is the model's with the moved light); in mode 2 the frame is the model's

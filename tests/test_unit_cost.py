@@ -21,6 +21,7 @@ def scenes(tmp_path_factory):
     return d, plain, lit
 
 
+@pytest.mark.slow
 def test_a_unit_synthesised_alone_is_what_the_fit_check_estimates(scenes):
     """The build refuses a scene by the fit estimate (``crema_hw.resources``: ``UNIT_LUT +
     UNIT_LUT_PER_BIT * b`` a unit, more with shadows); the unit yosys makes at the scene's

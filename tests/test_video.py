@@ -33,6 +33,7 @@ def _runs(seq):
     return [tuple(r) for r in out]
 
 
+@pytest.mark.slow
 def test_vga_timing_one_full_640x480_frame():
     dut = VGATiming(MODE_640x480_60)
     md = dut.mode
@@ -106,6 +107,7 @@ def test_tmds_decode_inverts_encode():
 SMALL = VideoMode("64x24", 25.0, 64, 4, 8, 4, 24, 2, 2, 3)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("mode,frames", [(SMALL, 3), (MODE_640x480_60, 1)])
 def test_pattern_through_dvi_decodes_to_pattern_pixels(mode, frames):
     m = Module()

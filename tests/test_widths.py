@@ -3,6 +3,7 @@
 import itertools
 
 import numpy as np
+import pytest
 from hypothesis import given, settings, strategies as st
 
 from crema_hw import model
@@ -94,6 +95,7 @@ def test_no_input_within_the_bounds_overflows_and_bounds_are_attained(tmp_path_f
     assert fits([amax * bmax], w.cmp) and not fits([amax * bmax], w.cmp - 1)
 
 
+@pytest.mark.slow
 def test_pixel_rays_reach_within_one_bit_on_the_default_scene(default_scene):
     _, qs = default_scene
     w = derive_widths(qs)
