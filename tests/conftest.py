@@ -12,17 +12,19 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 import trimesh
-from hypothesis import Phase, settings
+from hypothesis import HealthCheck, Phase, settings
 
 from crema_hw.meshes import bumpy_sphere
 from crema_hw.scene import load_scene, quantise
 
 # Hypothesis draws new examples every run, in CI too (its own CI profile would replay the
 # same derandomized examples each time); a failure prints the blob that reproduces it.
-# ``CREMA_HYPOTHESIS=mutation`` is for checking a test's power against a mutant: no
-# database, no shrinking, just whether the examples find it.
-settings.register_profile("crema", derandomize=False, print_blob=True)
-settings.register_profile("mutation", derandomize=False, database=None,
+# Like that profile, no deadline and no too-slow check: simulations beside a bitstream
+# build take what they take. ``CREMA_HYPOTHESIS=mutation`` is for checking a test's power
+# against a mutant: no database, no shrinking, just whether the examples find it.
+settings.register_profile("crema", derandomize=False, print_blob=True, deadline=None,
+                          suppress_health_check=[HealthCheck.too_slow])
+settings.register_profile("mutation", parent=settings.get_profile("crema"), database=None,
                           phases=[Phase.explicit, Phase.generate])
 settings.load_profile(os.environ.get("CREMA_HYPOTHESIS", "crema"))
 
