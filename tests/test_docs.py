@@ -104,11 +104,14 @@ def test_readme_quotes_the_unit_cost_record():
 
 @pytest.mark.parametrize("record", ["docs/results/sim-knot.json",
                                     "docs/results/sim-default.json",
-                                    "docs/results/sim-knot-u32m3.json"])
+                                    "docs/results/sim-knot-u32m3.json",
+                                    "docs/results/sim-knot-u32m4.json"])
 def test_readme_quotes_the_recorded_simulation(record):
     """Every figure the README gives for a recorded whole-frame simulation is the
     record's: the commit, the clocks simulated and modeled, the compile and the whole
-    run's time, and the simulator's speed."""
+    run's time, and the simulator's speed; and the record compared every ray of its frame
+    with the golden model (pixels, ids, lit flags) and found them equal, as the README
+    says."""
     with open(os.path.join(ROOT, record)) as f:
         rec = json.load(f)
     text = _bullet(_text("README.md"), record)
@@ -119,6 +122,10 @@ def test_readme_quotes_the_recorded_simulation(record):
             f"{rec['cycles_per_s'] / 1e3:.1f} k cycles/s", f"{rec['machine']['cores']} cores"]
     for w in want:
         assert w in text, (record, w)
+    cmp = rec["golden_model"]
+    assert cmp["pixels_compared"] == rec["rays"] and cmp["equal"]
+    assert not (cmp["pixels_differ"] or cmp["ids_differ"] or cmp["lit_differ"])
+    assert f"{rec['rays']:,} pixels, their triangle ids and lit flags, 0 differing" in text
 
 
 def test_rom_format_page_lists_the_header():
