@@ -420,7 +420,7 @@ def simulate(design, *, engine="cxxrtl", mode=None, rebuild=False):
                 seen=hits["seen"].reshape(shape))
 
 
-def compare_with_model(design, res, frame=None):
+def compare_with_model(design, res):
     """Compare a simulated frame (:func:`simulate`) with the golden model of the same
     design, record by record: the frame-buffer words, and the engine's hit records (the
     triangle id each ray met and its lit flag: two triangles of one colour hide an id error
@@ -428,7 +428,7 @@ def compare_with_model(design, res, frame=None):
     ``pixels_differ``, ``ids_differ``, ``lit_differ``, ``records_not_once`` (rays whose hit
     record came other than exactly once) and ``equal``."""
     from crema_hw import model
-    want = model.render(design.qscene) if frame is None else frame
+    want = model.render(design.qscene)
     out = {"pixels_compared": int(want.pixels.size),
            "pixels_differ": int(np.count_nonzero(want.pixels != res["pixels"])),
            "ids_differ": int(np.count_nonzero(want.ids != res["ids"])),

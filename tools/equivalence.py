@@ -11,7 +11,8 @@ CREMA grid or the streaming engine, 1, 3 or 4 MACs, 4 to 32 ray units, shadows o
 culled or not. The case's design is simulated in CXXRTL (``sim.frame``'s simulators) and
 its frame-buffer words, triangle ids and lit flags are compared with
 :func:`crema_hw.model.render` of the same design. A case that differs prints its seed and
-scene and the campaign exits non-zero, so ``--seed S --cases 1`` replays it.
+scene and the campaign exits non-zero; ``--one --seed S`` with the case's own seed
+replays it.
 
 The campaign's plan (:func:`campaign_cases`) covers every precision from 8 to 16 bits in
 its first nine cases, every engine configuration (:data:`CONFIGS`) in its first eight, and
@@ -191,16 +192,17 @@ def _mesh(case):
             m.apply_transform(rot)
             m.apply_translation((x, y, 0.2 * size + 0.02))
         else:                      # coplanar: a quad lying on the ground, overlapping it
-            h = size / 2
-            m = trimesh.Trimesh(np.array([[-h, -h, 0], [h, -h, 0], [h, h, 0], [-h, h, 0]]),
-                                np.array([[0, 1, 2], [0, 2, 3]]), process=False)
+            m = _ground_square(size / 2)
             m.apply_transform(rot)
             m.apply_translation((x, y, 0))
         parts.append(m)
-    g = HALF
-    ground = trimesh.Trimesh(np.array([[-g, -g, 0], [g, -g, 0], [g, g, 0], [-g, g, 0]], float),
-                             np.array([[0, 1, 2], [0, 2, 3]]), process=False)
-    return trimesh.util.concatenate(parts + [ground])
+    return trimesh.util.concatenate(parts + [_ground_square(HALF)])
+
+
+def _ground_square(h):
+    """A square of two triangles at ``z = 0``, ``h`` to each side of the origin, facing up."""
+    return trimesh.Trimesh(np.array([[-h, -h, 0], [h, -h, 0], [h, h, 0], [-h, h, 0]], float),
+                           np.array([[0, 1, 2], [0, 2, 3]]), process=False)
 
 
 def write_case_scene(case, folder):

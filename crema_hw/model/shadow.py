@@ -43,16 +43,11 @@ def shadow_directions(hit, d, eye, light):
     zeros where the primary ray missed. ``d`` (R, 3) the primary directions; (R, 3) int64,
     or Python integers (object dtype) where a component passes 62 bits (16-bit scenes).
     """
-    pl = [int(v) for v in np.asarray(eye, np.int64) - np.asarray(light, np.int64)]
-    a = np.where(hit.valid, hit.a, 0).astype(np.int64)
-    b = np.where(hit.valid, hit.b, 0).astype(np.int64)
-    d = np.asarray(d, np.int64)
-    bound = (int(np.abs(b).max(initial=0)) * max(map(abs, pl))
-             + int(np.abs(a).max(initial=0)) * int(np.abs(d).max(initial=0)))
-    if bound < (1 << 62):
-        return b[:, None] * np.array(pl, np.int64)[None, :] + a[:, None] * d
-    ob = b.astype(object)[:, None]
-    return ob * np.array(pl, dtype=object)[None, :] + a.astype(object)[:, None] * d.astype(object)
+    pl = np.asarray(eye, np.int64) - np.asarray(light, np.int64)
+    a = np.where(hit.valid, hit.a, 0).astype(object)[:, None]
+    b = np.where(hit.valid, hit.b, 0).astype(object)[:, None]
+    ds = b * pl.astype(object)[None, :] + a * np.asarray(d, np.int64).astype(object)
+    return ds.astype(np.int64) if int(np.abs(ds).max(initial=0)) < (1 << 62) else ds
 
 
 # Shadow-ray values reach past 64 bits (an edge volume ``Ds . E`` is about five
@@ -122,66 +117,71 @@ def shadow_edge_volumes(e, ds):
     return _wide_edge_volumes(e, ds) if _limbs_hold(e, ds) else edge_volumes_exact(e, ds)
 
 
-def _occluded_exact(s, a, b_hit, ids):
-    """:func:`occluded_by` for edge volumes in Python integers (object dtype)."""
-    sk = [s[..., k] for k in range(5)]
-    b1 = sk[0] + sk[1] + sk[2]
-    b2 = sk[3] - sk[1] + sk[4]
+def _limb_sign(v):
+    return np.where(v[0] < 0, -1, np.where((v[0] == 0) & (v[1] == 0), 0, 1))
 
-    def sign(v):
-        return (v > 0).astype(np.int64) - (v < 0).astype(np.int64)
-    sg = [sign(v) for v in sk]
-    a = np.asarray(a, np.int64).astype(object)
-    bh = np.asarray(b_hit, np.int64).astype(object)[:, None]
-    out = np.zeros(b1.shape, bool)
-    for k, (b, edges) in enumerate(((b1, (sg[0], sg[1], sg[2])),
-                                    (b2, (-sg[1], sg[3], sg[4])))):
-        sb = sign(b)
-        ak = a[None, :, k]
-        inside = ((edges[0] * sb >= 0) & (edges[1] * sb >= 0) & (edges[2] * sb >= 0)
-                  & (sb != 0) & (sign(ak) == sb) & (ids[None, :, k] >= 0))
-        # sign-normalised |a'| b < |b'|: the occluder lies strictly before the hit point
-        strict = (np.abs(ak) * bh) < (b * sb)
-        out |= inside & strict & (bh > 0)
-    return out
+
+def _limb_closer(a_abs, b_hit, b, sb, inside):
+    """Sign-normalised ``|a'| b < |b'|`` for ``b'`` in limbs (the fast path)."""
+    bn = tuple(np.where(sb < 0, n, p) for n, p in zip(_wide_neg(b), b))
+    return _less_product(np.where(inside, a_abs, 0),
+                         np.where(inside, np.broadcast_to(b_hit, inside.shape), 0), bn)
+
+
+def _exact_sign(v):
+    return (v > 0).astype(np.int64) - (v < 0).astype(np.int64)
+
+
+def _exact_closer(a_abs, b_hit, b, sb, inside):
+    """Sign-normalised ``|a'| b < |b'|`` in Python integers (any width)."""
+    return (a_abs.astype(object) * b_hit.astype(object)) < (b * sb)
+
+
+#: The two number representations :func:`occluded_by` works in: int64 limbs, and Python
+#: integers. Each gives the part ``k`` of the edge volumes, a sum, a negation, a sign and
+#: the strict compare against the hit point; the hit rule is written once, over them.
+_LIMBS = dict(part=lambda s, k: (s[0][..., k], s[1][..., k]), add=_wide_add, neg=_wide_neg,
+              sign=_limb_sign, closer=_limb_closer)
+_EXACT = dict(part=lambda s, k: s[..., k], add=lambda p, q: p + q, neg=lambda p: -p,
+              sign=_exact_sign, closer=_exact_closer)
 
 
 def occluded_by(s, a, b_hit, ids):
     """Which slots hold a triangle strictly between the light and each hit point.
 
     ``s`` the shadow rays' edge volumes (eq. 1 against the light's edge terms), (R, S, 5)
-    int64 or limbs ``(hi, lo)`` from the model's two-limb arithmetic; ``a`` (S, 2) the
-    light's numerators; ``b_hit`` (R,) the primary denominators (> 0 for a hit; 0 where
-    the primary ray missed, which then tests nothing); ``ids`` (S, 2). Returns bool
-    (R, S): some triangle of the slot has ``0 < a'/b' < 1/b``.
+    int64, limbs ``(hi, lo)`` from the model's two-limb arithmetic, or Python integers
+    (object dtype, :func:`edge_volumes_exact`); ``a`` (S, 2) the light's numerators;
+    ``b_hit`` (R,) the primary denominators (> 0 for a hit; 0 where the primary ray
+    missed, which then tests nothing); ``ids`` (S, 2). Returns bool (R, S): some triangle
+    of the slot has ``0 < a'/b' < 1/b``.
     """
     if not isinstance(s, tuple) and np.asarray(s).dtype == object:
-        return _occluded_exact(np.asarray(s), a, b_hit, np.asarray(ids, np.int64))
-    if not isinstance(s, tuple):
-        s = np.asarray(s, np.int64)
-        s = (s >> _SHIFT, s & _MASK)
-    sk = [(s[0][..., k], s[1][..., k]) for k in range(5)]
+        ar, s = _EXACT, np.asarray(s)
+    else:
+        ar = _LIMBS
+        if not isinstance(s, tuple):
+            s = np.asarray(s, np.int64)
+            s = (s >> _SHIFT, s & _MASK)
+    sk = [ar["part"](s, k) for k in range(5)]
+    add = ar["add"]
     # eq. 2's denominators as sums of edge volumes (the model's :func:`denominators`)
-    b1 = _wide_add(_wide_add(sk[0], sk[1]), sk[2])
-    b2 = _wide_add(_wide_add(sk[3], _wide_neg(sk[1])), sk[4])
+    b1 = add(add(sk[0], sk[1]), sk[2])
+    b2 = add(add(sk[3], ar["neg"](sk[1])), sk[4])
     a = np.asarray(a, np.int64)
+    ids = np.asarray(ids, np.int64)
     bh = np.asarray(b_hit, np.int64)[:, None]
-    out = np.zeros(b1[0].shape, bool)
-
-    def sign(v):
-        return np.where(v[0] < 0, -1, np.where((v[0] == 0) & (v[1] == 0), 0, 1))
-    sg = [sign(v) for v in sk]
+    sg = [ar["sign"](v) for v in sk]
+    out = None
     for k, (b, edges) in enumerate(((b1, (sg[0], sg[1], sg[2])),
                                     (b2, (-sg[1], sg[3], sg[4])))):
-        sb = sign(b)
+        sb = ar["sign"](b)
         ak = a[None, :, k]
         inside = ((edges[0] * sb >= 0) & (edges[1] * sb >= 0) & (edges[2] * sb >= 0)
                   & (sb != 0) & (np.sign(ak) == sb) & (ids[None, :, k] >= 0))
         # sign normalisation: |a'| and |b'|, then a' b < b' (X sits at 1/b)
-        bn = tuple(np.where(sb < 0, n, p) for n, p in zip(_wide_neg(b), b))
-        strict = _less_product(np.where(inside, np.abs(ak), 0),
-                               np.where(inside, np.broadcast_to(bh, inside.shape), 0), bn)
-        out |= inside & strict & (bh > 0)
+        hit = inside & ar["closer"](np.abs(ak), bh, b, sb, inside) & (bh > 0)
+        out = hit if out is None else out | hit
     return out
 
 
@@ -193,7 +193,6 @@ def trace_shadows(slots, ids, light, ds, b_hit, *, chunk=None):
     e, a = frame_setup(slots, light)
     ids = np.asarray(ids, np.int64)
     ds = np.asarray(ds)
-    ds = ds if ds.dtype == object else ds.astype(np.int64)
     b_hit = np.asarray(b_hit, np.int64)
     n_slots = max(1, e.shape[0])
     chunk = chunk or max(64, (1 << 20) // n_slots)

@@ -429,8 +429,7 @@ def trace_shadows_stream(slots, ids, light, ds, b_hit, masks, units, cluster):
     from .shadow import occluded_by, shadow_edge_volumes
     e, a = frame_setup(slots, light)
     ids = np.asarray(ids, np.int64)
-    ds = np.asarray(ds)
-    ds = (ds if ds.dtype == object else ds.astype(np.int64)).reshape(-1, units, 3)
+    ds = np.asarray(ds).reshape(-1, units, 3)
     bh = np.asarray(b_hit, np.int64).reshape(-1, units)
     out = np.zeros(ds.shape[:2], bool)
     for t in range(ds.shape[0]):
