@@ -72,6 +72,29 @@ def box_on_plane(size=1.0, ground=2.0, lift=0.0):
     return trimesh.util.concatenate([box, plane])
 
 
+def fits(values, width):
+    """Every value (any integer dtype, Python integers included) holds in ``width``
+    signed bits."""
+    lo, hi = -(1 << (width - 1)), (1 << (width - 1)) - 1
+    return all(lo <= int(x) <= hi for x in np.ravel(np.asarray(values).astype(object)))
+
+
+def report_box_scene(tmp_path, bits=12):
+    """The scene of the 12-bit shadow report: a box standing on a ground plane (y up)
+    under a point light, 64 x 48, ``bits`` of coordinates and directions; its TOML path."""
+    b = trimesh.creation.box(extents=[0.6, 0.9, 0.6])
+    b.apply_translation([0, 0.45, 0])
+    g = trimesh.Trimesh([[-2, 0, -2], [2, 0, -2], [2, 0, 2], [-2, 0, 2]], [[0, 2, 1], [0, 3, 2]])
+    path = write_scene(tmp_path, trimesh.util.concatenate([b, g]), width=64, height=48,
+                       eye=(2.0, 1.8, 2.6), target=(0.0, 0.3, 0.0), coord_bits=bits,
+                       dir_bits=bits, light="position = [-1.5, 2.5, 1.0]",
+                       extra="[shading]\nshadows = true\n", name=f"box{bits}")
+    text = open(path).read().replace("up = [0.0, 0.0, 1.0]", "up = [0.0, 1.0, 0.0]")
+    with open(path, "w") as f:
+        f.write(text.replace("fov = 50.0", "fov = 45.0"))
+    return path
+
+
 #: The torus scene (48 triangles, 24 slots): the small scene the CREMA grid holds, for the
 #: grid's gateware simulations (the embedded default, a 1,152-triangle knot, streams).
 TORUS = os.path.join(os.path.dirname(__file__), "..", "crema_hw", "scenes", "torus.toml")

@@ -4,13 +4,11 @@ run, each CXXRTL frame equal to the golden model in pixels, triangle ids and lit
 
 import os
 
-import numpy as np
 import pytest
-import trimesh
 
 from crema_hw.scene import load_scene
 from crema_hw.system import design_for_scene
-from conftest import write_scene
+from conftest import report_box_scene
 from sim.frame import compare_with_model, describe_difference, simulate
 from tools.equivalence import BITS, CONFIGS, campaign_cases, draw_case, run_case
 
@@ -30,26 +28,12 @@ def test_a_case_is_its_seed():
     assert draw_case(12345) != draw_case(12346)
 
 
-def _box_on_ground(tmp_path, bits):
-    """The scene of the report: a box on a ground plane under a point light, 64 x 48."""
-    b = trimesh.creation.box(extents=[0.6, 0.9, 0.6])
-    b.apply_translation([0, 0.45, 0])
-    g = trimesh.Trimesh([[-2, 0, -2], [2, 0, -2], [2, 0, 2], [-2, 0, 2]], [[0, 2, 1], [0, 3, 2]])
-    path = write_scene(tmp_path, trimesh.util.concatenate([b, g]), width=64, height=48,
-                       eye=(2.0, 1.8, 2.6), target=(0.0, 0.3, 0.0), coord_bits=bits,
-                       dir_bits=bits, light="position = [-1.5, 2.5, 1.0]",
-                       extra="[shading]\nshadows = true\n", name=f"box{bits}")
-    text = open(path).read().replace("up = [0.0, 0.0, 1.0]", "up = [0.0, 1.0, 0.0]")
-    open(path, "w").write(text.replace("fov = 50.0", "fov = 45.0"))
-    return load_scene(path)
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("bits", [12, 16])
 def test_box_on_a_ground_with_shadows_equals_the_model(tmp_path, bits):
     """Before the width fix, 142 of 3,072 pixels of this frame came out dark at 12 bits
     (64-bit shadow edge volumes where 70 bits are formed)."""
-    design = design_for_scene(_box_on_ground(tmp_path, bits), engine="stream", units=16)
+    design = design_for_scene(load_scene(report_box_scene(tmp_path, bits)), engine="stream", units=16)
     res = simulate(design, engine="cxxrtl")
     frame, cmp = compare_with_model(design, res)
     assert cmp["equal"], describe_difference(cmp)

@@ -9,7 +9,7 @@ import trimesh
 from hypothesis import given, settings, strategies as st
 
 import oracle
-from conftest import box_on_plane, star_mesh, write_scene
+from conftest import box_on_plane, fits, report_box_scene, star_mesh, write_scene
 from crema_hw import model, reference
 from crema_hw.errors import CremaError
 from crema_hw.model.shadow import occluded_by, shadow_directions, trace_shadows
@@ -280,11 +280,6 @@ def _exact_shadow_values(qs, frame, d):
     return out
 
 
-def _fits(values, width):
-    flat = [int(x) for x in np.ravel(values)]
-    return not flat or (-(1 << (width - 1)) <= min(flat) and max(flat) < (1 << (width - 1)))
-
-
 def _check_shadow_widths(qs):
     sw = derive_shadow_widths(qs)
     frame = model.render(qs)
@@ -292,7 +287,7 @@ def _check_shadow_widths(qs):
     for name, v in vals.items():
         width = getattr(sw, name) if name in ("pl", "ds_term", "compare") else \
             getattr(sw.light, name)
-        assert _fits(v, width), (name, width)
+        assert fits(v, width), (name, width)
     return sw, frame
 
 
@@ -302,17 +297,7 @@ def test_shadow_widths_hold_the_values_of_a_12_bit_box_on_a_ground(tmp_path):
     times a 25-bit edge term) passed 2^63 and wrapped in int64, so the engine was built
     with 64-bit edge volumes where the frame forms 70-bit ones, and painted lit ground
     dark. Exact bounds hold every value."""
-    b = trimesh.creation.box(extents=[0.6, 0.9, 0.6])
-    b.apply_translation([0, 0.45, 0])
-    g = trimesh.Trimesh([[-2, 0, -2], [2, 0, -2], [2, 0, 2], [-2, 0, 2]], [[0, 2, 1], [0, 3, 2]])
-    mesh = trimesh.util.concatenate([b, g])
-    path = write_scene(tmp_path, mesh, light="position = [-1.5, 2.5, 1.0]", width=64,
-                       height=48, eye=(2.0, 1.8, 2.6), target=(0.0, 0.3, 0.0),
-                       extra="[shading]\nshadows = true\n")
-    text = open(path).read().replace("up = [0.0, 0.0, 1.0]", "up = [0.0, 1.0, 0.0]")
-    text = text.replace("fov = 50.0", "fov = 45.0")
-    open(path, "w").write(text)
-    sw, frame = _check_shadow_widths(quantise(load_scene(path)))
+    sw, frame = _check_shadow_widths(quantise(load_scene(report_box_scene(tmp_path, 12))))
     assert sw.light.s >= 71                     # the frame's own values reach 70 bits
     assert (frame.lit != (frame.ids >= 0)).any()   # some of it is in shadow
 

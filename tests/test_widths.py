@@ -10,13 +10,7 @@ from crema_hw import model
 from crema_hw.scene import load_scene, quantise
 from crema_hw.widths import (EDGES, capacity_widths, derive_widths, direction_box,
                              signed_width)
-from conftest import star_mesh, write_scene
-
-
-def fits(values, width):
-    v = np.asarray(values).astype(object)
-    lo, hi = -(1 << (width - 1)), (1 << (width - 1)) - 1
-    return all(lo <= int(x) <= hi for x in np.ravel(v))
+from conftest import fits, star_mesh, write_scene
 
 
 def width_of(values):
