@@ -14,8 +14,15 @@ import os
 import shutil
 import subprocess
 
-from .errors import CremaError, atomic_write, progress, run_cli
-from .flow import ROUTERS
+from boards.ulx3s import VARIANTS, ULX3STop, plan_clocks, platform_for
+
+from .errors import CremaError, atomic_write, check_outputs, progress, run_cli
+from .flow import DEVICE_RESOURCES, ROUTERS, lut_budget, prepare, run_flow
+from .plan import clean_commit, tool_versions, write_record
+from .resources import check_fits, estimate, largest_stream_units
+from .scene import check_bits, load_scene
+from .sidecar import BuiltDesign, write_sidecars
+from .system import RayTracer, design_for_scene
 
 #: nextpnr-ecp5 placers the build offers. ``static`` (nextpnr's electrostatic placer, with
 #: simulated annealing after it) is the build's default: on the default design's netlist
@@ -32,10 +39,6 @@ def build_engine(args):
     """The board top with the ray tracer for ``args`` (scene, capacity, MACs, variant,
     ray clock), and the report facts of its design. A design that cannot fit the variant
     is refused here, before synthesis."""
-    from boards.ulx3s import ULX3STop
-    from .scene import load_scene
-    from .system import RayTracer
-    from .scene import check_bits
     capacity = None
     if any(v is not None for v in (args.slots, args.coord_bits, args.dir_bits)):
         if None in (args.slots, args.coord_bits, args.dir_bits):
@@ -60,8 +63,6 @@ def choose_design(fs, args, capacity):
     per ray) and the streaming engine otherwise (and always where the scene casts
     shadows or ``--units`` sizes it). Too big for both: refused, naming what fits for each
     engine."""
-    from .resources import check_fits
-    from .system import design_for_scene
     skip = getattr(args, "no_fit_check", False)
     engine = getattr(args, "engine", None) or "auto"
     units = getattr(args, "units", None)
@@ -100,9 +101,6 @@ def _fewer_units_if_needed(fs, args, capacity, design, *, asked):
     """A streaming design whose units nobody asked for (no ``--units``, no ``[engine]
     units`` in the scene) takes the most ray units whose logic fits the variant, when the
     default's does not (the scene's size and the device's, not a fixed count)."""
-    from .flow import DEVICE_RESOURCES, lut_budget
-    from .resources import estimate, largest_stream_units
-    from .system import design_for_scene
     if asked is not None or fs.units is not None:
         return design
     est = estimate(design)
@@ -120,7 +118,6 @@ def _fewer_units_if_needed(fs, args, capacity, design, *, asked):
 
 def _report(result, top, variant, extra):
     """Assemble ``report.json``: clocks are matched to nextpnr's nets by their constraint."""
-    from .flow import DEVICE_RESOURCES
     clocks = {}
     wanted = top.clocks_mhz
     for net, (achieved, constraint) in result["fmax"].items():
@@ -146,15 +143,16 @@ def _report(result, top, variant, extra):
         fps = clock / rep["frame_clocks"]
         rep["rays_per_s"] = round(fps * rep["width"] * rep["height"])
         rep["fps"] = round(fps, 2)
-        rep["tests_per_s"] = round(fps * rep["tests_per_frame"])
+        # tests against the scene's triangles; those against padding apart
+        rep["tests_per_s"] = round(fps * rep["used_tests_per_frame"])
+        rep["padding_tests_per_s"] = round(fps * (rep["tests_per_frame"]
+                                                  - rep["used_tests_per_frame"]))
         rep["rays_per_s_at_fmax"] = round(main["fmax_mhz"] * 1e6 / rep["frame_clocks"]
                                           * rep["width"] * rep["height"])
     return rep
 
 
 def build(args):
-    from boards.ulx3s import ULX3STop, platform_for, VARIANTS
-    from .flow import run_flow
     if args.variant not in VARIANTS:
         raise CremaError(f"unknown --variant {args.variant!r}; choose one of "
                          f"{', '.join(VARIANTS)}")
@@ -174,6 +172,13 @@ def build(args):
     else:
         args.macs = 1 if args.macs is None else args.macs
         top, extra = build_engine(args)
+    platform = platform_for(args.variant)
+    flow_plan = prepare(top, platform, seed=args.seed, router=args.router,
+                        extra_nextpnr=("--placer", args.placer))
+    key = flow_plan.key(extra)
+    if getattr(args, "plan", False):
+        print(key)
+        return None
     out = os.path.abspath(args.out)
     try:
         os.makedirs(out, exist_ok=True)
@@ -181,8 +186,7 @@ def build(args):
         raise CremaError(f"--out {args.out}: cannot create the folder ({exc.strerror})") \
             from None
     work = os.path.join(out, "work")
-    result = run_flow(top, platform_for(args.variant), work, seed=args.seed,
-                      router=args.router, extra_nextpnr=("--placer", args.placer))
+    result = run_flow(top, platform, work, plan=flow_plan)
     rep = _report(result, top, args.variant, extra)
     rep["nextpnr"] = {"router": args.router, "placer": args.placer, "seed": args.seed}
     bit = os.path.join(out, "top.bit")
@@ -191,7 +195,6 @@ def build(args):
     with atomic_write(os.path.join(out, "report.json"), "w") as f:
         json.dump(rep, f, indent=2)
     if top.engine is not None:
-        from .sidecar import BuiltDesign, write_sidecars
         design = top.engine.design
         write_sidecars(bit, BuiltDesign.from_design(design), design.words)
     u = rep["utilisation"]
@@ -210,13 +213,10 @@ def build(args):
               f"{rep['width']}x{rep['height']} (modeled)")
     print(f"wrote {bit} and {os.path.join(out, 'report.json')}")
     if getattr(args, "record", None):
-        from .provenance import tool_versions
-        c, digest = args.measured
-        record = dict(rep, commit=c, netlist=digest, tools=tool_versions(),
+        record = dict(rep, plan=key, commit=args.measured, tools=tool_versions(),
                       command="python -m crema_hw.build " + " ".join(
                           a for a in getattr(args, "argv", []) if a))
-        with atomic_write(args.record, "w") as f:
-            json.dump(record, f, indent=2)
+        write_record(args.record, record)
         print(f"recorded {args.record}")
     if args.program:
         program(bit)
@@ -289,22 +289,22 @@ def main(argv=None):
     p.add_argument("--program", action="store_true",
                    help="program the board with openFPGALoader after the build")
     p.add_argument("--record", metavar="FILE.json",
-                   help="also write the report, with the commit and netlist digest it "
-                        "measured, to this record (only from a clean checkout; the "
+                   help="also write the report, keyed by its build plan and naming the "
+                        "commit, to this record (only from a clean checkout; the "
                         "project's is docs/results/default-build.json)")
+    p.add_argument("--plan", action="store_true",
+                   help="print the build plan's key (what a record of this command is keyed "
+                        "by) and stop: elaboration only, no synthesis")
     p.add_argument("--no-fit-check", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     args.argv = list(sys.argv[1:] if argv is None else argv)
     check_ray_mhz(args.ray_mhz)
     if os.path.exists(args.out) and not os.path.isdir(args.out):
         raise CremaError(f"--out {args.out}: is a file, not a folder")
-    if args.record is not None:
-        from .errors import check_outputs
-        from .provenance import clean_commit, netlist_digest
+    if args.record is not None and not args.plan:
         check_outputs(("--record", args.record, (".json",)))
-        # what is built, taken before the build
-        args.measured = (clean_commit("--record"), netlist_digest())
-    from boards.ulx3s import plan_clocks
+        # the checkout that is measured, taken before the build
+        args.measured = clean_commit("--record")
     try:
         plan_clocks(args.ray_mhz)
     except ValueError as exc:

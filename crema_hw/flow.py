@@ -6,6 +6,7 @@ itself, one step at a time with progress on stderr, and reads nextpnr's JSON rep
 ``yowasp-*`` executables come from PyPI.
 """
 
+import dataclasses
 import json
 import re
 import os
@@ -16,8 +17,9 @@ import threading
 import time
 
 from .errors import CremaError, progress
+from .plan import plan_key
 
-__all__ = ["tool_path", "run_flow", "utilisation", "synth_cells", "synth_estimate",
+__all__ = ["tool_path", "run_flow", "prepare", "FlowPlan", "utilisation", "synth_cells", "synth_estimate",
            "DEVICE_RESOURCES", "DIE_LUTS", "ROUTABLE_LUT_SHARE", "lut_budget"]
 
 #: ECP5 resources of the ULX3S variants (Lattice DS1044, the ECP5 family data sheet).
@@ -222,21 +224,41 @@ ROUTERS = ("router1", "router2")
 YOSYS_AFTER_READ = "rename -hide w:*[[]*"
 
 
-def run_flow(top, platform, build_dir, *, name="top", pack=True, seed=1, extra_nextpnr=(),
-             synth_opts=(), synth_only=False, after_synth=None, router="router1",
-             pnr_timeout=None):
-    """Synthesise, place and route (and pack) ``top`` for ``platform``.
+@dataclasses.dataclass
+class FlowPlan:
+    """What the open flow is given for one design: Amaranth's build plan (``files``: the
+    RTLIL, the yosys script, the constraints) and nextpnr's options (``nextpnr``, without
+    the file names every run shares).
 
-    Returns a dict with ``report`` (nextpnr's JSON), ``utilisation``, ``fmax``,
-    ``bitstream`` (path or None), ``cells`` (synthesis cell counts) and ``times``
-    (seconds per step). With ``synth_only``, or when ``after_synth(cells)`` returns
-    False, only ``cells`` and ``times``. ``router`` is one of :data:`ROUTERS`; nextpnr is
-    stopped (:class:`FlowTimeout`) after ``pnr_timeout`` seconds if one is given.
+    Members
+    -------
+    files : dict of file name -> text, as ``platform.prepare`` made them
+    nextpnr : list of nextpnr-ecp5 options (device, package, speed, seed, router, ...)
+    name : the top's name (``top``: files ``top.il``, ``top.ys``, ``top.lpf``)
     """
+    files: dict
+    nextpnr: list
+    name: str = "top"
+
+    @property
+    def inputs(self):
+        """The parts the tools read: the RTLIL, the yosys script, the LPF and nextpnr's
+        options (the build scripts Amaranth also writes are not run)."""
+        n = self.name
+        return {f"{n}.il": self.files[f"{n}.il"], f"{n}.ys": self.files[f"{n}.ys"],
+                f"{n}.lpf": self.files[f"{n}.lpf"], "nextpnr": " ".join(self.nextpnr)}
+
+    def key(self, facts=None):
+        """The record key of this plan with the design ``facts``
+        (:func:`crema_hw.plan.plan_key`)."""
+        return plan_key(self.inputs, facts)
+
+
+def prepare(top, platform, *, name="top", seed=1, extra_nextpnr=(), synth_opts=(),
+            router="router1"):
+    """The :class:`FlowPlan` of ``top`` on ``platform``: elaboration only, no tool runs."""
     if router not in ROUTERS:
         raise CremaError(f"router {router!r}: choose one of {', '.join(ROUTERS)}")
-    os.makedirs(build_dir, exist_ok=True)
-    progress(f"[elaborate] {name}")
     # yosys's ABC9 reintegration fails an assertion on wires whose own names end in an
     # index (Amaranth's names for the elements of array-layout ports, ``\load__eye[2]``)
     # beside whole wires whose bits it names the same way: hide such names first
@@ -244,21 +266,44 @@ def run_flow(top, platform, build_dir, *, name="top", pack=True, seed=1, extra_n
     if synth_opts:
         overrides["synth_opts"] = list(synth_opts)
     plan = platform.prepare(top, name, **overrides)
-    plan.extract(build_dir)
+    dev = platform._nextpnr_device_options[platform.device]
+    pkg = platform._nextpnr_package_options[platform.package].upper()
+    options = [dev, "--package", pkg, "--speed", str(platform.speed), "--seed", str(seed),
+               "--timing-allow-fail", "--router", router, *extra_nextpnr]
+    return FlowPlan(dict(plan.files), options, name)
+
+
+def run_flow(top, platform, build_dir, *, name="top", pack=True, seed=1, extra_nextpnr=(),
+             synth_opts=(), synth_only=False, after_synth=None, router="router1",
+             pnr_timeout=None, plan=None):
+    """Synthesise, place and route (and pack) ``top`` for ``platform``.
+
+    Returns a dict with ``report`` (nextpnr's JSON), ``utilisation``, ``fmax``,
+    ``bitstream`` (path or None), ``cells`` (synthesis cell counts), ``times``
+    (seconds per step) and ``plan`` (the :class:`FlowPlan` run). With ``synth_only``, or
+    when ``after_synth(cells)`` returns False, only ``cells``, ``times`` and ``plan``.
+    ``router`` is one of :data:`ROUTERS`; nextpnr is stopped (:class:`FlowTimeout`) after
+    ``pnr_timeout`` seconds if one is given. ``plan``, if given, is the :func:`prepare`
+    of these arguments, made already.
+    """
+    if plan is None:
+        progress(f"[elaborate] {name}")
+        plan = prepare(top, platform, name=name, seed=seed, extra_nextpnr=extra_nextpnr,
+                       synth_opts=synth_opts, router=router)
+    os.makedirs(build_dir, exist_ok=True)
+    for fname, body in plan.files.items():
+        with open(os.path.join(build_dir, fname), "wb" if isinstance(body, bytes) else "w") as f:
+            f.write(body)
     times = {}
     times["synth"] = _run("synth (yosys)", [tool_path("yosys"), "-q", "-l", f"{name}.rpt",
                                             f"{name}.ys"], build_dir, f"{name}.yosys.log",
                           report_name=f"{name}.rpt")
     cells = synth_cells(os.path.join(build_dir, f"{name}.rpt"))
     if synth_only or (after_synth is not None and not after_synth(cells)):
-        return dict(cells=cells, times=times)
-    dev = platform._nextpnr_device_options[platform.device]
-    pkg = platform._nextpnr_package_options[platform.package].upper()
-    argv = [tool_path("nextpnr-ecp5"), "--quiet", "--log", f"{name}.tim", dev,
-            "--package", pkg, "--speed", str(platform.speed), "--json", f"{name}.json",
-            "--lpf", f"{name}.lpf", "--textcfg", f"{name}.config",
-            "--report", f"{name}.report.json", "--seed", str(seed),
-            "--timing-allow-fail", "--router", router, *extra_nextpnr]
+        return dict(cells=cells, times=times, plan=plan)
+    argv = [tool_path("nextpnr-ecp5"), "--quiet", "--log", f"{name}.tim",
+            "--json", f"{name}.json", "--lpf", f"{name}.lpf", "--textcfg", f"{name}.config",
+            "--report", f"{name}.report.json", *plan.nextpnr]
     times["pnr"] = _run("place and route (nextpnr-ecp5)", argv, build_dir, f"{name}.pnr.log",
                          timeout=pnr_timeout)
     with open(os.path.join(build_dir, f"{name}.report.json")) as f:
@@ -270,4 +315,4 @@ def run_flow(top, platform, build_dir, *, name="top", pack=True, seed=1, extra_n
                              build_dir, f"{name}.pack.log")
         bit = os.path.join(build_dir, f"{name}.bit")
     return dict(report=report, utilisation=utilisation(report), fmax=fmax(report),
-                bitstream=bit, cells=cells, times=times)
+                bitstream=bit, cells=cells, times=times, plan=plan)

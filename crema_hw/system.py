@@ -161,20 +161,24 @@ class Design:
                 + self.queue_clocks + queue_drain(w, self.units, macs=self.macs) + self.units)
 
     @functools.cached_property
-    def shadow_clusters(self):
-        """Clusters each tile's shadow pass streams for the ROM's eye and light: the
-        :func:`~crema_hw.model.stream.shadow_masks` of the model's primary hits (zeros
+    def shadow_cluster_masks(self):
+        """Which clusters each tile's shadow pass streams for the ROM's eye and light: the
+        :func:`~crema_hw.model.stream.shadow_masks` of the model's primary hits (none
         without shadows)."""
         n_tiles = self.pixels // max(1, self.units)
         if not self.shadows:
-            return np.zeros(n_tiles, np.int64)
+            return np.zeros((n_tiles, 1), bool)
         from . import model
         from .model.stream import hit_clusters, shadow_masks
         qs = self.qscene
         hit = model.trace(qs.slots, qs.slot_ids, qs.eye, model.ray_directions(qs.rays))
-        masks = shadow_masks(self.shadow_table, hit_clusters(hit, qs.slot_ids, self.cluster),
-                             self.units)
-        return masks.sum(axis=1).astype(np.int64)
+        return shadow_masks(self.shadow_table, hit_clusters(hit, qs.slot_ids, self.cluster),
+                            self.units)
+
+    @property
+    def shadow_clusters(self):
+        """Clusters each tile's shadow pass streams (:attr:`shadow_cluster_masks`)."""
+        return self.shadow_cluster_masks.sum(axis=1).astype(np.int64)
 
     @property
     def tests_per_frame(self):
@@ -187,6 +191,23 @@ class Design:
         tests = int(2 * self.units * self.cluster * cl.sum())
         if self.shadows:            # the shadow pass: the slots of each tile's shadow mask
             tests += int(2 * self.units * self.cluster * self.shadow_clusters.sum())
+        return tests
+
+    @property
+    def used_tests_per_frame(self):
+        """The tests of :attr:`tests_per_frame` against triangles of the scene; the rest
+        meet the empty halves and padding slots that fill the last clusters (and the
+        grid's spare processors)."""
+        used = self.qscene.slot_ids >= 0                 # (slots, 2)
+        if self.engine != "stream":
+            return int(self.pixels * used.sum())
+        per_cluster = used.reshape(-1, 2 * self.cluster).sum(axis=1)
+        n_tiles = self.pixels // self.units
+        masks = (np.ones((n_tiles, len(per_cluster)), bool) if self.masks is None
+                 else self.masks)
+        tests = int(self.units * (masks @ per_cluster).sum())
+        if self.shadows:
+            tests += int(self.units * (self.shadow_cluster_masks @ per_cluster).sum())
         return tests
 
     @property
@@ -248,6 +269,7 @@ class Design:
                     rom_swappable=not self.shadows and ecpbram_clash(whiten(self.words)) is None,
                     cull_rows=self.cull_shape[0], frame_clocks=self.frame_clocks,
                     tests_per_frame=self.tests_per_frame,
+                    used_tests_per_frame=self.used_tests_per_frame,
                     **({"queue_clocks": self.queue_clocks}
                        if self.engine == "stream" and self.macs != 1 else {}),
                     widths=self.config.widths.as_dict(), eye_range=self.eye_range,

@@ -83,29 +83,20 @@ def test_stream_holding_takes_only_a_build_that_holds_the_scene():
 
 
 def test_stream_records_are_the_current_builds_without_shadows(tmp_path):
-    """Only a streaming-engine record at the current netlist and placer without shadows
-    is a clock for the stream columns."""
+    """Only a current streaming-engine build record without shadows, of one-MAC units, is
+    a clock for the stream columns; simulation records are not builds."""
     import json
-    from crema_hw.provenance import netlist_digest
     from tools.bench import stream_records
     base = dict(engine="stream", slots=576, units=16, fmax_mhz=60.0, commit="c",
-                command="python -m crema_hw.build --board ulx3s",
-                nextpnr=dict(router="router1", placer="static", seed=1))
-    cases = {"now.json": dict(base, netlist=netlist_digest(), shadows=False),
-             # today's netlist, placed by heap while its command now places with static
-             "heap.json": dict(base, netlist=netlist_digest(), shadows=False,
-                               nextpnr=dict(router="router1", seed=1)),
-             # heap asked for by the command itself, in either spelling: current
-             "heapcmd.json": dict(base, netlist=netlist_digest(), shadows=False,
-                                  command=base["command"] + " --placer=heap",
-                                  nextpnr=dict(router="router1", placer="heap", seed=1)),
-             "old.json": dict(base, netlist="000000000000", shadows=False),
-             "shadow.json": dict(base, netlist=netlist_digest(), shadows=True),
-             "grid.json": dict(base, engine="grid", netlist=netlist_digest())}
+                command="python -m crema_hw.build --board ulx3s", shadows=False)
+    cases = {"now.json": base, "old.json": base, "three.json": dict(base, macs_per_np=3),
+             "shadow.json": dict(base, shadows=True), "grid.json": dict(base, engine="grid"),
+             "sim.json": dict(base, kind="simulation")}
     for name, rec in cases.items():
         (tmp_path / name).write_text(json.dumps(rec))
     (tmp_path / "list.json").write_text("[]")
-    assert [r["record"] for r in stream_records(str(tmp_path))] == ["heapcmd.json", "now.json"]
+    current = {name: name != "old.json" for name in cases}
+    assert [r["record"] for r in stream_records(str(tmp_path), current)] == ["now.json"]
 
 
 def test_shadow_stability_sweep_counts_failures_of_each_method():
@@ -129,29 +120,32 @@ def test_throughput_rows_and_the_line_through_the_knots_units():
     left out; the line through two builds of one scene that differ in units."""
     from tools.bench.throughput import throughput_rows, unit_line
 
-    def build(units, lut, tests, netlist="now", **kw):
-        return (f"docs/results/s{units}.json",
-                dict(netlist=netlist, engine="stream", units=units, slots=576, triangles=1152,
+    def build(units, lut, tests, name=None, **kw):
+        return (f"docs/results/{name or f's{units}'}.json",
+                dict(engine="stream", units=units, slots=576, triangles=1152,
                      shadows=False, target_mhz=75.0, timing_met=True, fmax_mhz=90.0,
                      tests_per_s=tests, command="python -m crema_hw.build --placer heap",
                      nextpnr={"placer": "heap"},
                      utilisation={"lut": {"used": lut}, "dsp": {"used": 2 * units}}, **kw))
     builds = [build(16, 23_000, 150e6), build(32, 40_000, 300e6),
-              build(8, 20_000, 70e6, netlist="old"),
-              ("docs/results/sim.json", dict(kind="simulation", netlist="now",
-                                            tests_per_s=1))]
+              build(8, 20_000, 70e6, name="s8"),
+              ("docs/results/sim.json", dict(kind="simulation", tests_per_s=1))]
     grids = [dict(device="LFE5U-85F", slots=8, fmax_mhz=100.0, clocks_per_ray=15,
                   macs_per_np=1, coord_bits=8, triangles=16, lut=9_000, dsp=15,
-                  gateware="g"),
+                  target_mhz=75.0),
              dict(device="LFE5U-12F", slots=8, fmax_mhz=100.0, clocks_per_ray=15,
                   macs_per_np=1, coord_bits=8, triangles=16, lut=9_000, dsp=15),
              dict(device="LFE5U-85F", slots=64, fmax_mhz=None, clocks_per_ray=15,
                   macs_per_np=1, coord_bits=8, triangles=128, lut=70_000, dsp=127)]
-    rows = throughput_rows(builds, grids, "now", "g")
+    current = {"s16.json": True, "s32.json": True, "s8.json": False,
+               "grid-ecp5.json[0]": True}
+    rows = throughput_rows(builds, grids, current)
     assert [r["design"] for r in rows] == ["grid 8 slots, 1 MAC, 8-bit", "s8.json", "s16.json",
                                            "s32.json"]
     grid, old, b16, b32 = rows
-    assert grid["tests_per_s"] == round(2 * 8 * 100e6 / 15) and grid["current"] == "yes"
+    # at the clock the grid met: its 75 MHz target, below its 100 MHz fmax
+    assert grid["tests_per_s"] == round(2 * 8 * 75e6 / 15) and grid["current"] == "yes"
+    assert grid["tests_per_s_at_fmax"] == round(2 * 8 * 100e6 / 15)
     assert old["current"] == "stale" and b16["current"] == "yes"
     assert b32["clock_mhz"] == 75.0 and b32["tests_per_s_at_fmax"] == round(300e6 * 90 / 75)
     per_unit, fixed, tests, ends = unit_line(rows)
@@ -160,7 +154,7 @@ def test_throughput_rows_and_the_line_through_the_knots_units():
     assert unit_line(rows[:3]) is None          # one current build of the scene: no line
     # a build of three-MAC units (same units, more LUTs) is its own kind: not on the line
     three = build(32, 46_000, 900e6, macs_per_np=3)
-    rows3 = throughput_rows(builds + [three], grids, "now", "g")
+    rows3 = throughput_rows(builds + [three], grids, dict(current, **{"s32.json": True}))
     assert [r["macs"] for r in rows3 if r["design"] == "s32.json"] == [1, 3]
     assert unit_line(rows3) == (per_unit, fixed, tests, ends)
     assert unit_line(rows3, macs=3) is None

@@ -128,13 +128,15 @@ def test_sim_frame_writes_the_lit_flags_of_a_shadow_scene(tmp_path):
     assert ((want.ids >= 0) & ~want.lit).any()
 
 
-def test_sim_frame_records_what_it_simulated_only_from_a_clean_checkout(tmp_path, monkeypatch):
-    """``sim.frame --record``: the record names the commit and netlist digest, the design
+def test_sim_frame_records_what_it_simulated_only_from_a_clean_checkout(tmp_path, monkeypatch,
+                                                                         capsys):
+    """``sim.frame --record``: the record holds its build-plan key (what ``--plan``
+    prints) and names the commit, the design
     simulated and its clocks (the simulated frame's against the design's modeled count),
     and the seconds of each step; from an unclean checkout it is refused in one line
     before any work, and nothing is written."""
     import json
-    import crema_hw.provenance as prov
+    import crema_hw.plan as prov
     from crema_hw.errors import CremaError
     from sim.frame import main
     scene = write_scene(tmp_path, star_mesh(3, subdivisions=0), width=8, height=4)
@@ -147,7 +149,10 @@ def test_sim_frame_records_what_it_simulated_only_from_a_clean_checkout(tmp_path
     assert main([scene, "--engine", "pysim", "--out", str(png), "--record", str(record)]) == 0
     rec = json.loads(record.read_text())
     assert rec["kind"] == "simulation" and rec["simulator"] == "pysim"
-    assert rec["commit"] == "0123456789ab" and rec["netlist"] == prov.netlist_digest()
+    assert rec["commit"] == "0123456789ab"
+    capsys.readouterr()
+    assert main([scene, "--engine", "pysim", "--plan", "--out", str(png)]) == 0
+    assert rec["plan"] == capsys.readouterr().out.strip()
     assert rec["command"].startswith("python -m sim.frame ") and "--record" in rec["command"]
     assert (rec["width"], rec["height"], rec["rays"]) == (8, 4, 32)
     # the simulated frame includes the ROM check, the load and the setup

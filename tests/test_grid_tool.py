@@ -13,10 +13,9 @@ from crema_hw.gateware.mac import MAC
 from tools import grid_ecp5
 
 
-def _records(points, gateware=None, macs=1):
-    gw = gateware or grid_ecp5.gateware_hash()
-    return [dict(slots=n, macs_per_np=macs, coord_bits=8, dir_bits=8, fits=True,
-                 gateware=gw, lut=lut, dsp=dsp) for n, lut, dsp in points]
+def _records(points, macs=1, coord_bits=8):
+    return [dict(slots=n, macs_per_np=macs, coord_bits=coord_bits, dir_bits=8, fits=True,
+                 lut=lut, dsp=dsp) for n, lut, dsp in points]
 
 
 def test_plan_largest_follows_the_binding_resource():
@@ -36,11 +35,11 @@ def test_lut_budget_is_the_datasheet_within_the_routable_share_of_the_die():
         assert lut_budget(v) == int(ROUTABLE_LUT_SHARE * DIE_LUTS[v]) < DEVICE_RESOURCES[v]["lut"]
 
 
-def test_plan_largest_uses_only_this_gateware_and_needs_two_points():
-    stale = _records([(8, 100, 1), (16, 200, 2)], gateware="0" * 12)
+def test_plan_largest_uses_only_this_configuration_and_needs_two_points():
+    other = _records([(8, 100, 1), (16, 200, 2)], coord_bits=10)
     fresh = _records([(8, 1000 + 900 * 8, 15)])
     with pytest.raises(CremaError, match="two slot counts"):
-        grid_ecp5.plan_largest(stale + fresh, 1, "85F")
+        grid_ecp5.plan_largest(other + fresh, 1, "85F")
     with pytest.raises(CremaError, match="3 MAC"):
         grid_ecp5.plan_largest(_records([(8, 1, 1), (16, 2, 2)]), 3, "85F")
 
@@ -64,7 +63,10 @@ def test_grid_that_does_not_fit_gives_a_record(tmp_path):
     assert rec["fits"] is False and rec["fmax_mhz"] is None
     assert rec["dsp"] == 31 > rec["available"]["dsp"] == 28
     assert "dsp" in rec["reason"]
-    assert rec["gateware"] == grid_ecp5.gateware_hash()
+    # keyed by the build plan, which --plan prints without synthesis
+    assert rec["plan"] == grid_ecp5.grid_plan(16, 1, variant="12F")[1].key(
+        {k: rec[k] for k in grid_ecp5.grid_plan(16, 1, variant="12F")[2]})
+    assert rec["command"] == grid_ecp5.single_command(rec)
     assert not list(tmp_path.rglob("*.report.json"))     # nextpnr never ran
 
 
@@ -177,7 +179,7 @@ def test_note_enters_a_record_only_through_the_option(tmp_path, monkeypatch):
     def fake_measure(slots, macs, **kw):
         return dict(device="LFE5U-85F", slots=slots, macs_per_np=macs, coord_bits=8,
                     dir_bits=8, compare_bits="exact", router="router2", fits=True,
-                    gateware=grid_ecp5.gateware_hash(), lut=1, dsp=1)
+                    lut=1, dsp=1)
     monkeypatch.setattr(grid_ecp5, "measure", fake_measure)
     out = tmp_path / "g.json"
     assert grid_ecp5.main(["--slots", "4", "--macs", "1", "--out", str(out),
@@ -190,67 +192,3 @@ def test_note_enters_a_record_only_through_the_option(tmp_path, monkeypatch):
     recs = recs["records"] if isinstance(recs, dict) else recs
     assert sorted((r["slots"], r.get("note")) for r in recs) == [
         (4, "re-run on an idle machine"), (5, None)]
-
-
-def test_grid_digest_leaves_out_only_what_the_harness_never_loads():
-    """The grid records' digest leaves out the whole design's sources (design sizing,
-    cull tables, shipped scenes): elaborating the harness in a fresh interpreter loads
-    none of those modules, and the whole-design digest differs from the grid's."""
-    import sys
-    from crema_hw.provenance import DESIGN_SOURCES, netlist_digest
-    code = ("import sys, tempfile\n"
-            "from boards.ulx3s import platform_for\n"
-            "from crema_hw.widths import derive_widths\n"
-            "from tools import grid_ecp5\n"
-            "with tempfile.TemporaryDirectory() as t:\n"
-            "    qs = grid_ecp5.bench_scene(2, 8, 8, t)\n"
-            "h = grid_ecp5.GridHarness(qs, derive_widths(qs))\n"
-            "platform_for('85F').prepare(grid_ecp5.Top(h, 75.0))\n"
-            "print(' '.join(sorted(m for m in sys.modules if m.startswith('crema_hw'))))\n")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         check=True).stdout.split()
-    assert "crema_hw.gateware.grid" in out
-    modules = {src[:-3].replace("/", ".") for src in DESIGN_SOURCES if src.endswith(".py")}
-    assert modules == {"crema_hw.system", "crema_hw.model.stream", "crema_hw.meshes"}
-    loaded = modules & set(out)
-    assert loaded <= {"crema_hw.meshes"}      # the bench mesh: in the grid digest's extra
-    assert netlist_digest(whole_design=False) != netlist_digest()
-
-
-def test_grid_digest_covers_every_function_the_elaboration_runs():
-    """The grid records' digest reads the sources the grid tool reaches by its imports
-    (:func:`crema_hw.provenance.import_closure`), not imported. Against what runs: with
-    every project module imported first, a profiler records the files of every function
-    called while the tool builds its bench scene and elaborates its harness and board
-    top; each lies in the closure (or is bookkeeping). The streaming engine is imported
-    (``crema_hw.gateware`` re-exports it) but never run, and not in the closure."""
-    import sys
-    from crema_hw.provenance import BOOKKEEPING, import_closure
-    code = ("import os, pkgutil, importlib, sys, tempfile\n"
-            "import crema_hw, boards, tools\n"
-            "for pkg in (crema_hw, boards):\n"
-            "    for mi in pkgutil.walk_packages(pkg.__path__, pkg.__name__ + '.'):\n"
-            "        if not mi.name.endswith('__main__'):\n"
-            "            importlib.import_module(mi.name)\n"
-            "from boards.ulx3s import platform_for\n"
-            "from crema_hw.widths import derive_widths\n"
-            "from tools import grid_ecp5\n"
-            "root = os.path.dirname(os.path.dirname(crema_hw.__file__))\n"
-            "ran = set()\n"
-            "def prof(frame, event, arg):\n"
-            "    f = frame.f_code.co_filename\n"
-            "    if event == 'call' and f.startswith(root):\n"
-            "        ran.add(os.path.relpath(f, root))\n"
-            "sys.setprofile(prof)\n"
-            "with tempfile.TemporaryDirectory() as t:\n"
-            "    qs = grid_ecp5.bench_scene(2, 8, 8, t)\n"
-            "    h = grid_ecp5.GridHarness(qs, derive_widths(qs))\n"
-            "    platform_for('85F').prepare(grid_ecp5.Top(h, 75.0))\n"
-            "sys.setprofile(None)\n"
-            "print(' '.join(sorted(ran)))\n")
-    ran = set(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                             check=True).stdout.split())
-    closure = set(import_closure(("tools/grid_ecp5.py", "crema_hw/meshes.py")))
-    assert "crema_hw/gateware/grid.py" in ran and "crema_hw/gateware/nano.py" in ran
-    assert ran <= closure | set(BOOKKEEPING), ran - closure
-    assert "crema_hw/gateware/stream.py" not in closure | ran

@@ -77,7 +77,7 @@ def test_the_gigatest_arithmetic_takes_the_fewest_units_that_reach_the_goal(macs
 
 
 def test_the_record_is_written_only_from_a_clean_checkout(scenes, monkeypatch, capsys):
-    import crema_hw.provenance as prov
+    import crema_hw.plan as prov
     d, plain, _ = scenes
     record = d / "unit.json"
     monkeypatch.setattr(prov, "commit", lambda: "0123456789ab+dirty")
@@ -91,7 +91,9 @@ def test_the_record_is_written_only_from_a_clean_checkout(scenes, monkeypatch, c
     out = d / "work"
     assert unit_cost.main([plain, "--out", str(out), "--record", str(record)]) == 0
     rec = json.loads(record.read_text())
-    assert rec["kind"] == "synthesis" and rec["netlist"] == prov.netlist_digest()
+    assert "one ray unit:" in capsys.readouterr().out
+    assert unit_cost.main([plain, "--plan", "--record", str(record)]) == 0
+    assert rec["kind"] == "synthesis" and rec["plan"] == capsys.readouterr().out.strip()
     assert rec["commit"] == "0123456789ab"
     assert rec["command"].startswith("python -m tools.unit_cost ") and "--record" in rec["command"]
     (row,) = rec["scenes"]
@@ -99,7 +101,6 @@ def test_the_record_is_written_only_from_a_clean_checkout(scenes, monkeypatch, c
     assert math.isclose(rec["peak_tests_per_clock_per_unit"], unit_cost.peak_tests_per_clock(),
                         rel_tol=1e-5)
     assert (out / "unit_plain.rpt").exists()          # the yosys log is kept in --out
-    assert "one ray unit:" in capsys.readouterr().out
 
 
 def test_the_hold_estimate_works_off_a_shared_compares_backlog():

@@ -22,16 +22,21 @@ of it compiling the design's simulator).
 
 import argparse
 import dataclasses
-import json
 import os
 import sys
 import tempfile
 import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
 
 import numpy as np
 import trimesh
 
-from crema_hw.errors import CremaError, atomic_write, progress, run_cli
+from crema_hw.errors import CremaError, progress, run_cli
+from crema_hw.plan import clean_commit, plan_key, tool_versions, write_record
+from crema_hw.scene import load_scene
+from crema_hw.system import design_for_scene
+from sim.frame import (CXX_OPT, compare_with_model, default_mode, describe_difference, simulate,
+                       simulator_parts)
 
 __all__ = ["Case", "CONFIGS", "draw_case", "campaign_cases", "write_case_scene",
            "case_design", "run_case", "main"]
@@ -235,8 +240,6 @@ dir_bits = {case.dir_bits}
 
 def case_design(case, folder):
     """The :class:`~crema_hw.system.Design` of a case (its scene written to ``folder``)."""
-    from crema_hw.scene import load_scene
-    from crema_hw.system import design_for_scene
     fs = load_scene(write_case_scene(case, folder))
     if case.engine == "grid":
         return design_for_scene(fs, macs=case.macs)
@@ -244,18 +247,34 @@ def case_design(case, folder):
                             cull=case.cull)
 
 
+def case_plan(case, sim="cxxrtl"):
+    """One case's design, elaborated: ``(design, video mode, simulator parts, key)``, the
+    key that of a ``sim.frame`` record of the same design (:func:`sim.frame.simulator_parts`
+    and the design's facts)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        design = case_design(case, tmp)
+    mode = default_mode(design, sim)
+    parts = simulator_parts(design, mode, sim)
+    return design, mode, parts, plan_key(parts, design.facts())
+
+
+def campaign_key(case_keys, seed, sim):
+    """A campaign record's key: its cases' keys (:func:`case_plan`) in order, the seed and
+    the simulator."""
+    return plan_key({f"case {i:04d}": k for i, k in enumerate(case_keys)},
+                    {"campaign_seed": seed, "simulator": sim})
+
+
 def run_case(case, *, sim="cxxrtl"):
     """Simulate one case and compare it with the golden model; returns a dict: the case,
     the design's facts (slots, widths) and the comparison of
     :func:`sim.frame.compare_with_model`, with the seconds it took."""
-    from sim.frame import compare_with_model, simulate
     t0 = time.perf_counter()
-    with tempfile.TemporaryDirectory() as tmp:
-        design = case_design(case, tmp)
-    res = simulate(design, engine=sim)
+    design, mode, parts, key = case_plan(case, sim)
+    res = simulate(design, engine=sim, mode=mode, parts=parts)
     frame, cmp = compare_with_model(design, res)
     w = design.config.widths
-    out = {"case": dataclasses.asdict(case), "description": case.describe(),
+    out = {"case": dataclasses.asdict(case), "description": case.describe(), "plan": key,
            "triangles": int(design.qscene.n_used), "slots": design.config.n_slots,
            "hits": int(np.count_nonzero(frame.ids >= 0)),
            "shadowed": int(np.count_nonzero((frame.ids >= 0) & ~frame.lit)),
@@ -273,7 +292,6 @@ def _run_all(cases, sim, jobs):
         for case in cases:
             yield case, run_case(case, sim=sim)
         return
-    from concurrent.futures import ProcessPoolExecutor, as_completed
     with ProcessPoolExecutor(jobs) as pool:
         futures = {pool.submit(run_case, case, sim=sim): case for case in cases}
         for f in as_completed(futures):
@@ -318,6 +336,9 @@ def main(argv=None):
                    help="cases simulated at once, each in a process of its own (default 1)")
     p.add_argument("--record", metavar="FILE.json",
                    help="write the campaign's record (from a clean checkout only)")
+    p.add_argument("--plan", action="store_true",
+                   help="print the key of the campaign's build plans (what its record is "
+                        "keyed by) and stop: every case elaborated, none simulated")
     args = p.parse_args(argv)
     if args.cases < 1:
         raise CremaError(f"--cases must be at least 1, not {args.cases}")
@@ -325,23 +346,30 @@ def main(argv=None):
         raise CremaError(f"--jobs must be at least 1, not {args.jobs}")
     if args.one and args.seed is None:
         raise CremaError("--one needs --seed")
+    if args.plan and args.seed is None:
+        raise CremaError("--plan needs --seed")
     measured = None
-    if args.record is not None:
+    if args.record is not None and not args.plan:
         if not args.record.endswith(".json"):
             raise CremaError(f"--record {args.record}: must end in .json")
-        from crema_hw.provenance import clean_commit
         measured = clean_commit("--record")
     seed = args.seed if args.seed is not None else int.from_bytes(os.urandom(4), "little")
     cases = [draw_case(seed)] if args.one else campaign_cases(seed, args.cases)
+    if args.plan:
+        keys = []
+        for k, case in enumerate(cases, 1):
+            progress(f"[equivalence] elaborating case {k}/{len(cases)}")
+            keys.append(case_plan(case, args.sim)[3])
+        print(campaign_key(keys, seed, args.sim))
+        return 0
     progress(f"[equivalence] campaign seed {seed}: {len(cases)} cases ({args.sim})")
     results, failed = [], []
     t0 = time.perf_counter()
     for k, (case, r) in enumerate(_run_all(cases, args.sim, args.jobs), 1):
         progress(f"[equivalence] {k}/{len(cases)} {'equal' if r['equal'] else 'DIFFERS'} "
                  f"({r['seconds']:.0f} s): {case.describe()}")
-        results.append(r)
+        results.append(dict(r, index=cases.index(case)))
         if not r["equal"]:
-            from sim.frame import describe_difference
             failed.append(case)
             progress(f"[equivalence] DIFFERS: {describe_difference(r)}; replay: python -m "
                      f"tools.equivalence --one --seed {case.seed}")
@@ -362,16 +390,16 @@ def _write_record(path, argv, seed, measured, sim, planned, results, seconds):
     """The campaign's record so far (rewritten after every case, so that a campaign cut
     short still says what it tried): the command, the seed, the commit, the tools, how
     many cases were planned and run, the summary and every case's result."""
-    from crema_hw.provenance import tool_versions
-    from sim.frame import CXX_OPT
     words = list(sys.argv[1:] if argv is None else argv)
+    done = len(results) == planned
     rec = {"kind": "equivalence", "command": "python -m tools.equivalence " + " ".join(words),
+           # the key once every case has run (in the cases' order, not the finishing order)
+           "plan": campaign_key([r["plan"] for r in sorted(
+               results, key=lambda r: r["index"])], seed, sim) if done else None,
            "campaign_seed": seed, "commit": measured, "tools": tool_versions(),
            "simulator": sim, "cxx_opt": CXX_OPT, "cases_planned": planned,
            "seconds": round(seconds, 1), "summary": summary(results), "results": results}
-    with atomic_write(path, "w") as f:
-        json.dump(rec, f, indent=1)
-        f.write("\n")
+    write_record(path, rec, indent=1)
 
 
 if __name__ == "__main__":

@@ -16,18 +16,29 @@ import math
 import os
 import tempfile
 
-from amaranth import Module, Signal, Cat
+import numpy as np
+from amaranth import Cat, Module, Signal
+from amaranth.lib import io as amaranth_io
 from amaranth.lib import wiring
+from amaranth.lib.wiring import Out
 
-from crema_hw.errors import CremaError, atomic_write, progress, run_cli
+from boards.pll import ECP5PLL, plan_pll
 from boards.ulx3s import platform_for
-from crema_hw.flow import ROUTERS
+from crema_hw.errors import CremaError, progress, run_cli
+from crema_hw.flow import (DEVICE_RESOURCES, ROUTERS, FlowStopped, describe_progress,
+                           lut_budget, pnr_progress, prepare, run_flow, synth_estimate)
+from crema_hw.gateware import Grid
+from crema_hw.gateware.loader import SceneLoader
+from crema_hw.gateware.raygen import RayGenerator, tag_width
+from crema_hw.meshes import bumpy_sphere, subdivisions_for
+from crema_hw.plan import commit, write_record
+from crema_hw.rom import encode, rom_from_scene
+from crema_hw.scene import check_bits, load_scene, quantise
+from crema_hw.widths import GridConfig, derive_widths
 
 
 def bench_scene(n_slots, coord_bits, dir_bits, tmp, width=256, height=128):
     """A closed bumpy sphere cut to ``2 * n_slots`` triangles, quantised."""
-    from crema_hw.meshes import bumpy_sphere, subdivisions_for
-    from crema_hw.scene import load_scene, quantise
     sub = subdivisions_for(2 * n_slots)
     n_faces = 2 * n_slots
     while True:    # an open cut may not pair perfectly: drop faces until the slots fit
@@ -45,11 +56,6 @@ class GridHarness(wiring.Component):
     """Grid + loader + ray generator; the results XOR-folded to 8 bits."""
 
     def __init__(self, qscene, widths, *, macs=1, compare_bits=None):
-        from crema_hw.gateware import Grid
-        from crema_hw.gateware.raygen import tag_width
-        from crema_hw.rom import encode, rom_from_scene
-        from crema_hw.widths import GridConfig
-        from amaranth.lib.wiring import Out
         self.qs = qscene
         self.widths = widths
         self.words = encode(rom_from_scene(qscene, widths))
@@ -60,8 +66,6 @@ class GridHarness(wiring.Component):
         super().__init__({"leds": Out(8)})
 
     def elaborate(self, platform):
-        from crema_hw.gateware.loader import SceneLoader
-        from crema_hw.gateware.raygen import RayGenerator
         m = Module()
         qs, w = self.qs, self.widths
         m.submodules.grid = grid = self.grid
@@ -95,50 +99,53 @@ class Top(wiring.Component):
         super().__init__({})
 
     def elaborate(self, platform):
-        from boards.pll import ECP5PLL, plan_pll
-        from amaranth.lib import io
         m = Module()
         clk = platform.request("clk25", dir="-")
-        m.submodules.clk_buf = buf = io.Buffer("i", clk)
+        m.submodules.clk_buf = buf = amaranth_io.Buffer("i", clk)
         plan = plan_pll(25.0, (125.0, self.target), tolerance=0.04)
         m.submodules.pll = pll = ECP5PLL(buf.i, plan, ("fast", "sync"))
         m.domains += pll.clock_domains()
         m.submodules.harness = self.harness
         for i in range(8):
             led = platform.request("led", i, dir="-")
-            m.submodules[f"led{i}"] = b = io.Buffer("o", led)
+            m.submodules[f"led{i}"] = b = amaranth_io.Buffer("o", led)
             m.d.comb += b.o.eq(self.harness.leds[i])
         return m
 
 
-def _commit():
-    """The checkout's commit (``+dirty`` with uncommitted changes), or None."""
-    from crema_hw.provenance import commit
-    return commit()
-
-
-def gateware_hash():
-    """A digest of everything that changes a grid record's netlist or timing: the gateware,
-    the definitions and widths derivation it uses, the flow's options, the board files,
-    this tool's harness and bench mesh, and the tools' versions
-    (:func:`crema_hw.provenance.netlist_digest` without the whole design's sources: the
-    harness builds its own mesh, not a shipped scene, and no ``system.Design``). Records with
-    the same digest measured the same netlist through the same tools; documentation-only
-    commits do not change it."""
-    from crema_hw.provenance import netlist_digest
-    return netlist_digest(extra=("tools/grid_ecp5.py", "crema_hw/meshes.py"),
-                          whole_design=False)
-
-
 def _record_base(slots, macs, variant, coord_bits, dir_bits, grid, widths, target):
-    from crema_hw.flow import DEVICE_RESOURCES
     res = DEVICE_RESOURCES[variant]
     return dict(engine="grid", device=res["device"], slots=slots, triangles=2 * slots,
                 macs_per_np=macs,
                 coord_bits=coord_bits, dir_bits=dir_bits,
                 compare_bits=grid.compare_bits or "exact", clocks_per_ray=grid.clocks_per_ray,
-                latency_clocks=grid.latency, target_mhz=target, widths=widths.as_dict(),
-                gateware=gateware_hash(), commit=_commit())
+                latency_clocks=grid.latency, target_mhz=target, widths=widths.as_dict())
+
+
+def grid_plan(slots, macs, *, variant="85F", coord_bits=8, dir_bits=8, target=75.0,
+              compare_bits=None, router="router1", seed=1):
+    """The grid's harness for one configuration, elaborated: ``(harness, flow plan,
+    record)``, the record holding the design facts only (what its key is made of, with
+    the flow plan: :meth:`crema_hw.flow.FlowPlan.key`)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        qs = bench_scene(slots, coord_bits, dir_bits, tmp)
+    w = derive_widths(qs)
+    harness = GridHarness(qs, w, macs=macs, compare_bits=compare_bits)
+    rec = _record_base(slots, macs, variant, coord_bits, dir_bits, harness.grid, w, target)
+    plan = prepare(Top(harness, target), platform_for(variant), seed=seed, router=router)
+    return harness, plan, rec
+
+
+def single_command(rec):
+    """The grid tool's command that measures exactly the configuration of ``rec``."""
+    words = ["python", "-m", "tools.grid_ecp5", "--variant", rec["device"].removeprefix("LFE5U-"),
+             "--slots", str(rec["slots"]), "--macs", str(rec["macs_per_np"]),
+             "--coord-bits", str(rec["coord_bits"]), "--dir-bits", str(rec["dir_bits"]),
+             "--target", str(rec.get("target_mhz", 75.0)),
+             "--router", rec.get("router") or "router1"]
+    if rec.get("compare_bits", "exact") != "exact":
+        words += ["--compare-bits", str(rec["compare_bits"])]
+    return " ".join(words)
 
 
 def measure(slots, macs, *, variant="85F", coord_bits=8, dir_bits=8, target=75.0,
@@ -153,21 +160,17 @@ def measure(slots, macs, *, variant="85F", coord_bits=8, dir_bits=8, target=75.0
     ``fits: null`` (not known), nextpnr's packed counts and how far it got
     (``pnr_progress``, ``reason``).
     """
-    from crema_hw.flow import (run_flow, synth_estimate, DEVICE_RESOURCES, FlowStopped,
-                               describe_progress, pnr_progress)
-    from crema_hw.widths import derive_widths
-    with tempfile.TemporaryDirectory() as tmp:
-        qs = bench_scene(slots, coord_bits, dir_bits, tmp)
-    w = derive_widths(qs)
-    harness = GridHarness(qs, w, macs=macs, compare_bits=compare_bits)
+    harness, plan, rec = grid_plan(slots, macs, variant=variant, coord_bits=coord_bits,
+                                   dir_bits=dir_bits, target=target,
+                                   compare_bits=compare_bits, router=router, seed=seed)
     grid = harness.grid
     build_dir = os.path.join(build_root or "build",
                              f"grid-{variant}-{slots}-{macs}-c{coord_bits}d{dir_bits}"
                              f"{'' if compare_bits is None else f'm{compare_bits}'}"
                              f"{'' if router == 'router1' else f'-{router}'}")
     progress(f"grid {slots} slots, {macs} MAC(s)/NP on LFE5U-{variant}: K={grid.clocks_per_ray}")
-    rec = _record_base(slots, macs, variant, coord_bits, dir_bits, grid, w, target)
-    rec["router"] = router
+    rec.update(plan=plan.key(rec), router=router, commit=commit())
+    rec["command"] = single_command(rec)
     avail = DEVICE_RESOURCES[variant]
     verdict = {}
 
@@ -179,7 +182,7 @@ def measure(slots, macs, *, variant="85F", coord_bits=8, dir_bits=8, target=75.0
     limit = None if pnr_minutes is None else 60 * pnr_minutes
     try:
         res = run_flow(Top(harness, target), platform_for(variant), build_dir, pack=False,
-                       seed=seed, after_synth=fits, router=router, pnr_timeout=limit)
+                       after_synth=fits, pnr_timeout=limit, plan=plan)
         failure = None
     except FlowStopped as e:        # stopped at the time limit or from outside: not known
         if "est" not in verdict:
@@ -229,15 +232,11 @@ def measure(slots, macs, *, variant="85F", coord_bits=8, dir_bits=8, target=75.0
 
 def plan_largest(records, macs, variant, coord_bits=8, dir_bits=8):
     """The largest slot count predicted to fit ``variant``: straight lines through the
-    placed records of the current gateware (LUTs and multipliers against slots, the
+    placed records given (LUTs and multipliers against slots, the
     paper's linear area), within the LUT budget (:func:`~crema_hw.flow.lut_budget`: the
     datasheet's LUTs and the share of the die that nextpnr still routes) and all
     multipliers."""
-    from crema_hw.flow import DEVICE_RESOURCES, lut_budget
-    import numpy as np
-    gw = gateware_hash()
-    pts = [r for r in records if r.get("fits") and r.get("gateware") == gw
-           and r["macs_per_np"] == macs and r["coord_bits"] == coord_bits
+    pts = [r for r in records if r.get("fits") and r["macs_per_np"] == macs and r["coord_bits"] == coord_bits
            and r["dir_bits"] == dir_bits and r.get("compare_bits", "exact") == "exact"]
     slots = sorted({r["slots"] for r in pts})
     if len(slots) < 2:
@@ -266,9 +265,8 @@ def _replace(records, rec):
 
 def _write(records, out):
     os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
-    with atomic_write(out, "w") as f:
-        json.dump(sorted(records, key=lambda r: (r["device"], r["macs_per_np"], r["slots"])),
-                  f, indent=1)
+    write_record(out, sorted(records, key=lambda r: (r["device"], r["macs_per_np"], r["slots"])),
+                 indent=1)
 
 
 def _save(records, rec, out):
@@ -333,8 +331,10 @@ def main(argv=None):
     p.add_argument("--merge", nargs="+", metavar="JSON",
                    help="only fold these record files (runs made in parallel with their "
                         "own --out) into --out, each replacing the record it re-measures")
+    p.add_argument("--plan", action="store_true",
+                   help="print each configuration's build-plan key (what its record is "
+                        "keyed by) and stop: elaboration only, no synthesis")
     args = p.parse_args(argv)
-    from crema_hw.scene import check_bits
     check_bits(args.coord_bits, args.dir_bits)
     if args.compare_bits is not None and args.compare_bits < 2:
         raise CremaError(f"--compare-bits must be 2 or more, not {args.compare_bits}")
@@ -354,6 +354,19 @@ def main(argv=None):
     for s_ in args.slots:
         if s_ != "largest" and not (s_.isdigit() and int(s_) >= 1):
             raise CremaError(f"--slots takes positive integers or 'largest', not {s_!r}")
+    if args.plan:
+        for variant in args.variant:
+            for macs in args.macs:
+                for s_ in args.slots:
+                    if s_ == "largest":
+                        raise CremaError("--plan needs slot counts, not 'largest'")
+                    _, plan, rec = grid_plan(int(s_), macs, variant=variant,
+                                             coord_bits=args.coord_bits,
+                                             dir_bits=args.dir_bits, target=args.target,
+                                             compare_bits=args.compare_bits,
+                                             router=args.router)
+                    print(plan.key(rec))
+        return 0
     records = []
     if args.append and os.path.exists(args.out):
         records = _load(args.out)

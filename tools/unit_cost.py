@@ -23,8 +23,8 @@ shared by a group of units (:func:`hold_clocks`; a design not built).
 
 Every figure is yosys's cell count of a unit synthesised alone; a whole design's units
 come out within a few per cent of it (the build records' LUTs against their units).
-``--record`` (clean checkout only) writes the figures with the commit and netlist digest
-they measured; ``--out`` keeps the RTLIL and yosys logs (default: a temporary folder).
+``--record`` (clean checkout only) writes the figures keyed by their build plan
+(:mod:`crema_hw.plan`); ``--plan`` prints that key; ``--out`` keeps the RTLIL and yosys logs (default: a temporary folder).
 """
 
 import argparse
@@ -36,7 +36,25 @@ import sys
 import tempfile
 import time
 
-from crema_hw.errors import CremaError, atomic_write, check_outputs, progress, run_cli
+import numpy as np
+from amaranth.back import rtlil
+
+import crema_hw
+from crema_hw.errors import CremaError, check_outputs, progress, run_cli
+from crema_hw.flow import (DEVICE_RESOURCES, DIE_LUTS, YOSYS_AFTER_READ, synth_cells,
+                           synth_estimate, tool_path)
+from crema_hw.gateware import RayUnit, Selector
+from crema_hw.gateware.rayunit import CLOCKS_PER_SLOT, clocks_per_slot, unit_widths
+from crema_hw.gateware.selector import SerialSelector, ShadowCompare, plan_limbs
+from crema_hw.gateware.stream import queue_timing
+from crema_hw.model import ray_directions
+from crema_hw.model.nano import edge_volumes, frame_setup, nano_processor
+from crema_hw.model.stream import tile_directions
+from crema_hw.plan import clean_commit, plan_key, tool_versions, write_record
+from crema_hw.resources import unit_luts, unit_multipliers
+from crema_hw.scene import load_scene
+from crema_hw.spec import slot_folds
+from crema_hw.system import design_for_scene
 
 __all__ = ["main", "measure_scene", "compare_demand", "hold_clocks", "multiplier_bound",
            "peak_tests_per_clock", "gigatest", "GOAL_TESTS_PER_S", "GOAL_MHZ"]
@@ -57,7 +75,6 @@ def _default_path(path):
     """A default scene as named (from the checkout's root), else the installed copy."""
     if path is None or os.path.exists(path):
         return path
-    import crema_hw
     return os.path.join(os.path.dirname(crema_hw.__file__), os.path.relpath(path, "crema_hw"))
 
 
@@ -65,7 +82,6 @@ def peak_tests_per_clock(macs=1):
     """Ray-triangle tests a ray unit with ``macs`` MACs executes a clock at most: two
     triangles a slot, one slot every :func:`~crema_hw.gateware.rayunit.clocks_per_slot`
     clocks (15 with one MAC, 5 with three)."""
-    from crema_hw.gateware.rayunit import clocks_per_slot
     return 2 / clocks_per_slot(macs)
 
 
@@ -74,7 +90,6 @@ def gigatest(unit, compare, mhz=GOAL_MHZ, goal=GOAL_TESTS_PER_S, variant=VARIANT
     ``lut``, ``dsp``) with ``macs`` MACs a unit, with and without each unit's ``compare``:
     the units, their LUTs and multipliers, and the die's (the units alone; the rest of a
     design comes on top)."""
-    from crema_hw.flow import DIE_LUTS, DEVICE_RESOURCES
     units = math.ceil(goal / (mhz * 1e6 * peak_tests_per_clock(macs)))
     return {"mhz": mhz, "tests_per_s": goal, "units": units,
             "unit_luts": units * unit["lut"], "unit_multipliers": units * unit["dsp"],
@@ -90,13 +105,6 @@ def compare_demand(design):
     (a hit) and those whose candidate meets a running nearest hit already held (only these
     need the products; a first hit is simply kept). A counterpart of the shared compare's
     load, not of any gateware."""
-    import numpy as np
-    from crema_hw.model import ray_directions
-    from crema_hw.model.nano import edge_volumes, frame_setup, nano_processor
-    from crema_hw.gateware.rayunit import CLOCKS_PER_SLOT
-    from crema_hw.gateware.selector import plan_limbs
-    from crema_hw.model.stream import tile_directions
-    from crema_hw.spec import slot_folds
     qs = design.qscene
     w = design.config.widths
     slots, ids = qs.slots, np.asarray(qs.slot_ids, np.int64)
@@ -140,7 +148,6 @@ def hold_clocks(requests, steps, period=None):
     multiplier: the compare's backlog, less a slot's ``period`` each slot; while it is more
     than a period (the requests left would meet the next slot's), the stream holds, and the
     compare works the excess off. An estimate of a design not built, not a twin."""
-    from crema_hw.gateware.rayunit import CLOCKS_PER_SLOT
     period = CLOCKS_PER_SLOT if period is None else period
     backlog = hold = 0
     last = 0
@@ -157,22 +164,22 @@ def multiplier_bound(compare_share, compare_steps, mhz=GOAL_MHZ, variant=VARIANT
     """Tests a second the die's multipliers could execute at most, every one busy every
     clock: a slot's two tests take the fifteen products of eq. 1 and, on
     ``compare_share`` of the slots, the ``compare_steps`` limb products of eq. 3."""
-    from crema_hw.flow import DEVICE_RESOURCES
-    from crema_hw.gateware.rayunit import CLOCKS_PER_SLOT
     per_slot = CLOCKS_PER_SLOT + compare_steps * compare_share
     return DEVICE_RESOURCES[variant]["dsp"] * 2 / per_slot * mhz * 1e6
 
 
-def _synthesise(component, name, work):
+def _synthesise(component, name, work, parts, run=True):
     """yosys's cell counts (:func:`crema_hw.flow.synth_estimate`) of ``component`` alone,
     through the build's script: read, :data:`crema_hw.flow.YOSYS_AFTER_READ`,
-    ``synth_ecp5``."""
-    from amaranth.back import rtlil
-    from crema_hw.flow import YOSYS_AFTER_READ, synth_cells, synth_estimate, tool_path
-    with open(os.path.join(work, f"{name}.il"), "w") as f:
-        f.write(rtlil.convert(component, name=name))
-    with open(os.path.join(work, f"{name}.ys"), "w") as f:
-        f.write(f"read_rtlil {name}.il\n{YOSYS_AFTER_READ}\nsynth_ecp5 -top {name}\n")
+    ``synth_ecp5``. What yosys reads goes into ``parts`` (the build plan); without
+    ``run`` nothing else is done (None)."""
+    parts[f"{name}.il"] = rtlil.convert(component, name=name)
+    parts[f"{name}.ys"] = f"read_rtlil {name}.il\n{YOSYS_AFTER_READ}\nsynth_ecp5 -top {name}\n"
+    if not run:
+        return None
+    for suffix in (".il", ".ys"):
+        with open(os.path.join(work, name + suffix), "w") as f:
+            f.write(parts[name + suffix])
     r = subprocess.run([tool_path("yosys"), "-q", "-l", f"{name}.rpt", f"{name}.ys"],
                        cwd=work, capture_output=True, text=True)
     if r.returncode != 0:
@@ -184,16 +191,13 @@ def _synthesise(component, name, work):
             "cells": {k: v for k, v in sorted(cells.items()) if not k.startswith("$")}}
 
 
-def measure_scene(scene, work, units=None, macs=1):
+def measure_scene(scene, work, units=None, macs=1, parts=None, run=True):
     """Synthesise one ray unit of ``scene``'s streaming design (``units`` ray units, else
     the scene's own; ``macs`` MACs a unit) and its compare alone; returns the figures as
-    a dict."""
-    from crema_hw.gateware import RayUnit, Selector
-    from crema_hw.gateware.selector import SerialSelector, ShadowCompare, plan_limbs
-    from crema_hw.gateware.rayunit import CLOCKS_PER_SLOT, unit_widths
-    from crema_hw.resources import unit_luts, unit_multipliers
-    from crema_hw.scene import load_scene
-    from crema_hw.system import design_for_scene
+    a dict. What yosys reads goes into ``parts`` (a dict, if given); without ``run``
+    nothing is synthesised and the design's facts are returned (the record's key is made
+    of both)."""
+    parts = {} if parts is None else parts
     design = design_for_scene(load_scene(scene), engine="stream", units=units, macs=macs)
     w, sw = design.config.widths, design.shadow
     uw = unit_widths(w, sw)
@@ -202,20 +206,22 @@ def measure_scene(scene, work, units=None, macs=1):
         ray_unit = RayUnit(w, 0, design.units, 16, sw)
     else:
         tag += f"_{macs}mac"
-        from crema_hw.gateware.stream import queue_timing
         timing = queue_timing(w, design.units, design.cluster, macs=macs)
         ray_unit = RayUnit(w, 0, design.units, 16, macs=macs, hold_level=timing.hold_level)
-    unit = _synthesise(ray_unit, f"unit_{tag}", work)
+    unit = _synthesise(ray_unit, f"unit_{tag}", work, parts, run)
     # the unit's compare: eq. 3 on a multiplier, or (four MACs) in LUTs; the multiplier
     # compare's limb products are what the bounds below count either way
     limbs = plan_limbs(w.a, w.b, CLOCKS_PER_SLOT)
     steps = 2 * limbs.na * limbs.nb
     compare = _synthesise(SerialSelector(w.a, w.b, w.id) if macs == 4
                           else Selector(w.a, w.b, w.id, cycles=CLOCKS_PER_SLOT),
-                          f"selector_{tag}", work)
+                          f"selector_{tag}", work, parts, run)
     if sw is not None:
         shadow = _synthesise(ShadowCompare(uw.a, w.b, uw.b, cycles=CLOCKS_PER_SLOT),
-                             f"shadow_compare_{tag}", work)
+                             f"shadow_compare_{tag}", work, parts, run)
+    if not run:
+        return design.facts()
+    if sw is not None:
         compare = {k: compare[k] + shadow[k] for k in ("lut", "ff", "dsp")}
     progress(f"[unit cost] {tag}: counting the compares a frame needs (golden model)")
     demand = compare_demand(design)
@@ -277,40 +283,46 @@ def main(argv=None):
                         "shadows) (default 1)")
     p.add_argument("--out", help="folder for the RTLIL and yosys logs (default: temporary)")
     p.add_argument("--record", metavar="FILE.json",
-                   help="write the figures, with the commit and netlist digest they "
-                        "measured, to this record (only from a clean checkout)")
+                   help="write the figures, keyed by their build plan and naming the "
+                        "commit, to this record (only from a clean checkout)")
+    p.add_argument("--plan", action="store_true",
+                   help="print the build plan's key (what a record of this command is keyed "
+                        "by) and stop: elaboration only, no synthesis")
     args = p.parse_args(argv)
-    check_outputs(("--record", args.record, (".json",)))
+    if not args.plan:
+        check_outputs(("--record", args.record, (".json",)))
     if args.out is not None and os.path.exists(args.out) and not os.path.isdir(args.out):
         raise CremaError(f"--out {args.out}: is a file, not a folder")
-    measured = None
-    if args.record is not None:
-        from crema_hw.provenance import clean_commit, netlist_digest
-        measured = (clean_commit("--record"), netlist_digest())
     scenes = args.scenes or [_default_path(p) for p in DEFAULT_SCENES]
+    if args.plan:
+        parts, facts = {}, {}
+        for scene in scenes:
+            facts[scene or "embedded default"] = measure_scene(scene, None, args.units,
+                                                               args.macs, parts, run=False)
+        print(plan_key(parts, facts))
+        return 0
+    measured = clean_commit("--record") if args.record is not None else None
     t0 = time.perf_counter()
-    rows = []
+    rows, parts, facts = [], {}, {}
     with tempfile.TemporaryDirectory() as tmp:
         work = args.out or tmp
         os.makedirs(work, exist_ok=True)
         for scene in scenes:
             progress(f"[unit cost] {scene or 'embedded default'}: synthesising a ray unit "
                      "and its compare")
-            rows.append(measure_scene(scene, work, args.units, args.macs))
+            facts[scene or "embedded default"] = design_for_scene(
+                load_scene(scene), engine="stream", units=args.units, macs=args.macs).facts()
+            rows.append(measure_scene(scene, work, args.units, args.macs, parts))
             print(summary(rows[-1]))
     if args.record is not None:
-        import json
-        from crema_hw.provenance import tool_versions
         words = list(argv if argv is not None else sys.argv[1:])
         rec = {"kind": "synthesis", "what": "one ray unit and its eq. 3 compare, each "
                "synthesised alone by yosys (synth_ecp5), no place and route",
                "command": "python -m tools.unit_cost " + " ".join(shlex.quote(x) for x in words),
-               "commit": measured[0], "netlist": measured[1], "tools": tool_versions(),
+               "plan": plan_key(parts, facts), "commit": measured, "tools": tool_versions(),
                "peak_tests_per_clock_per_unit": round(peak_tests_per_clock(args.macs), 6),
                "scenes": rows, "times_s": {"total": round(time.perf_counter() - t0, 1)}}
-        with atomic_write(args.record, "w") as f:
-            json.dump(rec, f, indent=1)
-            f.write("\n")
+        write_record(args.record, rec, indent=1)
         print(f"record: {args.record}")
     return 0
 

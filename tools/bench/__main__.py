@@ -8,11 +8,12 @@ import tempfile
 import time
 
 
-from crema_hw.errors import CremaError, atomic_write, run_cli
+from crema_hw.errors import CremaError, atomic_write, progress, run_cli
 from crema_hw.flow import ROUTABLE_LUT_SHARE
 
 from .charts import charts, throughput_chart, write_csv
-from .records import RESULTS, build_records, load_records, placed, stream_records
+from .records import (RESULTS, build_records, currency, load_records, met_mhz, placed,
+                      stream_records)
 from .report import table
 from .scenes import bench_scenes
 from .throughput import GOAL, load_unit_cost, throughput_rows, unit_line
@@ -81,9 +82,8 @@ def throughput_note(rows, line, cost, current=None, goal=GOAL):
         bound = row["multiplier_bound_tests_per_s"]
         out.append(
             f"A ray unit of {row['scene']} synthesised alone (`docs/results/unit-cost.json`, "
-            f"commit {cost['commit']}"
-            + ("" if current is None or cost.get("netlist") == current
-               else ", stale: an earlier netlist") + "): "
+            + ("" if current is None or current.get("unit-cost.json")
+               else ", stale: measured at an earlier build plan") + "): "
             f"{u['lut']:,} LUTs and {u['dsp']} multipliers, its "
             f"eq. 3 compare {c['lut']:,} LUTs ({row['compare_lut_share']:.0%}) and "
             f"{c['dsp']} of the multipliers. A frame needs the compare's products on "
@@ -119,35 +119,39 @@ def main(argv=None):
     if args.pnr:
         pnr_sweep(os.path.join(RESULTS, "grid-ecp5.json"))
         records = load_records()
-    from tools.grid_ecp5 import gateware_hash
-    current = gateware_hash()
-    stale = [r for r in records if r.get("gateware") != current]
-    stream_recs = stream_records()
+    progress("[bench] which records are current (each record's command elaborated)")
+    cur = currency()
+    for i, r in enumerate(records):
+        r["current"] = bool(cur.get(f"grid-ecp5.json[{i}]"))
+    stale = [r for r in records if not r["current"]]
+    stream_recs = stream_records(current=cur)
     with tempfile.TemporaryDirectory() as tmp:
         scenes = bench_scenes(tmp, args.quick)
-        sa = speed_accuracy(scenes, records, args.quick, current, stream_recs)
+        sa = speed_accuracy(scenes, records, args.quick, stream_recs)
     sw = software_scaling(args.quick, stream=stream_recs)
     # the scaling sweep: 8-bit grids, exact compare (other configurations are the
     # speed/accuracy sweep's fmax records); grids that do not fit stay in the table
     sweep = sorted((r for r in records if (r["coord_bits"], r["dir_bits"],
                                            r.get("compare_bits", "exact")) == (8, 8, "exact")),
                    key=lambda r: (r["device"], r["macs_per_np"], r["slots"]))
-    hw = [dict(r, rays_per_s=round(r["fmax_mhz"] * 1e6 / r["clocks_per_ray"]),
-               fps=round(r["fmax_mhz"] * 1e6 / r["clocks_per_ray"] / (256 * 128), 2))
+    # modeled at the clock each grid met: its target, or its fmax where that is lower
+    hw = [dict(r, clock_mhz=met_mhz(r), rays_per_s=round(met_mhz(r) * 1e6 / r["clocks_per_ray"]),
+               fps=round(met_mhz(r) * 1e6 / r["clocks_per_ray"] / (256 * 128), 2))
           for r in placed(sweep)]
     scaling_rows = [dict(kind="hardware (nextpnr)", engine=r.get("engine", "grid"),
                          device=r["device"], slots=r["slots"],
                          triangles=r["triangles"], macs_per_np=r["macs_per_np"],
                          fits={True: "yes", False: "no"}.get(r.get("fits", True), "not routed"),
                          lut=r["lut"], ff=r["ff"], dsp=r["dsp"], ebr=r["ebr"],
-                         fmax_mhz=r.get("fmax_mhz"), clocks_per_ray=r["clocks_per_ray"],
+                         fmax_mhz=r.get("fmax_mhz"),
+                         clock_mhz=met_mhz(r) if r.get("fmax_mhz") else None,
+                         clocks_per_ray=r["clocks_per_ray"],
                          latency_clocks=r.get("latency_clocks"),
-                         rays_per_s=(round(r["fmax_mhz"] * 1e6 / r["clocks_per_ray"])
+                         rays_per_s=(round(met_mhz(r) * 1e6 / r["clocks_per_ray"])
                                      if r.get("fmax_mhz") else None),
-                         fps_256x128=(round(r["fmax_mhz"] * 1e6 / r["clocks_per_ray"]
+                         fps_256x128=(round(met_mhz(r) * 1e6 / r["clocks_per_ray"]
                                             / (256 * 128), 2) if r.get("fmax_mhz") else None),
-                         gateware=r.get("gateware") + (
-                             "" if r.get("gateware") == current else " (stale)"),
+                         current="yes" if r["current"] else "stale",
                          note=r.get("reason") or ("largest that fits (planned from the "
                                                   "LUT and multiplier lines)"
                                                   if r.get("largest_fit") else ""))
@@ -171,8 +175,7 @@ def main(argv=None):
     write_csv(os.path.join(out, "stability.csv"), st)
     charts(sa, sw, hw, st, out)
     from crema_hw.flow import DEVICE_RESOURCES, DIE_LUTS
-    from crema_hw.provenance import netlist_digest
-    tp = throughput_rows(build_records(), records, netlist_digest(), current)
+    tp = throughput_rows(build_records(), records, cur)
     line = unit_line(tp)
     write_csv(os.path.join(out, "throughput.csv"), tp)
     throughput_chart(tp, line, out, GOAL, DIE_LUTS["85F"], DEVICE_RESOURCES["85F"]["dsp"],
@@ -190,12 +193,13 @@ def main(argv=None):
           "one placed, at exactly that configuration); a row whose grid does not fit the "
           "LFE5U-85F, or was not placed at that size, has no speed (`fmax_source` in the CSV "
           "says which). "
-          "Grid records list the gateware digest and commit they measured. "
-          + (f"**{len(stale)} of {len(records)} grid records are stale**: they were measured "
-             f"at an earlier gateware digest than the current one ({current}); their "
-             "figures are shown as measured, marked '(stale)', until the grid tool "
+          "A record is current when its command, elaborated now, gives the build-plan key "
+          "it holds (`python -m tools.records`). "
+          + (f"**{len(stale)} of {len(records)} grid records are stale**: what the tools "
+             "would be given for them has changed since they were measured; their figures "
+             "are shown as measured, marked stale, until `python -m tools.records --run` "
              "re-measures them." if stale else
-             f"All {len(records)} grid records are at the current gateware ({current})."),
+             f"All {len(records)} grid records are current."),
           "",
           "## 1. Speed against accuracy", "",
           "![speed against accuracy](results/speed_accuracy.png)", "",
@@ -217,8 +221,8 @@ def main(argv=None):
           table([r for r in scaling_rows if r["kind"].startswith("hardware")],
                 ["engine", "device", "slots", "triangles", "macs_per_np", "fits", "lut", "ff",
                  "dsp",
-                 "ebr", "fmax_mhz", "clocks_per_ray", "latency_clocks", "rays_per_s",
-                 "fps_256x128", "gateware", "note"]),
+                 "ebr", "fmax_mhz", "clock_mhz", "clocks_per_ray", "latency_clocks",
+                 "rays_per_s", "fps_256x128", "current", "note"]),
           "",
           table([r for r in scaling_rows if r["kind"].startswith("software")],
                 ["triangles", "model_rays_per_s", "embree_rays_per_s", "camera",
@@ -239,7 +243,7 @@ def main(argv=None):
           table(tp, ["design", "engine", "units", "macs", "slots", "triangles", "shadows",
                      "lut", "dsp", "clock_mhz", "fmax_mhz", "tests_per_s",
                      "tests_per_s_at_fmax", "current"]), "",
-          throughput_note(tp, line, load_unit_cost(), netlist_digest()), "",
+          throughput_note(tp, line, load_unit_cost(), cur), "",
           "## 4. Stability where methods fail", "",
           "Rays aimed exactly at shared edges (through edge midpoints) and shared vertices of a "
           "closed icosphere (320 triangles), for several offsets of the mesh from the origin. "

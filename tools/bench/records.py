@@ -4,14 +4,10 @@ records), and the fmax a configuration is charted at."""
 import glob
 import json
 import os
-import shlex
+
+from tools.records import current_keys, entries
 
 RESULTS = os.path.join("docs", "results")
-
-#: The placer of a build record that names none: nextpnr-ecp5's default, which every build
-#: used before ``crema_hw.build --placer``.
-UNNAMED_PLACER = "heap"
-
 
 def load_records():
     path = os.path.join(RESULTS, "grid-ecp5.json")
@@ -40,9 +36,10 @@ def fmax_holding(records, macs, config, slots, device="LFE5U-85F"):
 
 
 def build_records(results=RESULTS):
-    """``(path, record)`` of every build record (``crema_hw.build --record``: a JSON object
-    naming its ``netlist``) under ``results``, by path; the grid tool's list and other
-    files are left out."""
+    """``(path, record)`` of every whole-design record (``crema_hw.build --record``,
+    ``sim.frame --record``, ``tools.unit_cost --record``: a JSON object naming its
+    ``command``) under ``results``, by path; the grid tool's list and other files are left
+    out."""
     out = []
     for path in sorted(glob.glob(os.path.join(results, "*.json"))):
         with open(path) as f:
@@ -50,60 +47,38 @@ def build_records(results=RESULTS):
                 rec = json.load(f)
             except ValueError:
                 continue
-        if isinstance(rec, dict) and "netlist" in rec:
+        if isinstance(rec, dict) and "command" in rec:
             out.append((path, rec))
     return out
 
 
-def command_placer(command):
-    """The placer a build ``command`` (a shell line) places with now: its ``--placer X``
-    or ``--placer=X``, else the build's default."""
-    from crema_hw.build import DEFAULT_PLACER
-    words = shlex.split(command or "")
-    for i, w in enumerate(words):
-        if w == "--placer" and i + 1 < len(words):
-            return words[i + 1]
-        if w.startswith("--placer="):
-            return w.split("=", 1)[1]
-    return DEFAULT_PLACER
+def currency(results=RESULTS, jobs=2):
+    """``{record name: current?}`` for every record under ``results`` (the grid tool's as
+    ``grid-ecp5.json[i]``): each record's command elaborated at the checkout with
+    ``--plan`` (:mod:`tools.records`; a minute or two, no synthesis)."""
+    return {e.name: e.current for e in current_keys(entries(results), jobs)}
 
 
-def placer_changed(rec):
-    """True when the build record ``rec`` names another placer than its ``command`` would
-    place with now (:func:`command_placer`; a record naming none was placed by
-    :data:`UNNAMED_PLACER`). A simulation's record (``sim.frame --record``) or a
-    synthesis's (``tools.unit_cost --record``) places nothing: never."""
-    if rec.get("kind") in ("simulation", "synthesis"):
-        return False
-    return (rec.get("nextpnr") or {}).get("placer", UNNAMED_PLACER) \
-        != command_placer(rec.get("command"))
-
-
-def build_record_current(rec, digest=None):
-    """True when the build record ``rec`` measured what its command builds now: its
-    ``netlist`` is the current digest (``digest``, else
-    :func:`crema_hw.provenance.netlist_digest`) and its placer the one its command now
-    places with (:func:`placer_changed`). What ``tools.remeasure`` re-runs is the rest."""
-    if digest is None:
-        from crema_hw.provenance import netlist_digest
-        digest = netlist_digest()
-    return rec.get("netlist") == digest and not placer_changed(rec)
-
-
-def stream_records(results=RESULTS):
+def stream_records(results=RESULTS, current=None):
     """The streaming engine's build records (:func:`build_records`) that measured a
-    design without shadows and are current (:func:`build_record_current`: the netlist and
-    the placer its command builds now): the clocks the stream columns may be charted at,
-    fewest slots first. A record at another netlist or placer, of a shadow design (a
-    different engine: two MACs a unit and the light's tables) or of three-MAC units (the
-    sweeps model one-MAC units), is no stand-in."""
-    from crema_hw.provenance import netlist_digest
-    current = netlist_digest()
+    design without shadows and are current (``current``: :func:`currency`, computed if
+    not given): the clocks the stream columns may be charted at, fewest slots first. A
+    stale record, one of a shadow design (a different engine: two MACs a unit and the
+    light's tables) or of three-MAC units (the sweeps model one-MAC units), is no
+    stand-in."""
+    current = currency(results) if current is None else current
     recs = [dict(rec, record=os.path.basename(path)) for path, rec in build_records(results)
-            if rec.get("engine") == "stream" and not rec.get("shadows")
+            if rec.get("engine") == "stream" and not rec.get("shadows") and not rec.get("kind")
             and rec.get("macs_per_np", 1) == 1
-            and build_record_current(rec, current) and rec.get("fmax_mhz")]
+            and current.get(os.path.basename(path)) and rec.get("fmax_mhz")]
     return sorted(recs, key=lambda r: (r["slots"], r["record"]))
+
+
+def met_mhz(rec):
+    """The clock a placed record runs at: its target where timing was met, else its
+    fmax (the lower of the two), as the build records' modeled figures use."""
+    target = rec.get("target_mhz") or rec["fmax_mhz"]
+    return min(target, rec["fmax_mhz"])
 
 
 def stream_holding(records, slots, units):

@@ -10,7 +10,7 @@ import numpy as np
 from crema_hw.errors import progress
 from crema_hw.system import STREAM_UNITS
 
-from .records import fmax_holding, stream_holding
+from .records import fmax_holding, met_mhz, stream_holding
 
 #: The paper's Virtex-E prototype: 28 MHz / 64 clocks per ray.
 PROTOTYPE_RAYS = 0.44e6
@@ -72,14 +72,14 @@ def pnr_sweep(out):
                             "--coord-bits", str(cb), "--dir-bits", str(db)]
                            + (["--compare-bits", str(cmp_bits)] if cmp_bits else []) + common)
 
-def speed_accuracy(scenes, records, quick, current=None, stream=None):
+def speed_accuracy(scenes, records, quick, stream=None):
     """Accuracy against the float64 reference and modeled speed for every scene at every
     configuration. Speed is charted only at the fmax of a grid that holds the scene (its
     own slot count or the nearest larger one placed at exactly that configuration,
     :func:`~tools.bench.records.fmax_holding`); a configuration whose grid does not fit the
     LFE5U-85F (``crema_hw.resources``) says so, and one that fits but was not placed at that
-    size has no speed. ``current``: the gateware digest (older records are marked stale).
-    ``stream``: the streaming engine's build records at the current netlist
+    size has no speed; a stale grid record (``current`` false) is marked so.
+    ``stream``: the streaming engine's current build records
     (:func:`~tools.bench.records.stream_records`): each scene also gets a row for the
     streaming engine of ``crema_hw.system.STREAM_UNITS`` units (the build's default) at the default precision, its clocks a
     frame from its own cull table, charted at the fmax of the record whose design holds the
@@ -100,8 +100,8 @@ def speed_accuracy(scenes, records, quick, current=None, stream=None):
             n = d.config.n_slots
             fits = fits_85f(d)
             rec = fmax_holding(records, macs, (cb, db, cmp_bits), n) if fits else None
-            fmax = rec["fmax_mhz"] if rec else None
-            stale = rec is not None and current is not None and rec.get("gateware") != current
+            fmax = met_mhz(rec) if rec else None
+            stale = rec is not None and rec.get("current") is False
             if rec:
                 source = (f"grid of {rec['slots']} slots placed at this configuration"
                           + (" (stale)" if stale else ""))
@@ -159,8 +159,8 @@ def stream_clock(stream, d, fits):
     if rec is None:
         return None, (f"not placed: no streaming-engine build of {d.config.n_slots} or more "
                       f"slots on {d.units} units at this netlist")
-    return rec["fmax_mhz"], (f"streaming engine, {rec['units']} units: the fmax of the build "
-                             f"of {rec['slots']} slots ({rec['record']})")
+    return met_mhz(rec), (f"streaming engine, {rec['units']} units: the clock the build of "
+                          f"{rec['slots']} slots met ({rec['record']})")
 
 
 def stream_modeled(fs, stream):

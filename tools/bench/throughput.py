@@ -4,7 +4,7 @@ the issue's goal of 10^9, and what the ray unit's measured cost says of reaching
 import json
 import os
 
-from .records import RESULTS, build_record_current, build_records, placed
+from .records import RESULTS, met_mhz, placed
 
 __all__ = ["throughput_rows", "unit_line", "load_unit_cost", "GOAL"]
 
@@ -12,12 +12,13 @@ __all__ = ["throughput_rows", "unit_line", "load_unit_cost", "GOAL"]
 GOAL = 1e9
 
 
-def throughput_rows(builds, grids, current=None, grid_current=None):
+def throughput_rows(builds, grids, current=None):
     """One row per measured design: the whole-design build records (``(path, record)``,
     their modeled tests/s at the clock they met, and at fmax) and the placed grids of the
     grid tool (the grid alone; every slot tests its two triangles a ray: ``2 * slots`` a
-    ray at fmax over the clocks per ray). ``current`` / ``grid_current``: the digests a
-    record is current at (None: not marked)."""
+    ray at the clock it met over the clocks per ray). ``current``: which records are
+    current (:func:`~tools.bench.records.currency`; None: not marked). A build's tests
+    count only those against the scene's triangles (padding apart, ``padding_tests_per_s``)."""
     rows = []
     for path, r in builds:
         if not r.get("tests_per_s") or r.get("kind"):
@@ -31,13 +32,14 @@ def throughput_rows(builds, grids, current=None, grid_current=None):
             "clock_mhz": round(r["target_mhz"], 1) if r.get("timing_met") else r["fmax_mhz"],
             "fmax_mhz": r["fmax_mhz"], "tests_per_s": r["tests_per_s"],
             "tests_per_s_at_fmax": round(r["tests_per_s"] * r["fmax_mhz"] / r["target_mhz"]),
+            "padding_tests_per_s": r.get("padding_tests_per_s"),
             "current": "" if current is None else
-            ("yes" if build_record_current(r, current) else "stale"),
+            ("yes" if current.get(os.path.basename(path)) else "stale"),
         })
-    for r in placed(grids):
-        if r.get("device") != "LFE5U-85F":
+    for i, r in enumerate(grids):
+        if r.get("device") != "LFE5U-85F" or r not in placed([r]):
             continue
-        t = round(2 * r["slots"] * r["fmax_mhz"] * 1e6 / r["clocks_per_ray"])
+        t = round(2 * r["slots"] * met_mhz(r) * 1e6 / r["clocks_per_ray"])
         rows.append({
             "design": f"grid {r['slots']} slots, {r['macs_per_np']} MAC"
                       f"{'s' if r['macs_per_np'] > 1 else ''}, {r['coord_bits']}-bit"
@@ -46,10 +48,11 @@ def throughput_rows(builds, grids, current=None, grid_current=None):
             "engine": "grid (alone)", "units": None, "macs": r["macs_per_np"],
             "slots": r["slots"],
             "triangles": r["triangles"], "shadows": False, "lut": r["lut"], "dsp": r["dsp"],
-            "clock_mhz": r["fmax_mhz"], "fmax_mhz": r["fmax_mhz"], "tests_per_s": t,
-            "tests_per_s_at_fmax": t,
-            "current": "" if grid_current is None else
-            ("yes" if r.get("gateware") == grid_current else "stale"),
+            "clock_mhz": met_mhz(r), "fmax_mhz": r["fmax_mhz"], "tests_per_s": t,
+            "tests_per_s_at_fmax": round(2 * r["slots"] * r["fmax_mhz"] * 1e6
+                                         / r["clocks_per_ray"]),
+            "current": "" if current is None else
+            ("yes" if current.get(f"grid-ecp5.json[{i}]") else "stale"),
         })
     return sorted(rows, key=lambda r: (r["engine"], r["lut"]))
 
