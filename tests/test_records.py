@@ -135,6 +135,6 @@ def test_a_rerun_writes_each_record_where_it_belongs():
                                            "/w/sim-knot.json.png", "--record",
                                            "docs/results/sim-knot.json"]
     grid = records.Entry("grid-ecp5.json[3]", {}, GRID)
-    assert records.run_argv(grid, "/w")[-2:] == ["--out", "/w/grid-ecp5.json3.json"]
+    assert records.run_argv(grid, "/w")[-2:] == ["--out", "/w/grid-ecp5.json-3.json"]
     assert records.plan_argv(build.command) == ["-m", "crema_hw.build", "--board", "ulx3s",
                                                 "--plan"]
