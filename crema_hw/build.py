@@ -22,7 +22,8 @@ from .plan import clean_commit, tool_versions, write_record
 from .resources import check_fits, estimate, largest_stream_units
 from .scene import check_bits, load_scene
 from .sidecar import BuiltDesign, write_sidecars
-from .system import RayTracer, design_for_scene
+from .design import design_for_scene
+from .system import RayTracer
 
 #: nextpnr-ecp5 placers the build offers. ``static`` (nextpnr's electrostatic placer, with
 #: simulated annealing after it) is the build's default: on the default design's netlist

@@ -161,7 +161,7 @@ def stream_memories(design):
     t2c = (ebr_blocks(1 << w.id, max(1, (clusters - 1).bit_length()))
            if design.shadow is not None else 0)
     if design.macs != 1:      # three columns of eight words a slot (E_COLUMN_STRIDE)
-        from .gateware.stream import E4_STRIDE, E_COLUMN_STRIDE
+        from .gateware.streamtiming import E4_STRIDE, E_COLUMN_STRIDE
         etab = 3 * ebr_blocks(s * E_COLUMN_STRIDE, uw.e)
         if design.macs == 4:  # and edge 4's column, four words a slot
             etab += ebr_blocks(s * E4_STRIDE, uw.e)

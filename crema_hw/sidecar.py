@@ -88,7 +88,7 @@ class BuiltDesign:
 
     @classmethod
     def from_design(cls, design, *, scene=None):
-        """The record of a :class:`crema_hw.system.Design`."""
+        """The record of a :class:`crema_hw.design.Design`."""
         f = design.facts()
         return cls(**{k.name: f[k.name] for k in fields(cls)
                       if k.name not in ("scene", "scene_triangles")},

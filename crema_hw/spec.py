@@ -8,6 +8,8 @@ the model never imports gateware).
   them and as the load bus carries them to a nano processor;
 * the edge order of a slot (:data:`EDGES`), which fixes the setup program and eq. 1;
 * the fold sign of a slot (:func:`slot_folds`), which the ROM carries for the pair choice;
+* the ray generator's directions (:func:`ray_directions`), which the scene compiler's
+  culling and the golden model both take;
 * the shape of the selector tree (:func:`tree_shape`);
 * the clocks a three-MAC streaming engine's hit queues depend on (:class:`QueueTiming`);
 * the TMDS control symbols (:data:`TMDS_CONTROL`) and the test pattern's bars
@@ -21,7 +23,7 @@ import numpy as np
 __all__ = ["QueueTiming", "EDGES", "SLOT_RECORD", "SLOT_WORDS", "SLOT_COORD_WORDS", "SLOT_ID1", "SLOT_ID2",
            "SLOT_FOLD", "EMPTY_SLOT", "slot_word", "slot_folds", "tree_shape", "TMDS_CONTROL",
            "PATTERN_BARS", "crc32_step", "crc32_masks", "CRC32_RESIDUE", "ROM_OK",
-           "ROM_BAD_FORMAT", "ROM_OTHER_DESIGN", "ROM_CORRUPT", "ERROR_PIXEL"]
+           "ROM_BAD_FORMAT", "ROM_OTHER_DESIGN", "ROM_CORRUPT", "ERROR_PIXEL", "ray_directions"]
 
 #: The five edges of a slot (two triangles ABC and CBD sharing the edge BC), as vertex
 #: index pairs in the order AB, BC, CA, BD, DC. Triangle 1 uses edges 0, 1, 2; triangle 2
@@ -171,3 +173,17 @@ class QueueTiming(NamedTuple):
     hold_level: int
     compare: int
     drain: int
+
+
+def ray_directions(rays, xs=None, ys=None):
+    """The RayGenerator: ``D(x, y) = (D0 + x*DU + y*DV) >> F`` (arithmetic shift).
+
+    By default every pixel in raster order, shape (H*W, 3); or the given ``xs, ys``.
+    """
+    if xs is None:
+        ys, xs = np.mgrid[0:rays.height, 0:rays.width]
+    xs = np.asarray(xs, np.int64).reshape(-1, 1)
+    ys = np.asarray(ys, np.int64).reshape(-1, 1)
+    acc = (np.asarray(rays.d0, np.int64)[None] + xs * np.asarray(rays.du, np.int64)[None]
+           + ys * np.asarray(rays.dv, np.int64)[None])
+    return acc >> rays.frac_bits

@@ -27,7 +27,7 @@ def fit_scene(built, scene_path):
     """The padded ROM words of ``scene_path`` for the :class:`BuiltDesign` ``built``;
     raises CremaError saying what does not fit."""
     from .scene import load_scene
-    from .system import design_for_scene
+    from .design import design_for_scene
     if built.shadows:
         raise CremaError("this build casts shadows: its ROM holds its own scene's shadow "
                          "table; build the new scene instead (python -m crema_hw.build "

@@ -140,7 +140,7 @@ def test_fit_estimate_against_the_fresh_build(raytracer_build):
     large ROM's parity bits; LUTs within 15%)."""
     from crema_hw.resources import estimate
     from crema_hw.scene import load_scene
-    from crema_hw.system import design_for_scene
+    from crema_hw.design import design_for_scene
     out, r = raytracer_build
     assert r.returncode == 0
     used = json.loads((out / "report.json").read_text())["utilisation"]

@@ -144,7 +144,7 @@ def test_readme_quotes_the_three_mac_knots_modeled_clocks():
     its modeled frame clocks, the queues' share by their twin, the tests a clock and the
     clock a gigatest needs."""
     from crema_hw.scene import load_scene
-    from crema_hw.system import design_for_scene
+    from crema_hw.design import design_for_scene
     d = design_for_scene(load_scene(os.path.join(ROOT, "crema_hw/scenes/knot.toml")),
                          engine="stream", units=32, macs=3)
     text = " ".join(_text("README.md").split())

@@ -7,7 +7,7 @@ import os
 import pytest
 
 from crema_hw.scene import load_scene
-from crema_hw.system import design_for_scene
+from crema_hw.design import design_for_scene
 from conftest import report_box_scene
 from sim.frame import compare_with_model, describe_difference, simulate
 from tools.equivalence import BITS, CONFIGS, campaign_cases, draw_case, run_case

@@ -193,7 +193,7 @@ def test_lowest_set_bit_in_groups(width):
     and at the widths of the shipped scenes (72 and 125 clusters), against Python."""
     from amaranth import Module, Signal
     from hypothesis import given, settings, strategies as st
-    from crema_hw.gateware.stream import LOWEST_GROUP, lowest_set
+    from crema_hw.gateware.streamtiming import LOWEST_GROUP, lowest_set
     m = Module()
     bits = Signal(width)
     one_hot, index = lowest_set(m, bits)

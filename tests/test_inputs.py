@@ -117,7 +117,7 @@ def test_scene_units_size_the_stream_engine_unless_the_command_line_does(tmp_pat
     """``[engine] units`` is the streaming engine's size for that scene; ``--units`` (an
     explicit ``units``) overrides it; without either, 16."""
     from crema_hw.build import choose_design
-    from crema_hw.system import STREAM_UNITS
+    from crema_hw.design import STREAM_UNITS
     ns = argparse.Namespace(macs=1, variant="85F", engine="stream", units=None)
     plain = load_scene(scene_file(tmp_path))
     assert choose_design(plain, ns, None).units == STREAM_UNITS == 16
@@ -286,7 +286,7 @@ def test_rom_tool_into_a_closed_pipe_is_quiet(tmp_path):
 
 def test_truncated_bitstream_is_named_as_such(tmp_path):
     from crema_hw.sidecar import BuiltDesign, write_sidecars
-    from crema_hw.system import design_for_scene
+    from crema_hw.design import design_for_scene
     d = design_for_scene(load_scene(TORUS, width=8, height=4))
     bit = tmp_path / "top.bit"
     bit.write_bytes(b"\xff\x00crema\x00\xff\xff\xbd\xb3" + bytes(200))

@@ -96,7 +96,7 @@ def test_design_roms_fill_whole_block_rams_with_distinct_blocks():
     old image unambiguously to swap it) and the CRC covers every word."""
     from crema_hw.rom import BLOCK_WORDS, rom_error
     from crema_hw.scene import load_scene
-    from crema_hw.system import design_for_scene
+    from crema_hw.design import design_for_scene
     d = design_for_scene(load_scene(TORUS, width=8, height=4), capacity=(120, 10, 10))
     assert len(d.words) % BLOCK_WORDS == 0 and len(d.words) >= 3 * BLOCK_WORDS
     blocks = [tuple(d.words[i:i + BLOCK_WORDS]) for i in range(0, len(d.words), BLOCK_WORDS)]
@@ -115,7 +115,7 @@ def test_ecpbram_clash_finds_repeated_bit_patterns():
     grid's one-block ROM is (its filler words vary every bit), a ROM of 576 slot records
     is not (their sign bits repeat), and a run of one repeated word is not."""
     from crema_hw.rom import ecpbram_clash
-    from crema_hw.system import design_for_scene
+    from crema_hw.design import design_for_scene
     from conftest import TORUS
     assert ecpbram_clash(design_for_scene(load_scene(TORUS)).words) is None
     start, bit, other = ecpbram_clash(design_for_scene(load_scene(), engine="stream").words)
@@ -132,7 +132,7 @@ def test_point_lit_scene_swaps_into_a_stream_build_without_shadows(tmp_path, cap
     from crema_hw.rom import header_field
     from crema_hw.sidecar import BuiltDesign
     from crema_hw.swap import fit_scene
-    from crema_hw.system import design_for_scene
+    from crema_hw.design import design_for_scene
     built_scene = load_scene(write_scene(tmp_path, star_mesh(2), name="built", width=16,
                                          height=8))
     d = design_for_scene(built_scene, capacity=(48, 12, 12), engine="stream", units=4)
@@ -158,7 +158,7 @@ def test_whitened_roms_of_any_size_are_swappable():
     whitened, and neither do whole 85F-sized ROMs of one repeated word (0, -1, and a
     slot-record-like word), where the whitening alone must make every slice differ."""
     from crema_hw.rom import WHITEN_MAX_WORDS, ecpbram_clash, whiten, whitening
-    from crema_hw.system import design_for_scene
+    from crema_hw.design import design_for_scene
     from conftest import TORUS
     d = design_for_scene(load_scene(TORUS, width=8, height=4), capacity=(2048, 10, 10),
                          engine="stream")
@@ -190,7 +190,7 @@ def test_capacity_design_holds_ids_for_its_capacity_not_its_scene(tmp_path):
     the 1,152-triangle one)."""
     from crema_hw.sidecar import BuiltDesign
     from crema_hw.swap import fit_scene
-    from crema_hw.system import design_for_scene
+    from crema_hw.design import design_for_scene
     small = load_scene(write_scene(tmp_path, star_mesh(2), name="small", width=16, height=8))
     d = design_for_scene(small, capacity=(200, 12, 12), engine="stream", units=4)
     assert d.qscene.n_triangles == 80 and 1 << d.config.widths.id > 400

@@ -16,7 +16,8 @@ from crema_hw.rom import VERSION, rom_error
 from crema_hw.scene import load_scene
 from crema_hw.spec import (CRC32_RESIDUE, ERROR_PIXEL, ROM_BAD_FORMAT, ROM_CORRUPT, ROM_OK,
                            ROM_OTHER_DESIGN, crc32_masks, crc32_step)
-from crema_hw.system import RayTracer, design_for_scene
+from crema_hw.design import design_for_scene
+from crema_hw.system import RayTracer
 
 
 def with_crc(words):

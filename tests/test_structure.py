@@ -12,7 +12,7 @@ from crema_hw.gateware.grid import Grid, GridTiming
 from crema_hw.scene import load_scene
 from crema_hw.sidecar import BuiltDesign, read_sidecars, write_sidecars
 from crema_hw.spec import EMPTY_SLOT, SLOT_FOLD, SLOT_ID1, SLOT_ID2, SLOT_RECORD, SLOT_WORDS
-from crema_hw.system import design_for_scene
+from crema_hw.design import design_for_scene
 from conftest import TORUS
 
 ROOT = os.path.dirname(crema_hw.__file__)

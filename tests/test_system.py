@@ -9,7 +9,8 @@ from amaranth.sim import Simulator
 
 from crema_hw import model
 from crema_hw.scene import load_scene
-from crema_hw.system import RayTracer, design_for_scene
+from crema_hw.design import design_for_scene
+from crema_hw.system import RayTracer
 from conftest import TORUS, star_mesh, write_scene
 from sim.frame import capture_mode, simulate
 

@@ -121,7 +121,7 @@ def test_compare_demand_counts_only_hits_meeting_a_held_one(scenes):
     that has one, and the hold estimate names each group no larger than the units."""
     from crema_hw.model import render
     from crema_hw.scene import load_scene, quantise
-    from crema_hw.system import design_for_scene
+    from crema_hw.design import design_for_scene
     _, plain, _ = scenes
     design = design_for_scene(load_scene(plain), engine="stream")
     d = unit_cost.compare_demand(design)

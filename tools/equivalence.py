@@ -34,7 +34,7 @@ import trimesh
 from crema_hw.errors import CremaError, progress, run_cli
 from crema_hw.plan import clean_commit, plan_key, tool_versions, write_record
 from crema_hw.scene import load_scene
-from crema_hw.system import design_for_scene
+from crema_hw.design import design_for_scene
 from sim.frame import (CXX_OPT, compare_with_model, default_mode, describe_difference, simulate,
                        simulator_parts)
 
@@ -239,7 +239,7 @@ dir_bits = {case.dir_bits}
 
 
 def case_design(case, folder):
-    """The :class:`~crema_hw.system.Design` of a case (its scene written to ``folder``)."""
+    """The :class:`~crema_hw.design.Design` of a case (its scene written to ``folder``)."""
     fs = load_scene(write_case_scene(case, folder))
     if case.engine == "grid":
         return design_for_scene(fs, macs=case.macs)

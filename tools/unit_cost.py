@@ -46,7 +46,7 @@ from crema_hw.flow import (DEVICE_RESOURCES, DIE_LUTS, YOSYS_AFTER_READ, synth_c
 from crema_hw.gateware import RayUnit, Selector
 from crema_hw.gateware.rayunit import CLOCKS_PER_SLOT, clocks_per_slot, unit_widths
 from crema_hw.gateware.selector import SerialSelector, ShadowCompare, plan_limbs
-from crema_hw.gateware.stream import queue_timing
+from crema_hw.gateware.streamtiming import queue_timing
 from crema_hw.model import ray_directions
 from crema_hw.model.nano import edge_volumes, frame_setup, nano_processor
 from crema_hw.model.stream import tile_directions
@@ -54,7 +54,7 @@ from crema_hw.plan import clean_commit, plan_key, tool_versions, write_record
 from crema_hw.resources import unit_luts, unit_multipliers
 from crema_hw.scene import load_scene
 from crema_hw.spec import slot_folds
-from crema_hw.system import design_for_scene
+from crema_hw.design import design_for_scene
 
 __all__ = ["main", "measure_scene", "compare_demand", "hold_clocks", "multiplier_bound",
            "peak_tests_per_clock", "gigatest", "GOAL_TESTS_PER_S", "GOAL_MHZ"]

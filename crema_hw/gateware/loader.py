@@ -209,7 +209,7 @@ class SceneLoader(wiring.Component):
         eye_rom = [Signal(signed(32), name=f"eye_rom{c}") for c in range(3)]
         light_rom = [Signal(signed(32), name=f"light_rom{c}") for c in range(3)]
         # the moved eye and light, held inside the coordinate range (the design's eye and
-        # light boxes are clipped to it, crema_hw.system.design_for_scene): an offset that
+        # light boxes are clipped to it, crema_hw.design.design_for_scene): an offset that
         # would carry them past it stops at its edge instead of wrapping around
         lim = (1 << (self.coord_width - 1)) - 1
         for c in range(3):

@@ -7,27 +7,13 @@ from typing import NamedTuple
 import numpy as np
 
 from ..errors import progress
-from ..spec import slot_folds
+from ..spec import ray_directions, slot_folds
 from .nano import edge_volumes, frame_setup, nano_processor
 from .select import Hit, nearest, tree_reduce
 from .shadow import lit_flags
 
 __all__ = ["ray_directions", "trace", "shade", "pack_pixel", "unpack_pixel",
            "depth_from_hits", "Frame", "render"]
-
-def ray_directions(rays, xs=None, ys=None):
-    """The RayGenerator: ``D(x, y) = (D0 + x*DU + y*DV) >> F`` (arithmetic shift).
-
-    By default every pixel in raster order, shape (H*W, 3); or the given ``xs, ys``.
-    """
-    if xs is None:
-        ys, xs = np.mgrid[0:rays.height, 0:rays.width]
-    xs = np.asarray(xs, np.int64).reshape(-1, 1)
-    ys = np.asarray(ys, np.int64).reshape(-1, 1)
-    acc = (np.asarray(rays.d0, np.int64)[None] + xs * np.asarray(rays.du, np.int64)[None]
-           + ys * np.asarray(rays.dv, np.int64)[None])
-    return acc >> rays.frac_bits
-
 
 def trace(slots, ids, eye, d, *, compare_bits=None, chunk=None, mirror_tree=False,
           use_eq3=False):

@@ -12,8 +12,8 @@ from crema_hw.errors import CremaError, atomic_write, progress, run_cli
 from crema_hw.flow import ROUTABLE_LUT_SHARE
 
 from .charts import charts, throughput_chart, write_csv
-from .records import (RESULTS, build_records, currency, load_records, met_mhz, placed,
-                      stream_records)
+from .records import (RESULTS, build_records, current_mark, currency, load_records, met_mhz,
+                      placed, stream_records)
 from .report import table
 from .scenes import bench_scenes
 from .throughput import GOAL, load_unit_cost, throughput_rows, unit_line
@@ -60,7 +60,7 @@ def throughput_note(rows, line, cost, current=None, goal=GOAL):
     from crema_hw.flow import DIE_LUTS
     die = DIE_LUTS["85F"]
     out = []
-    now = [r for r in rows if r["current"] != "stale"]
+    now = [r for r in rows if r["current"] != "stale"]     # current, or not checked
     if now:
         best = max(now, key=lambda r: r["tests_per_s"])
         out.append(f"The most measured at the current netlists: {best['design']} "
@@ -82,7 +82,7 @@ def throughput_note(rows, line, cost, current=None, goal=GOAL):
         bound = row["multiplier_bound_tests_per_s"]
         out.append(
             f"A ray unit of {row['scene']} synthesised alone (`docs/results/unit-cost.json`, "
-            + ("" if current is None or current.get("unit-cost.json")
+            + ("" if current is None or current.get("unit-cost.json") is not False
                else ", stale: measured at an earlier build plan") + "): "
             f"{u['lut']:,} LUTs and {u['dsp']} multipliers, its "
             f"eq. 3 compare {c['lut']:,} LUTs ({row['compare_lut_share']:.0%}) and "
@@ -119,11 +119,12 @@ def main(argv=None):
     if args.pnr:
         pnr_sweep(os.path.join(RESULTS, "grid-ecp5.json"))
         records = load_records()
-    progress("[bench] which records are current (each record's command elaborated)")
-    cur = currency()
+    if not args.quick:
+        progress("[bench] which records are current (each record's command elaborated)")
+    cur = currency(check=not args.quick)
     for i, r in enumerate(records):
-        r["current"] = bool(cur.get(f"grid-ecp5.json[{i}]"))
-    stale = [r for r in records if not r["current"]]
+        r["current"] = cur.get(f"grid-ecp5.json[{i}]")
+    stale = [r for r in records if r["current"] is False]
     stream_recs = stream_records(current=cur)
     with tempfile.TemporaryDirectory() as tmp:
         scenes = bench_scenes(tmp, args.quick)
@@ -151,7 +152,7 @@ def main(argv=None):
                                      if r.get("fmax_mhz") else None),
                          fps_256x128=(round(met_mhz(r) * 1e6 / r["clocks_per_ray"]
                                             / (256 * 128), 2) if r.get("fmax_mhz") else None),
-                         current="yes" if r["current"] else "stale",
+                         current=current_mark(r["current"]),
                          note=r.get("reason") or ("largest that fits (planned from the "
                                                   "LUT and multiplier lines)"
                                                   if r.get("largest_fit") else ""))
@@ -195,7 +196,8 @@ def main(argv=None):
           "says which). "
           "A record is current when its command, elaborated now, gives the build-plan key "
           "it holds (`python -m tools.records`). "
-          + (f"**{len(stale)} of {len(records)} grid records are stale**: what the tools "
+          + ("A quick run does not check which records are current. " if args.quick else
+             f"**{len(stale)} of {len(records)} grid records are stale**: what the tools "
              "would be given for them has changed since they were measured; their figures "
              "are shown as measured, marked stale, until `python -m tools.records --run` "
              "re-measures them." if stale else

@@ -52,11 +52,20 @@ def build_records(results=RESULTS):
     return out
 
 
-def currency(results=RESULTS, jobs=2):
+def currency(results=RESULTS, jobs=2, check=True):
     """``{record name: current?}`` for every record under ``results`` (the grid tool's as
     ``grid-ecp5.json[i]``): each record's command elaborated at the checkout with
-    ``--plan`` (:mod:`tools.records`; a minute or two, no synthesis)."""
-    return {e.name: e.current for e in current_keys(entries(results), jobs)}
+    ``--plan`` (:mod:`tools.records`; minutes, no synthesis). Without ``check`` every
+    record is None (not checked)."""
+    items = entries(results)
+    if not check:
+        return {e.name: None for e in items}
+    return {e.name: e.current for e in current_keys(items, jobs)}
+
+
+def current_mark(value):
+    """A table's word for a record's currency (:func:`currency`)."""
+    return {True: "yes", False: "stale", None: "not checked"}[value]
 
 
 def stream_records(results=RESULTS, current=None):
@@ -65,12 +74,12 @@ def stream_records(results=RESULTS, current=None):
     not given): the clocks the stream columns may be charted at, fewest slots first. A
     stale record, one of a shadow design (a different engine: two MACs a unit and the
     light's tables) or of three-MAC units (the sweeps model one-MAC units), is no
-    stand-in."""
+    stand-in; a record not checked (None) is taken.""" 
     current = currency(results) if current is None else current
     recs = [dict(rec, record=os.path.basename(path)) for path, rec in build_records(results)
             if rec.get("engine") == "stream" and not rec.get("shadows") and not rec.get("kind")
             and rec.get("macs_per_np", 1) == 1
-            and current.get(os.path.basename(path)) and rec.get("fmax_mhz")]
+            and current.get(os.path.basename(path)) is not False and rec.get("fmax_mhz")]
     return sorted(recs, key=lambda r: (r["slots"], r["record"]))
 
 

@@ -8,7 +8,7 @@ import time
 import numpy as np
 
 from crema_hw.errors import progress
-from crema_hw.system import STREAM_UNITS
+from crema_hw.design import STREAM_UNITS
 
 from .records import fmax_holding, met_mhz, stream_holding
 
@@ -56,7 +56,7 @@ def pnr_sweep(out):
                     "--slots", "8", "16", "largest"] + common)
     grid_ecp5.main(["--variant", "85F", "--macs", "3", "--slots", "16", "8", "64",
                     "largest"] + common)
-    from crema_hw.system import design_for_scene
+    from crema_hw.design import design_for_scene
     from .scenes import bench_scenes
     with tempfile.TemporaryDirectory() as tmp:
         scenes = bench_scenes(tmp, False)
@@ -81,11 +81,11 @@ def speed_accuracy(scenes, records, quick, stream=None):
     size has no speed; a stale grid record (``current`` false) is marked so.
     ``stream``: the streaming engine's current build records
     (:func:`~tools.bench.records.stream_records`): each scene also gets a row for the
-    streaming engine of ``crema_hw.system.STREAM_UNITS`` units (the build's default) at the default precision, its clocks a
+    streaming engine of ``crema_hw.design.STREAM_UNITS`` units (the build's default) at the default precision, its clocks a
     frame from its own cull table, charted at the fmax of the record whose design holds the
     scene (:func:`~tools.bench.records.stream_holding`), or with no speed."""
     from crema_hw import accuracy, model, reference
-    from crema_hw.system import design_for_scene
+    from crema_hw.design import design_for_scene
     configs = SA_CONFIGS
     if quick:
         configs = configs[:3] + configs[3:5]
@@ -168,7 +168,7 @@ def stream_modeled(fs, stream):
     cull table, ``Design.frame_clocks``) at the fmax of the build record that holds the
     design (:func:`stream_clock`; none, no speed), and whether the design fits the
     LFE5U-85F (``crema_hw.resources``)."""
-    from crema_hw.system import design_for_scene
+    from crema_hw.design import design_for_scene
     d = design_for_scene(fs, engine="stream", units=STREAM_UNITS)
     fits = fits_85f(d)
     fmax, source = stream_clock(stream, d, fits)

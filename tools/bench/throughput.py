@@ -4,7 +4,7 @@ the issue's goal of 10^9, and what the ray unit's measured cost says of reaching
 import json
 import os
 
-from .records import RESULTS, met_mhz, placed
+from .records import RESULTS, current_mark, met_mhz, placed
 
 __all__ = ["throughput_rows", "unit_line", "load_unit_cost", "GOAL"]
 
@@ -34,7 +34,7 @@ def throughput_rows(builds, grids, current=None):
             "tests_per_s_at_fmax": round(r["tests_per_s"] * r["fmax_mhz"] / r["target_mhz"]),
             "padding_tests_per_s": r.get("padding_tests_per_s"),
             "current": "" if current is None else
-            ("yes" if current.get(os.path.basename(path)) else "stale"),
+            current_mark(current.get(os.path.basename(path))),
         })
     for i, r in enumerate(grids):
         if r.get("device") != "LFE5U-85F" or r not in placed([r]):
@@ -52,7 +52,7 @@ def throughput_rows(builds, grids, current=None):
             "tests_per_s_at_fmax": round(2 * r["slots"] * r["fmax_mhz"] * 1e6
                                          / r["clocks_per_ray"]),
             "current": "" if current is None else
-            ("yes" if current.get(f"grid-ecp5.json[{i}]") else "stale"),
+            current_mark(current.get(f"grid-ecp5.json[{i}]")),
         })
     return sorted(rows, key=lambda r: (r["engine"], r["lut"]))
 

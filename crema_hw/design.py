@@ -1,0 +1,400 @@
+"""A design for a scene: what is built (:class:`Design`: the quantised scene, the widths,
+the engine and its size, the ROM image and its tables) and the choice of it
+(:func:`design_for_scene`), shared by the bitstream build (``crema_hw.build``), the
+simulated frame dumps (``sim.frame``) and the measuring tools. The design's facts (clocks
+of a frame, tests a frame, widths) are what its records' modeled figures come from."""
+
+import dataclasses
+import functools
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import model
+from .errors import CremaError
+from .gateware.grid import Grid, GridTiming
+from .gateware.stream import StreamEngine
+from .gateware.streamtiming import (MAX_CLUSTERS, engine_drain, queue_drain, queue_timing,
+                                    tile_clocks)
+from .model.stream import hit_clusters, shadow_masks, stream_clocks
+from .rom import (BLOCK_WORDS, HEADER_WORDS, cull_row_words, cull_table_rows, design_tag,
+                  ecpbram_clash, encode, header_field, rom_from_scene, shader_widths, whiten)
+from .gateware.shader import Shader
+from .scene import cull as scene_cull
+from .scene import quantise
+from .spec import SLOT_WORDS, ray_directions
+from .widths import GridConfig, Widths, capacity_widths, derive_shadow_widths, derive_widths
+
+__all__ = ["Design", "design_for_scene", "rom_capacity", "CAMERA_RANGE", "STREAM_UNITS",
+           "STREAM_CLUSTER"]
+
+#: Camera control: the buttons move the eye by up to this share of the grid's half extent
+#: on each axis; the widths cover every such eye.
+CAMERA_RANGE = 1 / 16
+
+
+@dataclass
+class Design:
+    """A sized ray-tracer design and the scene it was built for.
+
+    Members
+    -------
+    qscene : the quantised scene (padded to ``config.n_slots``)
+    config : GridConfig
+    macs : MACs per nano processor (grid) or per ray unit (streaming engine)
+    compare_bits : selector narrowing (None = exact)
+    m_width, o_width : shader constant widths
+    eye_range : grid units the camera may move from the ROM's eye, per axis
+    words : the scene ROM image
+    tag : the design's ROM format tag (``crema_hw.rom.design_tag``), which the loader checks
+    engine : ``"grid"`` (one nano processor per slot) or ``"stream"`` (ray units and the
+        slot-table stream, :class:`~crema_hw.gateware.StreamEngine`)
+    units, cluster : the streaming engine's ray units and slots per cluster (0 for a grid)
+    masks : the streaming engine's cull table (tiles x clusters), None for no culling
+    shadow : the shadow pass's widths (:class:`~crema_hw.widths.ShadowWidths`) where the
+        design casts shadows (streaming engine only), else None
+    shadow_table : the shadow pass's cull (clusters x clusters,
+        :func:`crema_hw.scene.cull.shadow_table` for the light box), None without shadows
+    """
+    qscene: object
+    config: GridConfig
+    macs: int
+    compare_bits: object
+    m_width: int
+    o_width: int
+    eye_range: int
+    words: list
+    tag: int = 0
+    engine: str = "grid"
+    units: int = 0
+    cluster: int = 0
+    masks: object = None
+    shadow: object = None
+    shadow_table: object = None
+
+    @property
+    def shadows(self):
+        """The design casts shadows from the scene's point light."""
+        return self.shadow is not None
+
+    @property
+    def timing(self):
+        """The :class:`~crema_hw.gateware.GridTiming` of the grid this design builds."""
+        return GridTiming.plan(self.config.n_slots, self.config.widths, macs=self.macs,
+                               compare_bits=self.compare_bits)
+
+    @property
+    def clocks_per_ray(self):
+        """Clocks per ray: the grid's K, or the streaming engine's frame clocks over the
+        frame's rays (an average)."""
+        if self.engine == "stream":
+            return self.frame_clocks / self.pixels
+        return self.timing.clocks_per_ray
+
+    def engine_component(self, tag_width):
+        """The geometry engine this design builds (a :class:`Grid` or a
+        :class:`StreamEngine`)."""
+        if self.engine == "stream":
+            kw = {} if self.macs == 1 else {"macs": self.macs}
+            return StreamEngine(self.config, units=self.units, cluster=self.cluster,
+                                masks=self.masks, tag_width=tag_width, shadow=self.shadow,
+                                shadow_table=self.shadow_table, **kw)
+        return Grid(self.config, macs=self.macs, compare_bits=self.compare_bits,
+                    tag_width=tag_width)
+
+    @property
+    def frame_clocks(self):
+        """Modeled clocks of one frame's rays (after the setup): the grid's K per ray, or
+        the streaming engine's tiles (:meth:`StreamEngine.tile_clocks` of each tile's
+        cull-table row, with the shadow pass where the design casts shadows; checked
+        against simulated frames)."""
+        return self.frame_clocks_with(shadows=self.shadows)
+
+    def frame_clocks_with(self, *, shadows):
+        """:attr:`frame_clocks` of a frame with or without its shadow pass (the board's
+        toggle); the same for a design that casts no shadows. The shadow pass of a tile
+        streams the clusters of its shadow mask, which depends on what the tile's rays hit:
+        they are those of the ROM's eye and light (:attr:`shadow_clusters`)."""
+        if self.engine != "stream":
+            return self.pixels * self.clocks_per_ray
+        if self.macs != 1:
+            return self._queued_frame_clocks()
+        w = self.config.widths
+        prim = self.masks.sum(axis=1)
+        shade = (self.shadow_clusters if shadows and self.shadows
+                 else np.zeros(len(prim), np.int64))
+        pairs, counts = np.unique(np.stack([prim, shade], axis=1), axis=0,
+                                  return_counts=True)
+        return (int(sum(int(n) * tile_clocks(w, self.units, self.cluster, int(c), self.shadow,
+                                             int(sc))
+                        for (c, sc), n in zip(pairs, counts)))
+                + engine_drain(w, self.shadow) + self.units)
+
+    @functools.cached_property
+    def queue_clocks(self):
+        """(three MACs a ray unit) The clocks the units' hit queues add to a frame at the
+        ROM's eye: the golden twin of the queues and the stream's hold
+        (:func:`crema_hw.model.stream.stream_clocks`)."""
+        qs = self.qscene
+        timing = queue_timing(self.config.widths, self.units, self.cluster, macs=self.macs)
+        return stream_clocks(qs.slots, qs.slot_ids, qs.eye, ray_directions(qs.rays),
+                             self.masks, self.units, self.cluster, timing)
+
+    def _queued_frame_clocks(self):
+        """:attr:`frame_clocks` with three MACs a unit (no shadows): each tile's count
+        without queues, the queues' twin (:attr:`queue_clocks`), the last drain and the
+        output chain."""
+        w = self.config.widths
+        clusters, counts = np.unique(self.masks.sum(axis=1), return_counts=True)
+        return (int(sum(int(n) * tile_clocks(w, self.units, self.cluster, int(c),
+                                             macs=self.macs)
+                        for c, n in zip(clusters, counts)))
+                + self.queue_clocks + queue_drain(w, self.units, macs=self.macs) + self.units)
+
+    @functools.cached_property
+    def shadow_cluster_masks(self):
+        """Which clusters each tile's shadow pass streams for the ROM's eye and light: the
+        :func:`~crema_hw.model.stream.shadow_masks` of the model's primary hits (none
+        without shadows)."""
+        n_tiles = self.pixels // max(1, self.units)
+        if not self.shadows:
+            return np.zeros((n_tiles, 1), bool)
+        qs = self.qscene
+        hit = model.trace(qs.slots, qs.slot_ids, qs.eye, model.ray_directions(qs.rays))
+        return shadow_masks(self.shadow_table, hit_clusters(hit, qs.slot_ids, self.cluster),
+                            self.units)
+
+    @property
+    def shadow_clusters(self):
+        """Clusters each tile's shadow pass streams (:attr:`shadow_cluster_masks`)."""
+        return self.shadow_cluster_masks.sum(axis=1).astype(np.int64)
+
+    @property
+    def tests_per_frame(self):
+        """Ray-triangle tests executed per frame (two per slot a ray meets)."""
+        if self.engine != "stream":
+            return 2 * self.pixels * self.config.n_slots
+        n_tiles = self.pixels // self.units
+        cl = (np.full(n_tiles, self.config.n_slots // self.cluster) if self.masks is None
+              else self.masks.sum(axis=1))
+        tests = int(2 * self.units * self.cluster * cl.sum())
+        if self.shadows:            # the shadow pass: the slots of each tile's shadow mask
+            tests += int(2 * self.units * self.cluster * self.shadow_clusters.sum())
+        return tests
+
+    @property
+    def used_tests_per_frame(self):
+        """The tests of :attr:`tests_per_frame` against triangles of the scene; the rest
+        meet the empty halves and padding slots that fill the last clusters (and the
+        grid's spare processors)."""
+        used = self.qscene.slot_ids >= 0                 # (slots, 2)
+        if self.engine != "stream":
+            return int(self.pixels * used.sum())
+        per_cluster = used.reshape(-1, 2 * self.cluster).sum(axis=1)
+        n_tiles = self.pixels // self.units
+        masks = (np.ones((n_tiles, len(per_cluster)), bool) if self.masks is None
+                 else self.masks)
+        tests = int(self.units * (masks @ per_cluster).sum())
+        if self.shadows:
+            tests += int(self.units * (self.shadow_cluster_masks @ per_cluster).sum())
+        return tests
+
+    @property
+    def pixels(self):
+        return self.width * self.height
+
+    @property
+    def width(self):
+        return self.qscene.width
+
+    @property
+    def height(self):
+        return self.qscene.height
+
+    @property
+    def cull_shape(self):
+        """``(rows, row words, units, cluster)`` of the cull table in the ROM (zeros for
+        a grid); its rows are the tiles' and (shadows) the shadow table's."""
+        if self.masks is None:
+            return (0, 0, 0, 0)
+        rows = cull_table_rows(*self.masks.shape, self.shadow_table is not None)
+        return (rows, cull_row_words(self.masks.shape[1]), self.units, self.cluster)
+
+    @property
+    def triangle_capacity(self):
+        rows, wpr, _, _ = self.cull_shape
+        if self.shadows:
+            return self.dark_table - self.colour_table
+        return (len(self.words) - HEADER_WORDS - self.config.n_slots * SLOT_WORDS
+                - rows * wpr - 1)
+
+    @property
+    def colour_table(self):
+        rows, wpr, _, _ = self.cull_shape
+        return HEADER_WORDS + self.config.n_slots * SLOT_WORDS + rows * wpr
+
+    @property
+    def dark_table(self):
+        """Word address of the dark table (shadows), else None."""
+        if not self.shadows:
+            return None
+        return header_field(self.words, "dark_at")
+
+    def facts(self):
+        """The report fields that describe the design."""
+        return dict(rom_words=len(self.words), triangle_ids=self.triangle_capacity,
+                    frac_bits=self.qscene.rays.frac_bits, slots=self.config.n_slots,
+                    triangles=2 * self.config.n_slots,
+                    scene_triangles=self.qscene.n_used, coord_bits=self.config.coord_bits,
+                    dir_bits=self.config.dir_bits, clocks_per_ray=self.clocks_per_ray,
+                    macs_per_np=self.macs, width=self.width, height=self.height,
+                    engine=self.engine, units=self.units, cluster=self.cluster,
+                    shadows=self.shadows,
+                    shadow_widths=self.shadow.as_dict() if self.shadows else None,
+                    frame_clocks_without_shadows=self.frame_clocks_with(shadows=False),
+                    culled=bool(self.masks is not None and not self.masks.all()),
+                    rom_whitened=True,
+                    rom_swappable=not self.shadows and ecpbram_clash(whiten(self.words)) is None,
+                    cull_rows=self.cull_shape[0], frame_clocks=self.frame_clocks,
+                    tests_per_frame=self.tests_per_frame,
+                    used_tests_per_frame=self.used_tests_per_frame,
+                    **({"queue_clocks": self.queue_clocks}
+                       if self.engine == "stream" and self.macs != 1 else {}),
+                    widths=self.config.widths.as_dict(), eye_range=self.eye_range,
+                    shader_widths={"m": self.m_width, "o": self.o_width})
+
+
+def _widest(a, b):
+    return Widths(**{k: max(getattr(a, k), getattr(b, k)) for k in a.as_dict()})
+
+
+#: Ray units of a streaming engine unless asked otherwise.
+STREAM_UNITS = 16
+#: Slots per cluster of the streaming engine's cull table (at most this many clusters per
+#: table row: more clusters make the table wider; fewer, coarser).
+STREAM_CLUSTER = 8
+
+
+def design_for_scene(fscene, *, n_slots=None, capacity=None, macs=1, compare_bits=None,
+                     eye_range=CAMERA_RANGE, engine="grid", units=None, cluster=None,
+                     cull=True):
+    """Size a design: grid and widths from the scene (camera box = eye +- ``eye_range`` of
+    the grid), or ``capacity=(slots, coord_bits, dir_bits)`` for worst-case widths.
+
+    ``engine="stream"`` builds the streaming engine with ``units`` ray units (None: the
+    scene's ``[engine] units``, else :data:`STREAM_UNITS`): the slots in
+    a spatial order (:func:`crema_hw.scene.cull.cluster_order`), padded to whole clusters,
+    and the cull table of every tile for every eye of the camera box
+    (:func:`crema_hw.scene.cull.cull_masks`); a capacity design streams every cluster
+    (its scene may be replaced), as does ``cull=False``."""
+    if engine not in ("grid", "stream"):
+        raise CremaError(f"engine must be 'grid' or 'stream', not {engine!r}")
+    if fscene.shadows and engine != "stream":
+        raise CremaError(f"{fscene.source}: shadows are cast by the streaming engine only "
+                         f"(--engine stream, or [shading] shadows = false for the grid)")
+    if fscene.shadows and capacity is not None:
+        raise CremaError("a capacity design casts no shadows (its scene may be replaced); "
+                         "build the scene itself")
+    if capacity is not None:
+        n_slots, cb, db = capacity
+        if cb != fscene.coord_bits or db != fscene.dir_bits:
+            fscene = dataclasses.replace(fscene, coord_bits=cb, dir_bits=db)
+    if engine == "stream":
+        if compare_bits is not None:
+            raise CremaError("the streaming engine compares exactly (no compare narrowing)")
+        if macs != 1 and fscene.shadows:
+            raise CremaError(f"{fscene.source}: ray units with {macs} MACs cast no shadows "
+                             f"(--macs 1, or [shading] shadows = false)")
+        if units is None:
+            units = fscene.units or STREAM_UNITS
+        if units < 1 or units & (units - 1):
+            raise CremaError(f"--units must be a power of two, not {units}")
+        pixels = fscene.camera.width * fscene.camera.height
+        if pixels % units:
+            raise CremaError(f"--units {units} does not divide the frame's {pixels} pixels")
+        qs = quantise(fscene, n_slots=n_slots)
+        if cluster is None:       # a power of two, at most MAX_CLUSTERS clusters
+            cluster = STREAM_CLUSTER
+            while cluster * MAX_CLUSTERS < qs.n_slots:
+                cluster *= 2
+        if qs.n_slots % cluster:            # pad to whole clusters
+            qs = quantise(fscene, n_slots=-(-qs.n_slots // cluster) * cluster)
+    else:
+        if macs not in (1, 3):
+            raise CremaError(f"a nano processor has 1 or 3 MACs, not {macs} (four MACs are "
+                             f"a ray unit's: --engine stream)")
+        qs = quantise(fscene, n_slots=n_slots)
+    if engine == "stream":
+        order = scene_cull.cluster_order(qs.slots, qs.slot_ids)
+        qs = dataclasses.replace(qs, slots=qs.slots[order], slot_ids=qs.slot_ids[order])
+    rng = max(1, int(((1 << (fscene.coord_bits - 1)) - 1) * eye_range))
+    lim = (1 << (fscene.coord_bits - 1)) - 1
+    lo = np.clip(qs.eye - rng, -lim, lim)
+    hi = np.clip(qs.eye + rng, -lim, lim)
+    qbox = dataclasses.replace(qs, eye_box=(tuple(int(v) for v in lo), tuple(int(v) for v in hi)))
+    shadow = None
+    if qs.shadows:
+        # the light moves within the same range as the eye (the board's buttons)
+        llo = np.clip(qs.light - rng, -lim, lim)
+        lhi = np.clip(qs.light + rng, -lim, lim)
+        qs = dataclasses.replace(qs, light_box=(tuple(int(v) for v in llo),
+                                                tuple(int(v) for v in lhi)))
+        qbox = dataclasses.replace(qbox, light_box=qs.light_box)
+        shadow = derive_shadow_widths(qbox)
+    if capacity is not None:
+        # ids for every triangle the slots hold (two a slot), not only the built scene's:
+        # any scene up to the capacity may be swapped in
+        id_bits = max(qs.id_bits, (2 * qs.n_slots).bit_length())
+        widths = capacity_widths(fscene.coord_bits, fscene.dir_bits, id_bits)
+    else:
+        # the eye may move within the box; the directions stay those of the camera
+        w_box = derive_widths(qbox)
+        w_fix = derive_widths(qs)
+        widths = dataclasses.replace(w_box, d=w_fix.d)
+        widths = _widest(widths, w_fix)
+        # directions are the ROM's, so D keeps its exact range; s and b depend on it
+        # through the box bound already computed for the full direction cube
+    g = qs.depth_params[2]
+    if g > Shader.G_MAX:
+        raise CremaError(f"depth shading needs g = {g} > {Shader.G_MAX}")
+    config = GridConfig(qs.n_slots, widths, fscene.coord_bits, fscene.dir_bits)
+    m_width, o_width = shader_widths(qs.depth_params)
+    masks, shape = None, (0, 0, 0, 0)
+    if engine == "stream":
+        # the cull table travels in the ROM; a capacity design (or cull=False) names every
+        # cluster for every tile, and a scene swapped in later brings its own table
+        n_clusters = qs.n_slots // cluster
+        masks = np.ones((qs.width * qs.height // units, n_clusters), bool)
+        if capacity is None and cull:
+            lo, hi = qbox.eye_box
+            masks = scene_cull.cull_masks(qs.slots, qs.slot_ids, lo, hi, qs.rays, units, cluster)
+        shape = (masks.shape[0], cull_row_words(n_clusters), units, cluster)
+    table = None
+    if shadow is not None:
+        # the light may move within its box (clamped to it by the loader)
+        table = scene_cull.shadow_table(qs.slots, qs.slot_ids, cluster, *qs.light_box) if cull else \
+            np.ones((n_clusters, n_clusters), bool)
+        shape = (cull_table_rows(shape[0], n_clusters, True), *shape[1:])
+    tri_cap = max(qs.n_triangles, 2 * qs.n_slots)
+    total = rom_capacity(qs.n_slots, tri_cap, shape[0] * shape[1], dark=qs.shadows)
+    tag = design_tag(slots=qs.n_slots, widths=widths, width=qs.width, height=qs.height,
+                     frac_bits=qs.rays.frac_bits, rom_words=total, m_width=m_width,
+                     o_width=o_width, cull=shape, shadow=shadow)
+    words = encode(rom_from_scene(qs, widths, tag=tag, cull=masks, units=units if masks
+                                  is not None else 0, cluster=cluster or 0,
+                                  triangle_capacity=tri_cap, shadow_table=table), total=total)
+    if engine == "grid":
+        return Design(qs, config, macs, compare_bits, m_width, o_width, rng, words, tag)
+    return Design(qs, config, macs, compare_bits, m_width, o_width, rng, words, tag,
+                  engine="stream", units=units, cluster=cluster, masks=masks, shadow=shadow,
+                  shadow_table=table)
+
+
+def rom_capacity(n_slots, n_triangles, cull_words=0, dark=False):
+    """Words of the scene ROM in a design: header, slots, cull table, triangle table (and
+    with shadows the dark table, as long), CRC, rounded up to whole block RAMs. Images of
+    smaller scenes are padded with fixed filler words (:func:`crema_hw.rom.salt`), so any
+    scene that fits can be swapped in."""
+    need = (HEADER_WORDS + n_slots * SLOT_WORDS + cull_words
+            + n_triangles * (2 if dark else 1) + 1)
+    return -(-need // BLOCK_WORDS) * BLOCK_WORDS

@@ -1,0 +1,126 @@
+"""The simulated machine's two tops: the ray tracer with the frame buffer's writes and the
+geometry engine's hit records brought out (:class:`EngineTop`), and the frame buffer with
+the board's video pipeline (:class:`VideoTop`); the DVI lanes decoded back to pixels."""
+
+import numpy as np
+
+from amaranth import ClockDomain, Module
+from amaranth.lib import wiring
+from amaranth.lib.wiring import In, Out
+
+from crema_hw.errors import CremaError
+from crema_hw.gateware.framebuffer import FrameBuffer
+from crema_hw.gateware.video import MODE_640x480_60, VideoMode, VideoPipeline, frame_placement
+from crema_hw.model import tmds_decode
+from crema_hw.system import RayTracer
+
+__all__ = ["EngineTop", "VideoTop", "capture_mode", "decode_dvi"]
+
+
+def capture_mode(width, height):
+    """The smallest video mode that shows a ``width`` x ``height`` frame (for pysim)."""
+    return VideoMode(f"{width}x{height}", 25.0, width, 2, 2, 2, height, 1, 1, 1)
+
+
+class EngineTop(wiring.Component):
+    """Simulation top of the ray tracer (one clock): its frame-buffer writes and the
+    geometry engine's hit records (``hit_seen`` in the clock a record goes to the shader,
+    with the ray's ``hit_tag``, ``hit_valid``, ``hit_id`` and ``hit_lit``) as ports."""
+
+    def __init__(self, design):
+        self.design = design
+        self.engine = RayTracer(design)
+        aw = len(self.engine.pixels.addr)
+        self.cd_sync = ClockDomain("sync")
+        hits = self.engine.grid.hits.payload.shape()
+        super().__init__({"frame_done": Out(1), "fb_we": Out(1), "fb_addr": Out(aw),
+                          "fb_data": Out(16), "hit_seen": Out(1),
+                          "hit_tag": Out(hits["tag"].shape), "hit_valid": Out(1),
+                          "hit_id": Out(hits["hit"].shape["id"].shape), "hit_lit": Out(1)})
+
+    @property
+    def ports(self):
+        return [self.frame_done, self.fb_we, self.fb_addr, self.fb_data, self.hit_seen,
+                self.hit_tag, self.hit_valid, self.hit_id, self.hit_lit, self.cd_sync.clk,
+                self.cd_sync.rst]
+
+    def elaborate(self, platform):
+        m = Module()
+        m.domains += self.cd_sync
+        m.submodules.engine = eng = self.engine
+        px = eng.pixels
+        m.d.comb += [self.frame_done.eq(eng.frame_done), self.fb_we.eq(px.en),
+                     self.fb_addr.eq(px.addr), self.fb_data.eq(px.data)]
+        # the geometry engine's hit records, as the shader takes them: which triangle each
+        # ray met and whether its hit point is lit (the pixels alone hide an id error
+        # between two triangles of one colour)
+        hits = eng.grid.hits
+        m.d.comb += [self.hit_seen.eq(hits.valid), self.hit_tag.eq(hits.payload.tag),
+                     self.hit_valid.eq(hits.payload.hit.valid),
+                     self.hit_id.eq(hits.payload.hit.id), self.hit_lit.eq(hits.payload.lit)]
+        return m
+
+
+class VideoTop(wiring.Component):
+    """Simulation top of the video path (one clock, the pixel clock): the frame buffer and
+    the board's :class:`VideoPipeline`, with the frame buffer's write port and the DVI
+    lanes (and where their symbols came from) as ports."""
+
+    def __init__(self, width, height, mode=MODE_640x480_60):
+        self.width, self.height, self.mode = width, height, mode
+        self.fb = FrameBuffer(width, height, write_domain="sync", read_domain="sync")
+        self.video = VideoPipeline(mode, frame=(width, height))
+        self.cd_sync = ClockDomain("sync")
+        super().__init__({
+            "we": In(1), "waddr": In(range(width * height)), "wdata": In(16),
+            "lane0": Out(10), "lane1": Out(10), "lane2": Out(10), "de": Out(1),
+            "vx": Out(range(mode.h_total)), "vy": Out(range(mode.v_total)),
+        })
+
+    @property
+    def ports(self):
+        return [self.we, self.waddr, self.wdata, self.lane0, self.lane1, self.lane2, self.de,
+                self.vx, self.vy, self.cd_sync.clk, self.cd_sync.rst]
+
+    def elaborate(self, platform):
+        m = Module()
+        m.domains += self.cd_sync
+        m.submodules.fb = fb = self.fb
+        m.submodules.video = video = self.video
+        m.d.comb += [fb.write.en.eq(self.we), fb.write.addr.eq(self.waddr),
+                     fb.write.data.eq(self.wdata)]
+        wiring.connect(m, video.fb, fb.read)
+        m.d.comb += [self.lane0.eq(video.lanes[0]), self.lane1.eq(video.lanes[1]),
+                     self.lane2.eq(video.lanes[2]), self.de.eq(video.de), self.vx.eq(video.x),
+                     self.vy.eq(video.y)]
+        return m
+
+
+def decode_dvi(lanes, design, mode):
+    """Decode captured (x, y, lane0, lane1, lane2) symbols into the frame-buffer image."""
+    scale, x0, y0 = frame_placement(design.width, design.height, mode)
+    img = np.zeros((design.height, design.width, 3), np.uint8)
+    seen = np.zeros((design.height, design.width), bool)
+    cache = {}
+
+    def dec(w):
+        if w not in cache:
+            kind, v = tmds_decode(w)
+            if kind != "data":
+                raise CremaError(f"DVI capture: control symbol {w:#x} during active video")
+            cache[w] = v
+        return cache[w]
+    for x, y, l0, l1, l2 in lanes:
+        fx, fy = (x - x0) // scale, (y - y0) // scale
+        if 0 <= fx < design.width and 0 <= fy < design.height and x >= x0 and y >= y0:
+            rgb = (dec(l2), dec(l1), dec(l0))
+            if seen[fy, fx] and tuple(img[fy, fx]) != rgb:
+                raise CremaError(f"DVI capture: pixel ({fx}, {fy}) shown in two colours")
+            img[fy, fx] = rgb
+            seen[fy, fx] = True
+    if not seen.all():
+        raise CremaError("DVI capture: some frame-buffer pixels never appeared")
+    return img
+
+
+# --------------------------------------------------------------------------- pysim
