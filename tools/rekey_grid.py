@@ -18,7 +18,7 @@ import sys
 import tarfile
 import tempfile
 
-from crema_hw.errors import CremaError, progress, run_cli
+from crema_hw.errors import progress, run_cli
 from crema_hw.plan import clean_commit, write_record
 from tools.grid_ecp5 import grid_plan, single_command
 
@@ -68,8 +68,9 @@ def plan_digests(tree, configs):
     r = subprocess.run([sys.executable, "-c", PLAN_SCRIPT], cwd=tree, input=json.dumps(configs),
                        capture_output=True, text=True, env=dict(os.environ, PYTHONPATH=tree))
     if r.returncode != 0:
-        raise CremaError(f"{tree}: its build plans could not be made: "
-                         f"{(r.stderr.strip().splitlines() or ['?'])[-1]}")
+        progress(f"[rekey] {tree}: its build plans could not be made "
+                 f"({(r.stderr.strip().splitlines() or ['?'])[-1]}): left stale")
+        return {}
     return json.loads(r.stdout.strip().splitlines()[-1])
 
 
@@ -98,7 +99,7 @@ def main(argv=None):
             progress(f"[rekey] {n}/{len(by_commit)} {rev}: {len(idx)} build plan(s) there "
                      "and here")
             old, new = plan_digests(tree, configs), plan_digests(ROOT, configs)
-            same |= {i for i in idx if old[str(i)] == new[str(i)]}
+            same |= {i for i in idx if str(i) in old and old[str(i)] == new[str(i)]}
     for i, rec in enumerate(records):
         for k in ("gateware", "carried", "plan"):
             rec.pop(k, None)
