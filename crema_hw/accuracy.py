@@ -12,6 +12,7 @@ import numpy as np
 
 from .model import ray_directions
 from .scene import float_ray_directions
+from .reference import intersect_mt
 
 __all__ = ["direction_error", "tolerance", "explain", "compare"]
 
@@ -63,7 +64,6 @@ def _boundary_distance(o, d, tri):
 def explain(fscene, qscene, ids_model, ids_ref, depth_ref, depth_model):
     """For each pixel where ``ids_model != ids_ref``, is the difference explained by the
     quantisation bound? Returns ``(mask_of_disagreements, explained_bool_per_disagreement)``."""
-    from .reference import intersect_mt
     off, slope = tolerance(fscene, qscene)
     dis = (ids_model != ids_ref).reshape(-1)
     idx = np.flatnonzero(dis)

@@ -25,6 +25,9 @@ import argparse
 import numpy as np
 
 from .scene import float_ray_directions
+from .frames import add_frame_args, check_frame_args, write_frame
+from .scene import load_scene
+from .errors import run_cli
 
 __all__ = ["intersect_mt", "trace_float", "shadow_float", "render_float64", "render_float32",
            "FLOAT32_EPS_DET", "SHADOW_EPS", "REFERENCE_GAP"]
@@ -168,8 +171,6 @@ def render_float32(fscene):
 
 
 def main(argv=None):
-    from .frames import add_frame_args, check_frame_args, write_frame
-    from .scene import load_scene
     p = argparse.ArgumentParser(
         prog="python -m crema_hw.reference",
         description="Float reference render of the unquantised mesh (float64 closest hit, "
@@ -195,5 +196,4 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    from .errors import run_cli
     run_cli(main)

@@ -10,6 +10,15 @@ import math
 
 from .errors import CremaError
 from .flow import DEVICE_RESOURCES, lut_budget
+from .gateware.banks import BANK_WORDS
+from .gateware.grid import GridTiming
+from .gateware.banks import ebr_blocks
+from .gateware.rayunit import unit_widths
+from .gateware.setup import SLOT_STRIDE, meta_layout
+from .gateware.streamtiming import E4_STRIDE, E_COLUMN_STRIDE
+from .gateware.mac import MAC
+from .gateware.rayunit import CLOCKS_PER_SLOT, RayUnit
+from .gateware.selector import plan_limbs
 
 __all__ = ["estimate", "check_fits", "largest_fit"]
 
@@ -36,7 +45,6 @@ def _ebr(words, pixels):
     # the ROM's banks (gateware.scenerom.BANK_WORDS words each, the last one shorter):
     # the two read ports (loader, shader) share true dual-port blocks, so every bank,
     # even a short one, takes two (1K x 18 mode, 2 wide)
-    from .gateware.banks import BANK_WORDS
     rom = 2 * math.ceil(max(1, words) / BANK_WORDS)
     fb = math.ceil(pixels / 1024)           # 1K x 18 mode
     return rom + fb
@@ -66,7 +74,6 @@ def multiplier_tiles(a_width, b_width):
 def grid_multipliers(widths, n_slots, *, macs=1, compare_bits=None):
     """Multipliers of a grid, from the operand widths the gateware gives its MACs: every
     nano processor's MACs and every selector's MAC (its eq. 3 limb plan)."""
-    from .gateware.grid import GridTiming
     # the MAC negates operand a in front of the multiplier: one bit more (the operand
     # widths of NanoProcessor.mac_a_width / mac_b_width, without building one)
     per_np = macs * multiplier_tiles(max(widths.xp, widths.e) + 1, max(widths.xp, widths.d))
@@ -144,9 +151,6 @@ def stream_memories(design):
     the cull table (with the shadow table's rows) and, with shadows, the triangle-to-cluster
     table. Each is counted in the best of the DP16KD modes (:func:`~crema_hw.gateware.banks.
     ebr_blocks`), which the banked slot tables take exactly (``bank_words_for``)."""
-    from .gateware.banks import ebr_blocks
-    from .gateware.rayunit import unit_widths
-    from .gateware.setup import SLOT_STRIDE, meta_layout
     w = design.config.widths
     uw = unit_widths(w, design.shadow)
     t = 2 if design.shadow is not None else 1      # the light's tables beside the eye's
@@ -161,7 +165,6 @@ def stream_memories(design):
     t2c = (ebr_blocks(1 << w.id, max(1, (clusters - 1).bit_length()))
            if design.shadow is not None else 0)
     if design.macs != 1:      # three columns of eight words a slot (E_COLUMN_STRIDE)
-        from .gateware.streamtiming import E4_STRIDE, E_COLUMN_STRIDE
         etab = 3 * ebr_blocks(s * E_COLUMN_STRIDE, uw.e)
         if design.macs == 4:  # and edge 4's column, four words a slot
             etab += ebr_blocks(s * E4_STRIDE, uw.e)
@@ -177,9 +180,6 @@ def unit_multipliers(design):
     D[c]``, split into pieces for the shadow pass's wide operands), its selector's MAC
     (eq. 3 limbs; none with four MACs, whose selector is in LUTs) and, with shadows, its
     shadow compare's."""
-    from .gateware.mac import MAC
-    from .gateware.rayunit import CLOCKS_PER_SLOT, RayUnit
-    from .gateware.selector import plan_limbs
     w = design.config.widths
     sw = design.shadow
     limbs = plan_limbs(w.a, w.b, CLOCKS_PER_SLOT)
@@ -201,7 +201,6 @@ def unit_multipliers(design):
 def stream_multipliers(design):
     """Multipliers of the streaming engine: each ray unit's (:func:`unit_multipliers`),
     the setup unit's MAC, the shader's two."""
-    from .gateware.rayunit import unit_widths
     uw = unit_widths(design.config.widths, design.shadow)
     setup = multiplier_tiles(max(uw.xp, uw.e) + 1, uw.xp)
     return design.units * unit_multipliers(design) + setup + shader_multipliers(design)
@@ -212,7 +211,6 @@ def unit_luts(design):
     :data:`UNIT_LUT_PER_BIT` per bit of its denominators, and what shadows
     (:data:`SHADOW_UNIT_LUT`) or three or four MACs (:data:`THREE_MAC_UNIT_LUT`,
     :data:`FOUR_MAC_UNIT_LUT`) add."""
-    from .gateware.rayunit import unit_widths
     uw = unit_widths(design.config.widths, design.shadow)
     return (UNIT_LUT + UNIT_LUT_PER_BIT * uw.b
             + (SHADOW_UNIT_LUT if design.shadow is not None else 0)

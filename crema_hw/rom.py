@@ -18,6 +18,9 @@ import numpy as np
 from .errors import CremaError, atomic_write
 from .spec import SLOT_COORD_WORDS, SLOT_FOLD, SLOT_ID1, SLOT_ID2, SLOT_WORDS, slot_folds
 from .widths import Widths
+from .widths import derive_shadow_widths
+from .spec import CRC32_RESIDUE, ROM_BAD_FORMAT, ROM_CORRUPT, ROM_OK, ROM_OTHER_DESIGN
+from .spec import crc32_step
 
 __all__ = ["MAGIC", "VERSION", "HEADER_FIELDS", "SLOT_WORDS", "RomImage", "rom_from_scene",
            "encode", "decode", "write_rom", "read_rom", "to_hex", "from_hex", "salt",
@@ -185,7 +188,6 @@ def rom_from_scene(qscene, widths, *, tag=None, cull=None, units=0, cluster=0,
         mw, ow = shader_widths(qscene.depth_params)
         shadow = None
         if qscene.shadows:
-            from .widths import derive_shadow_widths
             shadow = derive_shadow_widths(qscene)
         tag = design_tag(slots=qscene.n_slots, widths=widths, width=r.width, height=r.height,
                          frac_bits=r.frac_bits,
@@ -412,8 +414,6 @@ def rom_error(words, tag):
     (golden twin of :class:`~crema_hw.gateware.SceneLoader`'s check): ``ROM_OK``,
     ``ROM_BAD_FORMAT`` (magic or version), ``ROM_OTHER_DESIGN`` (another format tag) or
     ``ROM_CORRUPT`` (the CRC-32 over the whole image fails), in that order."""
-    from .spec import CRC32_RESIDUE, ROM_BAD_FORMAT, ROM_CORRUPT, ROM_OK, ROM_OTHER_DESIGN
-    from .spec import crc32_step
     words = [int(w) & 0xFFFFFFFF for w in words]
     if len(words) < HEADER_WORDS or words[0] != MAGIC or words[1] != VERSION:
         return ROM_BAD_FORMAT

@@ -19,6 +19,9 @@ from .errors import CremaError, atomic_write, progress
 from .rom import (BLOCK_WORDS, design_tag, ecpbram_clash, encode, rom_from_scene, to_hex,
                   whiten)
 from .sidecar import read_sidecars, write_sidecars
+from .scene import load_scene
+from .design import design_for_scene
+from .flow import tool_path
 
 __all__ = ["fit_scene", "swap"]
 
@@ -26,8 +29,6 @@ __all__ = ["fit_scene", "swap"]
 def fit_scene(built, scene_path):
     """The padded ROM words of ``scene_path`` for the :class:`BuiltDesign` ``built``;
     raises CremaError saying what does not fit."""
-    from .scene import load_scene
-    from .design import design_for_scene
     if built.shadows:
         raise CremaError("this build casts shadows: its ROM holds its own scene's shadow "
                          "table; build the new scene instead (python -m crema_hw.build "
@@ -87,7 +88,6 @@ _ECPBRAM = ("import sys, yowasp_runtime; sys.exit(yowasp_runtime.run_wasm("
 
 def _tool(name, args, cwd):
     import sys
-    from .flow import tool_path
     argv = [sys.executable, "-c", _ECPBRAM] if name == "ecpbram" else [tool_path(name)]
     return subprocess.run([*argv, *args], cwd=cwd, capture_output=True, text=True)
 

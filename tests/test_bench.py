@@ -19,7 +19,8 @@ def test_bench_quick_writes_results_and_charts(tmp_path):
                            "clocks_per_ray", "fmax_mhz", "rays_per_s", "mismatch",
                            "depth_err_max", "default"},
         "scaling": {"kind", "triangles", "model_rays_per_s"},
-        "stability": {"offset", "scale", "target", "method", "rays", "leaks", "leak_share"},
+        "stability": {"offset", "scale", "target", "method", "rays", "leaks", "leak_share",
+                      "wrong_nearest", "behind_max", "wrong_nearest_cause"},
         "throughput": {"design", "engine", "lut", "dsp", "clock_mhz", "tests_per_s", "current"},
     }
     for name, want in cols.items():
@@ -44,7 +45,10 @@ def test_bench_quick_writes_results_and_charts(tmp_path):
     with open(res / "stability.csv") as f:
         st = list(csv.DictReader(f))
     integer = [r for r in st if r["method"].startswith("integer")]
-    assert integer and all(r["leaks"] == "0" for r in integer)
+    assert integer and all(r["leaks"] == "0" and r["wrong_nearest"] == "0" for r in integer)
+    # a float method's wrong nearest hits are told apart from its leaks, with their cause
+    for r in st:
+        assert (r["wrong_nearest"] != "0") == (r["wrong_nearest_cause"] != "")
 
 
 def test_fmax_holding_takes_only_a_grid_that_holds_the_scene():

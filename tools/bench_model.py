@@ -13,19 +13,20 @@ import tempfile
 import time
 
 import numpy as np
+from crema_hw.meshes import bumpy_sphere
+from crema_hw import model, reference
+from crema_hw.errors import atomic_write
+from crema_hw.scene import load_scene, quantise
+from crema_hw.errors import CremaError, check_outputs
+from crema_hw.errors import run_cli
 
 
 def bench_mesh(n_triangles, seed=0):
     """The timed mesh: a bumpy icosphere cut to ``n_triangles``."""
-    from crema_hw.meshes import bumpy_sphere
     return bumpy_sphere(seed=seed, bumpiness=0.2, triangles=n_triangles)
 
 
 def main(argv=None):
-    from crema_hw import model, reference
-    from crema_hw.errors import atomic_write
-    from crema_hw.scene import load_scene, quantise
-    from crema_hw.errors import CremaError, check_outputs
     p = argparse.ArgumentParser(
         prog="python -m tools.bench_model",
         description="Time the golden model (and the float64 reference) on a 256x128 frame "
@@ -71,5 +72,4 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    from crema_hw.errors import run_cli
     run_cli(main)

@@ -14,6 +14,8 @@ import os
 import numpy as np
 
 from crema_hw.errors import CremaError, atomic_write, run_cli
+from crema_hw.meshes import trefoil_knot
+from crema_hw.errors import check_outputs
 
 __all__ = ["main", "MESH_PATH"]
 
@@ -45,7 +47,6 @@ def same_mesh(path, mesh):
 
 
 def main(argv=None):
-    from crema_hw.meshes import trefoil_knot
     p = argparse.ArgumentParser(prog="python -m tools.default_mesh",
                                 description=__doc__.splitlines()[0])
     p.add_argument("--check", action="store_true",
@@ -65,7 +66,6 @@ def main(argv=None):
         raise CremaError("another knot than the default is written with --out, never "
                          "over the shipped mesh, and cannot be --check'ed")
     if args.out is not None:
-        from crema_hw.errors import check_outputs
         check_outputs(("--out", args.out, (".obj",)))
         mesh = trefoil_knot(segments=args.segments, sides=args.sides)
         with atomic_write(args.out, "w") as f:

@@ -15,12 +15,13 @@ import argparse
 import os
 
 from crema_hw.errors import CremaError, check_outputs, run_cli
+from crema_hw.rom import rom_from_scene, write_rom
+from crema_hw.scene import load_scene, quantise
+from crema_hw.widths import derive_widths
+from crema_hw.swap import swap
 
 
 def main(argv=None):
-    from crema_hw.rom import rom_from_scene, write_rom
-    from crema_hw.scene import load_scene, quantise
-    from crema_hw.widths import derive_widths
     p = argparse.ArgumentParser(prog="python -m tools.rom",
                                 description=__doc__.splitlines()[0])
     p.add_argument("scene", nargs="?",
@@ -41,7 +42,6 @@ def main(argv=None):
                    help="replace the scene ROM of this built bitstream; -o names the new .bit")
     args = p.parse_args(argv)
     if args.swap is not None:
-        from crema_hw.swap import swap
         if not args.swap:
             raise CremaError("--swap is an empty path")
         if args.scene is None:

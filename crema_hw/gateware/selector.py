@@ -12,7 +12,7 @@ from .mac import MAC
 from .records import hit_layout
 
 __all__ = ["Selector", "SerialSelector", "SelectorTree", "ShadowCompare", "LimbPlan", "plan_limbs",
-           "selector_latency", "tree_latency", "MIN_CYCLES"]
+           "selector_latency", "tree_latency", "MIN_CYCLES", "left_is_nearer"]
 
 
 #: Latency of the selector's MAC (operand and product registers, then the accumulator).
@@ -124,6 +124,13 @@ def run_limb_program(m, mac, program, tick):
     done = Signal(mac.latency + 1)
     m.d.sync += done.eq(Cat(run & (step == len(program) - 1), done[:-1]))
     return done[mac.latency - 1]
+
+
+def left_is_nearer(left, right, negative, zero, id_less):
+    """Eq. 3's decision, shared by every selector: ``left`` is kept when it is valid and
+    ``right`` is not, or ``diff = a_l b_r - a_r b_l`` is ``negative``, or it is ``zero``
+    (an exact tie) and ``left`` has the lower id (``id_less``)."""
+    return left.valid & (~right.valid | negative | (zero & id_less))
 
 
 class Selector(wiring.Component):
@@ -246,7 +253,7 @@ class Selector(wiring.Component):
         id_less = Signal()
         m.d.sync += id_less.eq(l.id < r.id)
         left_wins = Signal()
-        m.d.comb += left_wins.eq(l.valid & (~r.valid | (diff < 0) | ((diff == 0) & id_less)))
+        m.d.comb += left_wins.eq(left_is_nearer(l, r, diff < 0, diff == 0, id_less))
         with m.If(finish):
             m.d.sync += self.out.eq(Mux(left_wins, l, r))
             m.d.sync += self.out.valid.eq(l.valid | r.valid)
@@ -326,7 +333,7 @@ class SerialSelector(wiring.Component):
         with m.Elif(phase == 1):
             m.d.sync += [h.eq(0), low_set.eq(0), id_less.eq(l.id < r.id), phase.eq(2)]
         with m.Elif(phase == bw + 2):
-            left_wins = l.valid & (~r.valid | (h < 0) | ((h == 0) & ~low_set & id_less))
+            left_wins = left_is_nearer(l, r, h < 0, (h == 0) & ~low_set, id_less)
             m.d.sync += [self.out.eq(Mux(left_wins, l, r)),
                          self.out.valid.eq(l.valid | r.valid), phase.eq(0)]
         with m.Elif(phase != 0):

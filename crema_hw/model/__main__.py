@@ -7,13 +7,13 @@ import numpy as np
 
 from ..errors import run_cli
 from .render import render
+from ..errors import CremaError
+from ..frames import add_frame_args, check_frame_args, write_frame
+from ..scene import load_scene, quantise
+from ..widths import derive_widths
 
 
 def main(argv=None):
-    from ..errors import CremaError
-    from ..frames import add_frame_args, check_frame_args, write_frame
-    from ..scene import load_scene, quantise
-    from ..widths import derive_widths
     import time
     p = argparse.ArgumentParser(
         prog="python -m crema_hw.model",

@@ -24,6 +24,7 @@ from .select import Hit, selector
 from ..scene.cull import (PLANE_MARGINS, cluster_boxes, cluster_order, cull_masks, shadow_table,
                           tile_directions, tile_planes)
 from ..spec import slot_folds
+from .shadow import occluded_by, shadow_edge_volumes
 
 __all__ = ["stream_reduce", "trace_stream", "hit_clusters", "shadow_masks",
            "trace_shadows_stream", "queue_delay", "stream_candidates", "stream_clocks",
@@ -215,7 +216,6 @@ def trace_shadows_stream(slots, ids, light, ds, b_hit, masks, units, cluster):
     shadow mask names (:func:`shadow_masks`), each shadow ray's any-hit among them. Equal
     to :func:`crema_hw.model.trace_shadows` when the masks come from the table of a light
     box holding ``light`` (tested)."""
-    from .shadow import occluded_by, shadow_edge_volumes
     e, a = frame_setup(slots, light)
     ids = np.asarray(ids, np.int64)
     ds = np.asarray(ds).reshape(-1, units, 3)

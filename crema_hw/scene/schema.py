@@ -12,6 +12,7 @@ from ..errors import CremaError
 from .camera import Camera, framing_camera, unit
 from .mesh import load_mesh
 from .records import FloatScene
+from ..meshes import trefoil_knot
 
 __all__ = ["MIN_BITS", "MAX_COORD_BITS", "MAX_DIR_BITS", "SCHEMA", "default_scene_path",
            "load_scene", "check_bits"]
@@ -314,7 +315,6 @@ def load_scene(path=None, *, width=None, height=None, coord_bits=None, dir_bits=
             raise CremaError(f"{source}: [mesh] takes a path or a generated knot (one of "
                              f"them)")
         if "knot" in mesh_doc:
-            from ..meshes import trefoil_knot
             generated = trefoil_knot(**mesh_doc["knot"])
             vertices = np.asarray(generated.vertices, float)
             faces = np.asarray(generated.faces, np.int64)

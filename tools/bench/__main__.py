@@ -9,7 +9,7 @@ import time
 
 
 from crema_hw.errors import CremaError, atomic_write, progress, run_cli
-from crema_hw.flow import ROUTABLE_LUT_SHARE
+from crema_hw.flow import DEVICE_RESOURCES, DIE_LUTS, ROUTABLE_LUT_SHARE
 
 from .charts import charts, throughput_chart, write_csv
 from .records import (RESULTS, build_records, current_mark, currency, load_records, met_mhz,
@@ -57,7 +57,6 @@ def throughput_note(rows, line, cost, current=None, goal=GOAL):
     """The section's text: the most measured, the knot's units extrapolated to the goal,
     and the ray unit's own cost and compare demand (``tools.unit_cost``'s record)."""
     import math
-    from crema_hw.flow import DIE_LUTS
     die = DIE_LUTS["85F"]
     out = []
     now = [r for r in rows if r["current"] != "stale"]     # current, or not checked
@@ -175,7 +174,6 @@ def main(argv=None):
     write_csv(os.path.join(out, "scaling.csv"), scaling_rows)
     write_csv(os.path.join(out, "stability.csv"), st)
     charts(sa, sw, hw, st, out)
-    from crema_hw.flow import DEVICE_RESOURCES, DIE_LUTS
     tp = throughput_rows(build_records(), records, cur)
     line = unit_line(tp)
     write_csv(os.path.join(out, "throughput.csv"), tp)
@@ -238,20 +236,25 @@ def main(argv=None):
           "## 3. Tests per second against area", "",
           "![throughput](results/throughput.png)", "",
           "Executed ray-triangle tests a second, modeled (no board): a build record's "
-          "tests a frame (`Design.tests_per_frame`: the culled stream's, or every slot's "
-          "for a grid) at its frames a second at the clock it met; a grid of the grid tool "
-          "(the grid alone) at its fmax, each slot testing its two triangles a ray. "
+          "tests a frame against the scene's triangles (`Design.used_tests_per_frame`: the "
+          "culled stream's, or every slot's for a grid; the tests against the empty halves "
+          "and padding slots of the last clusters are `padding_tests_per_s`, apart) at its "
+          "frames a second at the clock it met; a grid of the grid tool (the grid alone) at "
+          "the clock it met, each slot testing its two triangles a ray. "
           "Faded points are stale records.", "",
           table(tp, ["design", "engine", "units", "macs", "slots", "triangles", "shadows",
-                     "lut", "dsp", "clock_mhz", "fmax_mhz", "tests_per_s",
+                     "lut", "dsp", "clock_mhz", "fmax_mhz", "tests_per_s", "padding_tests_per_s",
                      "tests_per_s_at_fmax", "current"]), "",
           throughput_note(tp, line, load_unit_cost(), cur), "",
           "## 4. Stability where methods fail", "",
           "Rays aimed exactly at shared edges (through edge midpoints) and shared vertices of a "
           "closed icosphere (320 triangles), for several offsets of the mesh from the origin. "
-          "A leak is a ray whose nearest hit is missing or lies behind the aimed point: it "
-          "passed through the closed surface (a nearer hit, when the point is occluded, is "
-          "correct). The integer test quantises relative to the scene's own bounds, so an "
+          "Every ray is aimed at a point on a closed surface, so it must hit that point or "
+          "something nearer (a nearer hit, when the point is occluded, is correct). A "
+          "*leak* is a ray with no hit at all: it passed through the surface. A *wrong "
+          "nearest* is a hit behind the aimed point; `behind_max` says how far (relative "
+          "to the aimed point's distance), and a hit a hair behind is the rounding of t in "
+          "the method's arithmetic, not a hole (`wrong_nearest_cause`). The integer test quantises relative to the scene's own bounds, so an "
           "offset does not change its input; the float tests see the offset and the scale "
           "(the mesh as given, in float64 for the reference, float32 for the others: no "
           "helper moves or rescales it). Float32 Moller-Trumbore is shown with the "
@@ -259,7 +262,8 @@ def main(argv=None):
           f"triangle's and the ray's size (what `crema_hw.reference` uses). {EMBREE_CALL}",
           "",
           "![stability](results/stability.png)", "",
-          table(st, ["offset", "scale", "target", "method", "rays", "leaks", "leak_share"]),
+          table(st, ["offset", "scale", "target", "method", "rays", "leaks", "leak_share",
+                     "wrong_nearest", "behind_max", "wrong_nearest_cause"]),
           "",
           "## Shadow stability",
           "",

@@ -4,15 +4,15 @@ import math
 import os
 
 import numpy as np
+from crema_hw.meshes import bumpy_sphere
+from crema_hw.scene import load_scene
+from crema_hw.scene.schema import default_scene_path
 
 
 def bench_scenes(tmp, quick):
     """The knot (``knot.toml``: the default scene without its ground and shadows), a
     bumpy sphere of a few hundred triangles, and thin geometry."""
     import trimesh
-    from crema_hw.meshes import bumpy_sphere
-    from crema_hw.scene import load_scene
-    from crema_hw.scene.schema import default_scene_path
     knot_path = os.path.join(os.path.dirname(default_scene_path()), "knot.toml")
     knot = load_scene(knot_path, width=96 if quick else 256, height=48 if quick else 128)
     scenes = {f"knot ({len(knot.faces)} tris)": knot}

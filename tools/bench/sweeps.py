@@ -11,6 +11,16 @@ from crema_hw.errors import progress
 from crema_hw.design import STREAM_UNITS
 
 from .records import fmax_holding, met_mhz, stream_holding
+from crema_hw.errors import CremaError
+from crema_hw.resources import check_fits
+from tools import grid_ecp5
+from crema_hw.design import design_for_scene
+from .scenes import bench_scenes
+from crema_hw import accuracy, model, reference
+from crema_hw.scene import load_scene, quantise
+from crema_hw.scene import float_ray_directions
+from crema_hw.reference import FLOAT32_EPS_DET, intersect_mt
+from crema_hw.model.shadow import trace_shadows
 
 #: The paper's Virtex-E prototype: 28 MHz / 64 clocks per ray.
 PROTOTYPE_RAYS = 0.44e6
@@ -34,8 +44,6 @@ PNR_MINUTES = 60
 
 def fits_85f(design):
     """The design fits the LFE5U-85F (``crema_hw.resources.check_fits``)."""
-    from crema_hw.errors import CremaError
-    from crema_hw.resources import check_fits
     try:
         check_fits(design, "85F")
     except CremaError:
@@ -48,7 +56,6 @@ def pnr_sweep(out):
     and 64 slots and the largest that fits, for 1 and 3 MACs (8 bits); on the smaller ULX3S
     variants 8, 16 and the largest that fits (1 MAC); and for every speed/accuracy
     configuration a grid of each bench scene's own slot count where it fits the 85F."""
-    from tools import grid_ecp5
     common = ["--out", out, "--append", "--pnr-minutes", str(PNR_MINUTES)]
     grid_ecp5.main(["--variant", "85F", "--macs", "1", "--slots", "8", "16", "48", "64",
                     "largest"] + common)
@@ -56,8 +63,6 @@ def pnr_sweep(out):
                     "--slots", "8", "16", "largest"] + common)
     grid_ecp5.main(["--variant", "85F", "--macs", "3", "--slots", "16", "8", "64",
                     "largest"] + common)
-    from crema_hw.design import design_for_scene
-    from .scenes import bench_scenes
     with tempfile.TemporaryDirectory() as tmp:
         scenes = bench_scenes(tmp, False)
         for cb, db, cmp_bits, macs in SA_CONFIGS:
@@ -84,8 +89,6 @@ def speed_accuracy(scenes, records, quick, stream=None):
     streaming engine of ``crema_hw.design.STREAM_UNITS`` units (the build's default) at the default precision, its clocks a
     frame from its own cull table, charted at the fmax of the record whose design holds the
     scene (:func:`~tools.bench.records.stream_holding`), or with no speed."""
-    from crema_hw import accuracy, model, reference
-    from crema_hw.design import design_for_scene
     configs = SA_CONFIGS
     if quick:
         configs = configs[:3] + configs[3:5]
@@ -168,7 +171,6 @@ def stream_modeled(fs, stream):
     cull table, ``Design.frame_clocks``) at the fmax of the build record that holds the
     design (:func:`stream_clock`; none, no speed), and whether the design fits the
     LFE5U-85F (``crema_hw.resources``)."""
-    from crema_hw.design import design_for_scene
     d = design_for_scene(fs, engine="stream", units=STREAM_UNITS)
     fits = fits_85f(d)
     fmax, source = stream_clock(stream, d, fits)
@@ -178,7 +180,11 @@ def stream_modeled(fs, stream):
                 stream_fmax_mhz=fmax, stream_fmax_source=source,
                 stream_fits_85f="yes" if fits else "does not fit the 85F",
                 stream_cull_share=round(float(d.masks.mean()), 3),
-                stream_tests_per_s=round(fmax * 1e6 * d.tests_per_frame / d.frame_clocks)
+                # tests against the scene's triangles; those against padding apart
+                stream_tests_per_s=round(fmax * 1e6 * d.used_tests_per_frame / d.frame_clocks)
+                if fmax else None,
+                stream_padding_tests_per_s=round(
+                    fmax * 1e6 * (d.tests_per_frame - d.used_tests_per_frame) / d.frame_clocks)
                 if fmax else None)
 
 
@@ -188,8 +194,6 @@ def software_scaling(quick, stream=None):
     rays/s on the same scenes (:func:`stream_modeled`). The largest size is the largest
     streaming design placed (4,000 triangles), so every size has a design that holds it."""
     import trimesh
-    from crema_hw import model
-    from crema_hw.scene import load_scene, quantise
     rows = []
     counts = [16, 64, 256] if quick else [16, 64, 256, 1024, 2048, 4000]
     with tempfile.TemporaryDirectory() as tmp:
@@ -209,7 +213,6 @@ def software_scaling(quick, stream=None):
                        camera="framing camera (the whole mesh in view)")
             scene = embree_scene(fs.vertices, fs.faces)
             if scene is not None:
-                from crema_hw.scene import float_ray_directions
                 d = float_ray_directions(fs.camera)
                 tnear = embree_nearest(scene, fs.camera.eye, d)   # builds the BVH
                 t0 = time.perf_counter()
@@ -282,11 +285,10 @@ EMBREE = "Embree (embreex, float32, mesh as given)"
 
 
 def stability(quick):
-    """Adversarial rays against closed meshes: leaks, multiple hits, wrong nearest."""
+    """Adversarial rays against closed meshes aimed at points on their surfaces: leaks (no
+    hit at all) and wrong nearest hits (behind the aimed point), apart, with how far
+    behind and its cause."""
     import trimesh
-    from crema_hw import model
-    from crema_hw.reference import intersect_mt
-    from crema_hw.scene import load_scene, quantise
     rows = []
     offsets = [0.0, 1e2, 1e4] if quick else [0.0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6]
     with tempfile.TemporaryDirectory() as tmp:
@@ -315,11 +317,13 @@ def stability(quick):
                 eye = qs.eye
                 d = targets - 2 * eye
                 hit = model.trace(qs.slots, qs.slot_ids, eye, d)
-                # the aimed point is at t = 1/2 (targets are doubled). A leak: no hit, or a
-                # nearest hit behind the aimed point (the ray passed through the surface).
-                # Nearer hits (the point is occluded) are correct.
-                leak_int = ~hit.valid | (2 * hit.a > hit.b)
-                res = {"integer (this design)": leak_int}
+                # the aimed point is at t = 1/2 (targets are doubled) and lies on a closed
+                # surface, so the ray must hit it or something nearer. A *leak* is a ray
+                # with no hit at all (it passed through the surface); a *wrong nearest* is a
+                # hit behind the aimed point (``behind``: how far, relative to t = 1/2),
+                # which at a hair's distance is the rounding of t, not a hole
+                res = {"integer (this design)": (hit.valid, np.where(
+                    hit.valid, hit.a / np.maximum(hit.b, 1), np.inf))}
                 fv = qs.quant.to_scene(qv)
                 ftri = fv[faces]
                 fo = qs.quant.to_scene(eye)
@@ -328,21 +332,34 @@ def stability(quick):
                     t = intersect_mt(fo.astype(dtype), fd.astype(dtype), ftri, dtype, *eps,
                                      relative=rel)
                     near = t.min(axis=1)
-                    res[label] = ~np.isfinite(near) | (near > 0.5 * (1 + 1e-6))
+                    res[label] = (np.isfinite(near), near)
                 scene = embree_scene(fv, faces)
                 if scene is not None:
                     tnear = embree_nearest(scene, fo, fd)
-                    res[EMBREE] = ~np.isfinite(tnear) | (tnear > 0.5 * (1 + 1e-6))
+                    res[EMBREE] = (np.isfinite(tnear), tnear)
                 for kind in ("shared edge", "shared vertex"):
                     sel = np.array([k == kind for k in kinds])
                     for method in ("integer (this design)", *(v[0] for v in MT_VARIANTS),
                                    EMBREE):
                         if method not in res:
                             continue
-                        leaks = int(res[method][sel].sum())
+                        found, t = res[method][0][sel], np.asarray(res[method][1], float)[sel]
+                        if method == "integer (this design)":
+                            behind = found & (2 * hit.a[sel] > hit.b[sel])    # exact
+                        else:
+                            behind = found & (t > 0.5 * (1 + 1e-6))
+                        far = float(np.max((t[behind] - 0.5) / 0.5)) if behind.any() else 0.0
+                        leaks = int((~found).sum())
                         rows.append(dict(offset=offset, scale=scale, target=kind, method=method,
                                          rays=int(sel.sum()), leaks=leaks,
-                                         leak_share=round(leaks / max(1, sel.sum()), 5)))
+                                         leak_share=round(leaks / max(1, sel.sum()), 5),
+                                         wrong_nearest=int(behind.sum()),
+                                         behind_max=float(f"{far:.3g}"),
+                                         wrong_nearest_cause=(
+                                             "" if not behind.any() else
+                                             "rounding of t: the hit lies a hair behind the "
+                                             "aimed point" if far < 1e-3 else
+                                             "the ray passed the aimed point's surface")))
                 progress(f"[bench] stability offset {offset:g} scale {scale:g}")
     return rows
 
@@ -365,7 +382,6 @@ SHADOW_EXACT = "integer (this design)"
 def _float_shadowed(x, light, tris, dtype, eps):
     """Per point ``x`` (float64 rows): a triangle at ``eps' < t < 1`` on the ray from ``x``
     toward ``light`` (``eps'`` = ``eps`` times the diagonal over the ray's length)."""
-    from crema_hw.reference import FLOAT32_EPS_DET, intersect_mt
     flat = np.asarray(tris, float).reshape(-1, 3)
     diag = float(np.linalg.norm(flat.max(axis=0) - flat.min(axis=0)))
     d = np.asarray(light, float)[None] - x
@@ -382,10 +398,6 @@ def shadow_stability(quick):
     the exact integer test against float shadow rays with and without the usual epsilon,
     at growing offsets of the scene from the origin."""
     import trimesh
-    from crema_hw import model
-    from crema_hw.model.shadow import trace_shadows
-    from crema_hw.reference import intersect_mt
-    from crema_hw.scene import load_scene, quantise
     rows = []
     offsets = [0.0, 1e3] if quick else [0.0, 1e2, 1e3, 1e4, 1e5]
     ico = trimesh.creation.icosphere(subdivisions=2)
@@ -442,7 +454,6 @@ def shadow_stability(quick):
             seen = (ids >= 0) & facing[np.maximum(ids, 0)]
             acne = {SHADOW_EXACT: ~frame.lit.ravel()[seen]}
             cam = fsa.camera
-            from crema_hw.scene import float_ray_directions
             dirs = float_ray_directions(cam)[seen]
             fverts = fsa.vertices[fsa.faces]
             for label, dtype, eps in SHADOW_VARIANTS:
