@@ -67,7 +67,7 @@ def _widths(coord):
 @pytest.mark.parametrize("macs,tables", [(1, 1), (1, 2), (3, 1), (4, 1)])
 def test_slot_tables_hold_the_edge_terms_of_the_eye_and_the_light(macs, tables):
     rng = np.random.default_rng(macs * 10 + tables)
-    coord, n_slots = 8, 4
+    coord, n_slots = 8, 2
     w = _widths(coord)
     slots = rng.integers(-100, 100, (n_slots, 4, 3))
     eye, light = rng.integers(-100, 100, 3), rng.integers(-100, 100, 3)

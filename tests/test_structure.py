@@ -102,3 +102,66 @@ def test_sidecar_round_trip_and_refusals(tmp_path):
     (tmp_path / "top.rom.hex").write_text("00000000\n")
     with pytest.raises(CremaError, match="holds 1 words"):
         read_sidecars(bit)
+
+
+def _project_imports():
+    """``{module: (project modules it imports at module level, imports inside functions)}``
+    over crema_hw, boards, sim and tools, read from the sources."""
+    top = os.path.dirname(ROOT)
+    files = {}
+    for pkg in ("crema_hw", "boards", "sim", "tools"):
+        for d, _, names in os.walk(os.path.join(top, pkg)):
+            for n in names:
+                if n.endswith(".py"):
+                    rel = os.path.relpath(os.path.join(d, n), top)[:-3].replace(os.sep, ".")
+                    files[rel.removesuffix(".__init__")] = os.path.join(d, n)
+
+    def resolve(mod, node, is_pkg):
+        if isinstance(node, ast.Import):
+            return [a.name for a in node.names if a.name in files]
+        if node.level:
+            base = mod.split(".")
+            base = base[:len(base) - node.level + (1 if is_pkg else 0)]
+            name = ".".join(base + ([node.module] if node.module else []))
+        else:
+            name = node.module
+        return [m for m in [name] + [f"{name}.{a.name}" for a in node.names] if m in files]
+    out = {}
+    for mod, path in files.items():
+        with open(path) as f:
+            tree = ast.parse(f.read())
+        is_pkg = path.endswith("__init__.py")
+        top_level = {m for node in tree.body if isinstance(node, (ast.Import, ast.ImportFrom))
+                     for m in resolve(mod, node, is_pkg)} - {mod}
+        inner = [m for fn in ast.walk(tree) if isinstance(fn, (ast.FunctionDef,
+                                                                ast.AsyncFunctionDef))
+                 for node in ast.walk(fn) if isinstance(node, (ast.Import, ast.ImportFrom))
+                 for m in resolve(mod, node, is_pkg)]
+        out[mod] = (top_level, inner)
+    return out
+
+
+def test_no_import_cycle_and_no_project_import_inside_a_function():
+    """Module-level imports between the project's modules form no cycle (a package and its
+    own submodules aside), and no function imports a project module (imports say at the
+    top what a module depends on)."""
+    graph = _project_imports()
+    assert not {m: inner for m, (_, inner) in graph.items() if inner}
+    state, cycles = {}, []
+
+    def visit(u, path):
+        state[u] = 1
+        for v in sorted(graph[u][0]):
+            if v.startswith(u + "."):
+                continue
+            if state.get(v) == 1:
+                loop = path[path.index(v):] + [v]
+                if not any(a != b and b.startswith(a + ".") for a in loop for b in loop):
+                    cycles.append(loop)
+            elif not state.get(v):
+                visit(v, path + [v])
+        state[u] = 2
+    for u in sorted(graph):
+        if not state.get(u):
+            visit(u, [u])
+    assert not cycles, cycles
