@@ -7,7 +7,7 @@ from amaranth import Array, Cat, Module, Mux, Signal, signed
 from amaranth.lib import data, enum, wiring
 from amaranth.lib.wiring import In, Out
 
-from ..rom import HEADER_FIELDS, HEADER_WORDS, MAGIC, VERSION
+from ..romformat import HEADER_FIELDS, HEADER_WORDS, MAGIC, VERSION
 from ..spec import (CRC32_RESIDUE, EMPTY_SLOT, ROM_BAD_FORMAT, ROM_CORRUPT, ROM_OTHER_DESIGN,
                     SLOT_WORDS, crc32_masks)
 from .pipeline import delay_line

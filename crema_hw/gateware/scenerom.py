@@ -5,7 +5,7 @@ from amaranth.lib import wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
-from ..rom import WHITEN_MAX_WORDS, WHITEN_RUN_BITS, whiten, whitening_terms
+from ..romformat import WHITEN_MAX_WORDS, WHITEN_RUN_BITS, whiten, whitening_terms
 from .banks import BANK_WORDS, MUX_LEVELS, READ_LATENCY, bank_fan_in, read_tree
 
 __all__ = ["SceneROM", "ROMReadSignature", "BANK_WORDS", "MUX_LEVELS", "READ_LATENCY",

@@ -8,7 +8,7 @@ from amaranth.lib import wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
-from ..rom import cull_table_rows
+from ..romformat import cull_table_rows
 from ..spec import SLOT_ID1, SLOT_ID2
 from ..widths import GridConfig
 from .fanout import fan_in_any, fan_out
