@@ -114,7 +114,7 @@ def compare_demand(design):
     masks = design.masks
     pairs = hits = compares = 0
     limbs = plan_limbs(w.a, w.b, CLOCKS_PER_SLOT)
-    steps = 2 * limbs.na * limbs.nb             # the unit's Selector.steps
+    steps = limbs.steps                         # the unit's Selector.steps
     groups = {g: 0 for g in SHARING if g <= design.units}
     for t in range(dirs.shape[0]):
         keep = (np.ones(len(slots), bool) if masks is None
@@ -211,8 +211,7 @@ def measure_scene(scene, work, units=None, macs=1, parts=None, run=True):
     unit = _synthesise(ray_unit, f"unit_{tag}", work, parts, run)
     # the unit's compare: eq. 3 on a multiplier, or (four MACs) in LUTs; the multiplier
     # compare's limb products are what the bounds below count either way
-    limbs = plan_limbs(w.a, w.b, CLOCKS_PER_SLOT)
-    steps = 2 * limbs.na * limbs.nb
+    steps = plan_limbs(w.a, w.b, CLOCKS_PER_SLOT).steps
     compare = _synthesise(SerialSelector(w.a, w.b, w.id) if macs == 4
                           else Selector(w.a, w.b, w.id, cycles=CLOCKS_PER_SLOT),
                           f"selector_{tag}", work, parts, run)

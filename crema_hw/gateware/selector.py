@@ -42,6 +42,11 @@ class LimbPlan(NamedTuple):
         """Cycles from a selector's tick to its decision (:func:`selector_latency`)."""
         return selector_latency(self.na, self.nb, self.mac_latency)
 
+    @property
+    def steps(self):
+        """Limb products a compare issues: ``na * nb`` for each of eq. 3's two products."""
+        return 2 * self.na * self.nb
+
 
 def plan_limbs(a_width, b_width, cycles):
     """Split eq. 3's operands into limbs of one width so both products fit in ``cycles``.
