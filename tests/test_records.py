@@ -128,13 +128,13 @@ def test_a_rerun_writes_each_record_where_it_belongs():
     build = records.Entry("default-build.json", {}, "python -m crema_hw.build --board ulx3s "
                           "--out /tmp/old --record docs/results/default-build.json")
     assert records.run_argv(build, "/w") == [
-        "-m", "crema_hw.build", "--board", "ulx3s", "--out", "/w/default-build.json",
+        "-m", "crema_hw.build", "--board", "ulx3s", "--out", "/w/default-build-build",
         "--record", "docs/results/default-build.json"]
     sim = records.Entry("sim-knot.json", {}, "python -m sim.frame k.toml --out=/tmp/a.png")
     assert records.run_argv(sim, "/w") == ["-m", "sim.frame", "k.toml", "--out",
-                                           "/w/sim-knot.json.png", "--record",
+                                           "/w/sim-knot.png", "--record",
                                            "docs/results/sim-knot.json"]
     grid = records.Entry("grid-ecp5.json[3]", {}, GRID)
-    assert records.run_argv(grid, "/w")[-2:] == ["--out", "/w/grid-ecp5.json-3.json"]
+    assert records.run_argv(grid, "/w")[-2:] == ["--out", "/w/grid-ecp5-3.json"]
     assert records.plan_argv(build.command) == ["-m", "crema_hw.build", "--board", "ulx3s",
                                                 "--plan"]

@@ -148,42 +148,59 @@ def run_argv(entry, lane_out):
     record: a file of its own there, merged afterwards)."""
     words = without_outputs(shlex.split(entry.command)[1:])
     tool = words[1]
-    stem = entry.name.replace("[", "-").replace("]", "")
+    stem = _stem(entry)
     if tool == "tools.grid_ecp5":
         return words + ["--out", os.path.join(lane_out, f"{stem}.json")]
     record = ["--record", f"{RESULTS}/{entry.name}"]
     if tool == "crema_hw.build":
-        return words + ["--out", os.path.join(lane_out, stem)] + record
+        return words + ["--out", os.path.join(lane_out, f"{stem}-build")] + record
     if tool == "sim.frame":
         return words + ["--out", os.path.join(lane_out, f"{stem}.png")] + record
     return words + record
 
 
+def _stem(entry):
+    """A file name for ``entry``'s outputs in a lane (its record's name without
+    ``.json``, a grid record's index after a dash)."""
+    return entry.name.replace(".json", "").replace("[", "-").replace("]", "")
+
+
 def _lane(k, queue, tree, lane_out, done):
     for entry in queue:
-        argv = run_argv(entry, lane_out)
-        log = os.path.join(lane_out, f"{entry.name.replace('[', '-').replace(']', '')}.log")
-        progress(f"[records] lane {k}: {entry.name} (last time {entry.minutes:.0f} min; "
-                 f"log {log})")
-        t0 = time.monotonic()
-        with open(log, "w") as f:
-            r = subprocess.run([sys.executable, *argv], cwd=tree, stdout=f,
-                               stderr=subprocess.STDOUT)
-        made = None
-        if entry.name.startswith(GRID_FILE):
-            path = argv[-1]
-            made = path if os.path.exists(path) else None
-        else:
-            src = os.path.join(tree, RESULTS, entry.name)
-            with open(src) as f:
-                if json.load(f).get("commit") != entry.record.get("commit"):
-                    made = os.path.join(lane_out, entry.name)
-                    shutil.copyfile(src, made)
-            # the lane clean again: the next tool records only from a clean checkout
-            subprocess.run(["git", "checkout", "-q", "--", RESULTS], cwd=tree)
-        done.append((entry, made, r.returncode, log))
-        progress(f"[records] lane {k}: {entry.name}: {'recorded' if made else 'no record'} "
-                 f"(exit {r.returncode}) in {(time.monotonic() - t0) / 60:.0f} min")
+        try:
+            _job(k, entry, tree, lane_out, done)
+        except Exception as exc:        # one job's failure leaves the others to run
+            done.append((entry, None, f"{type(exc).__name__}: {exc}", None))
+            progress(f"[records] lane {k}: {entry.name}: stopped ({exc})")
+
+
+def _job(k, entry, tree, lane_out, done):
+    """Re-run ``entry`` in the lane's ``tree``; its new record (if any) saved beside the
+    lane's outputs (``records/``), the lane's tree clean again after."""
+    argv = run_argv(entry, lane_out)
+    log = os.path.join(lane_out, f"{_stem(entry)}.log")
+    progress(f"[records] lane {k}: {entry.name} (last time {entry.minutes:.0f} min; "
+             f"log {log})")
+    t0 = time.monotonic()
+    with open(log, "w") as f:
+        r = subprocess.run([sys.executable, *argv], cwd=tree, stdout=f,
+                           stderr=subprocess.STDOUT)
+    made = None
+    if entry.name.startswith(GRID_FILE):
+        path = argv[-1]
+        made = path if os.path.exists(path) else None
+    else:
+        src = os.path.join(tree, RESULTS, entry.name)
+        with open(src) as f:
+            if json.load(f).get("commit") != entry.record.get("commit"):
+                os.makedirs(os.path.join(lane_out, "records"), exist_ok=True)
+                made = os.path.join(lane_out, "records", entry.name)
+                shutil.copyfile(src, made)
+        # the lane clean again: the next tool records only from a clean checkout
+        subprocess.run(["git", "checkout", "-q", "--", RESULTS], cwd=tree)
+    done.append((entry, made, r.returncode, log))
+    progress(f"[records] lane {k}: {entry.name}: {'recorded' if made else 'no record'} "
+             f"(exit {r.returncode}) in {(time.monotonic() - t0) / 60:.0f} min")
 
 
 def rerun(stale, jobs=2, root=ROOT):
