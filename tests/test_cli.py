@@ -104,6 +104,7 @@ def test_model_and_reference_write_lit_flags_of_a_shadow_scene(tmp_path):
     assert np.mean(lits["crema_hw.model"] == lits["crema_hw.reference"]) > 0.95
 
 
+@pytest.mark.slow
 def test_sim_frame_writes_the_lit_flags_of_a_shadow_scene(tmp_path):
     """sim.frame on a shadow scene: the simulated picture is the golden model's and its
     --ids file carries the engine's own hit records (ids and lit flags), equal to the

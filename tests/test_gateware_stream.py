@@ -85,7 +85,8 @@ def widest(*ws):
     return type(ws[0])(**{k: max(getattr(w, k) for w in ws) for k in ws[0].as_dict()})
 
 
-@pytest.mark.parametrize("macs", [1, 3, 4])
+@pytest.mark.parametrize("macs", [1, pytest.param(3, marks=pytest.mark.slow),
+                                  pytest.param(4, marks=pytest.mark.slow)])
 def test_stream_unculled_two_eyes(tmp_path, macs):
     """Every cluster for every tile; a second frame with a moved eye re-runs the setup.
     With three MACs a unit, in a third of the clocks a slot."""

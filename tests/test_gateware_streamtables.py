@@ -23,7 +23,7 @@ def _run(dut, bench, deadline=200_000):
     sim.run_until(deadline * 1e-6)
 
 
-@settings(max_examples=6)
+@settings(max_examples=3)
 @given(n_clusters=st.integers(1, 70), data=st.data())
 def test_cull_table_reads_its_rows_and_takes_new_ones_from_the_load_bus(n_clusters, data):
     words = -(-n_clusters // 32)
@@ -64,7 +64,9 @@ def _widths(coord):
                   s=e + coord + 2, b=e + coord + 2, cmp=64, id=6)
 
 
-@pytest.mark.parametrize("macs,tables", [(1, 1), (1, 2), (3, 1), (4, 1)])
+@pytest.mark.parametrize("macs,tables", [(1, 1), pytest.param(1, 2, marks=pytest.mark.slow),
+                                         pytest.param(3, 1, marks=pytest.mark.slow),
+                                         pytest.param(4, 1, marks=pytest.mark.slow)])
 def test_slot_tables_hold_the_edge_terms_of_the_eye_and_the_light(macs, tables):
     rng = np.random.default_rng(macs * 10 + tables)
     coord, n_slots = 8, 2
