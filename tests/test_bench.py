@@ -16,7 +16,7 @@ def test_bench_quick_writes_results_and_charts(tmp_path):
     res = tmp_path / "results"
     cols = {
         "speed_accuracy": {"scene", "coord_bits", "dir_bits", "compare_bits", "macs_per_np",
-                           "clocks_per_ray", "fmax_mhz", "rays_per_s", "mismatch",
+                           "clocks_per_ray", "clock_mhz", "rays_per_s", "mismatch",
                            "depth_err_max", "default"},
         "scaling": {"kind", "triangles", "model_rays_per_s"},
         "stability": {"offset", "scale", "target", "method", "rays", "leaks", "leak_share",

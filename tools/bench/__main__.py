@@ -185,9 +185,11 @@ def main(argv=None):
           "",
           f"Written by `python -m tools.bench{' --quick' if args.quick else ''}` in "
           f"{wall:.0f} s on {platform.machine()} ({os.cpu_count()} cores). Modeled hardware "
-          "speed = fmax reported by nextpnr-ecp5 for the grid on LFE5U-85F divided by the "
-          "clocks per ray K; no board was in the loop. fmax comes from "
-          "`docs/results/grid-ecp5.json`: each speed/accuracy row is charted at the fmax of "
+          "speed = the clock a placed design met (its target, or nextpnr-ecp5's fmax where "
+          "that is lower) divided by the clocks per ray K (a grid) or times the rays over the "
+          "clocks of a frame (the streaming engine); no board was in the loop. The clocks "
+          "come from `docs/results/grid-ecp5.json` and the build records: each "
+          "speed/accuracy row is charted at the clock of "
           "a grid that holds its scene (the scene's own slot count, or the nearest larger "
           "one placed, at exactly that configuration); a row whose grid does not fit the "
           "LFE5U-85F, or was not placed at that size, has no speed (`fmax_source` in the CSV "
@@ -206,7 +208,7 @@ def main(argv=None):
           table([dict(r, pareto="yes" if i in front else "") for i, r in enumerate(sa)],
                 ["scene", "engine", "slots", "coord_bits", "dir_bits", "compare_bits",
                  "macs_per_np",
-                 "clocks_per_ray", "fmax_mhz", "fmax_source", "rays_per_s", "mismatch",
+                 "clocks_per_ray", "clock_mhz", "fmax_source", "rays_per_s", "mismatch",
                  "depth_err_max",
                  "pareto", "default"]), "",
           "## 2. Cost against scene size", "",

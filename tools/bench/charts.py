@@ -66,7 +66,7 @@ def charts(sa, sw, hw, st, out):
                     key=lambda r: r["slots"])
         if rd:
             ax2.plot([r["triangles"] for r in rd],
-                     [r["fmax_mhz"] / r["clocks_per_ray"] for r in rd], "s--",
+                     [r["clock_mhz"] / r["clocks_per_ray"] for r in rd], "s--",
                      color=f"C{i}", alpha=0.6, label=f"{dev} Mrays/s")
     ax2.set_ylabel("modeled Mrays/s (dashed)")
     ax2.set_ylim(bottom=0)
@@ -84,7 +84,7 @@ def charts(sa, sw, hw, st, out):
         ax.plot([r["triangles"] for r in sw], [r["embree_rays_per_s"] for r in sw], "o-",
                 label="Embree via embreex (this machine)")
     if rs:
-        ax.plot([r["triangles"] for r in rs], [r["fmax_mhz"] * 1e6 / r["clocks_per_ray"]
+        ax.plot([r["triangles"] for r in rs], [r["clock_mhz"] * 1e6 / r["clocks_per_ray"]
                                                for r in rs], "s-",
                 label="CREMA grid modeled (LFE5U-85F, 1 MAC)")
     st_rows = [r for r in sw if r.get("stream_rays_per_s")]

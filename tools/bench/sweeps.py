@@ -115,7 +115,7 @@ def speed_accuracy(scenes, records, quick, stream=None):
             k = d.clocks_per_ray
             rows.append(dict(scene=name, engine="grid", slots=n, coord_bits=cb, dir_bits=db,
                              compare_bits=cmp_bits or "exact", macs_per_np=macs,
-                             clocks_per_ray=k, fmax_mhz=fmax, fmax_source=source,
+                             clocks_per_ray=k, clock_mhz=fmax, fmax_source=source,
                              rays_per_s=round(fmax * 1e6 / k) if fmax else None,
                              mismatch=round(diff, 6), depth_err_max=round(rmax, 6),
                              depth_err_mean=round(rmean, 7),
@@ -128,7 +128,7 @@ def speed_accuracy(scenes, records, quick, stream=None):
                 fmax_s, source = stream_clock(stream, sd, fits_85f(sd))
                 rows.append(dict(rows[-1], engine="stream", slots=sd.config.n_slots,
                                  macs_per_np="", clocks_per_ray=round(k, 2),
-                                 fmax_mhz=fmax_s, fmax_source=source,
+                                 clock_mhz=fmax_s, fmax_source=source,
                                  rays_per_s=round(fmax_s * 1e6 / k) if fmax_s else None,
                                  default=False))
     return rows
@@ -284,6 +284,21 @@ MT_VARIANTS = (("float64 Moller-Trumbore (det != 0)", np.float64, (0.0, 0.0), Fa
 EMBREE = "Embree (embreex, float32, mesh as given)"
 
 
+def _behind_cause(any_behind, far, moved):
+    """Why a method's nearest hits lie behind the aimed point: the rounding of t (a hair
+    behind), the vertices float32 storage moved (``moved``, relative to the mesh's size:
+    the stored surface is not where the aimed point is), or neither (the ray passed the
+    surface)."""
+    if not any_behind:
+        return ""
+    if far < 1e-3:
+        return "rounding of t: the hit lies a hair behind the aimed point"
+    if moved > 0:
+        return (f"float32 storage moved the vertices by up to {moved:.2g} of the mesh's "
+                "size: the stored surface is not where the aimed point is")
+    return "the ray passed the aimed point's surface"
+
+
 def stability(quick):
     """Adversarial rays against closed meshes aimed at points on their surfaces: leaks (no
     hit at all) and wrong nearest hits (behind the aimed point), apart, with how far
@@ -337,6 +352,10 @@ def stability(quick):
                 if scene is not None:
                     tnear = embree_nearest(scene, fo, fd)
                     res[EMBREE] = (np.isfinite(tnear), tnear)
+                # how far float32 storage moves the vertices, relative to the mesh's size
+                size = float(np.ptp(fv, axis=0).max())
+                moved = float(np.abs(fv.astype(np.float32).astype(np.float64) - fv).max()) / size
+                stored32 = {EMBREE} | {v[0] for v in MT_VARIANTS if v[1] == np.float32}
                 for kind in ("shared edge", "shared vertex"):
                     sel = np.array([k == kind for k in kinds])
                     for method in ("integer (this design)", *(v[0] for v in MT_VARIANTS),
@@ -355,11 +374,9 @@ def stability(quick):
                                          leak_share=round(leaks / max(1, sel.sum()), 5),
                                          wrong_nearest=int(behind.sum()),
                                          behind_max=float(f"{far:.3g}"),
-                                         wrong_nearest_cause=(
-                                             "" if not behind.any() else
-                                             "rounding of t: the hit lies a hair behind the "
-                                             "aimed point" if far < 1e-3 else
-                                             "the ray passed the aimed point's surface")))
+                                         wrong_nearest_cause=_behind_cause(
+                                             behind.any(), far,
+                                             moved if method in stored32 else 0.0)))
                 progress(f"[bench] stability offset {offset:g} scale {scale:g}")
     return rows
 
