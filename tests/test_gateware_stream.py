@@ -188,7 +188,7 @@ def test_stream_shadows_equal_the_model(tmp_path, culled):
         assert 0.95 * bound < cyc <= bound
 
 
-@pytest.mark.parametrize("width", [1, 5, 16, 17, 72, 125])
+@pytest.mark.parametrize("width", [1, 5, 16, 17, 72, pytest.param(125, marks=pytest.mark.slow)])
 def test_lowest_set_bit_in_groups(width):
     """The stream's next cluster: the lowest set bit's one-hot and index, at group edges
     and at the widths of the shipped scenes (72 and 125 clusters), against Python."""

@@ -155,6 +155,7 @@ def test_a_stopped_tool_is_not_a_failure(tmp_path):
              report_name="x.rpt")
 
 
+@pytest.mark.slow
 def test_yosys_script_hides_indexed_wire_names(tmp_path):
     """The flow's Yosys script renames wires whose own names end in an index to hidden
     names before synth_ecp5 (ABC9's reintegration assertion, yosys 0.64 to 0.70)."""

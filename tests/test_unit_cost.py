@@ -39,7 +39,8 @@ def test_a_unit_synthesised_alone_is_what_the_fit_check_estimates(scenes):
         assert u["cells"]["MULT18X18D"] == u["dsp"]
 
 
-@pytest.mark.parametrize("macs", [3, pytest.param(4, marks=pytest.mark.slow)])
+@pytest.mark.parametrize("macs", [pytest.param(3, marks=pytest.mark.slow),
+                                  pytest.param(4, marks=pytest.mark.slow)])
 def test_a_queued_unit_is_estimated_and_refused_with_shadows(scenes, macs):
     """``--macs 3`` and ``4``: the unit (its MACs, the hit queue) synthesised alone is
     within a fifth of the fit estimate with :data:`crema_hw.resources.THREE_MAC_UNIT_LUT`
