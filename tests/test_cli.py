@@ -129,6 +129,7 @@ def test_sim_frame_writes_the_lit_flags_of_a_shadow_scene(tmp_path):
     assert ((want.ids >= 0) & ~want.lit).any()
 
 
+@pytest.mark.slow
 def test_sim_frame_records_what_it_simulated_only_from_a_clean_checkout(tmp_path, monkeypatch,
                                                                          capsys):
     """``sim.frame --record``: the record holds its build-plan key (what ``--plan``

@@ -143,7 +143,7 @@ def assert_model_twin(slots, ids, eye, rays, masks, units, cluster):
     assert (got.valid == want.valid).all()
 
 
-@pytest.mark.parametrize("culled", [False, True])
+@pytest.mark.parametrize("culled", [pytest.param(False, marks=pytest.mark.slow), True])
 def test_stream_shadows_equal_the_model(tmp_path, culled):
     """The shadow pass (the light's tables, Ds formed in every unit, the strict compare,
     and with ``culled`` the shadow table: the probe chain, the triangle-to-cluster table,

@@ -23,6 +23,7 @@ def _run(dut, bench, deadline=200_000):
     sim.run_until(deadline * 1e-6)
 
 
+@pytest.mark.slow
 @settings(max_examples=3)
 @given(n_clusters=st.integers(1, 70), data=st.data())
 def test_cull_table_reads_its_rows_and_takes_new_ones_from_the_load_bus(n_clusters, data):

@@ -244,7 +244,7 @@ def test_grid_torus_scene_bit_exact_with_reload(torus_scene):
     assert sum(r[1][0] for r in res[0]) >= 10
 
 
-@pytest.mark.parametrize("macs,compare_bits", [(3, None), (1, 12)])
+@pytest.mark.parametrize("macs,compare_bits", [(3, None), pytest.param(1, 12, marks=pytest.mark.slow)])
 def test_grid_knobs(tmp_path, macs, compare_bits):
     fs = load_scene(write_scene(tmp_path, star_mesh(3, subdivisions=0), width=16, height=8))
     qs = quantise(fs)                                   # 20 triangles -> 10 slots
