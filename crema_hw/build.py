@@ -17,7 +17,7 @@ import subprocess
 from boards.ulx3s import VARIANTS, ULX3STop, plan_clocks, platform_for
 
 from .errors import CremaError, atomic_write, check_outputs, progress, run_cli
-from .flow import DEVICE_RESOURCES, ROUTERS, lut_budget, prepare, run_flow
+from .flow import DEVICE_RESOURCES, ROUTERS, lut_budget, met_mhz, prepare, run_flow
 from .plan import clean_commit, tool_versions, write_record
 from .resources import check_fits, estimate, largest_stream_units
 from .scene import check_bits, load_scene
@@ -140,7 +140,7 @@ def _report(result, top, variant, extra):
     if "frame_clocks" in rep:
         # modeled speed: the clock the design runs at (the target, when timing is met)
         # over the modeled clocks of a frame's rays (the grid: K per ray)
-        clock = min(main["target_mhz"], main["fmax_mhz"]) * 1e6
+        clock = met_mhz(main) * 1e6
         fps = clock / rep["frame_clocks"]
         rep["rays_per_s"] = round(fps * rep["width"] * rep["height"])
         rep["fps"] = round(fps, 2)

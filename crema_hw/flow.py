@@ -19,7 +19,7 @@ import time
 from .errors import CremaError, progress
 from .plan import plan_key
 
-__all__ = ["tool_path", "run_flow", "prepare", "FlowPlan", "utilisation", "synth_cells", "synth_estimate",
+__all__ = ["tool_path", "run_flow", "prepare", "FlowPlan", "met_mhz", "utilisation", "synth_cells", "synth_estimate",
            "DEVICE_RESOURCES", "DIE_LUTS", "ROUTABLE_LUT_SHARE", "lut_budget"]
 
 #: ECP5 resources of the ULX3S variants (Lattice DS1044, the ECP5 family data sheet).
@@ -176,6 +176,14 @@ def describe_progress(prog, seconds):
     else:
         state = "routing had only begun"
     return f"{placed}{state}, stopped at {t}: not routed"
+
+
+def met_mhz(record):
+    """The clock a placed design runs at: its target where timing was met, else nextpnr's
+    fmax (the lower of the two; ``target_mhz`` and ``fmax_mhz`` of a report or record, the
+    fmax alone where no target is named). Every modeled speed is taken at it."""
+    target = record.get("target_mhz") or record["fmax_mhz"]
+    return min(target, record["fmax_mhz"])
 
 
 def utilisation(report):

@@ -16,6 +16,7 @@ import json
 import os
 
 from crema_hw.errors import CremaError, atomic_write, run_cli
+from crema_hw.flow import met_mhz
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 RESULTS = os.path.join(ROOT, "docs", "results")
@@ -36,11 +37,6 @@ SIMS = ("sim-default.json", "sim-knot.json")
 def _load(name, results):
     with open(os.path.join(results, name)) as f:
         return json.load(f)
-
-
-def met_mhz(rec):
-    """The clock a build runs at: its target where timing was met, else its fmax."""
-    return min(rec["target_mhz"], rec["fmax_mhz"])
 
 
 def build_row(name, what, rec):

@@ -191,14 +191,16 @@ def _synthesise(component, name, work, parts, run=True):
             "cells": {k: v for k, v in sorted(cells.items()) if not k.startswith("$")}}
 
 
-def measure_scene(scene, work, units=None, macs=1, parts=None, run=True):
+def measure_scene(scene, work, units=None, macs=1, parts=None, facts=None, run=True):
     """Synthesise one ray unit of ``scene``'s streaming design (``units`` ray units, else
     the scene's own; ``macs`` MACs a unit) and its compare alone; returns the figures as
-    a dict. What yosys reads goes into ``parts`` (a dict, if given); without ``run``
-    nothing is synthesised and the design's facts are returned (the record's key is made
-    of both)."""
+    a dict. What yosys reads goes into ``parts`` and the design's facts into ``facts``
+    (dicts, if given: the record's key is made of both); without ``run`` nothing is
+    synthesised (None)."""
     parts = {} if parts is None else parts
     design = design_for_scene(load_scene(scene), engine="stream", units=units, macs=macs)
+    if facts is not None:
+        facts[scene or "embedded default"] = design.facts()
     w, sw = design.config.widths, design.shadow
     uw = unit_widths(w, sw)
     tag = "default" if scene is None else os.path.splitext(os.path.basename(scene))[0]
@@ -219,7 +221,7 @@ def measure_scene(scene, work, units=None, macs=1, parts=None, run=True):
         shadow = _synthesise(ShadowCompare(uw.a, w.b, uw.b, cycles=CLOCKS_PER_SLOT),
                              f"shadow_compare_{tag}", work, parts, run)
     if not run:
-        return design.facts()
+        return None
     if sw is not None:
         compare = {k: compare[k] + shadow[k] for k in ("lut", "ff", "dsp")}
     progress(f"[unit cost] {tag}: counting the compares a frame needs (golden model)")
@@ -296,8 +298,7 @@ def main(argv=None):
     if args.plan:
         parts, facts = {}, {}
         for scene in scenes:
-            facts[scene or "embedded default"] = measure_scene(scene, None, args.units,
-                                                               args.macs, parts, run=False)
+            measure_scene(scene, None, args.units, args.macs, parts, facts, run=False)
         print(plan_key(parts, facts))
         return 0
     measured = clean_commit("--record") if args.record is not None else None
@@ -309,9 +310,7 @@ def main(argv=None):
         for scene in scenes:
             progress(f"[unit cost] {scene or 'embedded default'}: synthesising a ray unit "
                      "and its compare")
-            facts[scene or "embedded default"] = design_for_scene(
-                load_scene(scene), engine="stream", units=args.units, macs=args.macs).facts()
-            rows.append(measure_scene(scene, work, args.units, args.macs, parts))
+            rows.append(measure_scene(scene, work, args.units, args.macs, parts, facts))
             print(summary(rows[-1]))
     if args.record is not None:
         words = list(argv if argv is not None else sys.argv[1:])

@@ -19,7 +19,7 @@ from .selector import Selector, SerialSelector, ShadowCompare
 from .unitbus import (CLOCKS_PER_SLOT, DOT_STAGES, HIT_QUEUE_DEPTH, MAC_PIPELINE, META_DELAY,
                       clocks_per_slot, unit_widths)
 
-__all__ = ["OneMacPath", "QueuedPath", "FourMacPath", "PATHS", "unit_mac_shape",
+__all__ = ["UnitPath", "OneMacPath", "QueuedPath", "FourMacPath", "PATHS", "unit_mac_shape",
            "unit_mac_latency", "queued_mac_latency"]
 
 
@@ -59,7 +59,15 @@ def queued_mac_latency(widths):
     return MAC.latency_for(MAC_PIPELINE, unit_mac_shape(widths)[3])
 
 
-class OneMacPath:
+class UnitPath:
+    """What every datapath strategy holds: the :class:`~crema_hw.gateware.rayunit.RayUnit`
+    it elaborates (``unit``)."""
+
+    def __init__(self, unit):
+        self.unit = unit
+
+
+class OneMacPath(UnitPath):
     """One MAC (15 clocks a slot): eq. 1's products ``D[c] * E[k][c]`` one a clock,
     accumulated over ``c``; eq. 3 inline, a :class:`Selector` folding each candidate into
     the running nearest hit; with shadows the preparation of ``Ds`` and the shadow pass's
@@ -71,9 +79,6 @@ class OneMacPath:
     unit : the RayUnit elaborated
     """
     macs = 1
-
-    def __init__(self, unit):
-        self.unit = unit
 
     @staticmethod
     def dot_latency(widths, shadow=None):
@@ -185,7 +190,7 @@ class OneMacPath:
         return m
 
 
-class QueuedPath:
+class QueuedPath(UnitPath):
     """Three MACs (5 clocks a slot, no shadows): edge ``k``'s three products in one clock
     and two registered adds (:data:`DOT_STAGES`); hit candidates wait in a queue of
     :data:`HIT_QUEUE_DEPTH` for eq. 3's compare on one multiplier, which ``hold`` keeps
@@ -196,9 +201,6 @@ class QueuedPath:
     unit : the RayUnit elaborated
     """
     macs = 3
-
-    def __init__(self, unit):
-        self.unit = unit
 
     @staticmethod
     def dot_latency(widths, shadow=None):

@@ -9,11 +9,11 @@ import time
 
 
 from crema_hw.errors import CremaError, atomic_write, progress, run_cli
-from crema_hw.flow import DEVICE_RESOURCES, DIE_LUTS, ROUTABLE_LUT_SHARE
+from crema_hw.flow import DEVICE_RESOURCES, DIE_LUTS, ROUTABLE_LUT_SHARE, met_mhz
 
 from .charts import charts, throughput_chart, write_csv
-from .records import (RESULTS, build_records, current_mark, currency, load_records, met_mhz,
-                      placed, stream_records)
+from .records import (RESULTS, build_records, current_mark, currency, load_records, placed,
+                      stream_records)
 from .report import table
 from .scenes import bench_scenes
 from .throughput import GOAL, load_unit_cost, throughput_rows, unit_line

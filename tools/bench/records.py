@@ -74,20 +74,13 @@ def stream_records(results=RESULTS, current=None):
     not given): the clocks the stream columns may be charted at, fewest slots first. A
     stale record, one of a shadow design (a different engine: two MACs a unit and the
     light's tables) or of three-MAC units (the sweeps model one-MAC units), is no
-    stand-in; a record not checked (None) is taken.""" 
+    stand-in; a record not checked (None) is taken."""
     current = currency(results) if current is None else current
     recs = [dict(rec, record=os.path.basename(path)) for path, rec in build_records(results)
             if rec.get("engine") == "stream" and not rec.get("shadows") and not rec.get("kind")
             and rec.get("macs_per_np", 1) == 1
             and current.get(os.path.basename(path)) is not False and rec.get("fmax_mhz")]
     return sorted(recs, key=lambda r: (r["slots"], r["record"]))
-
-
-def met_mhz(rec):
-    """The clock a placed record runs at: its target where timing was met, else its
-    fmax (the lower of the two), as the build records' modeled figures use."""
-    target = rec.get("target_mhz") or rec["fmax_mhz"]
-    return min(target, rec["fmax_mhz"])
 
 
 def stream_holding(records, slots, units):

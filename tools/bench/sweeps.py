@@ -9,8 +9,9 @@ import numpy as np
 
 from crema_hw.errors import progress
 from crema_hw.design import STREAM_UNITS
+from crema_hw.flow import met_mhz
 
-from .records import fmax_holding, met_mhz, stream_holding
+from .records import fmax_holding, stream_holding
 from crema_hw.errors import CremaError
 from crema_hw.resources import check_fits
 from tools import grid_ecp5

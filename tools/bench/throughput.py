@@ -4,7 +4,9 @@ the issue's goal of 10^9, and what the ray unit's measured cost says of reaching
 import json
 import os
 
-from .records import RESULTS, current_mark, met_mhz, placed
+from crema_hw.flow import met_mhz
+
+from .records import RESULTS, current_mark, placed
 
 __all__ = ["throughput_rows", "unit_line", "load_unit_cost", "GOAL"]
 
