@@ -1,0 +1,361 @@
+"""The per-frame cull: which clusters each tile of the streaming engine streams, worked out
+on the chip for the current eye (golden twin: :mod:`crema_hw.model.cull`)."""
+
+from amaranth import Cat, Const, Module, Mux, Signal, signed
+from amaranth.lib import wiring
+from amaranth.lib.memory import Memory
+from amaranth.lib.wiring import In, Out
+
+from ..model.cull import index_range
+from ..spec import SLOT_COORD_WORDS, SLOT_FOLD, SLOT_ID1, SLOT_ID2
+from .records import vec3
+
+__all__ = ["CullUnit", "CULL_CORNER_CLOCKS"]
+
+#: Clocks of the multiply-adds of one box corner: ``a . (X - P)`` and ``b . (X - P)``
+#: one component a clock on two multipliers.
+CULL_CORNER_CLOCKS = 3
+
+
+class CullUnit(wiring.Component):
+    """Per frame, for the eye ``P``: each cluster's interval of plane indices per family
+    and side whose plane has its box strictly outside, then per tile row and tile column
+    the clusters it keeps; a tile's mask is the AND of its row's and its column's.
+
+    * **Boxes** (as the slot records load, a slot's words in order, slots ascending):
+      each cluster's bounding box over the vertices of its used slots (twin:
+      :func:`crema_hw.scene.cull.cluster_boxes`).
+    * **Intervals** (on ``start``): per cluster, family and corner, ``alpha = a . (X - P)``
+      and ``beta = b . (X - P)`` on two multipliers (:data:`CULL_CORNER_CLOCKS`), then both
+      sides' bounds at once by restoring division, one quotient bit a clock
+      (:func:`crema_hw.model.cull.largest_below`, :func:`~crema_hw.model.cull.exclusion_intervals`).
+    * **Lines**: per tile row, then per tile column, one cluster a clock, the bit "keeps
+      it" (:func:`~crema_hw.model.cull.line_masks`) shifted into a row of the line memory.
+    * **Read**: ``row`` is the AND of the line memories at ``tile_row`` and ``tile_col``,
+      :data:`~crema_hw.gateware.streamtiming.CULL_LATENCY` clocks after the address.
+
+    Parameters
+    ----------
+    planes : CullPlanes
+        The design's side planes (:func:`crema_hw.scene.tiles.cull_planes`).
+    n_clusters, cluster : int
+    coord_width : int
+        Signed width of a vertex coordinate and of the eye.
+
+    Members
+    -------
+    en, slot, word, data : In
+        The load bus's slot words.
+    start : In(1), eye : In(vec3(signed(coord_width)))
+        Work out the masks for the eye.
+    busy : Out(1)
+    tile_row, tile_col : In
+    row : Out(n_clusters)
+    """
+
+    def __init__(self, planes, n_clusters, cluster, coord_width):
+        if cluster < 1 or cluster & (cluster - 1):
+            raise ValueError(f"cluster must be a power of two, not {cluster!r}")
+        if n_clusters < 1:
+            raise ValueError(f"a cull needs at least one cluster, not {n_clusters!r}")
+        self.planes = planes
+        self.n_clusters = n_clusters
+        self.cluster = cluster
+        self.coord_width = coord_width
+        super().__init__({
+            "en": In(1), "slot": In(range(max(2, n_clusters * cluster))),
+            "word": In(range(16)), "data": In(signed(32)),
+            "start": In(1), "eye": In(vec3(signed(coord_width))), "busy": Out(1),
+            "tile_row": In(range(max(2, planes.tile_rows))),
+            "tile_col": In(range(max(2, planes.tile_cols))),
+            "row": Out(n_clusters),
+        })
+
+    # ----------------------------------------------------------- derived facts
+    @property
+    def index_bits(self):
+        """Signed bits of a plane index: the quotient bits of the divider."""
+        return self.planes.index_bits
+
+    @property
+    def term_width(self):
+        """Signed width of ``alpha`` and ``beta``: a normal component times a coordinate
+        difference, three summed."""
+        return self.planes.normal_bits + self.coord_width + 1 + 2
+
+    @property
+    def divide_width(self):
+        """Signed width of the divider's remainder bound and trial sums."""
+        return self.term_width + self.index_bits + 2
+
+    @property
+    def families(self):
+        """The families with planes (a family without a margin culls nothing)."""
+        return [f for f in (0, 1) if self.planes.family(f)[3] is not None]
+
+    @property
+    def corner_clocks(self):
+        """Clocks a box corner of one family takes: the multiply-adds, the divider's
+        set-up, the quotient's bits, one to fold the bounds in."""
+        return CULL_CORNER_CLOCKS + 1 + self.index_bits + 1
+
+    @property
+    def cluster_clocks(self):
+        """Clocks of one cluster's intervals: the box's read and latch, eight corners per
+        family, the interval write."""
+        return 2 + 8 * len(self.families) * self.corner_clocks + 1
+
+    @property
+    def lines(self):
+        """Tile rows, then tile columns: the line memories' rows."""
+        return self.planes.tile_rows + self.planes.tile_cols
+
+    @property
+    def cycles(self):
+        """Clocks from ``start`` until ``busy`` falls: the start, the intervals of every
+        cluster and the check that none is left, then every line (one cluster a clock and
+        the last read's latency), and the last clock."""
+        return (1 + self.n_clusters * self.cluster_clocks + 1
+                + self.lines * (self.n_clusters + 1) + 1)
+
+    def elaborate(self, platform):
+        m = Module()
+        p, N, C, cw = self.planes, self.n_clusters, self.cluster, self.coord_width
+        Q = self.index_bits
+        k_lo, k_hi = index_range(Q)
+        kq = signed(Q + 1)
+
+        # ------------------------------------------------------- boxes at load
+        box_layout = 6 * cw + 1
+        m.submodules.boxes = boxes = Memory(shape=box_layout, depth=N, init=[])
+        b_wr = boxes.write_port()
+        b_rd = boxes.read_port()
+        t_lo = [Signal(signed(cw), name=f"slot_lo{c}") for c in range(3)]
+        t_hi = [Signal(signed(cw), name=f"slot_hi{c}") for c in range(3)]
+        t_used = Signal()
+        a_lo = [Signal(signed(cw), name=f"acc_lo{c}") for c in range(3)]
+        a_hi = [Signal(signed(cw), name=f"acc_hi{c}") for c in range(3)]
+        a_used = Signal()
+        comp = Signal(range(3))
+        with m.Switch(self.word):
+            for wd in range(SLOT_COORD_WORDS):
+                with m.Case(wd):
+                    m.d.comb += comp.eq(wd % 3)
+        v = self.data[:cw].as_signed()
+        with m.If(self.en):
+            with m.If(self.word < SLOT_COORD_WORDS):
+                for c in range(3):
+                    with m.If(comp == c):
+                        with m.If(self.word < 3):
+                            m.d.sync += [t_lo[c].eq(v), t_hi[c].eq(v)]
+                        with m.Else():
+                            m.d.sync += [t_lo[c].eq(Mux(v < t_lo[c], v, t_lo[c])),
+                                         t_hi[c].eq(Mux(v > t_hi[c], v, t_hi[c]))]
+            with m.If(self.word == SLOT_ID1):
+                m.d.sync += t_used.eq(self.data >= 0)
+            with m.If(self.word == SLOT_ID2):
+                m.d.sync += t_used.eq(t_used | (self.data >= 0))
+            with m.If(self.word == SLOT_FOLD):
+                n_lo = [Mux(a_used & (a_lo[c] < t_lo[c]), a_lo[c], t_lo[c]) for c in range(3)]
+                n_hi = [Mux(a_used & (a_hi[c] > t_hi[c]), a_hi[c], t_hi[c]) for c in range(3)]
+                with m.If(t_used):
+                    m.d.sync += [x.eq(y) for x, y in zip(a_lo + a_hi, n_lo + n_hi)]
+                    m.d.sync += a_used.eq(1)
+                last = (self.slot & (C - 1)) == C - 1
+                with m.If(last):
+                    m.d.comb += [b_wr.en.eq(1), b_wr.addr.eq(self.slot >> (C.bit_length() - 1)),
+                                 b_wr.data.eq(Mux(t_used, Cat(*n_lo, *n_hi, Const(1, 1)),
+                                                  Cat(*a_lo, *a_hi, a_used)))]
+                    m.d.sync += a_used.eq(0)
+
+        # ------------------------------------------------------- intervals per frame
+        iv_width = 8 * (Q + 1) + 1        # (family, side, lo/hi) indices, and used
+        m.submodules.intervals = ivmem = Memory(shape=iv_width, depth=N, init=[])
+        i_wr = ivmem.write_port()
+        i_rd = ivmem.read_port()
+        eye = Signal(vec3(signed(cw)))
+        cl = Signal(range(N + 1))
+        fam = Signal(range(2))
+        corner = Signal(range(8))
+        mstep = Signal(range(CULL_CORNER_CLOCKS))
+        bit = Signal(range(Q + 1))
+        box = Signal(box_layout)
+        bl = [box[c * cw:(c + 1) * cw].as_signed() for c in range(3)]
+        bh = [box[(3 + c) * cw:(4 + c) * cw].as_signed() for c in range(3)]
+        b_used = box[6 * cw]
+        tw, dw = self.term_width, self.divide_width
+        alpha = Signal(signed(tw))
+        beta = Signal(signed(tw))
+        bounds = [[Signal(kq, name=f"iv_f{f}_s{s}_{e}") for s in range(2) for e in ("lo", "hi")]
+                  for f in range(2)]
+        # the divider, both sides: bound r, divisor d, sum so far, quotient, upper or lower
+        r = [Signal(signed(dw), name=f"div_r{s}") for s in range(2)]
+        dv = [Signal(signed(dw), name=f"div_d{s}") for s in range(2)]
+        acc = [Signal(signed(dw), name=f"div_acc{s}") for s in range(2)]
+        q = [Signal(Q, name=f"div_q{s}") for s in range(2)]
+        upper = [Signal(name=f"div_upper{s}") for s in range(2)]
+        fams = self.families
+
+        a_c = Signal(signed(p.normal_bits))
+        b_c = Signal(signed(p.normal_bits))
+        x_c = Signal(signed(cw + 1))
+        with m.Switch(Cat(mstep, fam)):
+            for f in (0, 1):
+                a, b, _, _, _, _ = p.family(f)
+                for c in range(3):
+                    with m.Case(c | (f << 2)):
+                        m.d.comb += [a_c.eq(int(a[c])), b_c.eq(int(b[c]))]
+        with m.Switch(mstep):
+            for c in range(3):
+                with m.Case(c):
+                    m.d.comb += x_c.eq(Mux(corner[c], bh[c], bl[c]) - eye[c])
+        sign_s = Signal()                 # the family's first side has sign -1
+        with m.Switch(fam):
+            for f in (0, 1):
+                with m.Case(f):
+                    m.d.comb += sign_s.eq(p.family(f)[2] < 0)
+
+        # lines
+        line = Signal(range(max(2, self.lines)))
+        lcl = Signal(range(N + 1))
+        rd_valid = Signal()
+        rd_last = Signal()
+        rd_line = Signal.like(line)
+        sr = Signal(N)
+        m.submodules.rows = rows = Memory(shape=N, depth=max(1, p.tile_rows), init=[])
+        m.submodules.cols = cols = Memory(shape=N, depth=max(1, p.tile_cols), init=[])
+        r_wr, c_wr = rows.write_port(), cols.write_port()
+        r_rd, c_rd = rows.read_port(), cols.read_port()
+        m.d.comb += [r_rd.addr.eq(self.tile_row), c_rd.addr.eq(self.tile_col)]
+        m.d.sync += self.row.eq(r_rd.data & c_rd.data)
+
+        m.d.comb += b_rd.addr.eq(cl)
+        with m.FSM(name="cull"):
+            with m.State("IDLE"):
+                with m.If(self.start):
+                    m.d.sync += [eye.eq(self.eye), cl.eq(0), self.busy.eq(1)]
+                    m.next = "BOX"
+            with m.State("BOX"):           # the box at ``cl`` is read
+                with m.If(cl == N):
+                    m.d.sync += [line.eq(0), lcl.eq(0)]
+                    m.next = "LINES"
+                with m.Else():
+                    m.next = "LATCH"
+            with m.State("LATCH"):
+                m.d.sync += [box.eq(b_rd.data), corner.eq(0), mstep.eq(0)]
+                for f in (0, 1):         # a family with planes starts with every index
+                    full = f in fams
+                    for s in range(2):
+                        m.d.sync += [bounds[f][2 * s].eq(k_lo if full else k_hi),
+                                     bounds[f][2 * s + 1].eq(k_hi if full else k_lo)]
+                if fams:
+                    m.d.sync += fam.eq(fams[0])
+                    m.next = "MAC"
+                else:
+                    m.next = "WRITE"
+            with m.State("MAC"):
+                prod_a = a_c * x_c
+                prod_b = b_c * x_c
+                with m.If(mstep == 0):
+                    m.d.sync += [alpha.eq(prod_a), beta.eq(prod_b)]
+                with m.Else():
+                    m.d.sync += [alpha.eq(alpha + prod_a), beta.eq(beta + prod_b)]
+                m.d.sync += mstep.eq(mstep + 1)
+                with m.If(mstep == CULL_CORNER_CLOCKS - 1):
+                    m.d.sync += mstep.eq(0)
+                    m.next = "PREP"
+            with m.State("PREP"):
+                # side 0 with the family's sign, side 1 with the other
+                for s in range(2):
+                    neg = sign_s ^ s
+                    al = Mux(neg, -alpha, alpha)
+                    be = Mux(neg, -beta, beta)
+                    up = be >= 0
+                    mag = Mux(up, be, -be)
+                    m.d.sync += [upper[s].eq(up), dv[s].eq(mag), acc[s].eq(0), q[s].eq(0),
+                                 r[s].eq(Mux(up, -al + (mag << (Q - 1)),
+                                             (mag << (Q - 1)) - mag - al))]
+                m.d.sync += bit.eq(Q - 1)
+                m.next = "DIVIDE"
+            with m.State("DIVIDE"):
+                for s in range(2):
+                    trial = acc[s] + (dv[s] << bit)
+                    with m.If(trial < r[s]):
+                        m.d.sync += [acc[s].eq(trial), q[s].bit_select(bit, 1).eq(1)]
+                m.d.sync += bit.eq(bit - 1)
+                with m.If(bit == 0):
+                    m.next = "FOLD"
+            with m.State("FOLD"):
+                for f in fams:
+                    with m.If(fam == f):
+                        for s in range(2):
+                            lo, hi = bounds[f][2 * s], bounds[f][2 * s + 1]
+                            none = r[s] <= 0
+                            qq = Signal(kq, name=f"fold_q{s}_f{f}")
+                            m.d.comb += qq.eq(Mux(none, -1, q[s]))
+                            with m.If(upper[s]):
+                                with m.If(k_lo + qq < hi):
+                                    m.d.sync += hi.eq(k_lo + qq)
+                            with m.Else():
+                                with m.If(k_hi - qq > lo):
+                                    m.d.sync += lo.eq(k_hi - qq)
+                m.d.sync += corner.eq(corner + 1)
+                m.next = "MAC"
+                with m.If(corner == 7):
+                    if len(fams) == 2:
+                        with m.If(fam == fams[0]):
+                            m.d.sync += fam.eq(fams[1])
+                        with m.Else():
+                            m.next = "WRITE"
+                    else:
+                        m.next = "WRITE"
+            with m.State("WRITE"):
+                m.d.comb += [i_wr.en.eq(1), i_wr.addr.eq(cl),
+                             i_wr.data.eq(Cat(*bounds[0], *bounds[1], b_used))]
+                m.d.sync += cl.eq(cl + 1)
+                m.next = "BOX"
+            with m.State("LINES"):
+                # one cluster a clock; its interval read; the bit a clock later
+                m.d.comb += i_rd.addr.eq(lcl)
+                m.d.sync += [rd_valid.eq(lcl < N), rd_last.eq(lcl == N - 1), rd_line.eq(line)]
+                with m.If(lcl < N):
+                    m.d.sync += lcl.eq(lcl + 1)
+                with m.If(rd_last):
+                    m.d.sync += lcl.eq(0)
+                    with m.If(line == self.lines - 1):
+                        m.next = "DONE"
+                    with m.Else():
+                        m.d.sync += line.eq(line + 1)
+            with m.State("DONE"):
+                m.d.sync += self.busy.eq(0)
+                m.next = "IDLE"
+
+        # the bit of the interval read last clock, for line ``rd_line``
+        ivd = i_rd.data
+        keep = Signal()
+        is_col = rd_line >= p.tile_rows
+        ln = Signal(range(max(2, self.lines)))
+        m.d.comb += ln.eq(Mux(is_col, rd_line - p.tile_rows, rd_line))
+        outside = []
+        for f in (0, 1):
+            _, _, _, margin, span, _ = p.family(f)
+            mg = margin or 0
+            k0 = Signal(kq, name=f"line_k0_f{f}")
+            k1 = Signal(kq, name=f"line_k1_f{f}")
+            m.d.comb += [k0.eq(ln * span - mg), k1.eq(ln * span + span - 1 + mg)]
+            ex = []
+            for s, k in ((0, k0), (1, k1)):
+                lo = ivd[((f * 2 + s) * 2) * (Q + 1):((f * 2 + s) * 2 + 1) * (Q + 1)].as_signed()
+                hi = ivd[((f * 2 + s) * 2 + 1) * (Q + 1):((f * 2 + s) * 2 + 2) * (Q + 1)].as_signed()
+                ex.append((lo <= k) & (k <= hi))
+            outside.append(ex[0] | ex[1])
+        m.d.comb += keep.eq(ivd[8 * (Q + 1)] & ~Mux(is_col, outside[1], outside[0]))
+        new_sr = Cat(sr[1:], keep) if N > 1 else keep
+        with m.If(rd_valid):
+            m.d.sync += sr.eq(new_sr)
+        with m.If(rd_valid & rd_last):
+            with m.If(is_col):
+                m.d.comb += [c_wr.en.eq(1), c_wr.addr.eq(ln), c_wr.data.eq(new_sr)]
+            with m.Else():
+                m.d.comb += [r_wr.en.eq(1), r_wr.addr.eq(ln), r_wr.data.eq(new_sr)]
+        return m
