@@ -16,7 +16,7 @@ from simutil import load_slots_and_setup, model_records, read_hit, run, same
 
 
 def run_stream(widths, frames, *, units, cluster, masks=None, tag_width=12, shadow=None,
-               light=None, shadows_on=None, shadow_table=None, macs=1):
+               light=None, shadows_on=None, shadow_table=None, macs=1, planes=None):
     """frames: list of (slots, ids, eye, rays); rays are whole tiles, tags their index.
     With ``shadow`` widths, ``light`` is the point light and ``shadows_on[f]`` says whether
     frame ``f`` casts shadows; each result then carries its ``lit`` flag. With three MACs
@@ -24,7 +24,7 @@ def run_stream(widths, frames, *, units, cluster, masks=None, tag_width=12, shad
     n = len(frames[0][0])
     dut = StreamEngine(GridConfig(n, widths, 12, 12), units=units, cluster=cluster,
                        masks=masks, tag_width=tag_width, shadow=shadow,
-                       shadow_table=shadow_table, macs=macs)
+                       shadow_table=shadow_table, macs=macs, planes=planes)
     results = []
     dut.queue_peak = 0
     dut.hit_clocks = []
@@ -133,6 +133,43 @@ def test_stream_culled_equals_unculled(tmp_path, macs):
             delay = [queue_delay(v, d.queue_timing) for v in
                      stream_candidates(slots, ids, qs.eye, rays, m, 8, 4)]
             assert_tile_clocks(d, 8, delay, None if m is None else m.sum(axis=1))
+
+
+@pytest.mark.parametrize("macs", [1, pytest.param(4, marks=pytest.mark.slow)])
+def test_stream_culls_on_the_chip_for_each_eye(tmp_path, macs):
+    """The per-frame cull (planes): square tiles in the ray generator's order, two frames
+    from two eyes, each the unculled frame bit for bit; each tile takes the clocks of the
+    clusters its mask for that eye names (:func:`crema_hw.model.cull.frame_masks`), and the
+    setup (with the cull beside it) the clocks the engine says."""
+    from crema_hw.model.cull import frame_masks
+    from crema_hw.scene.cull import cluster_boxes
+    from crema_hw.scene.tiles import cull_planes, tile_pixels, tile_shape
+    fs = load_scene(write_scene(tmp_path, star_mesh(5, subdivisions=1), width=16, height=8))
+    qs = quantise(fs)
+    order = cluster_order(qs.slots, qs.slot_ids)
+    slots, ids = qs.slots[order], qs.slot_ids[order]
+    pad = -len(slots) % 4
+    slots = np.concatenate([slots, np.zeros((pad, 4, 3), np.int64)])
+    ids = np.concatenate([ids, np.full((pad, 2), -1, np.int64)])
+    eye2 = qs.eye + np.array([60, -40, 30])
+    w = widest(derive_widths(qs), derive_widths(dataclasses.replace(qs, eye=eye2)))
+    units = 16
+    tw, th = tile_shape(units)
+    planes = cull_planes(qs.rays, tw, th)
+    pix = tile_pixels(qs.width, qs.height, tw, th).reshape(-1)
+    rays = model.ray_directions(qs.rays)[pix]
+    dut, res = check(w, [(slots, ids, qs.eye, rays), (slots, ids, eye2, rays)], units=units,
+                     cluster=4, macs=macs, planes=planes)
+    boxes = cluster_boxes(slots, ids, 4)
+    for f, eye in enumerate((qs.eye, eye2)):
+        masks = frame_masks(boxes, eye, planes)
+        assert 0.05 < masks.mean() < 0.9
+        if macs == 1:      # tile_clocks counts two clocks more than a one-MAC tile takes
+            n = len(rays)
+            periods = np.diff(dut.hit_clocks[f * n:(f + 1) * n:units])
+            assert list(periods) == [dut.tile_clocks(int(c)) - (2 if c else 0)
+                                     for c in masks.sum(axis=1)[1:]]
+        assert sum(h[1][0] for h in res[f][0]) >= 12
 
 
 def assert_model_twin(slots, ids, eye, rays, masks, units, cluster):

@@ -6,6 +6,7 @@ from hypothesis import given, settings, strategies as st
 from amaranth.sim import Simulator
 
 from crema_hw import model
+from crema_hw.scene.tiles import tile_pixels
 from crema_hw.gateware.raygen import RayGenerator
 from crema_hw.gateware.records import COLOUR_READ_LATENCY
 from crema_hw.gateware.shader import Shader
@@ -22,12 +23,17 @@ def simulate(dut, tb):
 
 # ------------------------------------------------------------------ RayGenerator
 
-def test_ray_generator_whole_raster_equals_the_model(default_scene):
+@pytest.mark.parametrize("tile", [(1, 1), (4, 4), (8, 4)])
+def test_ray_generator_whole_frame_equals_the_model(default_scene, tile):
+    """Every pixel once, in the order of ``tile_pixels`` (raster for tiles of one pixel),
+    with its address as the tag, under random stalls."""
     _, qs = default_scene
     r = qs.rays
     assert (r.width, r.height) == (256, 128)
-    rg = RayGenerator(r.width, r.height, r.frac_bits, qs.quant.dir_bits)
-    want = model.ray_directions(r)
+    rg = RayGenerator(r.width, r.height, r.frac_bits, qs.quant.dir_bits, tile_w=tile[0],
+                      tile_h=tile[1])
+    order = tile_pixels(r.width, r.height, *tile).reshape(-1)
+    want = model.ray_directions(r)[order]
     got = np.zeros_like(want)
     seen = np.zeros(len(want), bool)
     stalls = np.random.default_rng(0).random(len(want) * 2) < 0.2
@@ -46,7 +52,7 @@ def test_ray_generator_whole_raster_equals_the_model(default_scene):
                 rg.rays.valid, rg.rays.ready, rg.rays.payload.tag, *rg.rays.payload.d):
             # the consumer stalls now and then: a ray is taken only with ready
             if valid and ready:
-                assert tag == k and not seen[k]
+                assert tag == order[k] and not seen[k]
                 got[k] = (dx, dy, dz)
                 seen[k] = True
                 k += 1

@@ -16,9 +16,10 @@ from .pipeline import delay_line
 from .rayunit import (CLOCKS_PER_SLOT, HIT_QUEUE_DEPTH, PREP_STEPS, RayUnit, bus_layout,
                       clocks_per_slot, unit_widths)
 from .records import SceneLoadSignature, hit_stream, ray_stream, vec3
+from .cullunit import CullUnit
 from .setup import SlotSetup
 from .streamtables import CullTable, SlotTables
-from .streamtiming import (CULL_LATENCY, MAX_CLUSTERS,
+from .streamtiming import (CULL_LATENCY, MAX_CLUSTERS, MAX_FRAME_CLUSTERS,
                            SOURCE_STAGES, TABLE_LATENCY, bus_depth, engine_drain,
                            gather_clocks, lowest_set, queue_drain, queue_inflight,
                            queue_timing, tile_clocks)
@@ -34,8 +35,12 @@ class StreamEngine(wiring.Component):
       slot's edge terms and numerators for the eye into the slot tables, one slot per
       :attr:`SlotSetup.cycles_per_slot` clocks (``load.busy`` meanwhile).
     * **rays**: taken in tiles of ``units`` consecutive rays; ray ``j`` of a tile goes to
-      unit ``j``. The tile number is the ray tag divided by ``units`` (tags are the pixel
-      addresses), which selects the tile's row of the cull table.
+      unit ``j``. With ``planes`` (the per-frame cull) a tile is a block of pixels in the
+      ray generator's order (:func:`crema_hw.scene.tiles.tile_pixels`): a tile whose first
+      ray has tag 0 is the frame's first, and each further tile is the next tile column
+      (then tile row), which selects its mask from the :class:`CullUnit`. Without, the
+      tile number is the ray tag divided by ``units``, which selects its row of the cull
+      table.
     * **stream**: for the current tile, the clusters its cull-table row names, each
       ``cluster`` slots of fifteen edge-term words (one a clock) and the slot's metadata,
       reach every unit at once through a registered fan-out tree (:func:`fan_out`); no net
@@ -56,7 +61,11 @@ class StreamEngine(wiring.Component):
     cluster : int
         Slots per cluster of the cull table.
     masks : bool array (tiles, clusters) or None
-        The cull table; None streams every cluster for every tile.
+        The cull table; None streams every cluster for every tile (unless ``planes``).
+    planes : CullPlanes or None
+        Cull on the chip, per frame, for the eye of the setup (:class:`CullUnit`), with
+        these tiles' side planes (:func:`crema_hw.scene.tiles.cull_planes`); then no
+        ``masks``.
     tag_width : int
     shadow : ShadowWidths or None
         Cast shadows from ``load.light``: the setup fills a second pair of slot tables for
@@ -83,7 +92,7 @@ class StreamEngine(wiring.Component):
     """
 
     def __init__(self, config, *, units, cluster, masks=None, tag_width=16, branching=4,
-                 shadow=None, shadow_table=None, macs=1):
+                 shadow=None, shadow_table=None, macs=1, planes=None):
         if not isinstance(config, GridConfig):
             raise TypeError("config must be a crema_hw.widths.GridConfig")
         clocks_per_slot(macs)
@@ -103,13 +112,24 @@ class StreamEngine(wiring.Component):
         self.units = units
         self.cluster = cluster
         self.n_clusters = config.n_slots // cluster
+        self.planes = planes
+        if planes is not None:
+            if masks is not None:
+                raise ValueError("a cull on the chip (planes) takes no cull table (masks)")
+            if planes.tile_w * planes.tile_h != units:
+                raise ValueError(f"tiles of {planes.tile_w}x{planes.tile_h} pixels are not "
+                                 f"{units} rays")
+            if self.n_clusters > MAX_FRAME_CLUSTERS:
+                raise ValueError(f"{self.n_clusters} clusters; the per-frame cull takes at "
+                                 f"most {MAX_FRAME_CLUSTERS} (use larger clusters)")
+            masks = np.zeros((0, self.n_clusters), bool)
         if masks is None:
             masks = np.ones((1, self.n_clusters), bool)
         masks = np.asarray(masks, bool)
         if masks.ndim != 2 or masks.shape[1] != self.n_clusters:
             raise ValueError(f"masks must have {self.n_clusters} columns, not shape "
                              f"{masks.shape}")
-        if self.n_clusters > MAX_CLUSTERS:
+        if planes is None and self.n_clusters > MAX_CLUSTERS:
             raise ValueError(f"{self.n_clusters} clusters; the cull table holds at most "
                              f"{MAX_CLUSTERS} (use larger clusters)")
         self.masks = masks
@@ -193,8 +213,18 @@ class StreamEngine(wiring.Component):
 
     @property
     def setup_cycles(self):
-        """Clocks of the per-frame setup (:attr:`SlotTables.setup_cycles`)."""
-        return self.tables * SlotSetup.cycles_for(self.n_slots) + (self.tables - 1)
+        """Clocks of the per-frame setup: the slot tables' (:attr:`SlotTables.setup_cycles`)
+        or, with the cull on the chip, the :class:`CullUnit`'s beside it if longer."""
+        tables = self.tables * SlotSetup.cycles_for(self.n_slots) + (self.tables - 1)
+        if self.planes is None:
+            return tables
+        return max(tables, self.cull_cycles)
+
+    @property
+    def cull_cycles(self):
+        """(cull on the chip) Clocks of the per-frame cull (:attr:`CullUnit.cycles`)."""
+        return CullUnit(self.planes, self.n_clusters, self.cluster,
+                        self.config.widths.coord).cycles
 
     @property
     def vert_width(self):
@@ -222,9 +252,18 @@ class StreamEngine(wiring.Component):
         table = self.masks if self.shadow_table is None else np.concatenate(
             [self.masks, self.shadow_table])
         rows = [sum(1 << int(c) for c in np.flatnonzero(row)) for row in table]
-        m.submodules.cull = cull = CullTable(rows, self.n_clusters, self.row_words)
-        m.d.comb += [cull.cull_en.eq(load.cull_en), cull.cull_addr.eq(load.cull_addr),
-                     cull.data.eq(load.data)]
+        cull = None
+        if rows:
+            m.submodules.cull = cull = CullTable(rows, self.n_clusters, self.row_words)
+            m.d.comb += [cull.cull_en.eq(load.cull_en), cull.cull_addr.eq(load.cull_addr),
+                         cull.data.eq(load.data)]
+        frame_cull = None
+        if self.planes is not None:
+            m.submodules.frame_cull = frame_cull = CullUnit(self.planes, self.n_clusters, C,
+                                                            w.coord)
+            m.d.comb += [frame_cull.en.eq(load.en), frame_cull.slot.eq(load.slot),
+                         frame_cull.word.eq(load.word), frame_cull.data.eq(load.data),
+                         frame_cull.start.eq(load.setup), frame_cull.eye.eq(load.eye)]
 
         # ------------------------------------------------------- load and setup
         m.d.comb += [tables.en.eq(load.en), tables.slot.eq(load.slot),
@@ -243,15 +282,19 @@ class StreamEngine(wiring.Component):
                                                  (load.word == SLOT_ID2)) & (load.data >= 0)),
                          t2c_wr.addr.eq(load.data), t2c_wr.data.eq(load.slot >> cl_shift)]
         busy = Signal()
-        m.d.comb += [busy.eq(tables.busy), load.busy.eq(busy)]
+        m.d.comb += [busy.eq(tables.busy | (frame_cull.busy if frame_cull is not None else 0)),
+                     load.busy.eq(busy)]
 
         # ------------------------------------------------------- the stream's source
         src = Signal(bus_layout(w, U, self.tag_width, self.shadow, self.macs))
         drain = self.drain
         nload = Signal(range(U + 1))       # rays written for the next tile
-        ntile = Signal.like(cull.addr)
+        ntile = Signal(range(max(2, self.tile_rows)))
         ccount = Signal()                  # the current tile holds rays
-        ctile = Signal.like(cull.addr)
+        ctile = Signal.like(ntile)
+        if frame_cull is not None:         # the tile's row and column in the frame
+            n_row, n_col = Signal.like(frame_cull.tile_row), Signal.like(frame_cull.tile_col)
+            c_row_, c_col = Signal.like(n_row), Signal.like(n_col)
         since_swap = Signal(range(U + 2), init=U + 1)
         since_word = Signal(range(drain + 2), init=drain + 1)
         pending = Signal(self.n_clusters)
@@ -272,8 +315,12 @@ class StreamEngine(wiring.Component):
         settle = Signal(range(prep_settle + 1))
         gather = Signal(range(self.gather_clocks + 1))
         shift = (U - 1).bit_length()
-        m.d.comb += cull.addr.eq(ctile)
-        c_row = cull.row                   # the row, CULL_LATENCY clocks after its address
+        if frame_cull is not None:
+            m.d.comb += [frame_cull.tile_row.eq(c_row_), frame_cull.tile_col.eq(c_col)]
+            c_row = frame_cull.row         # the mask, CULL_LATENCY clocks after its tile
+        else:
+            m.d.comb += cull.addr.eq(ctile)
+            c_row = cull.row               # the row, CULL_LATENCY clocks after its address
         lowest, low = lowest_set(m, pending)
 
         with m.If(since_swap <= U):
@@ -290,9 +337,18 @@ class StreamEngine(wiring.Component):
                          src.ray_tag.eq(rays.payload.tag)]
             m.d.sync += nload.eq(nload + 1)
             with m.If(nload == 0):
-                tile = rays.payload.tag >> shift
-                m.d.sync += ntile.eq(Mux(tile < self.tile_rows, tile, 0)
-                                     if self.tile_rows > 1 else 0)
+                if frame_cull is not None:
+                    cols = self.planes.tile_cols
+                    with m.If(rays.payload.tag == 0):
+                        m.d.sync += [n_row.eq(0), n_col.eq(0)]
+                    with m.Elif(n_col == cols - 1):
+                        m.d.sync += [n_row.eq(n_row + 1), n_col.eq(0)]
+                    with m.Else():
+                        m.d.sync += n_col.eq(n_col + 1)
+                else:
+                    tile = rays.payload.tag >> shift
+                    m.d.sync += ntile.eq(Mux(tile < self.tile_rows, tile, 0)
+                                         if self.tile_rows > 1 else 0)
 
         can_swap = (since_swap >= U) & (since_word >= drain) & ((nload == U) | (nload == 0)) \
             & (ccount | (nload != 0)) & ~busy
@@ -310,6 +366,8 @@ class StreamEngine(wiring.Component):
                     m.d.comb += swap.eq(1)
                     m.d.sync += [ccount.eq(nload != 0), ctile.eq(ntile), nload.eq(0),
                                  since_swap.eq(0), light_pass.eq(0)]
+                    if frame_cull is not None:
+                        m.d.sync += [c_row_.eq(n_row), c_col.eq(n_col)]
                     with m.If(nload != 0):
                         m.next = "MASK"
             with m.State("MASK"):          # the cull row is read at ctile
@@ -451,7 +509,7 @@ class StreamEngine(wiring.Component):
             with m.If(got_cl):
                 m.d.comb += cull.addr.eq(self.tile_rows + t2c_rd.data)
             with m.If(got_row):
-                m.d.sync += pending.eq(pending | c_row)
+                m.d.sync += pending.eq(pending | cull.row)
         out = units[0].chain_out
         m.d.comb += [hits.valid.eq(out.valid), hits.payload.hit.eq(out.hit),
                      hits.payload.lit.eq(out.lit), hits.payload.tag.eq(out.tag)]

@@ -10,7 +10,7 @@ from .banks import READ_LATENCY as TABLE_LATENCY
 from .fanout import fan_in_depth, fan_out_depth
 from .rayunit import CLOCKS_PER_SLOT, HIT_QUEUE_DEPTH, PREP_STEPS, RayUnit, clocks_per_slot
 
-__all__ = ["MAX_CLUSTERS", "TABLE_LATENCY", "SOURCE_STAGES", "CULL_LATENCY", "E_COLUMN_STRIDE",
+__all__ = ["MAX_CLUSTERS", "MAX_FRAME_CLUSTERS", "TABLE_LATENCY", "SOURCE_STAGES", "CULL_LATENCY", "E_COLUMN_STRIDE",
            "E4_STRIDE", "bus_depth", "tile_clocks", "gather_clocks", "engine_drain",
            "queue_drain", "queue_inflight", "queue_timing", "lowest_set", "LOWEST_GROUP"]
 
@@ -24,6 +24,10 @@ E4_STRIDE = 4
 
 #: Clusters a cull-table row names at most (four 32-bit ROM words).
 MAX_CLUSTERS = 128
+
+#: Clusters the per-frame cull (:class:`~crema_hw.gateware.cullunit.CullUnit`) takes at
+#: most: the width of its line memories and of the stream's pending mask.
+MAX_FRAME_CLUSTERS = 512
 
 #: Register stages between the stream's control and the bus's fan-out tree: the source
 #: word is registered beside the control, so that the control's decisions (the swap, the
@@ -114,8 +118,9 @@ def tile_clocks(widths, units, cluster, clusters, shadow=None, shadow_clusters=0
     (:func:`gather_clocks`), and the shadow pass over the ``shadow_clusters`` clusters of
     that mask (none for a tile without a hit, or a frame without shadows).
 
-    (The count with one MAC is two clocks more than a tile takes: the swap goes in the
-    clock ``drain`` after the one following the last word, not two later.)
+    (The count with one MAC is two clocks more than a tile with clusters takes: the swap
+    goes in the clock ``drain`` after the one following the last word, not two later. A
+    tile without clusters and without shadows is counted exactly.)
 
     With three or four MACs a unit (``macs=3`` or ``4``) a slot takes :func:`clocks_per_slot` clocks and the
     drain is :func:`queue_drain` (none for a tile without clusters, whose swap waits only
@@ -128,6 +133,9 @@ def tile_clocks(widths, units, cluster, clusters, shadow=None, shadow_clusters=0
             widths, units, branching, macs)) if clusters else 1
         return max(1 + CULL_LATENCY + 1 + words, units + 1)
     drain = engine_drain(widths, shadow)
+    if clusters == 0 and shadow is None:
+        # no words: the PICK finds none and the swap follows (the drain has long passed)
+        return max(1 + CULL_LATENCY + 2, units + 1)
     body = 1 + CULL_LATENCY + 1 + clusters * (1 + cluster * CLOCKS_PER_SLOT) + 1 + drain + 1
     if shadow is not None:
         body += max(1 + PREP_STEPS + RayUnit.prep_settle(widths, shadow),
