@@ -14,19 +14,21 @@ from . import model
 from .errors import CremaError
 from .gateware.grid import Grid, GridTiming
 from .gateware.stream import StreamEngine
-from .gateware.streamtiming import (MAX_CLUSTERS, engine_drain, queue_drain, queue_timing,
-                                    tile_clocks)
+from .gateware.streamtiming import (MAX_CLUSTERS, MAX_FRAME_CLUSTERS, engine_drain,
+                                    queue_drain, queue_timing, tile_clocks)
+from .model.cull import frame_masks
 from .model.stream import hit_clusters, shadow_masks, stream_clocks
 from .rom import (BLOCK_WORDS, HEADER_WORDS, cull_row_words, cull_table_rows, design_tag,
                   ecpbram_clash, encode, header_field, rom_from_scene, shader_widths, whiten)
 from .gateware.shader import Shader
 from .scene import cull as scene_cull
 from .scene import quantise
+from .scene.tiles import cull_planes, tile_pixels, tile_shape
 from .spec import SLOT_WORDS, ray_directions
 from .widths import GridConfig, Widths, capacity_widths, derive_shadow_widths, derive_widths
 
 __all__ = ["Design", "design_for_scene", "rom_capacity", "CAMERA_RANGE", "STREAM_UNITS",
-           "STREAM_CLUSTER"]
+           "STREAM_CLUSTER", "FRAME_CLUSTER"]
 
 #: Camera control: the buttons move the eye by up to this share of the grid's half extent
 #: on each axis; the widths cover every such eye.
@@ -50,7 +52,11 @@ class Design:
     engine : ``"grid"`` (one nano processor per slot) or ``"stream"`` (ray units and the
         slot-table stream, :class:`~crema_hw.gateware.StreamEngine`)
     units, cluster : the streaming engine's ray units and slots per cluster (0 for a grid)
-    masks : the streaming engine's cull table (tiles x clusters), None for no culling
+    masks : which clusters each tile streams (tiles x clusters, tiles in the order of
+        :attr:`tile_order`) at the ROM's eye, None for no culling: with ``planes`` the
+        per-frame cull's (:func:`crema_hw.model.cull.frame_masks`), else the ROM's table
+    planes : the tiles' side planes of the per-frame cull on the chip
+        (:class:`~crema_hw.scene.tiles.CullPlanes`), None where the ROM holds the table
     shadow : the shadow pass's widths (:class:`~crema_hw.widths.ShadowWidths`) where the
         design casts shadows (streaming engine only), else None
     shadow_table : the shadow pass's cull (clusters x clusters,
@@ -71,6 +77,29 @@ class Design:
     masks: object = None
     shadow: object = None
     shadow_table: object = None
+    planes: object = None
+
+    @property
+    def tile_shape(self):
+        """``(tile_w, tile_h)`` of the streaming engine's tiles (strips of ``units``
+        pixels where the ROM holds the cull table)."""
+        if self.planes is not None:
+            return self.planes.tile_w, self.planes.tile_h
+        return max(1, self.units), 1
+
+    @property
+    def tile_order(self):
+        """The pixel addresses in the order the ray generator visits them (tile by tile,
+        :func:`crema_hw.scene.tiles.tile_pixels`)."""
+        return tile_pixels(self.width, self.height, *self.tile_shape).reshape(-1)
+
+    @property
+    def cull_cycles(self):
+        """Clocks of the per-frame cull on the chip (0 without): part of every frame's
+        setup, beside the slot tables'."""
+        if self.planes is None:
+            return 0
+        return self.engine_component(16).cull_cycles
 
     @property
     def shadows(self):
@@ -97,8 +126,9 @@ class Design:
         if self.engine == "stream":
             kw = {} if self.macs == 1 else {"macs": self.macs}
             return StreamEngine(self.config, units=self.units, cluster=self.cluster,
-                                masks=self.masks, tag_width=tag_width, shadow=self.shadow,
-                                shadow_table=self.shadow_table, **kw)
+                                masks=None if self.planes is not None else self.masks,
+                                tag_width=tag_width, shadow=self.shadow,
+                                shadow_table=self.shadow_table, planes=self.planes, **kw)
         return Grid(self.config, macs=self.macs, compare_bits=self.compare_bits,
                     tag_width=tag_width)
 
@@ -137,8 +167,9 @@ class Design:
         (:func:`crema_hw.model.stream.stream_clocks`)."""
         qs = self.qscene
         timing = queue_timing(self.config.widths, self.units, self.cluster, macs=self.macs)
-        return stream_clocks(qs.slots, qs.slot_ids, qs.eye, ray_directions(qs.rays),
-                             self.masks, self.units, self.cluster, timing)
+        return stream_clocks(qs.slots, qs.slot_ids, qs.eye,
+                             ray_directions(qs.rays)[self.tile_order], self.masks, self.units,
+                             self.cluster, timing)
 
     def _queued_frame_clocks(self):
         """:attr:`frame_clocks` with three MACs a unit (no shadows): each tile's count
@@ -160,7 +191,8 @@ class Design:
         if not self.shadows:
             return np.zeros((n_tiles, 1), bool)
         qs = self.qscene
-        hit = model.trace(qs.slots, qs.slot_ids, qs.eye, model.ray_directions(qs.rays))
+        hit = model.trace(qs.slots, qs.slot_ids, qs.eye,
+                          model.ray_directions(qs.rays)[self.tile_order])
         return shadow_masks(self.shadow_table, hit_clusters(hit, qs.slot_ids, self.cluster),
                             self.units)
 
@@ -217,7 +249,8 @@ class Design:
         a grid); its rows are the tiles' and (shadows) the shadow table's."""
         if self.masks is None:
             return (0, 0, 0, 0)
-        rows = cull_table_rows(*self.masks.shape, self.shadow_table is not None)
+        tiles = 0 if self.planes is not None else self.masks.shape[0]
+        rows = cull_table_rows(tiles, self.masks.shape[1], self.shadow_table is not None)
         return (rows, cull_row_words(self.masks.shape[1]), self.units, self.cluster)
 
     @property
@@ -256,6 +289,8 @@ class Design:
                     rom_whitened=True,
                     rom_swappable=not self.shadows and ecpbram_clash(whiten(self.words)) is None,
                     cull_rows=self.cull_shape[0], frame_clocks=self.frame_clocks,
+                    frame_cull=self.planes.as_dict() if self.planes is not None else None,
+                    cull_cycles=self.cull_cycles,
                     tests_per_frame=self.tests_per_frame,
                     used_tests_per_frame=self.used_tests_per_frame,
                     **({"queue_clocks": self.queue_clocks}
@@ -273,6 +308,9 @@ STREAM_UNITS = 16
 #: Slots per cluster of the streaming engine's cull table (at most this many clusters per
 #: table row: more clusters make the table wider; fewer, coarser).
 STREAM_CLUSTER = 8
+#: Slots per cluster of the per-frame cull on the chip (no table in the ROM): small
+#: clusters cull tightly, and the cull's clocks (per cluster) are part of the setup.
+FRAME_CLUSTER = 4
 
 
 def design_for_scene(fscene, *, n_slots=None, capacity=None, macs=1, compare_bits=None,
@@ -283,10 +321,12 @@ def design_for_scene(fscene, *, n_slots=None, capacity=None, macs=1, compare_bit
 
     ``engine="stream"`` builds the streaming engine with ``units`` ray units (None: the
     scene's ``[engine] units``, else :data:`STREAM_UNITS`): the slots in
-    a spatial order (:func:`crema_hw.scene.cull.cluster_order`), padded to whole clusters,
-    and the cull table of every tile for every eye of the camera box
-    (:func:`crema_hw.scene.cull.cull_masks`); a capacity design streams every cluster
-    (its scene may be replaced), as does ``cull=False``."""
+    a spatial order (:func:`crema_hw.scene.cull.cluster_order`), padded to whole clusters
+    (of :data:`FRAME_CLUSTER` slots, more where the clusters would exceed
+    :data:`~crema_hw.gateware.streamtiming.MAX_FRAME_CLUSTERS`), square tiles and the cull
+    on the chip for the eye of each frame (:class:`~crema_hw.gateware.cullunit.CullUnit`,
+    its planes from the camera); a capacity design streams every cluster (its scene may
+    be replaced), as does ``cull=False``."""
     if engine not in ("grid", "stream"):
         raise CremaError(f"engine must be 'grid' or 'stream', not {engine!r}")
     if fscene.shadows and engine != "stream":
@@ -313,9 +353,11 @@ def design_for_scene(fscene, *, n_slots=None, capacity=None, macs=1, compare_bit
         if pixels % units:
             raise CremaError(f"--units {units} does not divide the frame's {pixels} pixels")
         qs = quantise(fscene, n_slots=n_slots)
-        if cluster is None:       # a power of two, at most MAX_CLUSTERS clusters
-            cluster = STREAM_CLUSTER
-            while cluster * MAX_CLUSTERS < qs.n_slots:
+        on_chip = cull and capacity is None
+        if cluster is None:       # a power of two, at most so many clusters
+            cluster, most = ((FRAME_CLUSTER, MAX_FRAME_CLUSTERS) if on_chip
+                             else (STREAM_CLUSTER, MAX_CLUSTERS))
+            while cluster * most < qs.n_slots:
                 cluster *= 2
         if qs.n_slots % cluster:            # pad to whole clusters
             qs = quantise(fscene, n_slots=-(-qs.n_slots // cluster) * cluster)
@@ -359,16 +401,24 @@ def design_for_scene(fscene, *, n_slots=None, capacity=None, macs=1, compare_bit
         raise CremaError(f"depth shading needs g = {g} > {Shader.G_MAX}")
     config = GridConfig(qs.n_slots, widths, fscene.coord_bits, fscene.dir_bits)
     m_width, o_width = shader_widths(qs.depth_params)
-    masks, shape = None, (0, 0, 0, 0)
+    masks, shape, planes = None, (0, 0, 0, 0), None
+    rom_cull = None
     if engine == "stream":
-        # the cull table travels in the ROM; a capacity design (or cull=False) names every
-        # cluster for every tile, and a scene swapped in later brings its own table
+        # the cull is worked out on the chip every frame for the eye of the moment (the
+        # ROM holds no table); a capacity design (or cull=False) names every cluster for
+        # every tile
         n_clusters = qs.n_slots // cluster
         masks = np.ones((qs.width * qs.height // units, n_clusters), bool)
-        if capacity is None and cull:
-            lo, hi = qbox.eye_box
-            masks = scene_cull.cull_masks(qs.slots, qs.slot_ids, lo, hi, qs.rays, units, cluster)
-        shape = (masks.shape[0], cull_row_words(n_clusters), units, cluster)
+        rom_cull = masks
+        if on_chip:
+            try:
+                planes = cull_planes(qs.rays, *tile_shape(units))
+            except ValueError as exc:
+                raise CremaError(f"{fscene.source}: {exc}") from None
+            boxes = scene_cull.cluster_boxes(qs.slots, qs.slot_ids, cluster)
+            masks = frame_masks(boxes, qs.eye, planes)
+            rom_cull = np.zeros((0, n_clusters), bool)
+        shape = (rom_cull.shape[0], cull_row_words(n_clusters), units, cluster)
     table = None
     if shadow is not None:
         # the light may move within its box (clamped to it by the loader)
@@ -380,14 +430,14 @@ def design_for_scene(fscene, *, n_slots=None, capacity=None, macs=1, compare_bit
     tag = design_tag(slots=qs.n_slots, widths=widths, width=qs.width, height=qs.height,
                      frac_bits=qs.rays.frac_bits, rom_words=total, m_width=m_width,
                      o_width=o_width, cull=shape, shadow=shadow)
-    words = encode(rom_from_scene(qs, widths, tag=tag, cull=masks, units=units if masks
+    words = encode(rom_from_scene(qs, widths, tag=tag, cull=rom_cull, units=units if masks
                                   is not None else 0, cluster=cluster or 0,
                                   triangle_capacity=tri_cap, shadow_table=table), total=total)
     if engine == "grid":
         return Design(qs, config, macs, compare_bits, m_width, o_width, rng, words, tag)
     return Design(qs, config, macs, compare_bits, m_width, o_width, rng, words, tag,
                   engine="stream", units=units, cluster=cluster, masks=masks, shadow=shadow,
-                  shadow_table=table)
+                  shadow_table=table, planes=planes)
 
 
 def rom_capacity(n_slots, n_triangles, cull_words=0, dark=False):

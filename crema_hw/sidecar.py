@@ -59,6 +59,10 @@ class BuiltDesign:
     rom_whitened : bool
         The block RAMs hold the ROM whitened (``crema_hw.rom.whiten``; every build since
         the whitening; False for an older bitstream's record).
+    frame_cull : dict or None
+        The per-frame cull's tiles and side planes (``CullPlanes.as_dict``), fixed by the
+        built scene's camera: a swapped scene must give the same (None: no cull on the
+        chip).
     scene : str or None
         The scene now in the ROM (None: the one it was built with).
     scene_triangles : int or None
@@ -83,6 +87,7 @@ class BuiltDesign:
     culled: bool = False
     shadows: bool = False
     rom_whitened: bool = False
+    frame_cull: object = None
     scene: object = None
     scene_triangles: object = None
 
@@ -131,6 +136,8 @@ class BuiltDesign:
                 need = "an object of positive integers"
             elif name == "scene":
                 ok, need = v is None or isinstance(v, str), "a string"
+            elif name == "frame_cull":
+                ok, need = v is None or isinstance(v, dict), "an object"
             elif name == "engine":
                 ok, need = v in ("grid", "stream"), "'grid' or 'stream'"
             elif name in ("culled", "shadows", "rom_whitened"):

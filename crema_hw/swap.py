@@ -41,9 +41,10 @@ def fit_scene(built, scene_path):
         fs = dataclasses.replace(fs, shadows=False)
     try:
         if built.engine == "stream":
-            # the new scene's own cull table goes into the ROM with it
+            # a build with the cull on the chip culls the new scene too (for the same
+            # planes, checked below); a capacity build streams every cluster
             d = design_for_scene(fs, n_slots=built.slots, engine="stream", units=built.units,
-                                 cluster=built.cluster)
+                                 cluster=built.cluster, cull=built.frame_cull is not None)
         else:
             d = design_for_scene(fs, n_slots=built.slots, macs=built.macs_per_np)
     except CremaError as exc:
@@ -66,12 +67,19 @@ def fit_scene(built, scene_path):
                              f"design has {built.shader_widths[k]}")
     if d.qscene.rays.frac_bits != built.frac_bits:
         raise CremaError("scene's ray generator differs from the design's")
+    mine = d.planes.as_dict() if d.planes is not None else None
+    if (built.frame_cull or mine) and mine != built.frame_cull:
+        # the chip's per-frame cull tests side planes made from the built scene's camera
+        raise CremaError("scene's camera gives other cull planes than the built design's "
+                         "(the per-frame cull is made for the built camera's directions); "
+                         "build the scene instead (python -m crema_hw.build --scene SCENE)")
     cull = (0, 0, 0, 0) if built.engine != "stream" else d.cull_shape
     tag = design_tag(slots=built.slots, widths=built.widths, width=built.width,
                      height=built.height, frac_bits=built.frac_bits, rom_words=built.rom_words,
                      m_width=built.shader_widths["m"], o_width=built.shader_widths["o"],
                      cull=cull)
-    return encode(rom_from_scene(d.qscene, d.config.widths, tag=tag, cull=d.masks,
+    rom_cull = d.masks if d.planes is None else d.masks[:0]
+    return encode(rom_from_scene(d.qscene, d.config.widths, tag=tag, cull=rom_cull,
                                  units=built.units, cluster=built.cluster),
                   total=built.rom_words), d
 

@@ -77,7 +77,9 @@ class RayTracer(wiring.Component):
         qs = d.qscene
         m.submodules.grid = grid = self.grid
         m.submodules.loader = ld = self.loader
-        m.submodules.raygen = rg = RayGenerator(d.width, d.height, qs.rays.frac_bits, w.d)
+        tw, th = d.tile_shape if d.engine == "stream" else (1, 1)
+        m.submodules.raygen = rg = RayGenerator(d.width, d.height, qs.rays.frac_bits, w.d,
+                                                tile_w=tw, tile_h=th)
         # with three MACs a unit the engine takes most of the die's multipliers and the
         # shader's are placed far away: registers beside them (Shader's ``retime``)
         m.submodules.shader = sh = Shader(w.a, w.b, w.id, tag_width(d.pixels),

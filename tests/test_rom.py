@@ -199,3 +199,27 @@ def test_capacity_design_holds_ids_for_its_capacity_not_its_scene(tmp_path):
     words, fitted = fit_scene(BuiltDesign.from_design(d), big)
     assert fitted.qscene.n_triangles == 320 > 1 << (80).bit_length()
     assert len(words) == d.facts()["rom_words"] and words[2] == d.tag
+
+
+def test_a_build_that_culls_on_the_chip_takes_a_scene_of_its_camera_only(tmp_path):
+    """The per-frame cull's planes are the built camera's: a mesh seen by the same camera
+    swaps in (its ROM holds no cull rows, the tag the built loader expects); another
+    camera is refused in one line."""
+    from crema_hw.rom import header_field
+    from crema_hw.sidecar import BuiltDesign
+    from crema_hw.swap import fit_scene
+    from crema_hw.design import design_for_scene
+    built_scene = load_scene(write_scene(tmp_path, star_mesh(2), name="built", width=16,
+                                         height=8))
+    d = design_for_scene(built_scene, engine="stream", units=4)
+    assert d.planes is not None
+    built = BuiltDesign.from_json(BuiltDesign.from_design(d).to_json(), "test")
+    assert built.frame_cull == d.planes.as_dict()
+    same_camera = write_scene(tmp_path, star_mesh(2), name="same", width=16,
+                              height=8)
+    words, fitted = fit_scene(built, same_camera)
+    assert words[2] == d.tag and header_field(words, "cull_rows") == 0
+    moved = write_scene(tmp_path, star_mesh(2), name="moved", width=16, height=8,
+                        eye=(1.5, -3.0, 1.0))
+    with pytest.raises(CremaError, match="other cull planes than the built design"):
+        fit_scene(built, moved)

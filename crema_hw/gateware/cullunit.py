@@ -6,15 +6,15 @@ from amaranth.lib import wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
-from ..model.cull import index_range
+from ..scene.tiles import index_range
 from ..spec import SLOT_COORD_WORDS, SLOT_FOLD, SLOT_ID1, SLOT_ID2
 from .records import vec3
 
 __all__ = ["CullUnit", "CULL_CORNER_CLOCKS"]
 
 #: Clocks of the multiply-adds of one box corner: ``a . (X - P)`` and ``b . (X - P)``
-#: one component a clock on two multipliers.
-CULL_CORNER_CLOCKS = 3
+#: one component a clock on two multipliers, each product registered before its sum.
+CULL_CORNER_CLOCKS = 4
 
 
 class CullUnit(wiring.Component):
@@ -190,9 +190,11 @@ class CullUnit(wiring.Component):
                   for f in range(2)]
         # the divider, both sides: bound r, divisor d, sum so far, quotient, upper or lower
         r = [Signal(signed(dw), name=f"div_r{s}") for s in range(2)]
-        dv = [Signal(signed(dw), name=f"div_d{s}") for s in range(2)]
-        acc = [Signal(signed(dw), name=f"div_acc{s}") for s in range(2)]
+        dsh = [Signal(signed(dw), name=f"div_d{s}") for s in range(2)]     # d << bit
+        rem = [Signal(signed(dw), name=f"div_rem{s}") for s in range(2)]   # r - q d
         q = [Signal(Q, name=f"div_q{s}") for s in range(2)]
+        prod_a = Signal(signed(p.normal_bits + cw + 1))
+        prod_b = Signal.like(prod_a)
         upper = [Signal(name=f"div_upper{s}") for s in range(2)]
         fams = self.families
 
@@ -254,11 +256,11 @@ class CullUnit(wiring.Component):
                 else:
                     m.next = "WRITE"
             with m.State("MAC"):
-                prod_a = a_c * x_c
-                prod_b = b_c * x_c
-                with m.If(mstep == 0):
+                # component mstep's products registered; the one before summed
+                m.d.sync += [prod_a.eq(a_c * x_c), prod_b.eq(b_c * x_c)]
+                with m.If(mstep == 1):
                     m.d.sync += [alpha.eq(prod_a), beta.eq(prod_b)]
-                with m.Else():
+                with m.Elif(mstep != 0):
                     m.d.sync += [alpha.eq(alpha + prod_a), beta.eq(beta + prod_b)]
                 m.d.sync += mstep.eq(mstep + 1)
                 with m.If(mstep == CULL_CORNER_CLOCKS - 1):
@@ -272,16 +274,18 @@ class CullUnit(wiring.Component):
                     be = Mux(neg, -beta, beta)
                     up = be >= 0
                     mag = Mux(up, be, -be)
-                    m.d.sync += [upper[s].eq(up), dv[s].eq(mag), acc[s].eq(0), q[s].eq(0),
-                                 r[s].eq(Mux(up, -al + (mag << (Q - 1)),
-                                             (mag << (Q - 1)) - mag - al))]
+                    bound = Mux(up, -al + (mag << (Q - 1)), (mag << (Q - 1)) - mag - al)
+                    m.d.sync += [upper[s].eq(up), dsh[s].eq(mag << (Q - 1)), q[s].eq(0),
+                                 r[s].eq(bound), rem[s].eq(bound)]
                 m.d.sync += bit.eq(Q - 1)
                 m.next = "DIVIDE"
             with m.State("DIVIDE"):
                 for s in range(2):
-                    trial = acc[s] + (dv[s] << bit)
-                    with m.If(trial < r[s]):
-                        m.d.sync += [acc[s].eq(trial), q[s].bit_select(bit, 1).eq(1)]
+                    # q d + (d << bit) < r  <=>  (d << bit) < r - q d
+                    with m.If(dsh[s] < rem[s]):
+                        m.d.sync += [rem[s].eq(rem[s] - dsh[s]),
+                                     q[s].bit_select(bit, 1).eq(1)]
+                    m.d.sync += dsh[s].eq(dsh[s] >> 1)
                 m.d.sync += bit.eq(bit - 1)
                 with m.If(bit == 0):
                     m.next = "FOLD"

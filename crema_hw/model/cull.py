@@ -22,13 +22,10 @@ order) over the rest is the same (tested against the unculled trace).
 
 import numpy as np
 
+from ..scene.tiles import index_range
+
 __all__ = ["largest_below", "box_terms", "exclusion_intervals", "line_masks", "frame_masks",
            "index_range"]
-
-
-def index_range(bits):
-    """``(k_lo, k_hi)`` of signed ``bits``-bit plane indices."""
-    return -(1 << (bits - 1)), (1 << (bits - 1)) - 1
 
 
 def largest_below(r, beta, bits):

@@ -24,7 +24,7 @@ import numpy as np
 from ..spec import ray_directions
 
 __all__ = ["tile_shape", "tile_pixels", "CullPlanes", "cull_planes", "PLANE_MARGINS",
-           "NORMAL_BITS"]
+           "NORMAL_BITS", "index_range"]
 
 #: Pixel margins tried for a family's planes, nearest first.
 PLANE_MARGINS = (1, 2, 4, 8, 16, 64, 256)
@@ -131,15 +131,29 @@ class CullPlanes:
         return (most + 1).bit_length() + 1
 
     @property
+    def index_range(self):
+        """``(k_lo, k_hi)``: the plane indices :attr:`index_bits` can name."""
+        return index_range(self.index_bits)
+
+    @property
     def normal_bits(self):
         """Signed bits of the largest component of ``a`` and ``b`` of both families."""
         most = max(abs(int(v)) for v in self.row_a + self.row_b + self.col_a + self.col_b)
         return max(2, most.bit_length() + 1)
 
     def as_dict(self):
+        """Every field (JSON types) and the derived widths."""
         return {"tile_w": self.tile_w, "tile_h": self.tile_h, "shift": self.shift,
+                "row_a": list(self.row_a), "row_b": list(self.row_b),
+                "col_a": list(self.col_a), "col_b": list(self.col_b),
+                "row_sign": self.row_sign, "col_sign": self.col_sign,
                 "row_margin": self.row_margin, "col_margin": self.col_margin,
                 "index_bits": self.index_bits, "normal_bits": self.normal_bits}
+
+
+def index_range(bits):
+    """``(k_lo, k_hi)`` of signed ``bits``-bit plane indices."""
+    return -(1 << (bits - 1)), (1 << (bits - 1)) - 1
 
 
 def _cross(u, v):
