@@ -49,6 +49,12 @@ def fit_scene(built, scene_path):
             d = design_for_scene(fs, n_slots=built.slots, macs=built.macs_per_np)
     except CremaError as exc:
         raise CremaError(f"scene does not fit the built design: {exc}") from None
+    mine = d.planes.as_dict() if d.planes is not None else None
+    if (built.frame_cull or mine) and mine != built.frame_cull:
+        # the chip's per-frame cull tests side planes made from the built scene's camera
+        raise CremaError("scene's camera gives other cull planes than the built design's "
+                         "(the per-frame cull is made for the built camera's directions); "
+                         "build the scene instead (python -m crema_hw.build --scene SCENE)")
     wider = {k: (v, built.widths[k]) for k, v in d.config.widths.as_dict().items()
              if v > built.widths[k]}
     if wider:
@@ -67,12 +73,6 @@ def fit_scene(built, scene_path):
                              f"design has {built.shader_widths[k]}")
     if d.qscene.rays.frac_bits != built.frac_bits:
         raise CremaError("scene's ray generator differs from the design's")
-    mine = d.planes.as_dict() if d.planes is not None else None
-    if (built.frame_cull or mine) and mine != built.frame_cull:
-        # the chip's per-frame cull tests side planes made from the built scene's camera
-        raise CremaError("scene's camera gives other cull planes than the built design's "
-                         "(the per-frame cull is made for the built camera's directions); "
-                         "build the scene instead (python -m crema_hw.build --scene SCENE)")
     cull = (0, 0, 0, 0) if built.engine != "stream" else d.cull_shape
     tag = design_tag(slots=built.slots, widths=built.widths, width=built.width,
                      height=built.height, frac_bits=built.frac_bits, rom_words=built.rom_words,
