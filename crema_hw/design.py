@@ -12,6 +12,7 @@ import numpy as np
 
 from . import model
 from .errors import CremaError
+from .gateware.cullunit import CullUnit
 from .gateware.grid import Grid, GridTiming
 from .gateware.stream import StreamEngine
 from .gateware.streamtiming import (MAX_CLUSTERS, MAX_FRAME_CLUSTERS, engine_drain,
@@ -99,7 +100,7 @@ class Design:
         setup, beside the slot tables'."""
         if self.planes is None:
             return 0
-        return self.engine_component(16).cull_cycles
+        return CullUnit.cycles_for(self.planes, self.config.n_slots // self.cluster)
 
     @property
     def shadows(self):

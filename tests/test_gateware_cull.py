@@ -90,4 +90,4 @@ def test_cull_unit_equals_its_twin(units, cluster):
         want = frame_masks(boxes, eye, planes)
         assert 0 < want.sum() < want.size          # the cull leaves some out, keeps some
         assert (masks == want).all()
-        assert cycles == dut.cycles
+        assert cycles == dut.cycles == CullUnit.cycles_for(planes, len(slots) // cluster)

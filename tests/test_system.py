@@ -160,10 +160,10 @@ def test_cxxrtl_stream_engine_frame_cycles(tmp_path, macs):
     design = design_for_scene(fs, engine="stream", units=16, macs=macs)
     res, want = check_frame(design, "cxxrtl", mode=capture_mode(64, 32))
     assert (want.ids >= 0).sum() >= 200
-    from crema_hw.gateware.setup import SlotSetup
     frame = res["stats"]["frame_cycles"]
-    budget = design.frame_clocks + SlotSetup.cycles_for(design.config.n_slots)
-    load = RayTracer(design).loader.load_cycles
+    rt = RayTracer(design)
+    budget = design.frame_clocks + rt.grid.setup_cycles      # the slot setup, the cull beside it
+    load = rt.loader.load_cycles
     if macs == 1:
         assert 0.95 * budget < frame - load <= budget
     else:

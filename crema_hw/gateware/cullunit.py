@@ -118,6 +118,15 @@ class CullUnit(wiring.Component):
         return (1 + self.n_clusters * self.cluster_clocks + 1
                 + self.lines * (self.n_clusters + 1) + 1)
 
+    @staticmethod
+    def cycles_for(planes, n_clusters):
+        """:attr:`cycles` without building the unit."""
+        families = sum(planes.family(f)[3] is not None for f in (0, 1))
+        corner = CULL_CORNER_CLOCKS + 1 + planes.index_bits + 1
+        cluster = 2 + 8 * families * corner + 1
+        lines = planes.tile_rows + planes.tile_cols
+        return 1 + n_clusters * cluster + 1 + lines * (n_clusters + 1) + 1
+
     def elaborate(self, platform):
         m = Module()
         p, N, C, cw = self.planes, self.n_clusters, self.cluster, self.coord_width

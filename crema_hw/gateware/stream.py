@@ -223,8 +223,7 @@ class StreamEngine(wiring.Component):
     @property
     def cull_cycles(self):
         """(cull on the chip) Clocks of the per-frame cull (:attr:`CullUnit.cycles`)."""
-        return CullUnit(self.planes, self.n_clusters, self.cluster,
-                        self.config.widths.coord).cycles
+        return CullUnit.cycles_for(self.planes, self.n_clusters)
 
     @property
     def vert_width(self):
