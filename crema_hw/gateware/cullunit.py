@@ -233,14 +233,15 @@ class CullUnit(wiring.Component):
         rd_last = Signal()
         rd_line = Signal.like(line)
         sr = Signal(N)
-        m.submodules.rows = rows = Memory(shape=N, depth=max(1, p.tile_rows), init=[])
-        m.submodules.cols = cols = Memory(shape=N, depth=max(1, p.tile_cols), init=[])
+        # (at least two rows: the address signals name two)
+        m.submodules.rows = rows = Memory(shape=N, depth=max(2, p.tile_rows), init=[])
+        m.submodules.cols = cols = Memory(shape=N, depth=max(2, p.tile_cols), init=[])
         r_wr, c_wr = rows.write_port(), cols.write_port()
         r_rd, c_rd = rows.read_port(), cols.read_port()
         m.d.comb += [r_rd.addr.eq(self.tile_row), c_rd.addr.eq(self.tile_col)]
         m.d.sync += self.row.eq(r_rd.data & c_rd.data)
 
-        m.d.comb += b_rd.addr.eq(cl)
+        m.d.comb += b_rd.addr.eq(Mux(cl < N, cl, 0))       # (cl = N: every cluster done)
         with m.FSM(name="cull"):
             with m.State("IDLE"):
                 with m.If(self.start):
@@ -329,7 +330,7 @@ class CullUnit(wiring.Component):
                 m.next = "BOX"
             with m.State("LINES"):
                 # one cluster a clock; its interval read; the bit a clock later
-                m.d.comb += i_rd.addr.eq(lcl)
+                m.d.comb += i_rd.addr.eq(Mux(lcl < N, lcl, 0))
                 m.d.sync += [rd_valid.eq(lcl < N), rd_last.eq(lcl == N - 1), rd_line.eq(line)]
                 with m.If(lcl < N):
                     m.d.sync += lcl.eq(lcl + 1)

@@ -341,7 +341,8 @@ class StreamEngine(wiring.Component):
                     with m.If(rays.payload.tag == 0):
                         m.d.sync += [n_row.eq(0), n_col.eq(0)]
                     with m.Elif(n_col == cols - 1):
-                        m.d.sync += [n_row.eq(n_row + 1), n_col.eq(0)]
+                        last_row = n_row == self.planes.tile_rows - 1
+                        m.d.sync += [n_row.eq(Mux(last_row, 0, n_row + 1)), n_col.eq(0)]
                     with m.Else():
                         m.d.sync += n_col.eq(n_col + 1)
                 else:
