@@ -10,11 +10,16 @@ from ..scene.tiles import index_range
 from ..spec import SLOT_COORD_WORDS, SLOT_FOLD, SLOT_ID1, SLOT_ID2
 from .records import vec3
 
-__all__ = ["CullUnit", "CULL_CORNER_CLOCKS"]
+__all__ = ["CullUnit", "CULL_CORNER_CLOCKS", "CULL_PREP_CLOCKS"]
 
 #: Clocks of the multiply-adds of one box corner: ``a . (X - P)`` and ``b . (X - P)``
-#: one component a clock on two multipliers, each product registered before its sum.
-CULL_CORNER_CLOCKS = 4
+#: one component a clock on two multipliers, the operands registered before the multiply
+#: and the products before their sum (three stages: a clock for each component, two to
+#: drain).
+CULL_CORNER_CLOCKS = 5
+
+#: Clocks of the divider's set-up for a corner: the side's signs, then its bound.
+CULL_PREP_CLOCKS = 2
 
 
 class CullUnit(wiring.Component):
@@ -97,7 +102,7 @@ class CullUnit(wiring.Component):
     def corner_clocks(self):
         """Clocks a box corner of one family takes: the multiply-adds, the divider's
         set-up, the quotient's bits, one to fold the bounds in."""
-        return CULL_CORNER_CLOCKS + 1 + self.index_bits + 1
+        return CULL_CORNER_CLOCKS + CULL_PREP_CLOCKS + self.index_bits + 1
 
     @property
     def cluster_clocks(self):
@@ -122,7 +127,7 @@ class CullUnit(wiring.Component):
     def cycles_for(planes, n_clusters):
         """:attr:`cycles` without building the unit."""
         families = sum(planes.family(f)[3] is not None for f in (0, 1))
-        corner = CULL_CORNER_CLOCKS + 1 + planes.index_bits + 1
+        corner = CULL_CORNER_CLOCKS + CULL_PREP_CLOCKS + planes.index_bits + 1
         cluster = 2 + 8 * families * corner + 1
         lines = planes.tile_rows + planes.tile_cols
         return 1 + n_clusters * cluster + 1 + lines * (n_clusters + 1) + 1
@@ -204,18 +209,25 @@ class CullUnit(wiring.Component):
         q = [Signal(Q, name=f"div_q{s}") for s in range(2)]
         prod_a = Signal(signed(p.normal_bits + cw + 1))
         prod_b = Signal.like(prod_a)
+        a_r = Signal(signed(p.normal_bits))
+        b_r = Signal(signed(p.normal_bits))
+        x_r = Signal(signed(cw + 1))
+        al_r = [Signal(signed(tw + 1), name=f"div_alpha{s}") for s in range(2)]
+        mag_r = [Signal(signed(tw + 1), name=f"div_beta{s}") for s in range(2)]
         upper = [Signal(name=f"div_upper{s}") for s in range(2)]
         fams = self.families
 
         a_c = Signal(signed(p.normal_bits))
         b_c = Signal(signed(p.normal_bits))
         x_c = Signal(signed(cw + 1))
-        with m.Switch(Cat(mstep, fam)):
+        with m.Switch(fam):
             for f in (0, 1):
                 a, b, _, _, _, _ = p.family(f)
-                for c in range(3):
-                    with m.Case(c | (f << 2)):
-                        m.d.comb += [a_c.eq(int(a[c])), b_c.eq(int(b[c]))]
+                with m.Case(f):
+                    with m.Switch(mstep):
+                        for c in range(3):
+                            with m.Case(c):
+                                m.d.comb += [a_c.eq(int(a[c])), b_c.eq(int(b[c]))]
         with m.Switch(mstep):
             for c in range(3):
                 with m.Case(c):
@@ -266,26 +278,31 @@ class CullUnit(wiring.Component):
                 else:
                     m.next = "WRITE"
             with m.State("MAC"):
-                # component mstep's products registered; the one before summed
-                m.d.sync += [prod_a.eq(a_c * x_c), prod_b.eq(b_c * x_c)]
-                with m.If(mstep == 1):
+                # component mstep's operands registered, the one before multiplied, the
+                # one before that summed
+                m.d.sync += [a_r.eq(a_c), b_r.eq(b_c), x_r.eq(x_c),
+                             prod_a.eq(a_r * x_r), prod_b.eq(b_r * x_r)]
+                with m.If(mstep == 2):
                     m.d.sync += [alpha.eq(prod_a), beta.eq(prod_b)]
-                with m.Elif(mstep != 0):
+                with m.Elif(mstep > 2):
                     m.d.sync += [alpha.eq(alpha + prod_a), beta.eq(beta + prod_b)]
                 m.d.sync += mstep.eq(mstep + 1)
                 with m.If(mstep == CULL_CORNER_CLOCKS - 1):
                     m.d.sync += mstep.eq(0)
-                    m.next = "PREP"
-            with m.State("PREP"):
+                    m.next = "SIGN"
+            with m.State("SIGN"):
                 # side 0 with the family's sign, side 1 with the other
                 for s in range(2):
                     neg = sign_s ^ s
-                    al = Mux(neg, -alpha, alpha)
                     be = Mux(neg, -beta, beta)
-                    up = be >= 0
-                    mag = Mux(up, be, -be)
-                    bound = Mux(up, -al + (mag << (Q - 1)), (mag << (Q - 1)) - mag - al)
-                    m.d.sync += [upper[s].eq(up), dsh[s].eq(mag << (Q - 1)), q[s].eq(0),
+                    m.d.sync += [al_r[s].eq(Mux(neg, -alpha, alpha)), upper[s].eq(be >= 0),
+                                 mag_r[s].eq(Mux(be >= 0, be, -be))]
+                m.next = "PREP"
+            with m.State("PREP"):
+                for s in range(2):
+                    mag, al = mag_r[s], al_r[s]
+                    bound = Mux(upper[s], -al + (mag << (Q - 1)), (mag << (Q - 1)) - mag - al)
+                    m.d.sync += [dsh[s].eq(mag << (Q - 1)), q[s].eq(0),
                                  r[s].eq(bound), rem[s].eq(bound)]
                 m.d.sync += bit.eq(Q - 1)
                 m.next = "DIVIDE"
