@@ -100,7 +100,7 @@ def gigatest(unit, compare, mhz=GOAL_MHZ, goal=GOAL_TESTS_PER_S, variant=VARIANT
 
 def compare_demand(design):
     """How often a unit's eq. 3 compare is needed, in the golden model's stream order
-    (:func:`crema_hw.model.stream.trace_stream`'s, the design's own cull table, the ROM's
+    (:func:`crema_hw.model.stream.trace_stream`'s, the design's cull at the ROM's
     eye, the primary pass): of the ray-slot pairs a frame streams, those with a candidate
     (a hit) and those whose candidate meets a running nearest hit already held (only these
     need the products; a first hit is simply kept). A counterpart of the shared compare's
@@ -110,7 +110,7 @@ def compare_demand(design):
     slots, ids = qs.slots, np.asarray(qs.slot_ids, np.int64)
     e, a = frame_setup(slots, qs.eye)
     fold = slot_folds(slots)
-    dirs = tile_directions(ray_directions(qs.rays), design.units)
+    dirs = tile_directions(ray_directions(qs.rays)[design.tile_order], design.units)
     masks = design.masks
     pairs = hits = compares = 0
     limbs = plan_limbs(w.a, w.b, CLOCKS_PER_SLOT)

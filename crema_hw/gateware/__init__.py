@@ -20,6 +20,7 @@ module           class                                          golden twin (cre
 ``rayunit``      :class:`RayUnit`, ``fan_out``                  stream.stream_reduce
 ``stream``       :class:`StreamEngine`                          stream.trace_stream,
                                                                 stream.cull_masks
+``cullunit``     :class:`CullUnit` (per-frame cull, each eye)   cull.frame_masks
 ``shader``       :class:`Shader`                                shade, pack_pixel
 ``framebuffer``  :class:`FrameBuffer`                           (frame of pack_pixel words)
 ``video``        :class:`VideoPipeline`, :class:`VGATiming`,    tmds_encode, pattern_pixel,
@@ -42,12 +43,13 @@ from .selector import Selector, SelectorTree
 from .grid import Grid, GridTiming
 from .setup import SlotSetup
 from .rayunit import RayUnit
+from .cullunit import CullUnit
 from .stream import StreamEngine
 from .shader import Shader
 from .framebuffer import FrameBuffer
 from .video import FrameBufferReader, VideoPipeline
 
 __all__ = ["hit_layout", "MAC", "SceneROM", "SceneLoader", "RayGenerator", "NanoProcessor", "Selector",
-           "SlotSetup", "RayUnit", "StreamEngine",
+           "SlotSetup", "RayUnit", "StreamEngine", "CullUnit",
            "SelectorTree", "Grid", "GridTiming", "Shader", "FrameBuffer", "FrameBufferReader",
            "VideoPipeline"]

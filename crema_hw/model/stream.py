@@ -1,17 +1,19 @@
 """Golden twins of the streaming engine (:class:`crema_hw.gateware.StreamEngine`): the
 spatial order of the slots, the tiles' culling masks, and the engine's order of work.
 
-The engine keeps one ray per ray unit: a *tile* is ``units`` consecutive rays in raster
-order (tile ``n`` holds the pixels ``n * units .. n * units + units - 1``). For each tile
+The engine keeps one ray per ray unit: a *tile* is ``units`` consecutive rays in the ray
+generator's order (square blocks of pixels, :func:`crema_hw.scene.tiles.tile_pixels`;
+strips of ``units`` pixels of a row where the ROM holds the cull table), so the rays ``d``
+these functions take are in that order. For each tile
 the slot tables of the *clusters* (``cluster`` consecutive slots in a spatial order) that
 the tile's mask names stream past every unit; each unit folds the candidates into its
 running nearest hit with eq. 3, one slot after another.
 
-Culling changes no pixel (:func:`cull_masks`; the shadow pass's :func:`shadow_table` and
+Culling changes no pixel (the per-frame cull's twin :func:`crema_hw.model.cull.frame_masks`,
+the ROM table's :func:`cull_masks`; the shadow pass's :func:`shadow_table` and
 :func:`shadow_masks`): a cluster is left out of a tile only when a
-plane through the eye proves that no ray of the tile can meet any of its triangles, for
-every eye of the design's eye box, in exact integer arithmetic on the quantised directions
-themselves (truncation included). The nearest hit under eq. 3 with the id tie-break is a
+plane through the eye proves that no ray of the tile can meet any of its triangles, in
+exact integer arithmetic on the quantised directions themselves (truncation included). The nearest hit under eq. 3 with the id tie-break is a
 total order, so a subset of the slots that still holds every slot a ray can hit gives the
 same nearest hit, in any order (:func:`trace_stream` equals :func:`crema_hw.model.trace`,
 tested on random scenes and eyes).

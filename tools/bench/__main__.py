@@ -41,7 +41,7 @@ def stream_note(recs, sw, crossover):
     unheld = [r["triangles"] for r in sw if r.get("stream_fmax_mhz") is None
               and r.get("stream_slots") is not None]
     return ("`stream_rays_per_s` (modeled, no board): the streaming engine on each scene's own "
-            "design, its clocks a frame from the scene's own cull table "
+            "design, its clocks a frame from the per-frame cull at the scene's eye "
             "(`Design.frame_clocks`, checked against CXXRTL frames), at the fmax nextpnr "
             "reported for the build that holds it: the fewest slots of at least the "
             "scene's among the streaming builds recorded at this netlist: " + used + ". "

@@ -88,7 +88,7 @@ def speed_accuracy(scenes, records, quick, stream=None):
     ``stream``: the streaming engine's current build records
     (:func:`~tools.bench.records.stream_records`): each scene also gets a row for the
     streaming engine of ``crema_hw.design.STREAM_UNITS`` units (the build's default) at the default precision, its clocks a
-    frame from its own cull table, charted at the fmax of the record whose design holds the
+    frame from the per-frame cull at its eye, charted at the fmax of the record whose design holds the
     scene (:func:`~tools.bench.records.stream_holding`), or with no speed."""
     configs = SA_CONFIGS
     if quick:
@@ -169,7 +169,7 @@ def stream_clock(stream, d, fits):
 
 def stream_modeled(fs, stream):
     """The streaming engine's modeled rays/s on a scene: the design's frame clocks (its
-    cull table, ``Design.frame_clocks``) at the fmax of the build record that holds the
+    per-frame cull at the scene's eye, ``Design.frame_clocks``) at the fmax of the build record that holds the
     design (:func:`stream_clock`; none, no speed), and whether the design fits the
     LFE5U-85F (``crema_hw.resources``)."""
     d = design_for_scene(fs, engine="stream", units=STREAM_UNITS)
