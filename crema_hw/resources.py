@@ -144,6 +144,11 @@ THREE_MAC_UNIT_LUT = 300
 #: the first four-MAC build.
 FOUR_MAC_UNIT_LUT = 370
 SHADOW_UNIT_LUT = 100
+#: LUTs of the per-frame cull (:class:`~crema_hw.gateware.cullunit.CullUnit`: the box
+#: accumulators, its two multipliers' sums, the two dividers, the interval bounds and the
+#: line bits). Fitted, rounded up, to the first default build with it: 29,450 LUTs
+#: against 25,989 before, less the cluster-count terms of the 73 more clusters.
+CULL_LUT_FIXED = 3100
 
 
 def stream_memories(design):
@@ -156,11 +161,19 @@ def stream_memories(design):
     t = 2 if design.shadow is not None else 1      # the light's tables beside the eye's
     s = design.config.n_slots
     vert = max(w.coord, w.id + 1, 2)
-    # the cull table's rows: the tiles' masks, then (shadows) the shadow table's
-    rows = 1 if design.masks is None else design.masks.shape[0]
+    # the cull table's rows: the tiles' masks (none with the cull on the chip), then
+    # (shadows) the shadow table's
+    clusters = s // design.cluster
+    planes = getattr(design, "planes", None)
+    rows = 1 if design.masks is None or planes is not None else design.masks.shape[0]
     if design.shadow_table is not None:
         rows += design.shadow_table.shape[0]
-    clusters = s // design.cluster
+    cull = 0
+    if planes is not None:      # the per-frame cull: boxes, intervals, line memories
+        cull = (ebr_blocks(clusters, 6 * w.coord + 1)
+                + ebr_blocks(clusters, 8 * (planes.index_bits + 1) + 1)
+                + ebr_blocks(max(2, planes.tile_rows), clusters)
+                + ebr_blocks(max(2, planes.tile_cols), clusters))
     # with shadows, the cluster of every triangle id (t2c)
     t2c = (ebr_blocks(1 << w.id, max(1, (clusters - 1).bit_length()))
            if design.shadow is not None else 0)
@@ -172,7 +185,7 @@ def stream_memories(design):
         etab = ebr_blocks(t * s * SLOT_STRIDE, uw.e)
     return (ebr_blocks(s * SLOT_STRIDE, vert) + etab
             + ebr_blocks(t * s, meta_layout(uw).size)
-            + ebr_blocks(rows, clusters) + t2c)
+            + ebr_blocks(rows, clusters) + t2c + cull)
 
 
 def unit_multipliers(design):
@@ -203,7 +216,11 @@ def stream_multipliers(design):
     the setup unit's MAC, the shader's two."""
     uw = unit_widths(design.config.widths, design.shadow)
     setup = multiplier_tiles(max(uw.xp, uw.e) + 1, uw.xp)
-    return design.units * unit_multipliers(design) + setup + shader_multipliers(design)
+    planes = getattr(design, "planes", None)
+    cull = (2 * multiplier_tiles(planes.normal_bits, design.config.widths.coord + 1)
+            if planes is not None else 0)
+    return (design.units * unit_multipliers(design) + setup + shader_multipliers(design)
+            + cull)
 
 
 def unit_luts(design):
@@ -224,6 +241,8 @@ def stream_estimate(design):
            + design.units * unit_luts(design))
     if design.shadow is not None:
         lut += SHADOW_LUT_FIXED
+    if getattr(design, "planes", None) is not None:
+        lut += CULL_LUT_FIXED
     ebr = _ebr(len(design.words), design.width * design.height) + stream_memories(design)
     return {"lut": int(lut), "dsp": stream_multipliers(design), "ebr": ebr}
 
