@@ -26,8 +26,11 @@ E4_STRIDE = 4
 MAX_CLUSTERS = 128
 
 #: Clusters the per-frame cull (:class:`~crema_hw.gateware.cullunit.CullUnit`) takes at
-#: most: the width of its line memories and of the stream's pending mask.
-MAX_FRAME_CLUSTERS = 512
+#: most: the width of its line memories and of the stream's pending mask. Each line
+#: memory takes a block RAM per 36 clusters (its rows are few), so 512 clusters of 4
+#: slots (the 4,000-triangle knot) would need 215 of the 85F's 208; 256 clusters of 8
+#: take 194.
+MAX_FRAME_CLUSTERS = 256
 
 #: Register stages between the stream's control and the bus's fan-out tree: the source
 #: word is registered beside the control, so that the control's decisions (the swap, the
