@@ -193,3 +193,28 @@ def test_a_camera_whose_rays_no_plane_holds_culls_nothing():
     got = trace_stream(slots, ids, np.zeros(3, np.int64), d[pix], masks, 2, 1)
     _same(model.Hit(*(np.asarray(f)[np.argsort(pix)] for f in got)),
           model.trace(slots, ids, np.zeros(3, np.int64), d))
+
+
+def test_a_stream_design_culls_on_the_chip_and_its_rom_holds_no_tile_rows(tmp_path):
+    """A streaming design of a scene: square tiles, clusters of four, the masks its clocks
+    are counted from are the twin's at the ROM's eye, and the ROM's cull table holds no tile
+    rows (only, with shadows, the shadow table's). A capacity design streams every cluster
+    from a full table, and a scene too wide for whole tiles is refused in one line."""
+    import pytest
+    from crema_hw.design import FRAME_CLUSTER, design_for_scene
+    from crema_hw.errors import CremaError
+    from crema_hw.rom import header_field
+    fs = load_scene(write_scene(tmp_path, star_mesh(1), width=32, height=16, name="d"))
+    d = design_for_scene(fs, engine="stream", units=16)
+    assert d.planes is not None and d.tile_shape == (4, 4) and d.cluster == FRAME_CLUSTER
+    qs = d.qscene
+    want = frame_masks(cluster_boxes(qs.slots, qs.slot_ids, d.cluster), qs.eye, d.planes)
+    assert (d.masks == want).all() and 0 < d.masks.mean() < 0.5
+    assert header_field(d.words, "cull_rows") == 0 and d.cull_shape[0] == 0
+    assert sorted(d.tile_order) == list(range(d.pixels))
+    cap = design_for_scene(fs, engine="stream", units=16, capacity=(64, 12, 12))
+    assert cap.planes is None and cap.masks.all()
+    assert header_field(cap.words, "cull_rows") == cap.masks.shape[0]
+    odd = load_scene(write_scene(tmp_path, star_mesh(1), width=34, height=16, name="odd"))
+    with pytest.raises(CremaError, match="not a whole number of 4x4 tiles"):
+        design_for_scene(odd, engine="stream", units=16)
