@@ -10,7 +10,7 @@ from ..scene.tiles import index_range
 from ..spec import SLOT_COORD_WORDS, SLOT_FOLD, SLOT_ID1, SLOT_ID2
 from .records import vec3
 
-__all__ = ["CullUnit", "CULL_CORNER_CLOCKS", "CULL_PREP_CLOCKS"]
+__all__ = ["CullUnit", "CULL_CORNER_CLOCKS", "CULL_PREP_CLOCKS", "LINE_STAGES"]
 
 #: Clocks of the multiply-adds of one box corner: ``a . (X - P)`` and ``b . (X - P)``
 #: one component a clock on two multipliers, the operands registered before the multiply
@@ -20,6 +20,10 @@ CULL_CORNER_CLOCKS = 5
 
 #: Clocks of the divider's set-up for a corner: the side's signs, then its bound.
 CULL_PREP_CLOCKS = 2
+
+#: Stages after a cluster's interval read until its line is written: the read registered,
+#: the bit shifted in, the line memory written from the shift register.
+LINE_STAGES = 3
 
 
 class CullUnit(wiring.Component):
@@ -118,10 +122,10 @@ class CullUnit(wiring.Component):
     @property
     def cycles(self):
         """Clocks from ``start`` until ``busy`` falls: the start, the intervals of every
-        cluster and the check that none is left, then every line (one cluster a clock and
-        the last read's latency), and the last clock."""
-        return (1 + self.n_clusters * self.cluster_clocks + 1
-                + self.lines * (self.n_clusters + 1) + 1)
+        cluster and the check that none is left, then every line (one cluster a clock,
+        lines back to back), the last line's way through :data:`LINE_STAGES`, and the last
+        clock."""
+        return self.cycles_for(self.planes, self.n_clusters)
 
     @staticmethod
     def cycles_for(planes, n_clusters):
@@ -130,7 +134,7 @@ class CullUnit(wiring.Component):
         corner = CULL_CORNER_CLOCKS + CULL_PREP_CLOCKS + planes.index_bits + 1
         cluster = 2 + 8 * families * corner + 1
         lines = planes.tile_rows + planes.tile_cols
-        return 1 + n_clusters * cluster + 1 + lines * (n_clusters + 1) + 1
+        return 1 + n_clusters * cluster + 1 + lines * n_clusters + LINE_STAGES + 1
 
     def elaborate(self, platform):
         m = Module()
@@ -241,9 +245,8 @@ class CullUnit(wiring.Component):
         # lines
         line = Signal(range(max(2, self.lines)))
         lcl = Signal(range(N + 1))
-        rd_valid = Signal()
-        rd_last = Signal()
-        rd_line = Signal.like(line)
+        s0_valid, s0_last = Signal(), Signal()
+        flush = Signal(range(LINE_STAGES))
         sr = Signal(N)
         # (at least two rows: the address signals name two)
         m.submodules.rows = rows = Memory(shape=N, depth=max(2, p.tile_rows), init=[])
@@ -346,47 +349,67 @@ class CullUnit(wiring.Component):
                 m.d.sync += cl.eq(cl + 1)
                 m.next = "BOX"
             with m.State("LINES"):
-                # one cluster a clock; its interval read; the bit a clock later
-                m.d.comb += i_rd.addr.eq(Mux(lcl < N, lcl, 0))
-                m.d.sync += [rd_valid.eq(lcl < N), rd_last.eq(lcl == N - 1), rd_line.eq(line)]
-                with m.If(lcl < N):
-                    m.d.sync += lcl.eq(lcl + 1)
-                with m.If(rd_last):
+                # one cluster a clock, line after line without a gap: the interval read
+                # (stage 0), registered with the line's plane indices (1), the bit shifted
+                # in (2), the line written from the shift register (3)
+                m.d.comb += [i_rd.addr.eq(Mux(lcl < N, lcl, 0)), s0_valid.eq(1),
+                             s0_last.eq(lcl == N - 1)]
+                m.d.sync += lcl.eq(lcl + 1)
+                with m.If(lcl == N - 1):
                     m.d.sync += lcl.eq(0)
                     with m.If(line == self.lines - 1):
-                        m.next = "DONE"
+                        m.d.sync += flush.eq(0)
+                        m.next = "FLUSH"
                     with m.Else():
                         m.d.sync += line.eq(line + 1)
+            with m.State("FLUSH"):            # the last line's way through the stages
+                m.d.sync += flush.eq(flush + 1)
+                with m.If(flush == LINE_STAGES - 1):
+                    m.next = "DONE"
             with m.State("DONE"):
                 m.d.sync += self.busy.eq(0)
                 m.next = "IDLE"
 
-        # the bit of the interval read last clock, for line ``rd_line``
-        ivd = i_rd.data
-        keep = Signal()
-        is_col = rd_line >= p.tile_rows
-        ln = Signal(range(max(2, self.lines)))
-        m.d.comb += ln.eq(Mux(is_col, rd_line - p.tile_rows, rd_line))
-        outside = []
+        # stage 1: the interval read at stage 0 arrives; it is registered beside the line's
+        # side (row or column), its index in its family and its planes' indices
+        s1_valid, s1_last = Signal(), Signal()
+        s1_line = Signal.like(line)
+        m.d.sync += [s1_valid.eq(s0_valid), s1_last.eq(s0_last), s1_line.eq(line)]
+        s2_valid, s2_last, s2_col = Signal(), Signal(), Signal()
+        s2_ln = Signal(range(max(2, self.lines)))
+        ivd = Signal.like(i_rd.data)
+        is_col = s1_line >= p.tile_rows
+        ln = Mux(is_col, s1_line - p.tile_rows, s1_line)
+        m.d.sync += [s2_valid.eq(s1_valid), s2_last.eq(s1_last), s2_col.eq(is_col),
+                     s2_ln.eq(ln), ivd.eq(i_rd.data)]
+        ks = []
         for f in (0, 1):
             _, _, _, margin, span, _ = p.family(f)
             mg = margin or 0
             k0 = Signal(kq, name=f"line_k0_f{f}")
             k1 = Signal(kq, name=f"line_k1_f{f}")
-            m.d.comb += [k0.eq(ln * span - mg), k1.eq(ln * span + span - 1 + mg)]
+            m.d.sync += [k0.eq(ln * span - mg), k1.eq(ln * span + span - 1 + mg)]
+            ks.append((k0, k1))
+        # stage 2: the bit "keeps the cluster", shifted in
+        keep = Signal()
+        outside = []
+        for f in (0, 1):
             ex = []
-            for s, k in ((0, k0), (1, k1)):
+            for s, k in zip((0, 1), ks[f]):
                 lo = ivd[((f * 2 + s) * 2) * (Q + 1):((f * 2 + s) * 2 + 1) * (Q + 1)].as_signed()
                 hi = ivd[((f * 2 + s) * 2 + 1) * (Q + 1):((f * 2 + s) * 2 + 2) * (Q + 1)].as_signed()
                 ex.append((lo <= k) & (k <= hi))
             outside.append(ex[0] | ex[1])
-        m.d.comb += keep.eq(ivd[8 * (Q + 1)] & ~Mux(is_col, outside[1], outside[0]))
-        new_sr = Cat(sr[1:], keep) if N > 1 else keep
-        with m.If(rd_valid):
-            m.d.sync += sr.eq(new_sr)
-        with m.If(rd_valid & rd_last):
-            with m.If(is_col):
-                m.d.comb += [c_wr.en.eq(1), c_wr.addr.eq(ln), c_wr.data.eq(new_sr)]
+        m.d.comb += keep.eq(ivd[8 * (Q + 1)] & ~Mux(s2_col, outside[1], outside[0]))
+        with m.If(s2_valid):
+            m.d.sync += sr.eq(Cat(sr[1:], keep) if N > 1 else keep)
+        # stage 3: a line's last bit went in: its row of the line memory, from the register
+        s3_write, s3_col = Signal(), Signal()
+        s3_ln = Signal.like(s2_ln)
+        m.d.sync += [s3_write.eq(s2_valid & s2_last), s3_col.eq(s2_col), s3_ln.eq(s2_ln)]
+        with m.If(s3_write):
+            with m.If(s3_col):
+                m.d.comb += [c_wr.en.eq(1), c_wr.addr.eq(s3_ln), c_wr.data.eq(sr)]
             with m.Else():
-                m.d.comb += [r_wr.en.eq(1), r_wr.addr.eq(ln), r_wr.data.eq(new_sr)]
+                m.d.comb += [r_wr.en.eq(1), r_wr.addr.eq(s3_ln), r_wr.data.eq(sr)]
         return m
