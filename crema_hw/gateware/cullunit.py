@@ -10,7 +10,7 @@ from ..scene.tiles import index_range
 from ..spec import SLOT_COORD_WORDS, SLOT_FOLD, SLOT_ID1, SLOT_ID2
 from .records import vec3
 
-__all__ = ["CullUnit", "CULL_CORNER_CLOCKS", "CULL_PREP_CLOCKS", "LINE_STAGES"]
+__all__ = ["CullUnit", "CULL_CORNER_CLOCKS", "CULL_PREP_CLOCKS", "CULL_FOLD_CLOCKS", "LINE_STAGES"]
 
 #: Clocks of the multiply-adds of one box corner: ``a . (X - P)`` and ``b . (X - P)``
 #: one component a clock on two multipliers, the operands registered before the multiply
@@ -20,6 +20,10 @@ CULL_CORNER_CLOCKS = 5
 
 #: Clocks of the divider's set-up for a corner: the side's signs, then its bound.
 CULL_PREP_CLOCKS = 2
+
+#: Clocks of folding a corner's bounds into its intervals: the bound on ``k``, then the
+#: compare with the interval so far.
+CULL_FOLD_CLOCKS = 2
 
 #: Stages after a cluster's interval read until its line is written: the read registered,
 #: the bit shifted in, the line memory written from the shift register.
@@ -105,8 +109,8 @@ class CullUnit(wiring.Component):
     @property
     def corner_clocks(self):
         """Clocks a box corner of one family takes: the multiply-adds, the divider's
-        set-up, the quotient's bits, one to fold the bounds in."""
-        return CULL_CORNER_CLOCKS + CULL_PREP_CLOCKS + self.index_bits + 1
+        set-up, the quotient's bits, the bounds and their fold into the intervals."""
+        return CULL_CORNER_CLOCKS + CULL_PREP_CLOCKS + self.index_bits + CULL_FOLD_CLOCKS
 
     @property
     def cluster_clocks(self):
@@ -131,7 +135,7 @@ class CullUnit(wiring.Component):
     def cycles_for(planes, n_clusters):
         """:attr:`cycles` without building the unit."""
         families = sum(planes.family(f)[3] is not None for f in (0, 1))
-        corner = CULL_CORNER_CLOCKS + CULL_PREP_CLOCKS + planes.index_bits + 1
+        corner = CULL_CORNER_CLOCKS + CULL_PREP_CLOCKS + planes.index_bits + CULL_FOLD_CLOCKS
         cluster = 2 + 8 * families * corner + 1
         lines = planes.tile_rows + planes.tile_cols
         return 1 + n_clusters * cluster + 1 + lines * n_clusters + LINE_STAGES + 1
@@ -216,6 +220,8 @@ class CullUnit(wiring.Component):
         a_r = Signal(signed(p.normal_bits))
         b_r = Signal(signed(p.normal_bits))
         x_r = Signal(signed(cw + 1))
+        none_r = [Signal(name=f"div_none{s}") for s in range(2)]
+        cand = [Signal(kq, name=f"div_bound{s}") for s in range(2)]
         al_r = [Signal(signed(tw + 1), name=f"div_alpha{s}") for s in range(2)]
         mag_r = [Signal(signed(tw + 1), name=f"div_beta{s}") for s in range(2)]
         upper = [Signal(name=f"div_upper{s}") for s in range(2)]
@@ -316,23 +322,26 @@ class CullUnit(wiring.Component):
                         m.d.sync += [rem[s].eq(rem[s] - dsh[s]),
                                      q[s].bit_select(bit, 1).eq(1)]
                     m.d.sync += dsh[s].eq(dsh[s] >> 1)
+                    m.d.sync += none_r[s].eq(r[s] <= 0)      # (r is steady meanwhile)
                 m.d.sync += bit.eq(bit - 1)
                 with m.If(bit == 0):
-                    m.next = "FOLD"
-            with m.State("FOLD"):
+                    m.next = "BOUND"
+            with m.State("BOUND"):         # each side's bound on k, registered
+                for s in range(2):
+                    qq = Mux(none_r[s], -1, q[s])
+                    m.d.sync += cand[s].eq(Mux(upper[s], k_lo + qq, k_hi - qq))
+                m.next = "FOLD"
+            with m.State("FOLD"):          # ... folded into the side's interval
                 for f in fams:
                     with m.If(fam == f):
                         for s in range(2):
                             lo, hi = bounds[f][2 * s], bounds[f][2 * s + 1]
-                            none = r[s] <= 0
-                            qq = Signal(kq, name=f"fold_q{s}_f{f}")
-                            m.d.comb += qq.eq(Mux(none, -1, q[s]))
                             with m.If(upper[s]):
-                                with m.If(k_lo + qq < hi):
-                                    m.d.sync += hi.eq(k_lo + qq)
+                                with m.If(cand[s] < hi):
+                                    m.d.sync += hi.eq(cand[s])
                             with m.Else():
-                                with m.If(k_hi - qq > lo):
-                                    m.d.sync += lo.eq(k_hi - qq)
+                                with m.If(cand[s] > lo):
+                                    m.d.sync += lo.eq(cand[s])
                 m.d.sync += corner.eq(corner + 1)
                 m.next = "MAC"
                 with m.If(corner == 7):
