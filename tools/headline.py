@@ -27,6 +27,7 @@ BUILDS = (
     ("default-build.json", "default build: the knot on a ground, shadows"),
     ("shadow-build.json", "the same on 16 ray units"),
     ("stream-1152.json", "knot alone, 16 units"),
+    ("stream-1152-u16m4.json", "knot alone, 16 four-MAC units"),
     ("stream-1152-u32m4.json", "knot alone, 32 four-MAC units"),
     ("stream-4000.json", "4,000-triangle knot, 16 units"),
 )
