@@ -55,27 +55,31 @@ def test_pysim_stream_engine_culled_frame(tmp_path):
 @pytest.mark.slow
 @pytest.mark.parametrize("subdivisions,cluster", [(0, None), (1, 1)])
 def test_stream_engine_takes_its_cull_table_from_the_rom(tmp_path, subdivisions, cluster):
-    """The ROM's cull table, not the one the engine was built with, decides what streams:
-    a ROM whose table names no cluster (same design tag) gives an empty frame; an engine
-    built with every bit set and a ROM with the culled table (rows of one word, and of two
-    with 40 clusters) gives the model's frame in fewer clocks."""
+    """Where the ROM holds the cull table (a design without the cull on the chip: a
+    capacity build, or ``cull=False``), the ROM's table, not the one the engine was built
+    with, decides what streams: a ROM whose table names no cluster (same design tag) gives
+    an empty frame; an engine built with every bit set and a ROM with a culled table (the
+    strips' table for the ROM's eye; rows of one word, and of two with 40 clusters) gives
+    the model's frame in fewer clocks."""
+    from crema_hw.model.stream import cull_masks
     from crema_hw.rom import decode, encode
     fs = load_scene(write_scene(tmp_path, star_mesh(4, subdivisions=subdivisions), width=16,
                                 height=8))
-    design = design_for_scene(fs, engine="stream", units=8, cluster=cluster)
-    assert not design.masks.all()
+    design = design_for_scene(fs, engine="stream", units=8, cluster=cluster, cull=False)
+    assert design.planes is None and design.masks.all()
+    qs = design.qscene
+    culled = cull_masks(qs.slots, qs.slot_ids, qs.eye, qs.eye, qs.rays, 8, design.cluster)
+    assert not culled.all()
     rom = decode(design.words)
     rom.cull = np.zeros_like(rom.cull)
     empty = dataclasses.replace(design, words=encode(rom, total=len(design.words)))
     res = simulate(empty, engine="pysim")
     assert (res["pixels"] == res["pixels"][0, 0]).all()
     assert (model.render(design.qscene).ids >= 0).any()
-    ones = np.ones_like(design.masks)
-    res, _ = check_frame(dataclasses.replace(design, masks=ones), "pysim")
-    rom.cull = ones
-    res_all = simulate(dataclasses.replace(design, masks=ones,
-                                           words=encode(rom, total=len(design.words))),
-                       engine="pysim")
+    rom.cull = culled
+    res, _ = check_frame(dataclasses.replace(design, words=encode(rom, total=len(design.words))),
+                         "pysim")
+    res_all = simulate(design, engine="pysim")
     assert res["stats"]["frame_cycles"] < res_all["stats"]["frame_cycles"]
 
 
