@@ -2,6 +2,7 @@
 option ranges and the fit check for every build knob. One line, a non-zero exit, no
 traceback and nothing written, for every bad input."""
 
+import dataclasses
 import argparse
 import os
 import re
@@ -462,7 +463,8 @@ def test_multiplier_estimate_equals_the_stream_build_records():
     """The fit check's multipliers of a streaming-engine design (one MAC or three a unit,
     shadows or none) equal what nextpnr placed, for every scene-built stream record. (A
     capacity design's worst-case widths are estimated three short: 56 of the 59 of
-    ``capacity-1536.json``; the fit check's LUT budget leaves room for that.)"""
+    ``capacity-1536.json``; the fit check's LUT budget leaves room for that.) A record
+    measured before the cull on the chip is estimated without its multipliers."""
     import glob
     import json
     from crema_hw.resources import stream_multipliers
@@ -474,6 +476,9 @@ def test_multiplier_estimate_equals_the_stream_build_records():
                 and "crema_hw.build" in rec.get("command", "")):
             continue
         design = _record_design(rec["command"])
+        if rec.get("frame_cull") is None:
+            # measured before the cull on the chip (or without it): no CullUnit then
+            design = dataclasses.replace(design, planes=None)
         if "--slots" in rec["command"]:
             assert stream_multipliers(design) == rec["utilisation"]["dsp"]["used"] - 3
             continue
