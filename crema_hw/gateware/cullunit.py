@@ -30,6 +30,18 @@ CULL_FOLD_CLOCKS = 2
 LINE_STAGES = 3
 
 
+def _corner_clocks(planes):
+    return CULL_CORNER_CLOCKS + CULL_PREP_CLOCKS + planes.index_bits + CULL_FOLD_CLOCKS
+
+
+def _cluster_clocks(planes):
+    return 2 + 8 * len(planes.families) * _corner_clocks(planes) + 1
+
+
+def _lines(planes):
+    return planes.tile_rows + planes.tile_cols
+
+
 class CullUnit(wiring.Component):
     """Per frame, for the eye ``P``: each cluster's interval of plane indices per family
     and side whose plane has its box strictly outside, then per tile row and tile column
@@ -103,42 +115,39 @@ class CullUnit(wiring.Component):
 
     @property
     def families(self):
-        """The families with planes (a family without a margin culls nothing)."""
-        return [f for f in (0, 1) if self.planes.family(f)[3] is not None]
+        """The families with planes (:attr:`CullPlanes.families`)."""
+        return self.planes.families
 
     @property
     def corner_clocks(self):
         """Clocks a box corner of one family takes: the multiply-adds, the divider's
         set-up, the quotient's bits, the bounds and their fold into the intervals."""
-        return CULL_CORNER_CLOCKS + CULL_PREP_CLOCKS + self.index_bits + CULL_FOLD_CLOCKS
+        return _corner_clocks(self.planes)
 
     @property
     def cluster_clocks(self):
         """Clocks of one cluster's intervals: the box's read and latch, eight corners per
         family, the interval write."""
-        return 2 + 8 * len(self.families) * self.corner_clocks + 1
+        return _cluster_clocks(self.planes)
 
     @property
     def lines(self):
         """Tile rows, then tile columns: the line memories' rows."""
-        return self.planes.tile_rows + self.planes.tile_cols
+        return _lines(self.planes)
 
     @property
     def cycles(self):
-        """Clocks from ``start`` until ``busy`` falls: the start, the intervals of every
-        cluster and the check that none is left, then every line (one cluster a clock,
-        lines back to back), the last line's way through :data:`LINE_STAGES`, and the last
-        clock."""
+        """Clocks from ``start`` until ``busy`` falls (:meth:`cycles_for`)."""
         return self.cycles_for(self.planes, self.n_clusters)
 
     @staticmethod
     def cycles_for(planes, n_clusters):
-        """:attr:`cycles` without building the unit."""
-        families = sum(planes.family(f)[3] is not None for f in (0, 1))
-        corner = CULL_CORNER_CLOCKS + CULL_PREP_CLOCKS + planes.index_bits + CULL_FOLD_CLOCKS
-        cluster = 2 + 8 * families * corner + 1
-        lines = planes.tile_rows + planes.tile_cols
-        return 1 + n_clusters * cluster + 1 + lines * n_clusters + LINE_STAGES + 1
+        """:attr:`cycles` without building the unit: the start, the intervals of every
+        cluster and the check that none is left, then every line (one cluster a clock,
+        lines back to back), the last line's way through :data:`LINE_STAGES`, and the last
+        clock."""
+        return (1 + n_clusters * _cluster_clocks(planes) + 1 + _lines(planes) * n_clusters
+                + LINE_STAGES + 1)
 
     def elaborate(self, platform):
         m = Module()
@@ -393,21 +402,19 @@ class CullUnit(wiring.Component):
                      s2_ln.eq(ln), ivd.eq(i_rd.data)]
         ks = []
         for f in (0, 1):
-            _, _, _, margin, span, _ = p.family(f)
-            mg = margin or 0
-            k0 = Signal(kq, name=f"line_k0_f{f}")
-            k1 = Signal(kq, name=f"line_k1_f{f}")
-            m.d.sync += [k0.eq(ln * span - mg), k1.eq(ln * span + span - 1 + mg)]
-            ks.append((k0, k1))
-        # stage 2: the bit "keeps the cluster", shifted in
+            k = [Signal(kq, name=f"line_k{side}_f{f}") for side in (0, 1)]
+            m.d.sync += [k[side].eq(p.plane_index(f, side, ln)) for side in (0, 1)]
+            ks.append(k)
+        # stage 2: the bit "keeps the cluster", shifted in; the interval memory's word is
+        # the WRITE state's Cat of ``bounds``: (family, side, lo then hi), then ``used``
+
+        def bound(f, s, e):
+            i = (f * 2 + s) * 2 + e
+            return ivd[i * (Q + 1):(i + 1) * (Q + 1)].as_signed()
         keep = Signal()
         outside = []
         for f in (0, 1):
-            ex = []
-            for s, k in zip((0, 1), ks[f]):
-                lo = ivd[((f * 2 + s) * 2) * (Q + 1):((f * 2 + s) * 2 + 1) * (Q + 1)].as_signed()
-                hi = ivd[((f * 2 + s) * 2 + 1) * (Q + 1):((f * 2 + s) * 2 + 2) * (Q + 1)].as_signed()
-                ex.append((lo <= k) & (k <= hi))
+            ex = [(bound(f, s, 0) <= k) & (k <= bound(f, s, 1)) for s, k in zip((0, 1), ks[f])]
             outside.append(ex[0] | ex[1])
         m.d.comb += keep.eq(ivd[8 * (Q + 1)] & ~Mux(s2_col, outside[1], outside[0]))
         with m.If(s2_valid):

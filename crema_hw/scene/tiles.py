@@ -131,9 +131,10 @@ class CullPlanes:
         return (most + 1).bit_length() + 1
 
     @property
-    def index_range(self):
-        """``(k_lo, k_hi)``: the plane indices :attr:`index_bits` can name."""
-        return index_range(self.index_bits)
+    def families(self):
+        """The families with planes, 0 (rows) and 1 (columns); a family without a
+        margin culls nothing."""
+        return [f for f in (0, 1) if self.family(f)[3] is not None]
 
     @property
     def normal_bits(self):
