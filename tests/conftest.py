@@ -72,6 +72,22 @@ def box_on_plane(size=1.0, ground=2.0, lift=0.0):
     return trimesh.util.concatenate([box, plane])
 
 
+# A camera whose truncation puts rays exactly on their tile's upper plane: G(x, 0) =
+# (-32 + 16 x, 160, 17) truncates (>> 4) to (x - 2, 10, 1) = G(x, -1) / 16, and the plane
+# through the eye and row -1 (margin 1), -y + 10 z = 0, holds G(x, -1).
+ON_PLANE_BASIS = dict(d0=(-32, 160, 17), du=(16, 0, 0), dv=(0, 0, 1), frac_bits=4, width=8)
+
+
+def slot_touching_the_plane(h, v, w):
+    """One slot (and its ids) holding one triangle through the point ``h`` of the plane
+    ``-y + 10 z = 0``: an edge ``+- (v0, 10 v1, v1)`` in the plane and a third vertex
+    ``w1`` units behind it."""
+    edge = np.array([v[0], 10 * v[1], v[1]])
+    third = np.array([w[0], 10 * w[2] + w[1], w[2]])
+    tri = (h - edge, h + edge, h + third)
+    return (np.array([list(tri) + [tri[2]]], np.int64), np.array([[0, -1]], np.int64))
+
+
 def fits(values, width):
     """Every value (any integer dtype, Python integers included) holds in ``width``
     signed bits."""

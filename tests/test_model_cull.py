@@ -17,7 +17,7 @@ from crema_hw.scene import load_scene, quantise
 from crema_hw.scene.cull import cluster_boxes, cluster_order
 from crema_hw.scene.records import RayBasis
 from crema_hw.scene.tiles import cull_planes, tile_pixels, tile_shape
-from conftest import star_mesh, write_scene
+from conftest import ON_PLANE_BASIS, slot_touching_the_plane, star_mesh, write_scene
 
 
 @functools.lru_cache(maxsize=None)
@@ -110,11 +110,9 @@ def test_intervals_are_exactly_the_indices_a_brute_force_excludes(box, eye, ab):
                 assert brute == (a <= k <= b), (f, side, k)
 
 
-# A camera whose truncation puts every ray exactly on its upper plane: G(x, 0) =
-# (-32 + 16 x, 160, 17) truncates (>> 4) to (x - 2, 10, 1) = G(x, -1) / 16 (one row: a
+# The camera of ON_PLANE_BASIS, one row high: every ray lies on its upper plane (a
 # family's margin holds for every row of the frame, and more rows would truncate alike).
-ON_PLANE = RayBasis(d0=(-32, 160, 17), du=(16, 0, 0), dv=(0, 0, 1), frac_bits=4, width=8,
-                    height=1)
+ON_PLANE = RayBasis(**ON_PLANE_BASIS, height=1)
 
 
 @settings(max_examples=60, deadline=None)
@@ -130,13 +128,7 @@ def test_a_ray_on_a_tile_plane_hits_what_touches_the_plane(x0, t, v, w):
     k = planes.plane_index(0, 0, 0)
     n = [a + k * b for a, b in zip(planes.row_a, planes.row_b)]
     assert (d.astype(object) @ np.array(n, dtype=object) == 0).all()
-    h = t * d[x0]
-    a, c = v
-    edge = np.array([a, 10 * c, c])
-    third = np.array([w[0], 10 * w[2] + w[1], w[2]])
-    tri = (h - edge, h + edge, h + third)
-    slots = np.array([list(tri) + [tri[2]]], np.int64)
-    ids = np.array([[0, -1]], np.int64)
+    slots, ids = slot_touching_the_plane(t * d[x0], v, w)
     eye = np.zeros(3, np.int64)
     want = model.trace(slots, ids, eye, d)
     assume(want.valid[x0])

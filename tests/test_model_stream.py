@@ -17,7 +17,7 @@ from crema_hw.model.stream import (cluster_boxes, cluster_order, cull_masks, hit
                                    trace_shadows_stream, trace_stream)
 from crema_hw.scene import load_scene, quantise
 from crema_hw.scene.records import RayBasis
-from conftest import star_mesh, write_scene
+from conftest import ON_PLANE_BASIS, slot_touching_the_plane, star_mesh, write_scene
 
 
 @functools.lru_cache(maxsize=None)
@@ -139,11 +139,8 @@ def test_a_triangle_touching_a_tile_plane_is_kept_and_one_beyond_it_is_left_out(
               model.trace(slots, ids, np.zeros(3, np.int64), d))
 
 
-# A camera whose truncation puts every ray of tile 0 exactly on that tile's upper plane:
-# G(x, 0) = (-32 + 16 x, 160, 17) truncates (>> 4) to (x - 2, 10, 1) = G(x, -1) / 16, and
-# the plane through the eye and row -1 (margin 1) holds G(x, -1).
-ON_PLANE = RayBasis(d0=(-32, 160, 17), du=(16, 0, 0), dv=(0, 0, 1), frac_bits=4, width=8,
-                    height=4)
+# The camera of ON_PLANE_BASIS: every ray of tile 0 lies on that tile's upper plane.
+ON_PLANE = RayBasis(**ON_PLANE_BASIS, height=4)
 
 
 @settings(max_examples=60, deadline=None)
@@ -157,13 +154,7 @@ def test_a_ray_on_a_tile_plane_hits_what_touches_the_plane(x0, t, v, w):
     planes = tile_planes(ON_PLANE, 4)[0]
     d = model.ray_directions(ON_PLANE)
     assert any((d[:4].astype(object) @ n == 0).all() for n in planes)
-    h = t * d[x0]                                    # a point on ray x0, on the plane
-    a, c = v
-    edge = np.array([a, 10 * c, c])                  # in the plane -y + 10 z = 0
-    third = np.array([w[0], 10 * w[2] + w[1], w[2]])  # -y + 10 z = -w1 < 0: behind it
-    tri = (h - edge, h + edge, h + third)
-    slots = np.array([list(tri) + [tri[2]]], np.int64)
-    ids = np.array([[0, -1]], np.int64)
+    slots, ids = slot_touching_the_plane(t * d[x0], v, w)   # through a point of ray x0
     eye = np.zeros(3, np.int64)
     want = model.trace(slots, ids, eye, d)
     assume(want.valid[x0])                           # not parallel, not degenerate
