@@ -28,8 +28,8 @@ from .scene.tiles import cull_planes, tile_pixels, tile_shape
 from .spec import SLOT_WORDS, ray_directions
 from .widths import GridConfig, Widths, capacity_widths, derive_shadow_widths, derive_widths
 
-__all__ = ["Design", "design_for_scene", "rom_capacity", "CAMERA_RANGE", "STREAM_UNITS",
-           "STREAM_CLUSTER", "FRAME_CLUSTER"]
+__all__ = ["Design", "design_for_scene", "rom_capacity", "rom_masks", "CAMERA_RANGE",
+           "STREAM_UNITS", "STREAM_CLUSTER", "FRAME_CLUSTER"]
 
 #: Camera control: the buttons move the eye by up to this share of the grid's half extent
 #: on each axis; the widths cover every such eye.
@@ -93,6 +93,11 @@ class Design:
         """The pixel addresses in the order the ray generator visits them (tile by tile,
         :func:`crema_hw.scene.tiles.tile_pixels`)."""
         return tile_pixels(self.width, self.height, *self.tile_shape).reshape(-1)
+
+    @property
+    def rom_masks(self):
+        """The tile rows of the cull table in the ROM (:func:`rom_masks`)."""
+        return rom_masks(self.masks, self.planes)
 
     @property
     def cull_cycles(self):
@@ -250,8 +255,8 @@ class Design:
         a grid); its rows are the tiles' and (shadows) the shadow table's."""
         if self.masks is None:
             return (0, 0, 0, 0)
-        tiles = 0 if self.planes is not None else self.masks.shape[0]
-        rows = cull_table_rows(tiles, self.masks.shape[1], self.shadow_table is not None)
+        rows = cull_table_rows(self.rom_masks.shape[0], self.masks.shape[1],
+                               self.shadow_table is not None)
         return (rows, cull_row_words(self.masks.shape[1]), self.units, self.cluster)
 
     @property
@@ -298,6 +303,12 @@ class Design:
                        if self.engine == "stream" and self.macs != 1 else {}),
                     widths=self.config.widths.as_dict(), eye_range=self.eye_range,
                     shader_widths={"m": self.m_width, "o": self.o_width})
+
+
+def rom_masks(masks, planes):
+    """The tile rows of a streaming design's cull table in its ROM: its masks, or none
+    where the cull is worked out on the chip (``planes``)."""
+    return masks if planes is None else masks[:0]
 
 
 def _widest(a, b):
@@ -410,7 +421,6 @@ def design_for_scene(fscene, *, n_slots=None, capacity=None, macs=1, compare_bit
         # every tile
         n_clusters = qs.n_slots // cluster
         masks = np.ones((qs.width * qs.height // units, n_clusters), bool)
-        rom_cull = masks
         if on_chip:
             try:
                 planes = cull_planes(qs.rays, *tile_shape(units))
@@ -418,7 +428,7 @@ def design_for_scene(fscene, *, n_slots=None, capacity=None, macs=1, compare_bit
                 raise CremaError(f"{fscene.source}: {exc}") from None
             boxes = scene_cull.cluster_boxes(qs.slots, qs.slot_ids, cluster)
             masks = frame_masks(boxes, qs.eye, planes)
-            rom_cull = np.zeros((0, n_clusters), bool)
+        rom_cull = rom_masks(masks, planes)
         shape = (rom_cull.shape[0], cull_row_words(n_clusters), units, cluster)
     table = None
     if shadow is not None:

@@ -78,8 +78,7 @@ def fit_scene(built, scene_path):
                      height=built.height, frac_bits=built.frac_bits, rom_words=built.rom_words,
                      m_width=built.shader_widths["m"], o_width=built.shader_widths["o"],
                      cull=cull)
-    rom_cull = d.masks if d.planes is None else d.masks[:0]
-    return encode(rom_from_scene(d.qscene, d.config.widths, tag=tag, cull=rom_cull,
+    return encode(rom_from_scene(d.qscene, d.config.widths, tag=tag, cull=d.rom_masks,
                                  units=built.units, cluster=built.cluster),
                   total=built.rom_words), d
 
