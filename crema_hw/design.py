@@ -4,6 +4,7 @@ the engine and its size, the ROM image and its tables) and the choice of it
 simulated frame dumps (``sim.frame``) and the measuring tools. The design's facts (clocks
 of a frame, tests a frame, widths) are what its records' modeled figures come from."""
 
+import collections
 import dataclasses
 import functools
 from dataclasses import dataclass
@@ -18,7 +19,8 @@ from .gateware.stream import StreamEngine
 from .gateware.streamtiming import (MAX_CLUSTERS, MAX_FRAME_CLUSTERS, engine_drain,
                                     queue_drain, queue_timing, tile_clocks)
 from .model.cull import frame_masks
-from .model.stream import hit_clusters, shadow_masks, stream_clocks
+from .model.shadowcull import hit_offsets, tile_offsets, tile_shadow_masks
+from .model.stream import stream_clocks
 from .rom import (BLOCK_WORDS, HEADER_WORDS, cull_row_words, cull_table_rows, design_tag,
                   ecpbram_clash, encode, header_field, rom_from_scene, shader_widths, whiten)
 from .gateware.shader import Shader
@@ -60,8 +62,6 @@ class Design:
         (:class:`~crema_hw.scene.tiles.CullPlanes`), None where the ROM holds the table
     shadow : the shadow pass's widths (:class:`~crema_hw.widths.ShadowWidths`) where the
         design casts shadows (streaming engine only), else None
-    shadow_table : the shadow pass's cull (clusters x clusters,
-        :func:`crema_hw.scene.cull.shadow_table` for the light box), None without shadows
     """
     qscene: object
     config: GridConfig
@@ -77,7 +77,6 @@ class Design:
     cluster: int = 0
     masks: object = None
     shadow: object = None
-    shadow_table: object = None
     planes: object = None
 
     @property
@@ -134,7 +133,7 @@ class Design:
             return StreamEngine(self.config, units=self.units, cluster=self.cluster,
                                 masks=None if self.planes is not None else self.masks,
                                 tag_width=tag_width, shadow=self.shadow,
-                                shadow_table=self.shadow_table, planes=self.planes, **kw)
+                                planes=self.planes, **kw)
         return Grid(self.config, macs=self.macs, compare_bits=self.compare_bits,
                     tag_width=tag_width)
 
@@ -150,20 +149,24 @@ class Design:
         """:attr:`frame_clocks` of a frame with or without its shadow pass (the board's
         toggle); the same for a design that casts no shadows. The shadow pass of a tile
         streams the clusters of its shadow mask, which depends on what the tile's rays hit:
-        they are those of the ROM's eye and light (:attr:`shadow_clusters`)."""
+        they are those of the ROM's eye and light (:attr:`shadow_clusters`; a tile
+        without a hit skips its shadow cull's sweep, :attr:`shadow_tile_hits`)."""
         if self.engine != "stream":
             return self.pixels * self.clocks_per_ray
         if self.macs != 1:
             return self._queued_frame_clocks()
         w = self.config.widths
         prim = self.masks.sum(axis=1)
-        shade = (self.shadow_clusters if shadows and self.shadows
-                 else np.zeros(len(prim), np.int64))
-        pairs, counts = np.unique(np.stack([prim, shade], axis=1), axis=0,
-                                  return_counts=True)
-        return (int(sum(int(n) * tile_clocks(w, self.units, self.cluster, int(c), self.shadow,
-                                             int(sc))
-                        for (c, sc), n in zip(pairs, counts)))
+        n_clusters = self.config.n_slots // self.cluster
+        if shadows and self.shadows:      # each tile's named clusters (their order counts)
+            kinds = collections.Counter(
+                (int(c), bool(h), tuple(np.flatnonzero(row)))
+                for c, h, row in zip(prim, self.shadow_tile_hits, self.shadow_cluster_masks))
+        else:
+            kinds = collections.Counter((int(c), False, None) for c in prim)
+        return (int(sum(n * tile_clocks(w, self.units, self.cluster, c, self.shadow, named,
+                                        n_clusters=n_clusters, shadow_hit=h)
+                        for (c, h, named), n in kinds.items()))
                 + engine_drain(w, self.shadow) + self.units)
 
     @functools.cached_property
@@ -189,18 +192,31 @@ class Design:
                 + self.queue_clocks + queue_drain(w, self.units, macs=self.macs) + self.units)
 
     @functools.cached_property
-    def shadow_cluster_masks(self):
-        """Which clusters each tile's shadow pass streams for the ROM's eye and light: the
-        :func:`~crema_hw.model.stream.shadow_masks` of the model's primary hits (none
-        without shadows)."""
-        n_tiles = self.pixels // max(1, self.units)
-        if not self.shadows:
-            return np.zeros((n_tiles, 1), bool)
+    def _shadow_cull(self):
+        """(shadows) The per-tile shadow cull at the ROM's eye and light: the model's
+        primary hits, their hit-point boxes, each tile's box and the clusters whose box
+        meets its hull with the light (:mod:`crema_hw.model.shadowcull`)."""
         qs = self.qscene
-        hit = model.trace(qs.slots, qs.slot_ids, qs.eye,
-                          model.ray_directions(qs.rays)[self.tile_order])
-        return shadow_masks(self.shadow_table, hit_clusters(hit, qs.slot_ids, self.cluster),
-                            self.units)
+        d = model.ray_directions(qs.rays)[self.tile_order]
+        hit = model.trace(qs.slots, qs.slot_ids, qs.eye, d)
+        ds = model.shadow_directions(hit, d, qs.eye, qs.light)
+        lo = hit_offsets(ds, hit.b, hit.valid, self.shadow.offset)
+        h_lo, h_hi, tile_hit = tile_offsets(lo, hit.valid, self.units)
+        boxes = scene_cull.cluster_boxes(qs.slots, qs.slot_ids, self.cluster)
+        return tile_shadow_masks(boxes, qs.light, h_lo, h_hi, tile_hit), tile_hit
+
+    @property
+    def shadow_cluster_masks(self):
+        """Which clusters each tile's shadow pass streams for the ROM's eye and light
+        (:func:`~crema_hw.model.shadowcull.tile_shadow_masks`; none without shadows)."""
+        if not self.shadows:
+            return np.zeros((self.pixels // max(1, self.units), 1), bool)
+        return self._shadow_cull[0]
+
+    @property
+    def shadow_tile_hits(self):
+        """(shadows) Which tiles have a hit, at the ROM's eye."""
+        return self._shadow_cull[1]
 
     @property
     def shadow_clusters(self):
@@ -255,8 +271,7 @@ class Design:
         a grid); its rows are the tiles' and (shadows) the shadow table's."""
         if self.masks is None:
             return (0, 0, 0, 0)
-        rows = cull_table_rows(self.rom_masks.shape[0], self.masks.shape[1],
-                               self.shadow_table is not None)
+        rows = cull_table_rows(self.rom_masks.shape[0], self.masks.shape[1], False)
         return (rows, cull_row_words(self.masks.shape[1]), self.units, self.cluster)
 
     @property
@@ -430,12 +445,9 @@ def design_for_scene(fscene, *, n_slots=None, capacity=None, macs=1, compare_bit
             masks = frame_masks(boxes, qs.eye, planes)
         rom_cull = rom_masks(masks, planes)
         shape = (rom_cull.shape[0], cull_row_words(n_clusters), units, cluster)
-    table = None
-    if shadow is not None:
-        # the light may move within its box (clamped to it by the loader)
-        table = scene_cull.shadow_table(qs.slots, qs.slot_ids, cluster, *qs.light_box) if cull else \
-            np.ones((n_clusters, n_clusters), bool)
-        shape = (cull_table_rows(shape[0], n_clusters, True), *shape[1:])
+    if shadow is not None and planes is None:
+        raise CremaError(f"{fscene.source}: a design that casts shadows culls on the chip "
+                         f"(its shadow cull reads the per-frame cull's cluster boxes)")
     tri_cap = max(qs.n_triangles, 2 * qs.n_slots)
     total = rom_capacity(qs.n_slots, tri_cap, shape[0] * shape[1], dark=qs.shadows)
     tag = design_tag(slots=qs.n_slots, widths=widths, width=qs.width, height=qs.height,
@@ -443,12 +455,12 @@ def design_for_scene(fscene, *, n_slots=None, capacity=None, macs=1, compare_bit
                      o_width=o_width, cull=shape, shadow=shadow)
     words = encode(rom_from_scene(qs, widths, tag=tag, cull=rom_cull, units=units if masks
                                   is not None else 0, cluster=cluster or 0,
-                                  triangle_capacity=tri_cap, shadow_table=table), total=total)
+                                  triangle_capacity=tri_cap), total=total)
     if engine == "grid":
         return Design(qs, config, macs, compare_bits, m_width, o_width, rng, words, tag)
     return Design(qs, config, macs, compare_bits, m_width, o_width, rng, words, tag,
                   engine="stream", units=units, cluster=cluster, masks=masks, shadow=shadow,
-                  shadow_table=table, planes=planes)
+                  planes=planes)
 
 
 def rom_capacity(n_slots, n_triangles, cull_words=0, dark=False):

@@ -19,6 +19,7 @@ from .gateware.streamtiming import E4_STRIDE, E_COLUMN_STRIDE
 from .gateware.mac import MAC
 from .gateware.rayunit import CLOCKS_PER_SLOT, RayUnit
 from .gateware.selector import plan_limbs
+from .gateware.shadowcull import ShadowCull
 
 __all__ = ["estimate", "check_fits", "largest_fit"]
 
@@ -149,34 +150,34 @@ SHADOW_UNIT_LUT = 100
 #: line bits). Fitted, rounded up, to the first default build with it: 29,450 LUTs
 #: against 25,989 before, less the cluster-count terms of the 73 more clusters.
 CULL_LUT_FIXED = 3100
+#: LUTs of the shadow cull (:class:`~crema_hw.gateware.shadowcull.ShadowCull`: the tile
+#: box's fold, the nine pair units' operand multiplexers and compares, the mask): an
+#: estimate from its parts before its first build.
+SHADOW_CULL_LUT = 1200
+#: LUTs per bit of a ray unit's hit-point divider (its trial subtraction and the
+#: remainder's multiplexer), three a unit: an estimate before the first build.
+DIVIDER_LUT_PER_BIT = 2
 
 
 def stream_memories(design):
     """Block RAMs of the streaming engine's tables: vertices, edge terms, slot metadata,
-    the cull table (with the shadow table's rows) and, with shadows, the triangle-to-cluster
-    table. Each is counted in the best of the DP16KD modes (:func:`~crema_hw.gateware.banks.
+    the cull table (none with the cull on the chip) or the per-frame cull's memories. Each is counted in the best of the DP16KD modes (:func:`~crema_hw.gateware.banks.
     ebr_blocks`), which the banked slot tables take exactly (``bank_words_for``)."""
     w = design.config.widths
     uw = unit_widths(w, design.shadow)
     t = 2 if design.shadow is not None else 1      # the light's tables beside the eye's
     s = design.config.n_slots
     vert = max(w.coord, w.id + 1, 2)
-    # the cull table's rows: the tiles' masks (none with the cull on the chip), then
-    # (shadows) the shadow table's
+    # the cull table's rows: the tiles' masks (none with the cull on the chip)
     clusters = s // design.cluster
     planes = getattr(design, "planes", None)
     rows = 1 if design.masks is None or planes is not None else design.masks.shape[0]
-    if design.shadow_table is not None:
-        rows += design.shadow_table.shape[0]
     cull = 0
     if planes is not None:      # the per-frame cull: boxes, intervals, line memories
         cull = (ebr_blocks(clusters, 6 * w.coord + 1)
                 + ebr_blocks(clusters, 8 * (planes.index_bits + 1) + 1)
                 + ebr_blocks(max(2, planes.tile_rows), clusters)
                 + ebr_blocks(max(2, planes.tile_cols), clusters))
-    # with shadows, the cluster of every triangle id (t2c)
-    t2c = (ebr_blocks(1 << w.id, max(1, (clusters - 1).bit_length()))
-           if design.shadow is not None else 0)
     if design.macs != 1:      # three columns of eight words a slot (E_COLUMN_STRIDE)
         etab = 3 * ebr_blocks(s * E_COLUMN_STRIDE, uw.e)
         if design.macs == 4:  # and edge 4's column, four words a slot
@@ -185,7 +186,7 @@ def stream_memories(design):
         etab = ebr_blocks(t * s * SLOT_STRIDE, uw.e)
     return (ebr_blocks(s * SLOT_STRIDE, vert) + etab
             + ebr_blocks(t * s, meta_layout(uw).size)
-            + ebr_blocks(rows, clusters) + t2c + cull)
+            + ebr_blocks(rows, clusters) + cull)
 
 
 def unit_multipliers(design):
@@ -213,14 +214,27 @@ def unit_multipliers(design):
 
 def stream_multipliers(design):
     """Multipliers of the streaming engine: each ray unit's (:func:`unit_multipliers`),
-    the setup unit's MAC, the shader's two."""
+    the setup unit's MAC, the shader's two, the per-frame cull's two and, with shadows,
+    the shadow cull's eighteen (two a pair unit)."""
     uw = unit_widths(design.config.widths, design.shadow)
     setup = multiplier_tiles(max(uw.xp, uw.e) + 1, uw.xp)
     planes = getattr(design, "planes", None)
     cull = (2 * multiplier_tiles(planes.normal_bits, design.config.widths.coord + 1)
             if planes is not None else 0)
+    if design.shadow is not None:
+        sc = ShadowCull(max(1, design.config.n_slots // design.cluster),
+                        design.config.widths.coord, design.shadow, design.units, 0)
+        cull += 18 * multiplier_tiles(sc.m_width, sc.k_width)
     return (design.units * unit_multipliers(design) + setup + shader_multipliers(design)
             + cull)
+
+
+def divider_width(design):
+    """(shadows) Signed width of a ray unit's hit-point divider: the shadow direction or
+    the divisor ``b`` shifted by the quotient's bits, whichever is wider, and a sign."""
+    w = design.config.widths
+    uw = unit_widths(w, design.shadow)
+    return max(uw.d, w.b + design.shadow.offset) + 1
 
 
 def unit_luts(design):
@@ -230,7 +244,8 @@ def unit_luts(design):
     :data:`FOUR_MAC_UNIT_LUT`) add."""
     uw = unit_widths(design.config.widths, design.shadow)
     return (UNIT_LUT + UNIT_LUT_PER_BIT * uw.b
-            + (SHADOW_UNIT_LUT if design.shadow is not None else 0)
+            + (SHADOW_UNIT_LUT + 3 * DIVIDER_LUT_PER_BIT * divider_width(design)
+               if design.shadow is not None else 0)
             + {1: 0, 3: THREE_MAC_UNIT_LUT, 4: FOUR_MAC_UNIT_LUT}[design.macs])
 
 
@@ -240,7 +255,7 @@ def stream_estimate(design):
     lut = (LUT_FIXED + STREAM_LUT_FIXED + STREAM_LUT_PER_CLUSTER * n_clusters
            + design.units * unit_luts(design))
     if design.shadow is not None:
-        lut += SHADOW_LUT_FIXED
+        lut += SHADOW_LUT_FIXED + SHADOW_CULL_LUT
     if getattr(design, "planes", None) is not None:
         lut += CULL_LUT_FIXED
     ebr = _ebr(len(design.words), design.width * design.height) + stream_memories(design)

@@ -124,13 +124,13 @@ def design_tag(*, slots, widths, width, height, frac_bits, rom_words, m_width, o
 
 
 def rom_from_scene(qscene, widths, *, tag=None, cull=None, units=0, cluster=0,
-                   triangle_capacity=None, shadow_table=None):
+                   triangle_capacity=None):
     """Build the :class:`RomImage` of a quantised scene and its derived widths. ``tag`` is
     the :func:`design_tag` of the design the image is for (default: a design sized to
     this image alone, as ``tools.rom`` writes it). ``cull`` is a streaming engine's cull
     table (tiles x clusters) for tiles of ``units`` rays and clusters of ``cluster``
-    slots; ``shadow_table`` (clusters x clusters, the shadow pass's cull) follows its rows
-    in the same table (``shadow_rows`` of them). With shadows the dark table follows a
+    slots (the shadow pass culls on the chip: ``shadow_rows`` is 0). With shadows the
+    dark table follows a
     triangle table of ``triangle_capacity`` entries (default: the scene's triangles)."""
     m, o, g = qscene.depth_params
     if m >= 1 << 64 or not (0 <= o < 1 << 64):
@@ -144,15 +144,7 @@ def rom_from_scene(qscene, widths, *, tag=None, cull=None, units=0, cluster=0,
     shadow_rows = 0
     if cull is not None:
         cull = np.asarray(cull, bool)
-        if shadow_table is not None:
-            shadow_table = np.asarray(shadow_table, bool)
-            if shadow_table.shape != (cull.shape[1], cull.shape[1]):
-                raise CremaError("the shadow table must have a row per cluster")
-            shadow_rows = cull.shape[1]
-            cull = np.concatenate([cull, shadow_table])
         shape = (cull.shape[0], cull_row_words(cull.shape[1]), units, cluster)
-    elif shadow_table is not None:
-        raise CremaError("a shadow table needs a cull table")
     if tag is None:
         mw, ow = shader_widths(qscene.depth_params)
         shadow = None

@@ -284,15 +284,20 @@ class ShadowWidths:
         set against ``b'`` (``light.b`` wide).
     pl : int
         A component of ``P - L`` (eye minus light).
+    offset : int
+        Unsigned bits of ``|X_c - L_c|`` for a hit point ``X`` and the light: the quotient
+        bits of the ray units' hit-point dividers (the shadow cull's,
+        :func:`crema_hw.model.shadowcull.hit_offsets`).
     """
     light: Widths
     ds_term: int
     compare: int
     pl: int
+    offset: int
 
     def as_dict(self):
         return {"light": self.light.as_dict(), "ds_term": self.ds_term,
-                "compare": self.compare, "pl": self.pl}
+                "compare": self.compare, "pl": self.pl, "offset": self.offset}
 
 
 def derive_shadow_widths(qscene):
@@ -335,8 +340,13 @@ def derive_shadow_widths(qscene):
     light, amax_l, _ = _origin_widths(v, llo, lhi, dbox, qscene.id_bits)
     pl = max(_I(np.int64(plo[c] - lhi[c]), np.int64(phi[c] - llo[c])).width()
              for c in range(3))
+    # a hit point lies in the slots' box: |X_c - L_c| is at most the box's reach from the
+    # light box on that axis
+    reach = max(max(abs(int(vlo[c]) - int(lhi[c])), abs(int(vhi[c]) - int(llo[c])))
+                for c in range(3))
     out = ShadowWidths(light=light, ds_term=max(t.width() for t in terms),
-                       compare=signed_width(0, amax_l * bmax), pl=pl)
+                       compare=signed_width(0, amax_l * bmax), pl=pl,
+                       offset=max(1, reach.bit_length()))
     # the light's setup is int64 in the model (as the eye's); the shadow directions and
     # edge volumes are exact at any width there (limbs, else Python integers)
     limits = {"xp": MODEL_INT64_BITS, "e_prod": MODEL_INT64_BITS, "e": MODEL_INT64_BITS,

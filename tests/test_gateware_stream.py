@@ -16,7 +16,7 @@ from simutil import load_slots_and_setup, model_records, read_hit, run, same
 
 
 def run_stream(widths, frames, *, units, cluster, masks=None, tag_width=12, shadow=None,
-               light=None, shadows_on=None, shadow_table=None, macs=1, planes=None):
+               light=None, shadows_on=None, macs=1, planes=None):
     """frames: list of (slots, ids, eye, rays); rays are whole tiles, tags their index.
     With ``shadow`` widths, ``light`` is the point light and ``shadows_on[f]`` says whether
     frame ``f`` casts shadows; each result then carries its ``lit`` flag. With three MACs
@@ -24,7 +24,7 @@ def run_stream(widths, frames, *, units, cluster, masks=None, tag_width=12, shad
     n = len(frames[0][0])
     dut = StreamEngine(GridConfig(n, widths, 12, 12), units=units, cluster=cluster,
                        masks=masks, tag_width=tag_width, shadow=shadow,
-                       shadow_table=shadow_table, macs=macs, planes=planes)
+                       macs=macs, planes=planes)
     results = []
     dut.queue_peak = 0
     dut.hit_clocks = []
@@ -180,16 +180,17 @@ def assert_model_twin(slots, ids, eye, rays, masks, units, cluster):
     assert (got.valid == want.valid).all()
 
 
-@pytest.mark.parametrize("culled", [pytest.param(False, marks=pytest.mark.slow), True])
-def test_stream_shadows_equal_the_model(tmp_path, culled):
+def test_stream_shadows_equal_the_model(tmp_path):
     """The shadow pass (the light's tables, Ds formed in every unit, the strict compare,
-    and with ``culled`` the shadow table: the probe chain, the triangle-to-cluster table,
-    the tile's mask): every hit record and lit flag equals the model's, a frame with
-    shadows and a frame without (lit = hit), and the frame's clocks are what
-    :func:`tile_clocks` says for each tile's shadow mask."""
-    from crema_hw.model.stream import hit_clusters, shadow_masks, shadow_table
+    the units' hit-point dividers, the probe chain and the tile's :class:`ShadowCull`):
+    every hit record and lit flag equals the model's, a frame with shadows and a frame
+    without (lit = hit), the shadow cull leaves clusters out, and the frame's clocks are
+    what :func:`tile_clocks` says for each tile's shadow pass."""
     import trimesh
     from crema_hw.model.shadow import shadow_directions, trace_shadows
+    from crema_hw.model.shadowcull import hit_offsets, tile_offsets, tile_shadow_masks
+    from crema_hw.scene.cull import cluster_boxes
+    from crema_hw.scene.tiles import cull_planes
     from crema_hw.widths import derive_shadow_widths
     from conftest import box_on_plane
     mesh = trimesh.util.concatenate([star_mesh(5, subdivisions=0).apply_translation(
@@ -199,30 +200,36 @@ def test_stream_shadows_equal_the_model(tmp_path, culled):
                                 light="position = [-0.7, 0.4, 3.0]"))
     qs = quantise(fs, n_slots=16)
     w, sw = derive_widths(qs), derive_shadow_widths(qs)
-    rays = model.ray_directions(qs.rays)
+    planes = cull_planes(qs.rays, 2, 2)
+    from crema_hw.scene.tiles import tile_pixels
+    order = tile_pixels(8, 4, 2, 2).reshape(-1)
+    rays = model.ray_directions(qs.rays)[order]
     frame = (qs.slots, qs.slot_ids, qs.eye, rays)
-    table = shadow_table(qs.slots, qs.slot_ids, 2, qs.light, qs.light) if culled else None
     dut, res = run_stream(w, [frame, frame], units=4, cluster=2, shadow=sw, light=qs.light,
-                          shadows_on=[True, False], shadow_table=table)
+                          shadows_on=[True, False], planes=planes)
     hit = model.trace(qs.slots, qs.slot_ids, qs.eye, rays)
-    smask = shadow_masks(np.ones((8, 8), bool) if table is None else table,
-                         hit_clusters(hit, qs.slot_ids, 2), 4)
-    if culled:
-        assert 0 < smask.sum() < 0.8 * smask.size        # the table leaves clusters out
     ds = shadow_directions(hit, rays, qs.eye, qs.light)
+    h_lo, h_hi, tile_hit = tile_offsets(hit_offsets(ds, hit.b, hit.valid, sw.offset),
+                                        hit.valid, 4)
+    smask = tile_shadow_masks(cluster_boxes(qs.slots, qs.slot_ids, 2), qs.light, h_lo, h_hi,
+                              tile_hit)
+    assert 0 < smask.sum() < 0.8 * smask.size        # the cull leaves clusters out
     lit = hit.valid & ~trace_shadows(qs.slots, qs.slot_ids, qs.light, ds,
                                      np.where(hit.valid, hit.b, 0))
     want = model_records(hit)
     assert 2 <= (hit.valid & ~lit).sum() <= hit.valid.sum() - 2     # shadows to see
+    from crema_hw.model.cull import frame_masks
+    prim = frame_masks(cluster_boxes(qs.slots, qs.slot_ids, 2), qs.eye, planes).sum(axis=1)
     for f, on in enumerate((True, False)):
         got, cyc = res[f]
         assert [g[0] for g in got] == list(range(len(rays)))
         for (tag, hw, hw_lit), wm in zip(got, want):
             assert same(hw, wm), (tag, hw, wm)
             assert hw_lit == (bool(lit[tag]) if on else bool(hit.valid[tag])), tag
-        bound = sum(dut.tile_clocks(dut.n_clusters, int(n) if on else 0)
-                    for n in smask.sum(axis=1)) + 2 * 4 + 20
-        assert 0.95 * bound < cyc <= bound
+        bound = sum(dut.tile_clocks(int(c), np.flatnonzero(row) if on else None, bool(h))
+                    for c, row, h in zip(prim, smask, tile_hit)) + 2 * 4 + 20
+        print(f, cyc, bound)
+        assert 0.97 * bound < cyc <= bound
 
 
 @pytest.mark.parametrize("width", [1, 5, 16, 17, 72, pytest.param(125, marks=pytest.mark.slow)])

@@ -1,9 +1,8 @@
 """The streaming engine's golden twins: the culling changes no pixel (random scenes, eyes
 anywhere in the camera box, every ray of every tile including the tiles' border rays),
 keeps what touches a tile's plane and leaves out what lies strictly beyond it; the
-engine's order (a fold of eq. 3) equals the tree. The shadow pass's cull changes no lit
-flag (random scenes on a ground of cells, lights anywhere in the light box) and its table
-is the exact hull-meets-box test."""
+engine's order (a fold of eq. 3) equals the tree. (The shadow pass's cull:
+``test_model_shadowcull.py``.)"""
 
 import functools
 
@@ -11,10 +10,8 @@ import numpy as np
 from hypothesis import assume, given, settings, strategies as st
 
 from crema_hw import model
-from crema_hw.model.shadow import shadow_directions, trace_shadows
-from crema_hw.model.stream import (cluster_boxes, cluster_order, cull_masks, hit_clusters,
-                                   shadow_masks, shadow_table, stream_reduce, tile_planes,
-                                   trace_shadows_stream, trace_stream)
+from crema_hw.model.stream import (cluster_order, cull_masks, stream_reduce, tile_planes,
+                                   trace_stream)
 from crema_hw.scene import load_scene, quantise
 from crema_hw.scene.records import RayBasis
 from conftest import ON_PLANE_BASIS, slot_touching_the_plane, star_mesh, write_scene
@@ -193,117 +190,6 @@ def test_cluster_order_is_a_permutation_with_empty_slots_last():
     order = cluster_order(qs.slots, ids)
     assert sorted(order) == list(range(len(ids)))
     assert set(order[-2:]) == {0, 5}
-
-
-@functools.lru_cache(maxsize=None)
-def _shadow_scene(seed, cells):
-    """A star over a ground of ``cells`` x ``cells`` squares under a point light, in a
-    spatial slot order."""
-    import tempfile
-    tmp = tempfile.mkdtemp()
-    rng = np.random.default_rng(seed)
-    star = star_mesh(seed % 5, subdivisions=1)
-    light = [round(float(v), 3) for v in (rng.uniform(-1.5, 1.5), rng.uniform(-1.5, 1.5),
-                                         rng.uniform(1.5, 3.0))]
-    qs = quantise(load_scene(write_scene(
-        tmp, star, width=32, height=16, name=f"sh{seed}", coord_bits=10, dir_bits=10,
-        eye=(1.0, -2.6, 1.8), target=(0.0, 0.0, -0.6), light=f"position = {light}",
-        extra=f"[ground]\ngap = 0.2\ncells = {cells}\n")))
-    order = cluster_order(qs.slots, qs.slot_ids)
-    return qs, qs.slots[order], qs.slot_ids[order]
-
-
-@settings(max_examples=40, deadline=None)
-@given(st.integers(0, 30), st.sampled_from([1, 3, 6]), st.sampled_from([8, 16]),
-       st.sampled_from([1, 2, 4]), st.tuples(*[st.integers(0, 40)] * 3),
-       st.tuples(*[st.integers(-1, 1)] * 3))
-def test_shadow_cull_changes_no_lit_flag_for_any_light_of_the_box(seed, cells, units,
-                                                                 cluster, half, corner):
-    """The shadow table is made for the light box ``light +- half``; with the light at a
-    corner or the centre of the box, the lit flags of the culled shadow pass (each tile
-    streams the union of its hit clusters' rows) are the unculled ones, bit for bit."""
-    qs, slots, ids = _shadow_scene(seed, cells)
-    lo, hi = qs.light - np.array(half), qs.light + np.array(half)
-    table = shadow_table(slots, ids, cluster, lo, hi)
-    light = qs.light + np.array(corner) * np.array(half)
-    d = model.ray_directions(qs.rays)
-    hit = model.trace(slots, ids, qs.eye, d)
-    ds = shadow_directions(hit, d, qs.eye, light)
-    b_hit = np.where(hit.valid, hit.b, 0)
-    masks = shadow_masks(table, hit_clusters(hit, ids, cluster), units)
-    got = trace_shadows_stream(slots, ids, light, ds, b_hit, masks, units, cluster)
-    want = trace_shadows(slots, ids, light, ds, b_hit)
-    assert np.array_equal(got, want)
-    assert hit.valid.sum() > 100 and want.sum() > 10       # hits, and some in shadow
-
-
-def test_shadow_cull_leaves_out_clusters_and_tiles_without_hits():
-    """On a ground of cells, most clusters cannot shadow most tiles' hits, and a tile that
-    hits nothing has an empty shadow pass."""
-    qs, slots, ids = _shadow_scene(3, 6)
-    table = shadow_table(slots, ids, 1, qs.light, qs.light)
-    d = model.ray_directions(qs.rays)
-    hit = model.trace(slots, ids, qs.eye, d)
-    hc = hit_clusters(hit, ids, 1)
-    masks = shadow_masks(table, hc, 8)
-    empty = (hc.reshape(-1, 8) < 0).all(axis=1)
-    assert empty.any() and not masks[empty].any()
-    assert masks[~empty].any(axis=1).all()          # a tile with a hit tests its own cluster
-    assert masks[~empty].mean() < 0.4               # measured 0.26
-    assert np.array_equal(np.diag(table), cluster_boxes(slots, ids, 1)[2])
-
-
-def _brute_hull_meets(alo, ahi, hlo, hhi, clo, chi):
-    """Exact rational check: some s in [0, 1] has the box (1-s) A + s H meet C."""
-    from fractions import Fraction
-    lo, hi = Fraction(0), Fraction(1)
-    for i in range(3):
-        for base, slope, bound, below in ((alo[i], hlo[i] - alo[i], chi[i], True),
-                                          (ahi[i], hhi[i] - ahi[i], clo[i], False)):
-            k, m = int(slope), int(bound - base)
-            if not below:
-                k, m = -k, -m
-            if k == 0:
-                if m < 0:
-                    return False
-            elif k > 0:
-                hi = min(hi, Fraction(m, k))
-            else:
-                lo = max(lo, Fraction(m, k))
-    return lo <= hi
-
-
-@settings(max_examples=300, deadline=None)
-@given(st.lists(st.integers(-40, 40), min_size=18, max_size=18))
-def test_shadow_table_is_the_exact_hull_test(v):
-    """For random boxes (touching, degenerate and apart; the light a box or a point) the
-    table's entry is the exact rational hull-meets-box test; a box that touches the hull
-    only on its boundary is kept."""
-    pts = np.array(v, np.int64).reshape(6, 3)
-    boxes = [np.sort(pts[i:i + 2], axis=0) for i in (0, 2, 4)]
-    (alo, ahi), (hlo, hhi), (clo, chi) = boxes
-    # two slots (clusters of one slot): the receiver's box and the blocker's
-    slots = np.zeros((2, 4, 3), np.int64)
-    slots[0, :2], slots[0, 2:] = hlo, hhi
-    slots[1, :2], slots[1, 2:] = clo, chi
-    ids = np.array([[0, -1], [1, -1]])
-    table = shadow_table(slots, ids, 1, alo, ahi)
-    assert table[0, 1] == _brute_hull_meets(alo, ahi, hlo, hhi, clo, chi)
-    assert table[0, 0] and table[1, 1]
-
-
-def test_shadow_table_touching_and_just_apart():
-    """Directed: a blocker box touching the segment from a point light to a point keeps
-    its entry; moved one unit away it is left out."""
-    light = np.array([0, 0, 10])
-    slots = np.zeros((2, 4, 3), np.int64)
-    slots[0] = [0, 0, 0]                              # receiver: the point (0, 0, 0)
-    ids = np.array([[0, -1], [1, -1]])
-    for shift, keep in ((0, True), (1, False)):
-        slots[1, :2] = [shift, 0, 5]                  # blocker: from (shift, 0, 5) ...
-        slots[1, 2:] = [shift + 3, 2, 6]              # ... to (shift + 3, 2, 6)
-        assert shadow_table(slots, ids, 1, light, light)[0, 1] == keep
-        assert not shadow_table(slots, ids, 1, light, light)[1, 0] or keep
 
 
 @settings(max_examples=60, deadline=None)

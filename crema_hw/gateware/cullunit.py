@@ -66,6 +66,8 @@ class CullUnit(wiring.Component):
     n_clusters, cluster : int
     coord_width : int
         Signed width of a vertex coordinate and of the eye.
+    box_port : bool
+        Lend the boxes' read port out (:class:`~crema_hw.gateware.shadowcull.ShadowCull`).
 
     Members
     -------
@@ -76,9 +78,12 @@ class CullUnit(wiring.Component):
     busy : Out(1)
     tile_row, tile_col : In
     row : Out(n_clusters)
+    box_addr : In(range(n_clusters)), box : Out(6 * coord_width + 1) (``box_port``)
+        The cluster boxes' read port (one clock; ``(lo, hi, used)``), for the shadow
+        cull while the unit is not ``busy``.
     """
 
-    def __init__(self, planes, n_clusters, cluster, coord_width):
+    def __init__(self, planes, n_clusters, cluster, coord_width, *, box_port=False):
         if cluster < 1 or cluster & (cluster - 1):
             raise ValueError(f"cluster must be a power of two, not {cluster!r}")
         if n_clusters < 1:
@@ -87,14 +92,19 @@ class CullUnit(wiring.Component):
         self.n_clusters = n_clusters
         self.cluster = cluster
         self.coord_width = coord_width
-        super().__init__({
+        self.box_port = box_port
+        members = {
             "en": In(1), "slot": In(range(max(2, n_clusters * cluster))),
             "word": In(range(16)), "data": In(signed(32)),
             "start": In(1), "eye": In(vec3(signed(coord_width))), "busy": Out(1),
             "tile_row": In(range(max(2, planes.tile_rows))),
             "tile_col": In(range(max(2, planes.tile_cols))),
             "row": Out(n_clusters),
-        })
+        }
+        if box_port:
+            members.update(box_addr=In(range(max(2, n_clusters))),
+                           box=Out(6 * coord_width + 1))
+        super().__init__(members)
 
     # ----------------------------------------------------------- derived facts
     @property
@@ -271,7 +281,12 @@ class CullUnit(wiring.Component):
         m.d.comb += [r_rd.addr.eq(self.tile_row), c_rd.addr.eq(self.tile_col)]
         m.d.sync += self.row.eq(r_rd.data & c_rd.data)
 
-        m.d.comb += b_rd.addr.eq(Mux(cl < N, cl, 0))       # (cl = N: every cluster done)
+        own = Mux(cl < N, cl, 0)                          # (cl = N: every cluster done)
+        if self.box_port:       # the boxes' port is the shadow cull's while the unit rests
+            m.d.comb += [b_rd.addr.eq(Mux(self.busy, own, self.box_addr)),
+                         self.box.eq(b_rd.data)]
+        else:
+            m.d.comb += b_rd.addr.eq(own)
         with m.FSM(name="cull"):
             with m.State("IDLE"):
                 with m.If(self.start):

@@ -40,12 +40,16 @@ class RayUnit(wiring.Component):
     ``Ds = a D + b (P - L)`` on the same MAC; the light's slot tables then stream past
     and each candidate is compared with the hit point's record ``(1, b)``
     (``t = 1/b``) strictly (:class:`ShadowCompare`, ``a' b < b'``): a candidate nearer
-    than it shadows the point.
+    than it shadows the point. Before the light's tables stream, ``divide`` bounds the
+    hit point ``X = L + Ds / b``: three restoring dividers (one a component, one quotient
+    bit a clock) give ``|Ds_c| // b``, and ``probe`` puts the box ``[lo, lo + 1]`` of
+    ``X - L`` on the probe chain for the tile's shadow cull.
     The result on the chain is the primary hit with ``lit`` = hit and not shadowed.
 
     Golden twin: :func:`crema_hw.model.stream.stream_reduce` over
     :func:`crema_hw.model.nano_processor`; shadows: :func:`crema_hw.model.shadow_directions`
-    and :func:`crema_hw.model.occluded_by`.
+    and :func:`crema_hw.model.occluded_by`; the hit point's box:
+    :func:`crema_hw.model.shadowcull.hit_offsets`.
 
     With three MACs (``macs=3``, no shadows) the unit tests a slot in five clocks: the bus
     carries edge ``k``'s three components a clock, three MACs form their products and two
@@ -93,8 +97,9 @@ class RayUnit(wiring.Component):
         The record of the unit after this one (nothing for the last).
     chain_out : Out(chain_layout)
     probe_in, probe_out : In, Out(probe_layout) (shadows)
-        The probe chain: on ``latch`` each unit puts its primary hit's triangle on it;
-        it then moves one unit a clock towards unit 0, like the output chain.
+        The probe chain: on ``probe`` each unit puts its hit point's box on it (the
+        quotients of ``divide``, :meth:`divide_clocks` earlier); it then moves one unit a
+        clock towards unit 0, like the output chain.
     hold, busy : Out(1) (three or four MACs)
         Registered: the hit queue holds ``hold_level`` entries or more; a candidate is
         queued or being compared.
@@ -130,8 +135,8 @@ class RayUnit(wiring.Component):
         if macs != 1:
             members.update(hold=Out(1), busy=Out(1))
         if shadow is not None:
-            members.update(probe_in=In(probe_layout(widths)),
-                           probe_out=Out(probe_layout(widths)))
+            members.update(probe_in=In(probe_layout(shadow)),
+                           probe_out=Out(probe_layout(shadow)))
         super().__init__(members)
 
     #: ``(a_width, b_width, acc_width, split_product)`` of the unit's MAC
@@ -192,6 +197,12 @@ class RayUnit(wiring.Component):
     @property
     def drain(self):
         return self.drain_for(self.widths, self.shadow)
+
+    @staticmethod
+    def divide_clocks(shadow):
+        """(shadows) Clocks from ``divide`` until ``probe`` may come: the dividers'
+        operands, then one quotient bit a clock (:attr:`ShadowWidths.offset`)."""
+        return shadow.offset + 1
 
     @staticmethod
     def prep_settle(widths, shadow=None):

@@ -3,13 +3,11 @@ slot tables stream past from block RAM; its triangle count is bounded by block R
 logic."""
 
 import numpy as np
-from amaranth import Module, Mux, Signal, signed
+from amaranth import Const, Module, Mux, Signal, signed
 from amaranth.lib import wiring
-from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
 from ..romformat import cull_table_rows
-from ..spec import SLOT_ID1, SLOT_ID2
 from ..widths import GridConfig
 from .fanout import fan_in_any, fan_out
 from .pipeline import delay_line
@@ -17,11 +15,13 @@ from .rayunit import (CLOCKS_PER_SLOT, HIT_QUEUE_DEPTH, PREP_STEPS, RayUnit, bus
                       clocks_per_slot, unit_widths)
 from .records import SceneLoadSignature, hit_stream, ray_stream, vec3
 from .cullunit import CullUnit
+from .shadowcull import ShadowCull
+from .streamcontrol import metadata_address, next_tile
 from .setup import SlotSetup
 from .streamtables import CullTable, SlotTables
-from .streamtiming import (CULL_LATENCY, MAX_CLUSTERS, MAX_FRAME_CLUSTERS,
+from .streamtiming import (MAX_CLUSTERS, MAX_FRAME_CLUSTERS,
                            SOURCE_STAGES, TABLE_LATENCY, bus_depth, engine_drain,
-                           gather_clocks, lowest_set, queue_drain, queue_inflight,
+                           lowest_set, queue_drain, queue_inflight,
                            queue_timing, tile_clocks)
 
 __all__ = ["StreamEngine"]
@@ -76,13 +76,10 @@ class StreamEngine(wiring.Component):
         compare in LUTs), 3 and 4 without shadows: each unit queues its hits for its compare and raises ``hold`` before its queue could
         overflow (:class:`RayUnit`); the source then starts no slot until every unit's
         ``hold`` is low, and a tile's swap waits until no unit is ``busy``.
-    shadow_table : bool array (clusters, clusters) or None
-        With shadows, which clusters can shadow a point of which
-        (:func:`crema_hw.scene.cull.shadow_table`); None: every cluster every point. Its
-        rows follow the tiles' rows in the cull memory (and in the ROM). On ``latch`` the
-        units' hit triangles come back on the probe chain; a triangle-to-cluster table
-        (written as the slot records load) names their clusters, and the tile's shadow
-        pass streams the union of those clusters' rows (none for a tile without a hit).
+    With shadows (and ``planes``) a tile's shadow pass streams the clusters its
+    :class:`ShadowCull` names as it finds them: those whose box meets the hull of the
+    light and the tile's hit points, whose boxes the units bound (``divide``) and send on
+    the probe chain (``probe``).
 
     Members
     -------
@@ -92,12 +89,15 @@ class StreamEngine(wiring.Component):
     """
 
     def __init__(self, config, *, units, cluster, masks=None, tag_width=16, branching=4,
-                 shadow=None, shadow_table=None, macs=1, planes=None):
+                 shadow=None, macs=1, planes=None):
         if not isinstance(config, GridConfig):
             raise TypeError("config must be a crema_hw.widths.GridConfig")
         clocks_per_slot(macs)
         if macs != 1 and shadow is not None:
             raise ValueError(f"ray units with {macs} MACs cast no shadows (use one MAC)")
+        if shadow is not None and planes is None:
+            raise ValueError("shadows need the cull on the chip (planes): the shadow cull "
+                             "reads its cluster boxes")
         self.macs = macs
         if units < 1 or units & (units - 1):
             raise ValueError(f"units must be a power of two, not {units!r}")
@@ -134,16 +134,6 @@ class StreamEngine(wiring.Component):
                              f"{MAX_CLUSTERS} (use larger clusters)")
         self.masks = masks
         self.tile_rows = masks.shape[0]
-        table = None
-        if shadow is not None:
-            nc = self.n_clusters
-            table = (np.ones((nc, nc), bool) if shadow_table is None
-                     else np.asarray(shadow_table, bool))
-            if table.shape != (nc, nc):
-                raise ValueError(f"shadow_table must be {nc} x {nc}, not {table.shape}")
-        elif shadow_table is not None:
-            raise ValueError("shadow_table needs shadow widths")
-        self.shadow_table = table
         self.row_words = -(-self.n_clusters // 32)
         self.cull_words = self.cull_rows * self.row_words
         self.tag_width = tag_width
@@ -168,13 +158,20 @@ class StreamEngine(wiring.Component):
 
     @property
     def cull_rows(self):
-        """Rows of the cull memory: one per tile, then (shadows) one per cluster."""
-        return cull_table_rows(self.tile_rows, self.n_clusters, self.shadow_table is not None)
+        """Rows of the cull memory: one per tile (none with the cull on the chip)."""
+        return cull_table_rows(self.tile_rows, self.n_clusters, False)
 
     @property
-    def gather_clocks(self):
-        """Clocks from ``latch`` until the tile's shadow mask is complete."""
-        return gather_clocks(self.units, self.branching)
+    def probe_delay(self):
+        """(shadows) Clocks from ``probe`` until unit 0's record leaves the probe chain,
+        less one: the bus's stages (:attr:`bus_depth`)."""
+        return self.bus_depth
+
+    @property
+    def shadow_cull(self):
+        """(shadows) The tile's :class:`ShadowCull` (its clocks: :meth:`ShadowCull.cycles`)."""
+        return ShadowCull(self.n_clusters, self.config.widths.coord, self.shadow, self.units,
+                          self.probe_delay)
 
     @property
     def clocks_per_slot(self):
@@ -231,11 +228,13 @@ class StreamEngine(wiring.Component):
         w = self.config.widths
         return max(w.coord, w.id + 1, 2)
 
-    def tile_clocks(self, clusters, shadow_clusters=0):
+    def tile_clocks(self, clusters, shadow_clusters=None, shadow_hit=True):
         """Clocks of a tile whose cull row names ``clusters`` clusters and whose shadow
-        mask ``shadow_clusters`` (:func:`tile_clocks`)."""
+        pass the clusters of indices ``shadow_clusters`` (None: off), ``shadow_hit``
+        False for a tile without a hit (:func:`tile_clocks`)."""
         return tile_clocks(self.config.widths, self.units, self.cluster, clusters,
-                           self.shadow, shadow_clusters, self.branching, self.macs)
+                           self.shadow, shadow_clusters, self.branching, self.macs,
+                           n_clusters=self.n_clusters, shadow_hit=shadow_hit)
 
     def elaborate(self, platform):
         m = Module()
@@ -248,9 +247,7 @@ class StreamEngine(wiring.Component):
         T = self.tables
         m.submodules.tables = tables = SlotTables(uw, S, tables=T, vert_width=self.vert_width,
                                                   macs=self.macs)
-        table = self.masks if self.shadow_table is None else np.concatenate(
-            [self.masks, self.shadow_table])
-        rows = [sum(1 << int(c) for c in np.flatnonzero(row)) for row in table]
+        rows = [sum(1 << int(c) for c in np.flatnonzero(row)) for row in self.masks]
         cull = None
         if rows:
             m.submodules.cull = cull = CullTable(rows, self.n_clusters, self.row_words)
@@ -258,8 +255,8 @@ class StreamEngine(wiring.Component):
                          cull.data.eq(load.data)]
         frame_cull = None
         if self.planes is not None:
-            m.submodules.frame_cull = frame_cull = CullUnit(self.planes, self.n_clusters, C,
-                                                            w.coord)
+            m.submodules.frame_cull = frame_cull = CullUnit(
+                self.planes, self.n_clusters, C, w.coord, box_port=self.shadow is not None)
             m.d.comb += [frame_cull.en.eq(load.en), frame_cull.slot.eq(load.slot),
                          frame_cull.word.eq(load.word), frame_cull.data.eq(load.data),
                          frame_cull.start.eq(load.setup), frame_cull.eye.eq(load.eye)]
@@ -269,17 +266,11 @@ class StreamEngine(wiring.Component):
                      tables.word.eq(load.word), tables.data.eq(load.data),
                      tables.setup.eq(load.setup), tables.eye.eq(load.eye),
                      tables.light.eq(load.light)]
+        scull = None
         if self.shadow is not None:
-            # which cluster holds each triangle, written as the slot records load (one
-            # entry per id the id width can name, so every address is in range)
-            m.submodules.t2c = t2c = Memory(shape=range(max(2, self.n_clusters)),
-                                            depth=1 << w.id, init=[])
-            t2c_wr = t2c.write_port()
-            t2c_rd = t2c.read_port()
-            cl_shift = C.bit_length() - 1
-            m.d.comb += [t2c_wr.en.eq(load.en & ((load.word == SLOT_ID1) |
-                                                 (load.word == SLOT_ID2)) & (load.data >= 0)),
-                         t2c_wr.addr.eq(load.data), t2c_wr.data.eq(load.slot >> cl_shift)]
+            m.submodules.shadow_cull = scull = self.shadow_cull
+            m.d.comb += [scull.light.eq(load.light), frame_cull.box_addr.eq(scull.box_addr),
+                         scull.box.eq(frame_cull.box)]
         busy = Signal()
         m.d.comb += [busy.eq(tables.busy | (frame_cull.busy if frame_cull is not None else 0)),
                      load.busy.eq(busy)]
@@ -309,11 +300,13 @@ class StreamEngine(wiring.Component):
         light_pass = Signal()              # the light's tables stream (shadow pass)
         latch = Signal()
         prep = Signal()
+        divide = Signal()
+        probe = Signal()
         pstep = Signal(range(PREP_STEPS))
         prep_settle = RayUnit.prep_settle(self.config.widths, self.shadow)
         settle = Signal(range(prep_settle + 1))
-        gather = Signal(range(self.gather_clocks + 1))
-        shift = (U - 1).bit_length()
+        divide_clocks = RayUnit.divide_clocks(self.shadow) if self.shadow is not None else 1
+        dcount = Signal(range(divide_clocks + 1))
         if frame_cull is not None:
             m.d.comb += [frame_cull.tile_row.eq(c_row_), frame_cull.tile_col.eq(c_col)]
             c_row = frame_cull.row         # the mask, CULL_LATENCY clocks after its tile
@@ -321,6 +314,14 @@ class StreamEngine(wiring.Component):
             m.d.comb += cull.addr.eq(ctile)
             c_row = cull.row               # the row, CULL_LATENCY clocks after its address
         lowest, low = lowest_set(m, pending)
+        if scull is not None:
+            found = Signal(self.n_clusters)
+            swept = Signal()               # (light pass) the shadow cull has tested all
+            with m.If(scull.found):
+                m.d.comb += found.eq(Const(1, self.n_clusters) << scull.index)
+                m.d.sync += pending.eq(pending | found)
+            with m.If(scull.swept):
+                m.d.sync += swept.eq(1)
 
         with m.If(since_swap <= U):
             m.d.sync += since_swap.eq(since_swap + 1)
@@ -336,19 +337,7 @@ class StreamEngine(wiring.Component):
                          src.ray_tag.eq(rays.payload.tag)]
             m.d.sync += nload.eq(nload + 1)
             with m.If(nload == 0):
-                if frame_cull is not None:
-                    cols = self.planes.tile_cols
-                    with m.If(rays.payload.tag == 0):
-                        m.d.sync += [n_row.eq(0), n_col.eq(0)]
-                    with m.Elif(n_col == cols - 1):
-                        last_row = n_row == self.planes.tile_rows - 1
-                        m.d.sync += [n_row.eq(Mux(last_row, 0, n_row + 1)), n_col.eq(0)]
-                    with m.Else():
-                        m.d.sync += n_col.eq(n_col + 1)
-                else:
-                    tile = rays.payload.tag >> shift
-                    m.d.sync += ntile.eq(Mux(tile < self.tile_rows, tile, 0)
-                                         if self.tile_rows > 1 else 0)
+                next_tile(m, self, frame_cull is not None and (n_row, n_col), ntile)
 
         can_swap = (since_swap >= U) & (since_word >= drain) & ((nload == U) | (nload == 0)) \
             & (ccount | (nload != 0)) & ~busy
@@ -381,10 +370,14 @@ class StreamEngine(wiring.Component):
                 with m.If(pending == 0):
                     m.next = "SDRAIN" if self.shadow is not None else "IDLE"
                     if self.shadow is not None:
+                        # the light pass ends once the sweep has tested every cluster
                         with m.If(light_pass):
-                            m.next = "IDLE"
+                            m.next = "PICK"
+                            with m.If(swept):
+                                m.next = "IDLE"
                 with m.Else():
-                    m.d.sync += [pending.eq(pending & ~lowest),
+                    m.d.sync += [pending.eq(pending & ~lowest if scull is None
+                                            else (pending & ~lowest) | found),
                                  base.eq(low << (C.bit_length() - 1)),
                                  j.eq(0), step.eq(0), k.eq(0), c.eq(0)]
                     m.next = "STREAM"
@@ -414,7 +407,7 @@ class StreamEngine(wiring.Component):
                 with m.State("SDRAIN"):    # the primary pass's last decision
                     with m.If(since_word >= drain):
                         m.d.comb += latch.eq(1)
-                        m.d.sync += [pstep.eq(0), gather.eq(0)]
+                        m.d.sync += pstep.eq(0)
                         m.next = "PREP"
                 with m.State("PREP"):      # Ds = a D + b (P - L), two steps a component
                     m.d.comb += prep.eq(1)
@@ -422,20 +415,29 @@ class StreamEngine(wiring.Component):
                     with m.If(pstep == PREP_STEPS - 1):
                         m.d.sync += settle.eq(0)
                         m.next = "SETTLE"
-                with m.State("SETTLE"):    # Ds settles; the shadow mask gathers
+                with m.State("SETTLE"):    # Ds settles
                     with m.If(settle < prep_settle - 1):
                         m.d.sync += settle.eq(settle + 1)
-                    with m.If((settle >= prep_settle - 1)
-                              & (gather >= self.gather_clocks - 2)):
+                    with m.Else():
+                        m.d.sync += dcount.eq(0)
                         with m.If(load.shadows):
-                            m.d.sync += light_pass.eq(1)
+                            m.next = "DIVIDE"
+                        with m.Else():
+                            m.next = "IDLE"
+                with m.State("DIVIDE"):    # the units bound their hit points
+                    m.d.comb += divide.eq(dcount == 0)
+                    m.d.sync += dcount.eq(dcount + 1)
+                    with m.If(dcount == divide_clocks):
+                        m.d.comb += [probe.eq(1), scull.start.eq(1)]
+                        m.next = "SCULL"
+                with m.State("SCULL"):     # the tile's box: with a hit, its sweep begins
+                    with m.If(scull.decided):
+                        with m.If(scull.hit):
+                            m.d.sync += [light_pass.eq(1), swept.eq(0)]
                             m.next = "PICK"
                         with m.Else():
                             m.next = "IDLE"
         # ``since_word`` is reset by the last word, so IDLE's swap waits for the drain
-        if self.shadow is not None:
-            with m.If(gather < self.gather_clocks):
-                m.d.sync += gather.eq(gather + 1)
 
         # edge-term words: issued this clock, at the source TABLE_LATENCY clocks later, with
         # their k and c, which travel beside the read
@@ -456,26 +458,15 @@ class StreamEngine(wiring.Component):
             # the preparation steps: component pstep // 2, term pstep % 2, (P - L)[c] on e
             pl = Signal(vec3(signed(self.shadow.pl)))
             m.d.sync += [pl[c].eq(load.eye[c] - load.light[c]) for c in range(3)]
-            m.d.comb += [src.latch.eq(latch), src.prep.eq(prep), src.prep_term.eq(pstep[0])]
+            m.d.comb += [src.latch.eq(latch), src.prep.eq(prep), src.prep_term.eq(pstep[0]),
+                         src.divide.eq(divide), src.probe.eq(probe)]
             with m.If(prep):
                 m.d.comb += src.c.eq(pstep >> 1)
                 with m.Switch(pstep >> 1):
                     for c in range(3):
                         with m.Case(c):
                             m.d.comb += src.e.eq(pl[c])
-        # metadata: its address register takes the slot META_DELAY - 1 clocks after the
-        # slot's first word was issued and holds it until the next slot's, so the slot's
-        # metadata is on the bus from META_DELAY clocks after that word (both reads take
-        # TABLE_LATENCY clocks) until the next slot's
-        first_word = Signal()
-        m.d.comb += first_word.eq(issue & (step == 0))
-        meta_delay = RayUnit.meta_delay(w, self.shadow, self.macs)
-        req = delay_line(m, first_word, meta_delay - 1, name="meta_req")
-        req_slot = delay_line(m, slot, meta_delay - 1, name="meta_slot")
-        meta_addr = Signal.like(tables.meta_addr)
-        with m.If(req[-1]):
-            m.d.sync += meta_addr.eq(req_slot[-1])
-        m.d.comb += [tables.meta_addr.eq(meta_addr), src.meta.eq(tables.meta)]
+        metadata_address(m, self, tables, src, issue, step, slot)
 
         # ------------------------------------------------------- the units
         # the source registered beside the control (SOURCE_STAGES), then the fan-out tree
@@ -496,20 +487,10 @@ class StreamEngine(wiring.Component):
         for i in range(U - 1):
             m.d.comb += units[i].chain_in.eq(units[i + 1].chain_out)
         if self.shadow is not None:
-            # the shadow mask: each hit triangle from the probe chain, its cluster, that
-            # cluster's shadow-table row, ORed into ``pending`` (empty after the primary
-            # pass); the row read borrows the cull memory's port, free until the next tile
+            # the hit points' boxes, one unit a clock, into the shadow cull
             for i in range(U - 1):
                 m.d.comb += units[i].probe_in.eq(units[i + 1].probe_out)
-            probe = units[0].probe_out
-            got_cl = Signal()
-            m.d.comb += t2c_rd.addr.eq(probe.id)
-            m.d.sync += got_cl.eq(probe.hit)
-            got_row = delay_line(m, got_cl, CULL_LATENCY, name="got_row")[-1]
-            with m.If(got_cl):
-                m.d.comb += cull.addr.eq(self.tile_rows + t2c_rd.data)
-            with m.If(got_row):
-                m.d.sync += pending.eq(pending | cull.row)
+            m.d.comb += scull.probe.eq(units[0].probe_out)
         out = units[0].chain_out
         m.d.comb += [hits.valid.eq(out.valid), hits.payload.hit.eq(out.hit),
                      hits.payload.lit.eq(out.lit), hits.payload.tag.eq(out.tag)]

@@ -9,9 +9,10 @@ from ..spec import QueueTiming
 from .banks import READ_LATENCY as TABLE_LATENCY
 from .fanout import fan_in_depth, fan_out_depth
 from .rayunit import CLOCKS_PER_SLOT, HIT_QUEUE_DEPTH, PREP_STEPS, RayUnit, clocks_per_slot
+from .shadowcull import ShadowCull
 
 __all__ = ["MAX_CLUSTERS", "MAX_FRAME_CLUSTERS", "TABLE_LATENCY", "SOURCE_STAGES", "CULL_LATENCY", "E_COLUMN_STRIDE",
-           "E4_STRIDE", "bus_depth", "tile_clocks", "gather_clocks", "engine_drain",
+           "E4_STRIDE", "bus_depth", "tile_clocks", "light_pass_clocks", "engine_drain",
            "queue_drain", "queue_inflight", "queue_timing", "lowest_set", "LOWEST_GROUP"]
 
 #: Words per slot in each edge-term column of a three- or four-MAC engine (edge ``k`` at
@@ -46,7 +47,7 @@ def bus_depth(units, branching=4):
     """Register stages from the stream's source to every unit: :data:`SOURCE_STAGES` and
     the fan-out tree's (:func:`fan_out_depth`). Every bus signal (words, rays, swaps)
     takes the same path, so it changes no spacing the units see; it lengthens only the
-    loop back from the units (:func:`gather_clocks`)."""
+    loop back from the units (the probe chain's records, :class:`ShadowCull`)."""
     return SOURCE_STAGES + fan_out_depth(units, branching)
 
 
@@ -103,23 +104,17 @@ def queue_timing(widths, units, cluster, branching=4, macs=3):
         drain=queue_drain(widths, units, branching, macs))
 
 
-def gather_clocks(units, branching=4):
-    """Clocks from a tile's ``latch`` until its shadow mask is complete: the bus to the
-    units (:func:`bus_depth`), the probe chain (one unit a clock), the cluster lookup of
-    the hit triangle, the read of its shadow-table row (:data:`CULL_LATENCY`), and the OR
-    into the mask."""
-    return bus_depth(units, branching) + units + 1 + CULL_LATENCY + 1
-
-
-def tile_clocks(widths, units, cluster, clusters, shadow=None, shadow_clusters=0,
-                branching=4, macs=1):
+def tile_clocks(widths, units, cluster, clusters, shadow=None, shadow_clusters=None,
+                branching=4, macs=1, n_clusters=None, shadow_hit=True):
     """Clocks of a tile whose cull row names ``clusters`` clusters, in stream order: the
-    swap, the row's read (:data:`CULL_LATENCY`) and its latch, per cluster a pick and its slots' words, the drain, the swap; at least
-    ``units + 1`` (the output chain and the next tile's rays). With shadows (``shadow``
-    given) the primary pass's drain is followed by the latch, the six preparation steps
-    and their settling, or the gathering of the tile's shadow mask where that is longer
-    (:func:`gather_clocks`), and the shadow pass over the ``shadow_clusters`` clusters of
-    that mask (none for a tile without a hit, or a frame without shadows).
+    swap, the row's read (:data:`CULL_LATENCY`) and its latch, per cluster a pick and its
+    slots' words, the drain, the swap; at least ``units + 1`` (the output chain and the
+    next tile's rays). With shadows (``shadow`` given) the primary pass's drain is
+    followed by the latch, the six preparation steps and their settling; with the shadow
+    pass on (``shadow_clusters`` not None: the indices of the clusters the tile's
+    :class:`ShadowCull` names among the engine's ``n_clusters``) then the units'
+    dividers (:meth:`RayUnit.divide_clocks`) and the shadow pass
+    (:func:`light_pass_clocks`; short for a tile without a hit, ``shadow_hit`` False).
 
     (The count with one MAC is two clocks more than a tile with clusters takes: the swap
     goes in the clock ``drain`` after the one following the last word, not two later. A
@@ -141,11 +136,35 @@ def tile_clocks(widths, units, cluster, clusters, shadow=None, shadow_clusters=0
         return max(1 + CULL_LATENCY + 2, units + 1)
     body = 1 + CULL_LATENCY + 1 + clusters * (1 + cluster * CLOCKS_PER_SLOT) + 1 + drain + 1
     if shadow is not None:
-        body += max(1 + PREP_STEPS + RayUnit.prep_settle(widths, shadow),
-                    gather_clocks(units, branching))
-        if shadow_clusters:
-            body += shadow_clusters * (1 + cluster * CLOCKS_PER_SLOT) + drain
+        body += 1 + PREP_STEPS + RayUnit.prep_settle(widths, shadow)
+        if shadow_clusters is not None:
+            body += RayUnit.divide_clocks(shadow) + light_pass_clocks(
+                shadow_clusters, n_clusters, units, cluster, drain, branching, shadow_hit)
     return max(body, units + 1)
+
+
+def light_pass_clocks(named, n_clusters, units, cluster, drain, branching=4, hit=True):
+    """(one MAC, shadows) Clocks of a tile's shadow pass from the :class:`ShadowCull`'s
+    ``start``: its decision (:meth:`ShadowCull.decide_clocks_for`) and, for a tile with a
+    hit, the clusters ``named`` (ascending) streamed as the sweep finds them: each is
+    picked once it is pending (:meth:`ShadowCull.found_clock_for`, a clock later) and the
+    stream is free, and the pass ends once the sweep is done and the last cluster
+    drained."""
+    probe = bus_depth(units, branching)
+    decide = ShadowCull.decide_clocks_for(units, probe)
+    if not hit:
+        return decide + 1
+    per = 1 + cluster * CLOCKS_PER_SLOT
+    pick = decide + 1                     # the first PICK
+    end = pick
+    for c in named:
+        pick = max(end, ShadowCull.found_clock_for(units, probe, int(c)) + 1)
+        end = pick + per
+    swept = ShadowCull.found_clock_for(units, probe, n_clusters - 1) + 1
+    out = max(end, swept) + 1
+    if len(named):
+        out = max(out, end + 1 + drain)
+    return out
 
 
 #: Bits per group of :func:`lowest_set` (its carry chains are at most this long).

@@ -1,7 +1,7 @@
 """What a ray unit is given: its bus from the stream, its output and probe chains, its
 widths and the clocks of a slot, for each count of MACs."""
 
-from amaranth import signed, unsigned
+from amaranth import signed
 from amaranth.lib import data
 
 from ..widths import ShadowWidths, Widths
@@ -9,7 +9,7 @@ from .nano import ray_program
 from .records import hit_layout, vec3
 from .setup import meta_layout
 
-__all__ = ["bus_layout", "chain_layout", "probe_layout", "unit_widths", "clocks_per_slot",
+__all__ = ["bus_layout", "chain_layout", "probe_layout", "offset_width", "unit_widths", "clocks_per_slot",
            "CLOCKS_PER_SLOT", "META_DELAY", "PREP_STEPS", "DOT_STAGES", "HIT_QUEUE_DEPTH",
            "UNIT_MACS", "FOUR_MAC_PROGRAM", "MAC_PIPELINE"]
 
@@ -90,6 +90,9 @@ def bus_layout(widths, n_units, tag_width, shadow=None, macs=1):
         to the shadow pass
     prep, prep_term : 1, (shadows) a step of the shadow direction: component ``c``, term
         ``a D_c`` (``prep_term`` 0) or ``b (P - L)_c`` with ``(P - L)_c`` on ``e`` (1)
+    divide : 1, (shadows) every unit starts dividing its shadow direction by its hit's
+        ``b`` (the hit point's box, :attr:`ShadowWidths.offset` clocks)
+    probe : 1, (shadows) every unit puts its hit point's box on the probe chain
 
     With ``shadow`` (:class:`~crema_hw.widths.ShadowWidths`) the edge terms and metadata
     are :func:`unit_widths` wide (the light's tables stream on the same bus).
@@ -102,6 +105,7 @@ def bus_layout(widths, n_units, tag_width, shadow=None, macs=1):
         "meta": meta_layout(uw),
         "ray_we": 1, "ray_unit": range(max(2, n_units)), "ray_d": vec3(signed(widths.d)),
         "ray_tag": tag_width, "swap": 1, "latch": 1, "prep": 1, "prep_term": 1,
+        **({"divide": 1, "probe": 1} if shadow is not None else {}),
     })
 
 
@@ -117,8 +121,15 @@ def chain_layout(widths, tag_width):
                               "tag": tag_width})
 
 
-def probe_layout(widths):
-    """A record on the probe chain (shadows): ``hit`` (the unit's primary ray hit) and the
-    ``id`` of the triangle it hit, from which the engine looks up the cluster whose
-    shadow-table row the tile's shadow pass needs."""
-    return data.StructLayout({"hit": 1, "id": unsigned(widths.id)})
+def probe_layout(shadow):
+    """A record on the probe chain (shadows): ``hit`` (the unit's primary ray hit) and its
+    hit point's box relative to the light, ``X - L`` in ``[lo, lo + 1]`` on every axis
+    (:func:`crema_hw.model.shadowcull.hit_offsets`), from which the engine's
+    :class:`~crema_hw.gateware.shadowcull.ShadowCull` forms the tile's box."""
+    return data.StructLayout({"hit": 1, "lo": vec3(signed(offset_width(shadow)))})
+
+
+def offset_width(shadow):
+    """Signed width of a hit point's offset from the light, ``lo`` and ``lo + 1``: the
+    dividers' quotient bits (:attr:`ShadowWidths.offset`), a sign and the one added."""
+    return shadow.offset + 2

@@ -9,7 +9,7 @@ engine read off it (:data:`PATHS`).
 
 from types import SimpleNamespace
 
-from amaranth import Module, Mux, Signal, signed
+from amaranth import Cat, Module, Mux, Signal, signed
 from amaranth.lib.fifo import SyncFIFO
 
 from .mac import MAC
@@ -177,17 +177,50 @@ class OneMacPath(UnitPath):
                 m.d.sync += [prim.valid.eq(~fresh & sel.out.valid), prim.back.eq(sel.out.back),
                              prim.id.eq(sel.out.id), prim.a.eq(sel.out.a),
                              prim.b.eq(sel.out.b), shadow_mode.eq(1), occluded.eq(0),
-                             fresh.eq(1),
-                             u.probe_out.hit.eq(~fresh & sel.out.valid),
-                             u.probe_out.id.eq(sel.out.id)]
-            with m.Else():
-                m.d.sync += u.probe_out.eq(u.probe_in)
+                             fresh.eq(1)]
+            self._hit_box(m, ds, prim)
 
         # swap: the result onto the chain, the next ray in
         u._swap(m, r, prim if sw is not None else Mux(fresh, 0, sel.out),
                    prim.valid & ~occluded if sw is not None else ~fresh & sel.out.valid,
                    [fresh.eq(1), shadow_mode.eq(0)])
         return m
+
+    def _hit_box(self, m, ds, prim):
+        """(shadows) On ``divide``, ``|Ds_c| // b`` for each component by restoring
+        division, one quotient bit a clock from the top (:attr:`ShadowWidths.offset`
+        bits; the divisor ``b << bit`` shared by the three); on ``probe`` the box
+        ``[lo, lo + 1]`` of ``X - L`` onto the probe chain, ``lo = q`` or ``-q - 1`` by
+        the sign of ``Ds_c`` (twin: :func:`crema_hw.model.shadowcull.hit_offsets`)."""
+        u = self.unit
+        bus, sw, w, uw = u.bus, u.shadow, u.widths, u.uw
+        q_bits = sw.offset
+        dw = max(uw.d, w.b + q_bits) + 1
+        rem = [Signal(signed(dw), name=f"div_rem{c}") for c in range(3)]
+        quo = [Signal(q_bits, name=f"div_q{c}") for c in range(3)]
+        neg = [Signal(name=f"div_neg{c}") for c in range(3)]
+        dsh = Signal(signed(dw))                  # b << bit
+        left = Signal(range(q_bits + 1))          # quotient bits still to find
+        with m.If(bus.divide):
+            m.d.sync += [dsh.eq(prim.b << (q_bits - 1)), left.eq(q_bits)]
+            m.d.sync += [x.eq(abs(ds[c])) for c, x in enumerate(rem)]
+            m.d.sync += [x.eq(ds[c] < 0) for c, x in enumerate(neg)]
+            m.d.sync += [x.eq(0) for x in quo]
+        with m.Elif(left != 0):
+            m.d.sync += [dsh.eq(dsh >> 1), left.eq(left - 1)]
+            for c in range(3):
+                trial = Signal(signed(dw + 1), name=f"div_trial{c}")
+                m.d.comb += trial.eq(rem[c] - dsh)
+                with m.If(trial >= 0):
+                    m.d.sync += [rem[c].eq(trial), quo[c].eq(Cat(1, quo[c][:-1]))]
+                with m.Else():
+                    m.d.sync += quo[c].eq(Cat(0, quo[c][:-1]))
+        with m.If(bus.probe):
+            m.d.sync += [u.probe_out.hit.eq(prim.valid)]
+            m.d.sync += [u.probe_out.lo[c].eq(Mux(neg[c], -quo[c] - 1, quo[c]))
+                         for c in range(3)]
+        with m.Else():
+            m.d.sync += u.probe_out.eq(u.probe_in)
 
 
 class QueuedPath(UnitPath):

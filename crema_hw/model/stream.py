@@ -10,8 +10,9 @@ the tile's mask names stream past every unit; each unit folds the candidates int
 running nearest hit with eq. 3, one slot after another.
 
 Culling changes no pixel (the per-frame cull's twin :func:`crema_hw.model.cull.frame_masks`,
-the ROM table's :func:`cull_masks`; the shadow pass's :func:`shadow_table` and
-:func:`shadow_masks`): a cluster is left out of a tile only when a
+the ROM table's :func:`cull_masks`; the shadow pass's
+:func:`crema_hw.model.shadowcull.tile_shadow_masks` proves it by a hull instead): a cluster
+is left out of a tile only when a
 plane through the eye proves that no ray of the tile can meet any of its triangles, in
 exact integer arithmetic on the quantised directions themselves (truncation included). The nearest hit under eq. 3 with the id tie-break is a
 total order, so a subset of the slots that still holds every slot a ray can hit gives the
@@ -23,16 +24,16 @@ import numpy as np
 
 from .nano import edge_volumes, frame_setup, nano_processor
 from .select import Hit, selector
-from ..scene.cull import (PLANE_MARGINS, cluster_boxes, cluster_order, cull_masks, shadow_table,
+from ..scene.cull import (PLANE_MARGINS, cluster_boxes, cluster_order, cull_masks,
                           tile_directions, tile_planes)
 from ..spec import slot_folds
 from .shadow import occluded_by, shadow_edge_volumes
 
-__all__ = ["stream_reduce", "trace_stream", "hit_clusters", "shadow_masks",
+__all__ = ["stream_reduce", "trace_stream",
            "trace_shadows_stream", "queue_delay", "stream_candidates", "stream_clocks",
            # the scene compiler's culling, which the engine's twin streams
            "cluster_order", "tile_directions", "tile_planes", "cull_masks", "PLANE_MARGINS",
-           "cluster_boxes", "shadow_table"]
+           "cluster_boxes"]
 
 
 
@@ -190,34 +191,10 @@ def stream_clocks(slots, ids, eye, d, masks, units, cluster, timing):
 
 # ----------------------------------------------------------------- the shadow pass's cull
 
-def hit_clusters(hit, ids, cluster):
-    """The cluster of each ray's nearest hit (its triangle's slot over ``cluster``), -1
-    for a miss."""
-    ids = np.asarray(ids, np.int64)
-    n_ids = int(ids.max(initial=-1)) + 1
-    where = np.full(max(n_ids, 1), -1, np.int64)
-    slot = np.repeat(np.arange(len(ids)), 2)
-    flat = ids.reshape(-1)
-    where[flat[flat >= 0]] = slot[flat >= 0] // cluster
-    valid = np.asarray(hit.valid, bool)
-    return np.where(valid, where[np.where(valid, hit.id, 0)], -1)
-
-
-def shadow_masks(table, clusters, units):
-    """The shadow pass's clusters per tile: bool (tiles, n_clusters), the union of the
-    :func:`shadow_table` rows of the clusters the tile's rays hit (``clusters`` from
-    :func:`hit_clusters`, raster order, whole tiles); empty for a tile with no hit."""
-    table = np.asarray(table, bool)
-    hc = np.asarray(clusters, np.int64).reshape(-1, units)
-    rows = np.concatenate([table, np.zeros((1, table.shape[1]), bool)])   # -1: no row
-    return rows[np.where(hc >= 0, hc, len(table))].any(axis=1)
-
-
 def trace_shadows_stream(slots, ids, light, ds, b_hit, masks, units, cluster):
     """The streaming engine's shadow pass: per tile, the slots of the clusters its
-    shadow mask names (:func:`shadow_masks`), each shadow ray's any-hit among them. Equal
-    to :func:`crema_hw.model.trace_shadows` when the masks come from the table of a light
-    box holding ``light`` (tested)."""
+    shadow mask names (:func:`crema_hw.model.shadowcull.tile_shadow_masks`), each shadow
+    ray's any-hit among them. Equal to :func:`crema_hw.model.trace_shadows` (tested)."""
     e, a = frame_setup(slots, light)
     ids = np.asarray(ids, np.int64)
     ds = np.asarray(ds).reshape(-1, units, 3)

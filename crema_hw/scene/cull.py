@@ -16,7 +16,7 @@ import numpy as np
 from ..spec import ray_directions
 
 __all__ = ["cluster_order", "tile_directions", "tile_planes", "cull_masks", "PLANE_MARGINS",
-           "cluster_boxes", "shadow_table"]
+           "cluster_boxes"]
 
 #: Pixel margins tried for a tile's side planes, nearest first: a side plane passes
 #: through the eye and the row (or column) ``margin`` pixels outside the tile; the first
@@ -185,49 +185,3 @@ def cluster_boxes(slots, ids, cluster):
     hi = np.where(live, verts, verts.min(initial=0)).max(axis=1)
     zero = ~used[:, None]
     return np.where(zero, 0, lo), np.where(zero, 0, hi), used
-
-
-def shadow_table(slots, ids, cluster, light_lo, light_hi):
-    """Which clusters can shadow a point of which: bool (n_clusters, n_clusters), row
-    ``h`` True at ``c`` unless no triangle of cluster ``c`` can lie between any light of
-    the box ``[light_lo, light_hi]`` and any point of cluster ``h``.
-
-    The argument: a hit point ``X`` lies in its (closed) triangle, so in the box ``H`` of
-    its cluster; the light ``L`` lies in the light box ``A``. A triangle that shadows
-    ``X`` is met by the shadow ray at ``Y = L + t' Ds`` with ``0 < t' < 1/b``, a point of
-    the segment from ``L`` to ``X``, so ``Y`` lies in the convex hull of ``A`` and ``H``;
-    and ``Y`` lies in the triangle, so in the box ``C`` of its cluster. The hull is the set
-    of ``(1 - s) a + s h`` (``a`` in A, ``h`` in H, ``0 <= s <= 1``), which for a fixed
-    ``s`` is the box from ``(1 - s) A_lo + s H_lo`` to ``(1 - s) A_hi + s H_hi``; it meets
-    ``C`` at that ``s`` when on every axis ``(1 - s) A_lo + s H_lo <= C_hi`` and
-    ``(1 - s) A_hi + s H_hi >= C_lo``, six linear conditions ``k s <= m`` on one unknown.
-    They have a common solution in ``[0, 1]`` exactly when every lower bound ``m_i / k_i``
-    (``k_i < 0``) is at most every upper bound ``m_j / k_j`` (``k_j > 0``), with
-    ``0 <= s <= 1`` as two more conditions and every ``k = 0`` condition holding:
-    ``m_i k_j >= m_j k_i``, in exact integers. A cluster the table leaves out of row ``h``
-    meets no such segment, so it cannot shadow any point of ``h``: leaving it out of the
-    shadow pass of a ray that hit ``h`` changes no lit flag. Empty clusters shadow nothing
-    and receive nothing (their rows and columns are False).
-    """
-    lo, hi, used = cluster_boxes(slots, ids, cluster)
-    alo = np.asarray(light_lo, np.int64)
-    ahi = np.asarray(light_hi, np.int64)
-    n = len(lo)
-    H_lo, H_hi = lo[:, None, :], hi[:, None, :]          # receiver h (rows)
-    C_lo, C_hi = lo[None, :, :], hi[None, :, :]          # blocker c (columns)
-    shape = (n, n, 3)
-    # (1 - s) A_lo + s H_lo <= C_hi  ->  s (H_lo - A_lo) <= C_hi - A_lo
-    # (1 - s) A_hi + s H_hi >= C_lo  ->  s (A_hi - H_hi) <= A_hi - C_lo
-    k = np.concatenate([np.broadcast_to(H_lo - alo, shape), np.broadcast_to(ahi - H_hi, shape)],
-                       axis=-1)
-    m = np.concatenate([np.broadcast_to(C_hi - alo, shape), np.broadcast_to(ahi - C_lo, shape)],
-                       axis=-1)
-    ones = np.ones((n, n, 1), np.int64)
-    k = np.concatenate([k, -ones, ones], axis=-1)        # -s <= 0, s <= 1
-    m = np.concatenate([m, 0 * ones, ones], axis=-1)
-    ok = ((k != 0) | (m >= 0)).all(axis=-1)
-    ki, mi = k[..., :, None], m[..., :, None]            # lower bounds (k_i < 0)
-    kj, mj = k[..., None, :], m[..., None, :]            # upper bounds (k_j > 0)
-    pair = (ki < 0) & (kj > 0)
-    ok &= (~pair | (mi * kj >= mj * ki)).all(axis=(-2, -1))
-    return ok & used[:, None] & used[None, :]

@@ -396,7 +396,8 @@ def _with_ground(vertices, faces, colors, up, ground):
     shadows show), ``size`` its half side (default 1.5 times the mesh's largest half
     extent across ``up``), in ``color`` (default light grey), made of ``cells`` x ``cells``
     squares of two triangles each (default 1). Small cells give the streaming engine's
-    shadow pass small cluster boxes to cull with (:func:`crema_hw.model.stream.shadow_masks`);
+    shadow pass small cluster boxes to cull with
+    (:func:`crema_hw.model.shadowcull.tile_shadow_masks`);
     the image is the same."""
     u = np.asarray(up, float) / np.linalg.norm(up)
     helper = np.eye(3)[int(np.argmin(np.abs(u)))]
