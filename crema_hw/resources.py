@@ -151,7 +151,7 @@ SHADOW_UNIT_LUT = 100
 #: against 25,989 before, less the cluster-count terms of the 73 more clusters.
 CULL_LUT_FIXED = 3100
 #: LUTs of the shadow cull (:class:`~crema_hw.gateware.shadowcull.ShadowCull`: the tile
-#: box's fold, the nine pair units' operand multiplexers and compares, the mask): an
+#: box's fold, the six pair units' operand multiplexers and compares): an
 #: estimate from its parts before its first build.
 SHADOW_CULL_LUT = 1200
 #: LUTs per bit of a ray unit's hit-point divider (its trial subtraction and the
@@ -215,7 +215,7 @@ def unit_multipliers(design):
 def stream_multipliers(design):
     """Multipliers of the streaming engine: each ray unit's (:func:`unit_multipliers`),
     the setup unit's MAC, the shader's two, the per-frame cull's two and, with shadows,
-    the shadow cull's eighteen (two a pair unit)."""
+    the shadow cull's twelve (two a pair unit)."""
     uw = unit_widths(design.config.widths, design.shadow)
     setup = multiplier_tiles(max(uw.xp, uw.e) + 1, uw.xp)
     planes = getattr(design, "planes", None)
@@ -224,7 +224,7 @@ def stream_multipliers(design):
     if design.shadow is not None:
         sc = ShadowCull(max(1, design.config.n_slots // design.cluster),
                         design.config.widths.coord, design.shadow, design.units, 0)
-        cull += 18 * multiplier_tiles(sc.m_width, sc.k_width)
+        cull += 12 * multiplier_tiles(sc.m_width, sc.k_width)
     return (design.units * unit_multipliers(design) + setup + shader_multipliers(design)
             + cull)
 

@@ -30,9 +30,9 @@ def fit_scene(built, scene_path):
     """The padded ROM words of ``scene_path`` for the :class:`BuiltDesign` ``built``;
     raises CremaError saying what does not fit."""
     if built.shadows:
-        raise CremaError("this build casts shadows: its ROM holds its own scene's shadow "
-                         "table; build the new scene instead (python -m crema_hw.build "
-                         "--scene SCENE)")
+        raise CremaError("this build casts shadows: its shadow pass's widths and hit-point "
+                         "dividers are sized for its own scene and light; build the new "
+                         "scene instead (python -m crema_hw.build --scene SCENE)")
     fs = load_scene(scene_path, width=built.width, height=built.height,
                     coord_bits=built.coord_bits, dir_bits=built.dir_bits)
     if fs.shadows:

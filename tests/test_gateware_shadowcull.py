@@ -101,7 +101,7 @@ def check(tiles, boxes, light, units):
 coord = st.integers(-(1 << (CW - 1)) + 1, (1 << (CW - 1)) - 1)
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=40, deadline=None)
 @given(st.lists(st.tuples(coord, coord, coord, coord, coord, coord, st.booleans()),
                 min_size=1, max_size=9),
        st.tuples(coord, coord, coord),

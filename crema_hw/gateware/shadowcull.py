@@ -33,9 +33,11 @@ class ShadowCull(wiring.Component):
     ``a`` the conditions ``a`` (``k = h_lo``) and ``a + 3`` (``k = -h_hi``) have
     ``k_a + k_{a+3} < 0``, so at most one of them is an upper bound: an axis has an upper
     bound ``U_a`` and its partner ``P_a`` (a lower bound), or two conditions that are not
-    upper bounds (``P_a``, and ``E_a``). Nine pair units cover every pair: unit
-    ``(b, c)`` sets ``U_b`` against ``P_c`` where axis ``b`` has an upper bound, and
-    otherwise ``U_c`` against ``E_b`` (unit ``(b, b)`` then rests), two products each.
+    upper bounds (``P_a``, and ``E_a``). Six pair units cover every pair that matters:
+    unit ``(b, c)`` (``b != c``) sets ``U_b`` against ``P_c`` where axis ``b`` has an
+    upper bound, and otherwise ``U_c`` against ``E_b``, two products each. The pair
+    ``(U_a, P_a)`` of one axis needs no unit: with ``0 < h_lo < h_hi`` (or both below 0)
+    and its upper bound at least 0 it always holds (``c_hi h_hi >= c_lo h_lo``).
 
     Parameters
     ----------
@@ -150,7 +152,7 @@ class ShadowCull(wiring.Component):
         # ------------------------------------------------------- the tile's conditions
         k = [Signal(signed(kw), name=f"k{q}") for q in range(6)]
         # per pair unit: which condition is its upper bound, which its lower, their k
-        pairs = [(b, c) for b in range(3) for c in range(3)]
+        pairs = [(b, c) for b in range(3) for c in range(3) if b != c]
         sel_u = [Signal(range(6), name=f"pair{b}{c}_upper") for b, c in pairs]
         sel_l = [Signal(range(6), name=f"pair{b}{c}_lower") for b, c in pairs]
         k_u = [Signal(signed(kw), name=f"pair{b}{c}_ku") for b, c in pairs]
@@ -171,12 +173,9 @@ class ShadowCull(wiring.Component):
 
         setup = []
         for p, (b, c) in enumerate(pairs):
-            if b == c:
-                su, sl, act = up[b], partner[b], has_up[b]
-            else:
-                su = Mux(has_up[b], up[b], up[c])
-                sl = Mux(has_up[b], partner[c], extra[b])
-                act = Mux(has_up[b], 1, has_up[c])
+            su = Mux(has_up[b], up[b], up[c])
+            sl = Mux(has_up[b], partner[c], extra[b])
+            act = Mux(has_up[b], 1, has_up[c])
             setup += [sel_u[p].eq(su), sel_l[p].eq(sl), active[p].eq(act)]
         settled = [k_u[p].eq(k_of(sel_u[p])) for p in range(len(pairs))]
         settled += [k_l[p].eq(k_of(sel_l[p])) for p in range(len(pairs))]
