@@ -288,6 +288,12 @@ def _check_shadow_widths(qs):
         width = getattr(sw, name) if name in ("pl", "ds_term", "compare") else \
             getattr(sw.light, name)
         assert fits(v, width), (name, width)
+    # the units' hit-point dividers: every |X_c - L_c| = |Ds_c| // b within their bits
+    hit = frame.hit
+    ds = np.asarray(shadow_directions(hit, model.ray_directions(qs.rays), qs.eye, qs.light),
+                    dtype=object)[hit.valid]
+    q = np.abs(ds) // hit.b[hit.valid].astype(object)[:, None]
+    assert all(int(x) < 1 << sw.offset for x in q.reshape(-1)), sw.offset
     return sw, frame
 
 
