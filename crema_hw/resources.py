@@ -126,11 +126,13 @@ UNIT_LUT_PER_BIT = 36
 #: control), and the cull row's priority encoder per cluster.
 STREAM_LUT_FIXED = 1300
 STREAM_LUT_PER_CLUSTER = 6
-#: What the shadow pass adds: fixed (the light's setup and movement, the probe chain's
-#: cluster lookup and mask, the shader's dark colours) and per unit (the shadow direction's
-#: registers, the shadow compare) beyond the wider datapath :data:`UNIT_LUT_PER_BIT`
-#: already counts. Fitted, rounded up, to nextpnr on LFE5U-85F: the knot on its ground took
-#: 23,991 LUTs at 8 units and 41,059 at 16 (``docs/design.md``, Shadows).
+#: What the shadow pass adds: fixed (the light's setup and movement, the shader's dark
+#: colours; the shadow cull is :data:`SHADOW_CULL_LUT`) and per unit (the shadow
+#: direction's registers, the shadow compare; the dividers are
+#: :data:`DIVIDER_LUT_PER_BIT`) beyond the wider datapath :data:`UNIT_LUT_PER_BIT` already
+#: counts. Fitted, rounded up, to nextpnr on LFE5U-85F: the knot on its ground took 23,991
+#: LUTs at 8 units and 41,059 at 16 (``docs/design.md``, Shadows), with the ROM's shadow
+#: table then.
 SHADOW_LUT_FIXED = 2300
 #: What a ray unit's two more MACs, the adds of their products and its hit queue (16
 #: entries of LUT RAM, its pointers, ``hold`` and ``busy``) add to it: an estimate from
