@@ -60,6 +60,9 @@ def run_cull(tiles, boxes, light, units, probe_delay=2):
                 if ctx.get(dut.found):
                     seen[int(ctx.get(dut.index))] = clock
                     mask[ctx.get(dut.index)] = True
+                    assert ctx.get(dut.found_mask) == 1 << ctx.get(dut.index)
+                else:
+                    assert ctx.get(dut.found_mask) == 0
                 if ctx.get(dut.swept):
                     seen["swept"] = clock
                 if "swept" in seen or (hit is False and not queue):

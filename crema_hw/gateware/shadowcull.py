@@ -16,8 +16,8 @@ __all__ = ["ShadowCull", "SHADOW_CULL_SETUP", "SHADOW_CULL_STAGES"]
 SHADOW_CULL_SETUP = 3
 
 #: Stages of a cluster's test after its box's address: the box read, ``m`` registered,
-#: the pair units' operands, their products; the keep bit then goes into the mask.
-SHADOW_CULL_STAGES = 4
+#: the pair units' operands, their products, the keep bit and its cluster's one-hot bit.
+SHADOW_CULL_STAGES = 5
 
 
 class ShadowCull(wiring.Component):
@@ -63,9 +63,10 @@ class ShadowCull(wiring.Component):
     decided : Out(1)
         One clock: ``hit`` says whether the tile has a hit (without one, nothing follows).
     hit : Out(1)
-    found : Out(1), index : Out(range(n_clusters))
+    found : Out(1), index : Out(range(n_clusters)), found_mask : Out(n_clusters)
         (a tile with a hit) One clock each, in ascending order: cluster ``index`` can
-        shadow a hit point of the tile (:meth:`found_clock` after ``start``).
+        shadow a hit point of the tile (:meth:`found_clock` after ``start``), and
+        ``found_mask`` has its bit set (zero otherwise; from flip-flops, no decoder).
     swept : Out(1)
         One clock, with the last cluster's result: every cluster has been tested.
     """
@@ -87,7 +88,8 @@ class ShadowCull(wiring.Component):
             "probe": In(probe_layout(shadow)),
             "box_addr": Out(range(max(2, n_clusters))), "box": In(6 * coord_width + 1),
             "decided": Out(1), "hit": Out(1), "found": Out(1),
-            "index": Out(range(max(2, n_clusters))), "swept": Out(1),
+            "index": Out(range(max(2, n_clusters))), "found_mask": Out(n_clusters),
+            "swept": Out(1),
         })
 
     # ----------------------------------------------------------- derived facts
@@ -217,13 +219,18 @@ class ShadowCull(wiring.Component):
         ok = Signal()
         m.d.sync += ok.eq(simple & used_r)
         keep = Signal()
-        m.d.comb += keep.eq(ok & Cat(*[~active[p] | (prod_l[p] >= prod_u[p])
+        m.d.sync += keep.eq(ok & Cat(*[~active[p] | (prod_l[p] >= prod_u[p])
                                        for p in range(len(pairs))]).all())
         last = Signal()
         m.d.comb += last.eq(issue & (idx == N - 1))
         result = delay_line(m, issue, SHADOW_CULL_STAGES, name="sweep_valid")[-1]
         index = delay_line(m, idx, SHADOW_CULL_STAGES, name="sweep_index")[-1]
+        # the result's cluster as a one-hot bit: it moves up one place a result
+        one_hot = Signal(N, init=1)
+        with m.If(result):
+            m.d.sync += one_hot.eq(Cat(0, one_hot[:-1]) if N > 1 else 1)
         m.d.comb += [self.found.eq(result & keep), self.index.eq(index),
+                     self.found_mask.eq(Mux(result & keep, one_hot, 0)),
                      self.swept.eq(delay_line(m, last, SHADOW_CULL_STAGES,
                                               name="sweep_last")[-1])]
 
@@ -247,7 +254,7 @@ class ShadowCull(wiring.Component):
                 with m.Else():
                     m.next = "IDLE"
             with m.State("PAIRS"):
-                m.d.sync += self.decided.eq(0)
+                m.d.sync += [self.decided.eq(0), one_hot.eq(1)]
                 m.d.sync += setup
                 m.d.sync += idx.eq(0)
                 m.next = "SETTLE"

@@ -3,7 +3,7 @@ slot tables stream past from block RAM; its triangle count is bounded by block R
 logic."""
 
 import numpy as np
-from amaranth import Const, Module, Mux, Signal, signed
+from amaranth import Module, Mux, Signal, signed
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
@@ -317,8 +317,8 @@ class StreamEngine(wiring.Component):
         if scull is not None:
             found = Signal(self.n_clusters)
             swept = Signal()               # (light pass) the shadow cull has tested all
+            m.d.comb += found.eq(scull.found_mask)
             with m.If(scull.found):
-                m.d.comb += found.eq(Const(1, self.n_clusters) << scull.index)
                 m.d.sync += pending.eq(pending | found)
             with m.If(scull.swept):
                 m.d.sync += swept.eq(1)
