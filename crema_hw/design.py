@@ -165,7 +165,8 @@ class Design:
         else:
             kinds = collections.Counter((int(c), False, None) for c in prim)
         return (int(sum(n * tile_clocks(w, self.units, self.cluster, c, self.shadow, named,
-                                        n_clusters=n_clusters, shadow_hit=h)
+                                        n_clusters=n_clusters, shadow_hit=h,
+                                        shadow_cull=self.planes is not None)
                         for (c, h, named), n in kinds.items()))
                 + engine_drain(w, self.shadow) + self.units)
 
@@ -208,14 +209,21 @@ class Design:
     @property
     def shadow_cluster_masks(self):
         """Which clusters each tile's shadow pass streams for the ROM's eye and light
-        (:func:`~crema_hw.model.shadowcull.tile_shadow_masks`; none without shadows)."""
+        (:func:`~crema_hw.model.shadowcull.tile_shadow_masks`; every cluster for every
+        tile without the per-frame cull; none without shadows)."""
+        n_tiles = self.pixels // max(1, self.units)
         if not self.shadows:
-            return np.zeros((self.pixels // max(1, self.units), 1), bool)
+            return np.zeros((n_tiles, 1), bool)
+        if self.planes is None:
+            return np.ones((n_tiles, self.config.n_slots // self.cluster), bool)
         return self._shadow_cull[0]
 
     @property
     def shadow_tile_hits(self):
-        """(shadows) Which tiles have a hit, at the ROM's eye."""
+        """(shadows) Which tiles have a hit, at the ROM's eye (every tile counts as one
+        without the per-frame cull: its shadow pass streams every cluster)."""
+        if self.planes is None:
+            return np.ones(self.pixels // max(1, self.units), bool)
         return self._shadow_cull[1]
 
     @property
@@ -445,9 +453,6 @@ def design_for_scene(fscene, *, n_slots=None, capacity=None, macs=1, compare_bit
             masks = frame_masks(boxes, qs.eye, planes)
         rom_cull = rom_masks(masks, planes)
         shape = (rom_cull.shape[0], cull_row_words(n_clusters), units, cluster)
-    if shadow is not None and planes is None:
-        raise CremaError(f"{fscene.source}: a design that casts shadows culls on the chip "
-                         f"(its shadow cull reads the per-frame cull's cluster boxes)")
     tri_cap = max(qs.n_triangles, 2 * qs.n_slots)
     total = rom_capacity(qs.n_slots, tri_cap, shape[0] * shape[1], dark=qs.shadows)
     tag = design_tag(slots=qs.n_slots, widths=widths, width=qs.width, height=qs.height,

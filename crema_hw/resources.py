@@ -223,7 +223,7 @@ def stream_multipliers(design):
     planes = getattr(design, "planes", None)
     cull = (2 * multiplier_tiles(planes.normal_bits, design.config.widths.coord + 1)
             if planes is not None else 0)
-    if design.shadow is not None:
+    if design.shadow is not None and planes is not None:
         sc = ShadowCull(max(1, design.config.n_slots // design.cluster),
                         design.config.widths.coord, design.shadow, design.units, 0)
         cull += 12 * multiplier_tiles(sc.m_width, sc.k_width)
@@ -257,7 +257,9 @@ def stream_estimate(design):
     lut = (LUT_FIXED + STREAM_LUT_FIXED + STREAM_LUT_PER_CLUSTER * n_clusters
            + design.units * unit_luts(design))
     if design.shadow is not None:
-        lut += SHADOW_LUT_FIXED + SHADOW_CULL_LUT
+        lut += SHADOW_LUT_FIXED
+        if getattr(design, "planes", None) is not None:
+            lut += SHADOW_CULL_LUT
     if getattr(design, "planes", None) is not None:
         lut += CULL_LUT_FIXED
     ebr = _ebr(len(design.words), design.width * design.height) + stream_memories(design)

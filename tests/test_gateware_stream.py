@@ -180,12 +180,14 @@ def assert_model_twin(slots, ids, eye, rays, masks, units, cluster):
     assert (got.valid == want.valid).all()
 
 
-def test_stream_shadows_equal_the_model(tmp_path):
+@pytest.mark.parametrize("culled", [True, False])
+def test_stream_shadows_equal_the_model(tmp_path, culled):
     """The shadow pass (the light's tables, Ds formed in every unit, the strict compare,
-    the units' hit-point dividers, the probe chain and the tile's :class:`ShadowCull`):
-    every hit record and lit flag equals the model's, a frame with shadows and a frame
-    without (lit = hit), the shadow cull leaves clusters out, and the frame's clocks are
-    what :func:`tile_clocks` says for each tile's shadow pass."""
+    the units' hit-point dividers, the probe chain and the tile's :class:`ShadowCull`;
+    without the per-frame cull every cluster): every hit record and lit flag equals the
+    model's, a frame with shadows and a frame without (lit = hit), the shadow cull leaves
+    clusters out, and the frame's clocks are what :func:`tile_clocks` says for each
+    tile's shadow pass."""
     import trimesh
     from crema_hw.model.shadow import shadow_directions, trace_shadows
     from crema_hw.model.shadowcull import hit_offsets, tile_offsets, tile_shadow_masks
@@ -200,9 +202,9 @@ def test_stream_shadows_equal_the_model(tmp_path):
                                 light="position = [-0.7, 0.4, 3.0]"))
     qs = quantise(fs, n_slots=16)
     w, sw = derive_widths(qs), derive_shadow_widths(qs)
-    planes = cull_planes(qs.rays, 2, 2)
+    planes = cull_planes(qs.rays, 2, 2) if culled else None
     from crema_hw.scene.tiles import tile_pixels
-    order = tile_pixels(8, 4, 2, 2).reshape(-1)
+    order = tile_pixels(8, 4, *((2, 2) if culled else (4, 1))).reshape(-1)
     rays = model.ray_directions(qs.rays)[order]
     frame = (qs.slots, qs.slot_ids, qs.eye, rays)
     dut, res = run_stream(w, [frame, frame], units=4, cluster=2, shadow=sw, light=qs.light,
@@ -214,12 +216,15 @@ def test_stream_shadows_equal_the_model(tmp_path):
     smask = tile_shadow_masks(cluster_boxes(qs.slots, qs.slot_ids, 2), qs.light, h_lo, h_hi,
                               tile_hit)
     assert 0 < smask.sum() < 0.8 * smask.size        # the cull leaves clusters out
+    if not culled:
+        smask, tile_hit = np.ones_like(smask), np.ones_like(tile_hit)
     lit = hit.valid & ~trace_shadows(qs.slots, qs.slot_ids, qs.light, ds,
                                      np.where(hit.valid, hit.b, 0))
     want = model_records(hit)
     assert 2 <= (hit.valid & ~lit).sum() <= hit.valid.sum() - 2     # shadows to see
     from crema_hw.model.cull import frame_masks
-    prim = frame_masks(cluster_boxes(qs.slots, qs.slot_ids, 2), qs.eye, planes).sum(axis=1)
+    prim = (frame_masks(cluster_boxes(qs.slots, qs.slot_ids, 2), qs.eye, planes).sum(axis=1)
+            if culled else np.full(8, 8))
     for f, on in enumerate((True, False)):
         got, cyc = res[f]
         assert [g[0] for g in got] == list(range(len(rays)))

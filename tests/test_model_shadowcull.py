@@ -130,16 +130,14 @@ def test_hull_test_touching_and_just_apart():
         assert bool(hull_keeps(k, m)) == keep == _brute_keeps(k, m)
 
 
-def test_a_design_that_casts_shadows_culls_on_the_chip(default_scene):
+def test_the_shadow_cull_comes_with_the_per_frame_cull(default_scene):
     """The shadow cull reads the per-frame cull's cluster boxes: a shadow design without
-    the per-frame cull is refused in one line, and the default design's ROM carries no
-    cull table at all (its shadow table is gone with the cull on the chip)."""
-    import pytest
+    the per-frame cull streams every cluster in its shadow pass too, and the default
+    design's ROM carries no cull table at all (its shadow table is gone)."""
     from crema_hw.design import design_for_scene
-    from crema_hw.errors import CremaError
     fs, _ = default_scene
-    with pytest.raises(CremaError, match="culls on the chip"):
-        design_for_scene(fs, engine="stream", cull=False)
+    unculled = design_for_scene(fs, engine="stream", cull=False)
+    assert unculled.shadow_cluster_masks.all() and unculled.planes is None
     d = design_for_scene(fs, engine="stream")
     assert d.shadows and d.cull_shape[0] == 0
     assert d.shadow_tile_hits.any() and (~d.shadow_tile_hits).any()

@@ -76,10 +76,10 @@ class StreamEngine(wiring.Component):
         compare in LUTs), 3 and 4 without shadows: each unit queues its hits for its compare and raises ``hold`` before its queue could
         overflow (:class:`RayUnit`); the source then starts no slot until every unit's
         ``hold`` is low, and a tile's swap waits until no unit is ``busy``.
-    With shadows (and ``planes``) a tile's shadow pass streams the clusters its
+    With shadows and ``planes`` a tile's shadow pass streams the clusters its
     :class:`ShadowCull` names as it finds them: those whose box meets the hull of the
     light and the tile's hit points, whose boxes the units bound (``divide``) and send on
-    the probe chain (``probe``).
+    the probe chain (``probe``). With shadows and no ``planes`` it streams every cluster.
 
     Members
     -------
@@ -95,9 +95,6 @@ class StreamEngine(wiring.Component):
         clocks_per_slot(macs)
         if macs != 1 and shadow is not None:
             raise ValueError(f"ray units with {macs} MACs cast no shadows (use one MAC)")
-        if shadow is not None and planes is None:
-            raise ValueError("shadows need the cull on the chip (planes): the shadow cull "
-                             "reads its cluster boxes")
         self.macs = macs
         if units < 1 or units & (units - 1):
             raise ValueError(f"units must be a power of two, not {units!r}")
@@ -234,7 +231,8 @@ class StreamEngine(wiring.Component):
         False for a tile without a hit (:func:`tile_clocks`)."""
         return tile_clocks(self.config.widths, self.units, self.cluster, clusters,
                            self.shadow, shadow_clusters, self.branching, self.macs,
-                           n_clusters=self.n_clusters, shadow_hit=shadow_hit)
+                           n_clusters=self.n_clusters, shadow_hit=shadow_hit,
+                           shadow_cull=self.planes is not None)
 
     def elaborate(self, platform):
         m = Module()
@@ -267,7 +265,7 @@ class StreamEngine(wiring.Component):
                      tables.setup.eq(load.setup), tables.eye.eq(load.eye),
                      tables.light.eq(load.light)]
         scull = None
-        if self.shadow is not None:
+        if self.shadow is not None and frame_cull is not None:
             m.submodules.shadow_cull = scull = self.shadow_cull
             m.d.comb += [scull.light.eq(load.light), frame_cull.box_addr.eq(scull.box_addr),
                          scull.box.eq(frame_cull.box)]
@@ -372,9 +370,10 @@ class StreamEngine(wiring.Component):
                     if self.shadow is not None:
                         # the light pass ends once the sweep has tested every cluster
                         with m.If(light_pass):
-                            m.next = "PICK"
-                            with m.If(swept):
-                                m.next = "IDLE"
+                            m.next = "PICK" if scull is not None else "IDLE"
+                            if scull is not None:
+                                with m.If(swept):
+                                    m.next = "IDLE"
                 with m.Else():
                     m.d.sync += [pending.eq(pending & ~lowest if scull is None
                                             else (pending & ~lowest) | found),
@@ -421,9 +420,14 @@ class StreamEngine(wiring.Component):
                     with m.Else():
                         m.d.sync += dcount.eq(0)
                         with m.If(load.shadows):
-                            m.next = "DIVIDE"
+                            if scull is not None:
+                                m.next = "DIVIDE"
+                            else:          # unculled: every cluster for every tile
+                                m.d.sync += [pending.eq(~0), light_pass.eq(1)]
+                                m.next = "PICK"
                         with m.Else():
                             m.next = "IDLE"
+            if scull is not None:
                 with m.State("DIVIDE"):    # the units bound their hit points
                     m.d.comb += divide.eq(dcount == 0)
                     m.d.sync += dcount.eq(dcount + 1)
@@ -490,7 +494,8 @@ class StreamEngine(wiring.Component):
             # the hit points' boxes, one unit a clock, into the shadow cull
             for i in range(U - 1):
                 m.d.comb += units[i].probe_in.eq(units[i + 1].probe_out)
-            m.d.comb += scull.probe.eq(units[0].probe_out)
+            if scull is not None:
+                m.d.comb += scull.probe.eq(units[0].probe_out)
         out = units[0].chain_out
         m.d.comb += [hits.valid.eq(out.valid), hits.payload.hit.eq(out.hit),
                      hits.payload.lit.eq(out.lit), hits.payload.tag.eq(out.tag)]

@@ -105,7 +105,7 @@ def queue_timing(widths, units, cluster, branching=4, macs=3):
 
 
 def tile_clocks(widths, units, cluster, clusters, shadow=None, shadow_clusters=None,
-                branching=4, macs=1, n_clusters=None, shadow_hit=True):
+                branching=4, macs=1, n_clusters=None, shadow_hit=True, shadow_cull=True):
     """Clocks of a tile whose cull row names ``clusters`` clusters, in stream order: the
     swap, the row's read (:data:`CULL_LATENCY`) and its latch, per cluster a pick and its
     slots' words, the drain, the swap; at least ``units + 1`` (the output chain and the
@@ -114,7 +114,8 @@ def tile_clocks(widths, units, cluster, clusters, shadow=None, shadow_clusters=N
     pass on (``shadow_clusters`` not None: the indices of the clusters the tile's
     :class:`ShadowCull` names among the engine's ``n_clusters``) then the units'
     dividers (:meth:`RayUnit.divide_clocks`) and the shadow pass
-    (:func:`light_pass_clocks`; short for a tile without a hit, ``shadow_hit`` False).
+    (:func:`light_pass_clocks`; short for a tile without a hit, ``shadow_hit`` False);
+    without the shadow cull (``shadow_cull`` False: no per-frame cull) every cluster.
 
     (The count with one MAC is two clocks more than a tile with clusters takes: the swap
     goes in the clock ``drain`` after the one following the last word, not two later. A
@@ -137,7 +138,10 @@ def tile_clocks(widths, units, cluster, clusters, shadow=None, shadow_clusters=N
     body = 1 + CULL_LATENCY + 1 + clusters * (1 + cluster * CLOCKS_PER_SLOT) + 1 + drain + 1
     if shadow is not None:
         body += 1 + PREP_STEPS + RayUnit.prep_settle(widths, shadow)
-        if shadow_clusters is not None:
+        if shadow_clusters is not None and not shadow_cull:
+            # unculled: every cluster, straight after the preparation
+            body += 1 + n_clusters * (1 + cluster * CLOCKS_PER_SLOT) + drain
+        elif shadow_clusters is not None:
             body += RayUnit.divide_clocks(shadow) + light_pass_clocks(
                 shadow_clusters, n_clusters, units, cluster, drain, branching, shadow_hit)
     return max(body, units + 1)
