@@ -156,9 +156,10 @@ CULL_LUT_FIXED = 3100
 #: box's fold, the six pair units' operand multiplexers and compares): an
 #: estimate from its parts before its first build.
 SHADOW_CULL_LUT = 1200
-#: LUTs per bit of a ray unit's hit-point divider (its trial subtraction and the
-#: remainder's multiplexer), three a unit: an estimate before the first build.
-DIVIDER_LUT_PER_BIT = 2
+#: LUTs per bit of a ray unit's hit-point divider (the magnitude of ``Ds_c``, the trial
+#: subtraction, the remainder's multiplexer), three a unit. Fitted, rounded up, to the
+#: first default build with them: 35,387 LUTs placed against 30,826 estimated without.
+DIVIDER_LUT_PER_BIT = 5
 
 
 def stream_memories(design):
