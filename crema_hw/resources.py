@@ -224,12 +224,18 @@ def stream_multipliers(design):
     planes = getattr(design, "planes", None)
     cull = (2 * multiplier_tiles(planes.normal_bits, design.config.widths.coord + 1)
             if planes is not None else 0)
-    if design.shadow is not None and planes is not None:
-        sc = ShadowCull(max(1, design.config.n_slots // design.cluster),
-                        design.config.widths.coord, design.shadow, design.units, 0)
-        cull += 12 * multiplier_tiles(sc.m_width, sc.k_width)
     return (design.units * unit_multipliers(design) + setup + shader_multipliers(design)
-            + cull)
+            + cull + shadow_cull_multipliers(design))
+
+
+def shadow_cull_multipliers(design):
+    """Multipliers of the shadow cull (:class:`~crema_hw.gateware.shadowcull.ShadowCull`,
+    with shadows and the per-frame cull): two for each of its six pair units."""
+    if design.shadow is None or getattr(design, "planes", None) is None:
+        return 0
+    sc = ShadowCull(max(1, design.config.n_slots // design.cluster),
+                    design.config.widths.coord, design.shadow, design.units, 0)
+    return 12 * multiplier_tiles(sc.m_width, sc.k_width)
 
 
 def divider_width(design):

@@ -464,10 +464,12 @@ def test_multiplier_estimate_equals_the_stream_build_records():
     shadows or none) equal what nextpnr placed, for every scene-built stream record. (A
     capacity design's worst-case widths are estimated three short: 56 of the 59 of
     ``capacity-1536.json``; the fit check's LUT budget leaves room for that.) A record
-    measured before the cull on the chip is estimated without its multipliers."""
+    measured before the cull on the chip is estimated without its multipliers, and one
+    measured before the shadow cull (its shadow widths have no ``offset``) without the
+    shadow cull's."""
     import glob
     import json
-    from crema_hw.resources import stream_multipliers
+    from crema_hw.resources import shadow_cull_multipliers, stream_multipliers
     here = os.path.join(os.path.dirname(__file__), "..", "docs", "results")
     seen = set()
     for path in sorted(glob.glob(os.path.join(here, "*.json"))):
@@ -479,10 +481,13 @@ def test_multiplier_estimate_equals_the_stream_build_records():
         if rec.get("frame_cull") is None:
             # measured before the cull on the chip (or without it): no CullUnit then
             design = dataclasses.replace(design, planes=None)
+        want = stream_multipliers(design)
+        if rec.get("shadows") and "offset" not in rec["shadow_widths"]:
+            want -= shadow_cull_multipliers(design)     # measured before the shadow cull
         if "--slots" in rec["command"]:
-            assert stream_multipliers(design) == rec["utilisation"]["dsp"]["used"] - 3
+            assert want == rec["utilisation"]["dsp"]["used"] - 3
             continue
-        assert stream_multipliers(design) == rec["utilisation"]["dsp"]["used"], path
+        assert want == rec["utilisation"]["dsp"]["used"], path
         seen.add((design.macs, design.shadows))
     assert {(1, False), (1, True), (3, False)} <= seen
 
