@@ -18,6 +18,7 @@ function                    hardware module                  paper
 :func:`shade`               Shader                           depth / one light
 :func:`shadow_directions`   ray unit, shadow pass            ``Ds = b (P - L) + a D``
 :func:`trace_shadows`       StreamEngine, shadow pass        eq. 1-3 from the light
+``shadowcull`` functions    ray unit dividers, ShadowCull    the shadow pass's cull
 :func:`pack_pixel`          frame buffer word (RGB565)
 ==========================  ===============================  =========================
 
@@ -28,7 +29,9 @@ the scene pipeline accepts (``crema_hw.widths.MODEL_INT64_BITS``). The eq. 3 pro
 
 Modules: :mod:`.nano` (the nano processor), :mod:`.select` (selectors, tree), :mod:`.render`
 (camera, whole grid, shader, frame), :mod:`.shadow` (shadow rays from the point light),
-:mod:`.video` (TMDS, test pattern). Every name is
+:mod:`.video` (TMDS, test pattern); beside them the streaming engine's twins,
+:mod:`.stream`, :mod:`.cull` (the per-frame cull) and :mod:`.shadowcull` (the shadow pass's
+cull per tile), imported from their modules. Every name of the first list is
 also available from ``crema_hw.model`` itself. Render a frame with
 ``python -m crema_hw.model [SCENE] --out frame.png [--ids frame.npz]`` (:mod:`.__main__`).
 """
