@@ -67,7 +67,20 @@ def run_stream(widths, frames, *, units, cluster, masks=None, tag_width=12, shad
                 assert not ctx.get(dut.hits.valid)
                 await ctx.tick()
             results.append((got, cyc))
-    run(dut, tb, *([watch] if macs != 1 else []))
+    dut.probes = [[] for _ in range(units)]
+
+    async def probes(ctx):
+        # each unit's own probe record, the clock after ``probe`` reached it
+        async for _, _, *seen in ctx.tick().sample(*[u.bus.probe for u in dut._units]):
+            for i, (u, got) in enumerate(zip(dut._units, seen)):
+                if got:
+                    dut.probes[i].append((bool(ctx.get(u.probe_out.hit)),
+                                          [ctx.get(u.probe_out.lo[c]) for c in range(3)]))
+
+    watchers = [watch] if macs != 1 else []
+    if shadow is not None:
+        watchers.append(probes)
+    run(dut, tb, *watchers)
     return dut, results
 
 
@@ -220,6 +233,13 @@ def test_stream_shadows_equal_the_model(tmp_path, culled):
         smask, tile_hit = np.ones_like(smask), np.ones_like(tile_hit)
     lit = hit.valid & ~trace_shadows(qs.slots, qs.slot_ids, qs.light, ds,
                                      np.where(hit.valid, hit.b, 0))
+    if culled:      # every unit's hit-point box is its twin's, for every tile of the frame
+        lo = hit_offsets(ds, hit.b, hit.valid, sw.offset).reshape(-1, 4, 3)
+        for i in range(4):
+            got = dut.probes[i]                     # a record a tile, with shadows only
+            assert len(got) == len(lo)
+            assert [g[0] for g in got] == list(hit.valid.reshape(-1, 4)[:, i])
+            assert all(g[1] == list(lo[t, i]) for t, g in enumerate(got) if g[0])
     want = model_records(hit)
     assert 2 <= (hit.valid & ~lit).sum() <= hit.valid.sum() - 2     # shadows to see
     from crema_hw.model.cull import frame_masks
