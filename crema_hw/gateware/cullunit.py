@@ -10,7 +10,7 @@ from ..scene.tiles import index_range
 from ..spec import SLOT_COORD_WORDS, SLOT_FOLD, SLOT_ID1, SLOT_ID2
 from .records import vec3
 
-__all__ = ["CullUnit", "CULL_CORNER_CLOCKS", "CULL_PREP_CLOCKS", "CULL_FOLD_CLOCKS", "LINE_STAGES"]
+__all__ = ["CullUnit", "box_fields", "CULL_CORNER_CLOCKS", "CULL_PREP_CLOCKS", "CULL_FOLD_CLOCKS", "LINE_STAGES"]
 
 #: Clocks of the multiply-adds of one box corner: ``a . (X - P)`` and ``b . (X - P)``
 #: one component a clock on two multipliers, the operands registered before the multiply
@@ -28,6 +28,16 @@ CULL_FOLD_CLOCKS = 2
 #: Stages after a cluster's interval read until its line is written: the read registered,
 #: the bit shifted in, the line memory written from the shift register.
 LINE_STAGES = 3
+
+
+def box_fields(word, coord_width):
+    """A cluster box's word of the boxes' memory (and of ``box_port``): ``(lo, hi, used)``,
+    three signed coordinates each, then the bit ``used`` (twin:
+    :func:`crema_hw.scene.cull.cluster_boxes`)."""
+    cw = coord_width
+    lo = [word[c * cw:(c + 1) * cw].as_signed() for c in range(3)]
+    hi = [word[(3 + c) * cw:(4 + c) * cw].as_signed() for c in range(3)]
+    return lo, hi, word[6 * cw]
 
 
 def _corner_clocks(planes):
@@ -221,9 +231,7 @@ class CullUnit(wiring.Component):
         mstep = Signal(range(CULL_CORNER_CLOCKS))
         bit = Signal(range(Q + 1))
         box = Signal(box_layout)
-        bl = [box[c * cw:(c + 1) * cw].as_signed() for c in range(3)]
-        bh = [box[(3 + c) * cw:(4 + c) * cw].as_signed() for c in range(3)]
-        b_used = box[6 * cw]
+        bl, bh, b_used = box_fields(box, cw)
         tw, dw = self.term_width, self.divide_width
         alpha = Signal(signed(tw))
         beta = Signal(signed(tw))

@@ -5,6 +5,7 @@ from amaranth import Cat, Module, Mux, Signal, signed
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
+from .cullunit import box_fields
 from .pipeline import delay_line
 from .records import vec3
 from .unitbus import offset_width, probe_layout
@@ -189,11 +190,9 @@ class ShadowCull(wiring.Component):
         m.d.comb += self.box_addr.eq(Mux(idx < N, idx, 0))
         # a cluster's stages: its box read; m; the pair units' operands and the simple
         # conditions; the products; the keep bit into the mask
-        box = self.box
-        c_lo = [box[c * cw:(c + 1) * cw].as_signed() for c in range(3)]
-        c_hi = [box[(3 + c) * cw:(4 + c) * cw].as_signed() for c in range(3)]
+        c_lo, c_hi, c_used = box_fields(self.box, cw)
         mq = [Signal(signed(mw), name=f"m{q}") for q in range(6)]
-        used = delay_line(m, box[6 * cw], 1, name="box_used")[-1]
+        used = delay_line(m, c_used, 1, name="box_used")[-1]
         m.d.sync += [mq[c].eq(c_hi[c] - light[c]) for c in range(3)]
         m.d.sync += [mq[c + 3].eq(light[c] - c_lo[c]) for c in range(3)]
 

@@ -166,7 +166,8 @@ class StreamEngine(wiring.Component):
 
     @property
     def shadow_cull(self):
-        """(shadows) The tile's :class:`ShadowCull` (its clocks: :meth:`ShadowCull.cycles`)."""
+        """(shadows, cull on the chip) The tiles' :class:`ShadowCull` (its clocks:
+        :attr:`ShadowCull.decide_clocks`, :meth:`ShadowCull.found_clock`)."""
         return ShadowCull(self.n_clusters, self.config.widths.coord, self.shadow, self.units,
                           self.probe_delay)
 
