@@ -82,14 +82,25 @@ class ECP5PLL(Elaboratable):
     parent defines the domains (:meth:`clock_domains` makes them) and this module drives
     their clocks; each domain's reset is held until the PLL reports lock; the resets of
     ``global_resets`` (the ray tracer's large ``sync`` domain) reach their flip-flops through
-    a DCCA (a global network). ``locked`` is exposed for LEDs.
+    a DCCA (a global network). ``locked`` is exposed for LEDs. ``phases`` shifts outputs
+    by whole VCO periods (name: periods, behind the primary); the outputs named in
+    ``pins`` drive no domain, only a pin: :attr:`pin_clocks` holds their signals.
     """
 
     _OUTS = ("CLKOP", "CLKOS", "CLKOS2", "CLKOS3")
 
-    def __init__(self, clk_in, plan, domains, *, global_resets=("sync",)):
+    def __init__(self, clk_in, plan, domains, *, global_resets=("sync",), phases=None,
+                 pins=()):
         if len(domains) != 1 + len(plan.secondary_divs):
             raise ValueError("one domain per PLL output")
+        phases = dict(phases or {})
+        if domains[0] in phases or any(n not in domains or not 0 <= k < 128
+                                       for n, k in phases.items()):
+            raise ValueError(f"phases shift secondary outputs by 0 to 127 VCO periods, not "
+                             f"{phases!r}")
+        self.phases = phases
+        self.pin_names = tuple(pins)
+        self.pin_clocks = {name: Signal(name=f"pll_{name}") for name in self.pin_names}
         self.clk_in = clk_in
         self.plan = plan
         self.domain_names = tuple(domains)
@@ -99,7 +110,7 @@ class ECP5PLL(Elaboratable):
     def clock_domains(self):
         """The clock domains this PLL drives, for the parent to add to its module."""
         from amaranth import ClockDomain
-        return [ClockDomain(name) for name in self.domain_names]
+        return [ClockDomain(name) for name in self.domain_names if name not in self.pin_names]
 
     def elaborate(self, platform):
         from amaranth import ClockDomain, ResetSignal
@@ -107,7 +118,8 @@ class ECP5PLL(Elaboratable):
         m = Module()
         p = self.plan
         freqs = p.outputs
-        outs = [Signal(name=f"pll_{n}") for n in self.domain_names]
+        outs = [self.pin_clocks[n] if n in self.pin_clocks else Signal(name=f"pll_{n}")
+                for n in self.domain_names]
         params = dict(
             p_PLLRST_ENA="DISABLED", p_INTFB_WAKE="DISABLED", p_STDBY_ENABLE="DISABLED",
             p_DPHASE_SOURCE="DISABLED", p_OUTDIVIDER_MUXA="DIVA", p_OUTDIVIDER_MUXB="DIVB",
@@ -126,15 +138,18 @@ class ECP5PLL(Elaboratable):
             name = self._OUTS[i + 1]
             params[f"p_{name}_ENABLE"] = "ENABLED"
             params[f"p_{name}_DIV"] = div
-            params[f"p_{name}_CPHASE"] = p.clkop_div // 2
+            params[f"p_{name}_CPHASE"] = (p.clkop_div // 2
+                                          + self.phases.get(self.domain_names[i + 1], 0))
             params[f"p_{name}_FPHASE"] = 0
             params[f"o_{name}"] = outs[i + 1]
             params[f"a_FREQUENCY_PIN_{name}"] = f"{freqs[i + 1]:.4f}".rstrip("0").rstrip(".")
         m.submodules.pll = Instance("EHXPLLL", **params)
         for name, clk, f in zip(self.domain_names, outs, freqs):
-            m.d.comb += ClockSignal(name).eq(clk)
+            if name in self.pin_names:      # (no flip-flop of the design runs on it)
+                continue
             if platform is not None:
                 platform.add_clock_constraint(clk, f * 1e6)
+            m.d.comb += ClockSignal(name).eq(clk)
             if name not in self.global_resets:
                 m.submodules[f"rst_{name}"] = ResetSynchronizer(~self.locked, domain=name)
                 continue

@@ -4,7 +4,10 @@ Clock domains (one EHXPLLL from the 25 MHz oscillator on G2):
 
 * ``fast``  - 5x the pixel clock (125 MHz): the DDR serialiser, 2 bits per clock;
 * ``pixel`` - 25 MHz: VGA timing, frame-buffer read, TMDS encoding;
-* ``sync``  - the ray tracer's clock (``ray_mhz``, 75 MHz by default).
+* ``sync``  - the ray tracer's clock (``ray_mhz``, 75 MHz by default);
+* ``sdram`` - (a design with its frame in the SDRAM) the ``sync`` clock, which the
+  controller runs at; a fourth PLL output at the same frequency, shifted in phase
+  (:func:`boards.sdram.plan_sdram_io`), is the part's clock.
 
 Every domain's reset is held until the PLL locks. LED 0 shows lock, LED 1 blinks with the
 video frames (twice a second), LED 2 toggles with every ray-traced frame. LED 7 lights
@@ -12,13 +15,17 @@ when the scene ROM was refused (the screen is then plain red), LEDs 5 and 6 give
 code: 1 = not a scene ROM of this format, 2 = made for another design, 3 = corrupt.
 """
 
-from amaranth import DomainRenamer, Elaboratable, Instance, Module, Signal
+from amaranth import (ClockDomain, ClockSignal, DomainRenamer, Elaboratable, Instance, Module,
+                      ResetSignal, Signal)
 from amaranth.lib import io, wiring
 
 from crema_hw.flow import DEVICE_RESOURCES
 from crema_hw.gateware.framebuffer import FrameBuffer
+from crema_hw.gateware.sdramfb import SDRAMFrameBuffer
 from crema_hw.gateware.video import DVIPHY, MODE_640x480_60, VideoPipeline
+from crema_hw.sdram_timing import ULX3S_SDRAM
 from .pll import ECP5PLL, plan_pll
+from .sdram import SDRAMPins, plan_sdram_io
 
 __all__ = ["VARIANTS", "platform_for", "ULX3STop", "plan_clocks"]
 
@@ -35,9 +42,11 @@ def platform_for(variant):
     return classes[variant]()
 
 
-def plan_clocks(ray_mhz, mode=MODE_640x480_60):
-    """PLL plan for (fast, pixel, sync); the ray clock is never faster than asked."""
-    return plan_pll(25.0, (5 * mode.pixel_mhz, mode.pixel_mhz, ray_mhz), tolerance=0.05)
+def plan_clocks(ray_mhz, mode=MODE_640x480_60, *, sdram=False):
+    """PLL plan for (fast, pixel, sync), and with ``sdram`` the SDRAM part's clock at the
+    ray clock's frequency; the ray clock is never faster than asked."""
+    outs = (5 * mode.pixel_mhz, mode.pixel_mhz, ray_mhz) + ((ray_mhz,) if sdram else ())
+    return plan_pll(25.0, outs, tolerance=0.05)
 
 
 class ULX3STop(Elaboratable):
@@ -47,27 +56,37 @@ class ULX3STop(Elaboratable):
 
     ``engine`` is a :class:`crema_hw.system.RayTracer` (or anything with its ``pixels``
     write port, ``frame_done`` and ``buttons`` members and a ``design`` with the frame's
-    ``width`` and ``height``).
+    ``width`` and ``height``). A double-buffered engine (its design's frame in the SDRAM)
+    writes into the :class:`~crema_hw.gateware.sdramfb.SDRAMFrameBuffer`, whose
+    controller drives the ``sdram`` resource (:attr:`sdram_io`, the clocking's plan).
     """
 
     def __init__(self, *, ray_mhz=75.0, engine=None, mode=MODE_640x480_60):
         self.ray_mhz = ray_mhz
         self.mode = mode
-        self.plan = plan_clocks(ray_mhz, mode)
         self.engine = engine
+        self.sdram = engine is not None and engine.double_buffered
+        self.plan = plan_clocks(ray_mhz, mode, sdram=self.sdram)
         frame = None if engine is None else (engine.design.width, engine.design.height)
-        self.video = VideoPipeline(mode, frame=frame)
+        self.video = VideoPipeline(mode, frame=frame, line_buffer=self.sdram)
+        self.sdram_io = (plan_sdram_io(ULX3S_SDRAM, self.plan.outputs[2], self.plan.f_vco)
+                         if self.sdram else None)
 
     @property
     def clocks_mhz(self):
-        fast, pixel, ray = self.plan.outputs
+        fast, pixel, ray = self.plan.outputs[:3]
         return {"fast": fast, "pixel": pixel, "sync": ray}
 
     def elaborate(self, platform):
         m = Module()
         clk = platform.request("clk25", dir="-")
         m.submodules.clk25 = clk_buf = io.Buffer("i", clk)
-        m.submodules.pll = pll = ECP5PLL(clk_buf.i, self.plan, ("fast", "pixel", "sync"))
+        if self.sdram:
+            pll = ECP5PLL(clk_buf.i, self.plan, ("fast", "pixel", "sync", "sdram_clk"),
+                          phases={"sdram_clk": self.sdram_io.phase_steps}, pins=("sdram_clk",))
+        else:
+            pll = ECP5PLL(clk_buf.i, self.plan, ("fast", "pixel", "sync"))
+        m.submodules.pll = pll
         m.domains += pll.clock_domains()
 
         m.submodules.video = video = DomainRenamer("pixel")(self.video)
@@ -89,10 +108,13 @@ class ULX3STop(Elaboratable):
             eng = self.engine
             m.submodules.engine = eng
             d = eng.design
-            m.submodules.fb = fb = FrameBuffer(d.width, d.height, write_domain="sync",
-                                               read_domain="pixel")
-            wiring.connect(m, eng.pixels, fb.write)
-            wiring.connect(m, video.fb, fb.read)
+            if self.sdram:
+                self._sdram(m, platform, eng, video, pll.pin_clocks["sdram_clk"])
+            else:
+                m.submodules.fb = fb = FrameBuffer(d.width, d.height, write_domain="sync",
+                                                   read_domain="pixel")
+                wiring.connect(m, eng.pixels, fb.write)
+                wiring.connect(m, video.fb, fb.read)
             toggle = Signal()
             with m.If(eng.frame_done):
                 m.d.sync += toggle.eq(~toggle)
@@ -109,6 +131,26 @@ class ULX3STop(Elaboratable):
                 m.submodules[f"btn{i}"] = b
                 m.d.comb += eng.buttons[i].eq(b.i)
         return m
+
+    def _sdram(self, m, platform, eng, video, part_clock):
+        """The frame in the SDRAM: the controller in the ray clock (domain ``sdram``, the
+        ``sync`` clock), the ray tracer writing one frame while the video reads the other
+        row by row, the pins through the I/O cells' registers."""
+        d = eng.design
+        m.domains.sdram = ClockDomain("sdram")
+        m.d.comb += [ClockSignal("sdram").eq(ClockSignal("sync")),
+                     ResetSignal("sdram").eq(ResetSignal("sync"))]
+        m.submodules.fb = fb = SDRAMFrameBuffer(
+            d.width, d.height, clock_mhz=self.plan.outputs[2],
+            read_delay=self.sdram_io.read_delay, write_domain="sync", read_domain="pixel")
+        wiring.connect(m, eng.pixels, fb.write)
+        m.d.comb += [fb.frame_done.eq(eng.frame_done), eng.fb_ready.eq(fb.ready),
+                     eng.swapped.eq(fb.swapped)]
+        wiring.connect(m, video.line, fb.line)
+        m.d.comb += [fb.line_strobe.eq(video.line_strobe), fb.line_row.eq(video.line_row),
+                     fb.vblank.eq(video.vblank)]
+        m.submodules.sdram_pins = SDRAMPins(fb.ctrl, platform.request("sdram", 0, dir="-"),
+                                            part_clock)
 
     @staticmethod
     def _flash(m, platform, pins):

@@ -19,7 +19,7 @@ from boards.ulx3s import VARIANTS, ULX3STop, plan_clocks, platform_for
 from .errors import CremaError, atomic_write, check_outputs, progress, run_cli
 from .flow import DEVICE_RESOURCES, ROUTERS, lut_budget, met_mhz, prepare, run_flow
 from .plan import clean_commit, tool_versions, write_record
-from .resources import check_fits, estimate, largest_stream_units
+from .resources import FRAME_PLACES, check_fits, estimate, largest_stream_units, place_frame
 from .scene import check_bits, load_scene
 from .sidecar import BuiltDesign, write_sidecars
 from .design import SCENE_PLACES, design_for_scene
@@ -53,6 +53,7 @@ def build_engine(args):
     if fs.precision and capacity is None:
         progress(fs.precision)
     design = choose_design(fs, args, capacity)
+    progress(place_frame(design, args.variant, getattr(args, "frame_in", None))[1])
     top = ULX3STop(ray_mhz=args.ray_mhz, engine=RayTracer(design, ray_mhz=args.ray_mhz))
     facts = design.facts()
     facts["design"] = ("ray tracer" + (" (capacity)" if capacity else "")
@@ -78,8 +79,8 @@ def choose_design(fs, args, capacity):
         engine = "stream"    # only the streaming engine casts shadows; --units sizes it; and
         #                      four MACs are a ray unit's
     if engine in ("auto", "grid"):
-        design = design_for_scene(fs, capacity=capacity, macs=args.macs,
-                                  scene_in=_scene_in(args))
+        design = _placed(design_for_scene(fs, capacity=capacity, macs=args.macs,
+                                          scene_in=_scene_in(args)), args)
         try:
             if not skip:
                 check_fits(design, args.variant)
@@ -88,8 +89,8 @@ def choose_design(fs, args, capacity):
             if engine == "grid":
                 raise
             refusals.append(f"grid engine: {exc}")
-    design = design_for_scene(fs, capacity=capacity, engine="stream", macs=args.macs,
-                              units=units, scene_in=_scene_in(args))
+    design = _placed(design_for_scene(fs, capacity=capacity, engine="stream", macs=args.macs,
+                                      units=units, scene_in=_scene_in(args)), args)
     try:
         if not skip:
             design = _fewer_units_if_needed(fs, args, capacity, design, asked=units)
@@ -100,6 +101,12 @@ def choose_design(fs, args, capacity):
                 refusals + [f"stream engine: {exc}"])) from None
         raise
     return design
+
+
+def _placed(design, args):
+    """The design with its frame placed (``--frame-in``, else block RAM where it fits:
+    :func:`~crema_hw.resources.place_frame`)."""
+    return place_frame(design, args.variant, getattr(args, "frame_in", None))[0]
 
 
 def _scene_in(args):
@@ -122,8 +129,8 @@ def _fewer_units_if_needed(fs, args, capacity, design, *, asked):
         return design
     progress(f"[size] the streaming engine on {units} ray units: the logic of "
              f"{design.units} does not fit the {args.variant}")
-    return design_for_scene(fs, capacity=capacity, engine="stream", macs=args.macs,
-                            units=units, scene_in=_scene_in(args))
+    return _placed(design_for_scene(fs, capacity=capacity, engine="stream", macs=args.macs,
+                                    units=units, scene_in=_scene_in(args)), args)
 
 
 def _report(result, top, variant, extra):
@@ -173,7 +180,8 @@ def build(args):
                                       ("--coord-bits", args.coord_bits),
                                       ("--dir-bits", args.dir_bits),
                                       ("--macs", args.macs),
-                                      ("--scene-in", args.scene_in)) if v is not None]
+                                      ("--scene-in", args.scene_in),
+                                      ("--frame-in", args.frame_in)) if v is not None]
         if given:
             raise CremaError(f"--pattern builds the video test pattern only; "
                              f"{', '.join(given)} "
@@ -296,6 +304,10 @@ def main(argv=None):
                    help="where the board keeps the scene image: rom (block RAM in the "
                         "bitstream, default) or flash (the configuration flash beside it: "
                         "the build writes top.scene.bin, --program writes both)")
+    p.add_argument("--frame-in", choices=FRAME_PLACES, default=None,
+                   help="where the board keeps the frame: bram (block RAM, one frame) or "
+                        "sdram (two frames in the SDRAM, swapped at vertical blank); "
+                        "default: block RAM where the design's block RAM fits with it")
     p.add_argument("--ray-mhz", type=float, default=75.0,
                    help="ray tracer clock in MHz, 5-200 (default 75: the default design "
                         "meets it, see docs/results.md)")

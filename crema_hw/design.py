@@ -24,9 +24,8 @@ from .model.cull import frame_masks
 from .model.shadowcull import hit_offsets, tile_offsets, tile_shadow_masks
 from .model.stream import stream_clocks
 from .resources import stream_multipliers
-from .rom import (HEADER_WORDS, cull_row_words, cull_table_rows, design_tag,
-                  ecpbram_clash, encode, header_field, rom_capacity, rom_from_scene, shader_widths,
-                  whiten)
+from .rom import (HEADER_WORDS, cull_row_words, cull_table_rows, design_tag, ecpbram_clash,
+                  encode, header_field, rom_capacity, rom_from_scene, shader_widths, whiten)
 from .gateware.shader import Shader
 from .scene import cull as scene_cull
 from .scene import quantise
@@ -70,6 +69,8 @@ class Design:
         the bitstream, :class:`~crema_hw.gateware.loader.SceneLoader`), or ``"flash"``, the
         SPI configuration flash beside the bitstream
         (:class:`~crema_hw.gateware.flashloader.FlashSceneLoader`, a colour table on chip)
+    frame_in : where the board keeps the frame: ``"bram"`` (block RAM, one frame) or
+        ``"sdram"`` (two frames in the SDRAM, :mod:`crema_hw.gateware.sdramfb`)
     retime : (one-MAC ray units) their compare's MAC with a register on each side of its
         multiplier, where the design takes more than :data:`RETIME_DSP_SHARE` of the
         largest die's multipliers
@@ -91,6 +92,7 @@ class Design:
     planes: object = None
     retime: bool = False
     scene_in: str = "rom"
+    frame_in: str = "bram"
 
     @property
     def tile_shape(self):
@@ -334,6 +336,7 @@ class Design:
                     engine=self.engine, units=self.units, cluster=self.cluster,
                     **({"retime": True} if self.retime else {}),
                     **({"scene_in": self.scene_in} if self.scene_in != "rom" else {}),
+                    **({"frame_in": self.frame_in} if self.frame_in != "bram" else {}),
                     shadows=self.shadows,
                     shadow_widths=self.shadow.as_dict() if self.shadows else None,
                     frame_clocks_without_shadows=self.frame_clocks_with(shadows=False),

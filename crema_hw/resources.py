@@ -19,9 +19,19 @@ from .gateware.streamtiming import E4_STRIDE, E_COLUMN_STRIDE
 from .gateware.mac import MAC
 from .gateware.rayunit import CLOCKS_PER_SLOT, RayUnit
 from .gateware.selector import plan_limbs
+from .gateware.sdramfb import WRITE_FIFO_DEPTH
 from .gateware.shadowcull import ShadowCull
+from .gateware.records import PIXEL_BITS
+from .gateware.raygen import tag_width
 
-__all__ = ["estimate", "check_fits", "largest_fit"]
+__all__ = ["estimate", "check_fits", "largest_fit", "place_frame", "FRAME_PLACES"]
+
+#: Where a design may keep its frame (:attr:`crema_hw.design.Design.frame_in`).
+FRAME_PLACES = ("bram", "sdram")
+#: LUTs the SDRAM frame buffer adds beside the block-RAM one in :data:`LUT_FIXED` (the
+#: controller, the write FIFO's crossing and the burst gathering, the row fetch and the
+#: line-buffer reader).
+SDRAM_FB_LUT = 900
 
 #: LUTs per slot (nano processor and its selector): ``LUT_PER_SLOT + LUT_PER_SLOT_PER_BIT
 #: * b``. Fitted (rounded up) to nextpnr on LFE5U-85F: the 8-bit grid takes 1,013 LUTs per
@@ -62,8 +72,35 @@ def scene_ebr(design):
 
 
 def frame_ebr(design):
-    """Block RAMs of the frame buffer (1K x 18 mode)."""
+    """Block RAMs of the frame buffer: the frame in 1K x 18 blocks, or with the frame in
+    SDRAM the write FIFO (pixel address, word and two flags an entry) and the line buffer
+    of two rows."""
+    if getattr(design, "frame_in", "bram") == "sdram":
+        entry = tag_width(design.width * design.height) + PIXEL_BITS + 2
+        return ebr_blocks(WRITE_FIFO_DEPTH, entry) + ebr_blocks(2 * design.width, PIXEL_BITS)
     return math.ceil(design.width * design.height / 1024)
+
+
+def place_frame(design, variant, asked=None):
+    """The design with its frame placed: where ``asked`` (one of :data:`FRAME_PLACES`),
+    else in block RAM where the whole design's block RAM fits the variant with it, and
+    in the SDRAM where not. Returns the design and a line saying which and why."""
+    if asked is not None and asked not in FRAME_PLACES:
+        raise CremaError(f"the frame goes in one of {', '.join(FRAME_PLACES)}, not {asked!r}")
+    bram = dataclasses.replace(design, frame_in="bram")
+    need, have = estimate(bram)["ebr"], DEVICE_RESOURCES[variant]["ebr"]
+    size = f"{design.width}x{design.height}"
+    if asked is None:
+        asked = "bram" if need <= have else "sdram"
+        why = (f"the design's block RAMs fit the {variant} with it ({need} of {have})"
+               if asked == "bram" else f"in block RAM it would take {frame_ebr(bram)} "
+               f"blocks, {need} of the {variant}'s {have} in all")
+    else:
+        why = "as asked (--frame-in)"
+    where = ("block RAM" if asked == "bram" else
+             "the SDRAM, double-buffered, a two-row line buffer on chip")
+    return (dataclasses.replace(design, frame_in=asked),
+            f"[frame] the {size} frame in {where}: {why}")
 
 
 #: Largest operand of one ECP5 MULT18X18D, and the narrowest yosys gives one (a chunk of
@@ -140,6 +177,8 @@ def estimate(design):
     if design.macs == 3:
         # two more MACs' accumulators and the edge-term RAMs per component
         lut += n * MAC_LUTS_PER_BIT * 2 * w.s_acc
+    if getattr(design, "frame_in", "bram") == "sdram":
+        lut += SDRAM_FB_LUT
     ebr = scene_ebr(design) + frame_ebr(design)
     return {"lut": int(lut), "dsp": multipliers(design), "ebr": ebr}
 
@@ -298,6 +337,8 @@ def stream_estimate(design):
             lut += SHADOW_CULL_LUT
     if getattr(design, "planes", None) is not None:
         lut += CULL_LUT_FIXED
+    if getattr(design, "frame_in", "bram") == "sdram":
+        lut += SDRAM_FB_LUT
     ebr = scene_ebr(design) + frame_ebr(design) + stream_memories(design)
     return {"lut": int(lut), "dsp": stream_multipliers(design), "ebr": ebr}
 

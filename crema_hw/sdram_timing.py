@@ -30,6 +30,12 @@ class SDRAMTiming:
         Power-up wait with the clock running and NOPs before the first command (ns).
     cl_min_tck : dict
         CAS latency: the shortest clock period (ns) it allows.
+    t_ac, t_oh : float
+        Read data: valid at most ``t_ac`` after the clock edge, held at least ``t_oh``
+        after the next (ns).
+    t_is, t_ih : float
+        Command, address and write data: set up ``t_is`` before the part's clock edge and
+        held ``t_ih`` after it (ns).
     """
     name: str
     row_bits: int
@@ -48,6 +54,10 @@ class SDRAMTiming:
     t_refi: float
     power_up: float
     cl_min_tck: dict
+    t_ac: float = 6.0
+    t_oh: float = 2.5
+    t_is: float = 1.5
+    t_ih: float = 0.8
 
     def clocks(self, ns, clock_mhz):
         """Whole clocks of ``clock_mhz`` covering ``ns`` (at least one)."""
@@ -69,12 +79,13 @@ class SDRAMTiming:
 
 
 #: The ULX3S's 32 MB SDRAM (Alliance Memory AS4C32M16SB, speed grade -7; its datasheet's
-#: AC table): 4 banks x 8,192 rows x 1,024 columns x 16 bits.
+#: AC table; tAC is its CL2 figure, the longer): 4 banks x 8,192 rows x 1,024 columns x
+#: 16 bits.
 AS4C32M16SB_7 = SDRAMTiming(
     name="AS4C32M16SB-7", row_bits=13, col_bits=10, bank_bits=2, data_bits=16,
     t_rc=63.0, t_rfc=63.0, t_rcd=21.0, t_rp=21.0, t_rrd=14.0, t_mrd=14.0, t_ras=42.0,
     t_ras_max=120_000.0, t_wr=14.0, t_refi=7_800.0, power_up=200_000.0,
-    cl_min_tck={2: 10.0, 3: 7.0})
+    cl_min_tck={2: 10.0, 3: 7.0}, t_ac=6.0, t_oh=2.5, t_is=1.5, t_ih=0.8)
 
 #: The ULX3S's SDRAM as this project drives it: the geometry of its 32 MB (256 Mbit) parts,
 #: 4 banks x 8,192 rows x 512 columns x 16 bits (on a 64 MB part it uses half the

@@ -66,6 +66,8 @@ class BuiltDesign:
     scene_in : str
         Where the design reads its scene image: ``"rom"`` (block RAM in the bitstream) or
         ``"flash"`` (the configuration flash, ``python -m tools.rom SCENE --flash``).
+    frame_in : str
+        Where the design keeps its frame: ``"bram"`` (block RAM) or ``"sdram"``.
     scene : str or None
         The scene now in the ROM (None: the one it was built with).
     scene_triangles : int or None
@@ -92,6 +94,7 @@ class BuiltDesign:
     rom_whitened: bool = False
     frame_cull: object = None
     scene_in: str = "rom"
+    frame_in: str = "bram"
     scene: object = None
     scene_triangles: object = None
 
@@ -146,6 +149,8 @@ class BuiltDesign:
                 ok, need = v in ("grid", "stream"), "'grid' or 'stream'"
             elif name == "scene_in":
                 ok, need = v in ("rom", "flash"), "'rom' or 'flash'"
+            elif name == "frame_in":
+                ok, need = v in ("bram", "sdram"), "'bram' or 'sdram'"
             elif name in ("culled", "shadows", "rom_whitened"):
                 ok, need = isinstance(v, bool), "true or false"
             elif name == "clocks_per_ray":

@@ -66,9 +66,11 @@ class RayTracer(wiring.Component):
         ``ray_mhz``.
     """
 
-    def __init__(self, design, *, ray_mhz=DEFAULT_RAY_MHZ, double_buffered=False):
+    def __init__(self, design, *, ray_mhz=DEFAULT_RAY_MHZ, double_buffered=None):
         self.design = design
-        self.double_buffered = bool(double_buffered)
+        # (None: as the design keeps its frame: two in the SDRAM, or one in block RAM)
+        self.double_buffered = (getattr(design, "frame_in", "bram") == "sdram"
+                                if double_buffered is None else bool(double_buffered))
         d = design
         w = d.config.widths
         self.grid = d.engine_component(tag_width(d.pixels))
