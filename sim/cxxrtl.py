@@ -18,10 +18,10 @@ from crema_hw.errors import CremaError, progress
 from crema_hw.flow import tool_path
 from crema_hw.plan import strip_src
 
-from .tops import EngineTop, VideoTop
+from .tops import EngineTop, SDRAMVideoTop, VideoTop
 
 __all__ = ["build_cxxrtl", "simulator_parts", "simulate_cxxrtl", "YOSYS_SCRIPT", "CXX_OPT",
-           "ENGINE_DRIVER", "VIDEO_DRIVER"]
+           "ENGINE_DRIVER", "VIDEO_DRIVER", "SDRAM_VIDEO_DRIVER"]
 
 
 ENGINE_DRIVER = r"""
@@ -112,6 +112,68 @@ int main(int argc, char **argv) {
 }
 """
 
+SDRAM_VIDEO_DRIVER = r"""
+#include <cstdio>
+#include <cstdint>
+#include <vector>
+#include "design.cc"
+
+int main(int argc, char **argv) {
+    cxxrtl_design::p_top top;
+    const long pixels = %(pixels)d, total = %(total)d, ratio = %(ratio)d, limit = %(limit)dL;
+    std::vector<uint16_t> buf(pixels, 0);
+    FILE *in = fopen(argv[1], "rb");
+    if (fread(buf.data(), 2, pixels, in) != (size_t)pixels) return 4;
+    fclose(in);
+    FILE *dv = fopen(argv[2], "wb");
+    long ticks = 0;
+    // one ray clock (the SDRAM's); the pixel clock rises on every ratio-th; returns
+    // whether it did (the outputs sampled before the call are the pixel clock's)
+    auto tick = [&]() {
+        bool px = ticks %% ratio == 0;
+        top.p_clk.set<bool>(true); if (px) top.p_pixel__clk.set<bool>(true); top.step();
+        top.p_clk.set<bool>(false); top.p_pixel__clk.set<bool>(false); top.step();
+        ticks++;
+        return px;
+    };
+    top.p_rst.set<bool>(true); top.p_pixel__rst.set<bool>(true);
+    for (int i = 0; i < 4 * ratio; i++) tick();
+    top.p_rst.set<bool>(false); top.p_pixel__rst.set<bool>(false); top.step();
+    while (!top.p_ready.get<bool>()) { tick(); if (ticks > limit) return 5; }
+    // the frame at a pixel every 4 ray clocks, as a ray tracer writes (at most one a
+    // ray unit's slot time), then frame_done behind it
+    for (long i = 0; i < pixels; i++) {
+        top.p_we.set<bool>(true); top.p_waddr.set<uint32_t>(i); top.p_wdata.set<uint16_t>(buf[i]);
+        tick();
+        top.p_we.set<bool>(false);
+        for (int k = 0; k < 3; k++) tick();
+    }
+    top.p_frame__done.set<bool>(true); tick(); top.p_frame__done.set<bool>(false);
+    bool swapped = false;
+    while (!swapped) { swapped = top.p_swapped.get<bool>(); tick(); if (ticks > limit) return 6; }
+    // the first whole video frame after the swap
+    while (true) {
+        bool at0 = top.p_vx.get<uint32_t>() == 0 && top.p_vy.get<uint32_t>() == 0;
+        if (ticks %% ratio == 0 && at0) break;
+        tick();
+    }
+    for (long c = 0; c < total;) {
+        bool de = top.p_de.get<bool>();
+        uint16_t rec[5] = {top.p_vx.get<uint16_t>(), top.p_vy.get<uint16_t>(),
+                           top.p_lane0.get<uint16_t>(), top.p_lane1.get<uint16_t>(),
+                           top.p_lane2.get<uint16_t>()};
+        if (tick()) {
+            if (de) fwrite(rec, sizeof rec, 1, dv);
+            c++;
+        }
+    }
+    fclose(dv);
+    if (top.p_overflow.get<bool>()) { fprintf(stderr, "SDRAM write FIFO overflowed\n"); return 7; }
+    printf("%%ld\n", ticks);
+    return 0;
+}
+"""
+
 
 def _cache_dir():
     base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
@@ -184,8 +246,10 @@ def simulator_parts(design, mode, engine="cxxrtl", times=None):
     record's key (:func:`crema_hw.plan.plan_key`). ``times``, a dict if given, gets each
     top's seconds of RTLIL conversion (``convert``)."""
     n = design.width * design.height
+    sdram = design.frame_in == "sdram"
     tops = {"ray tracer": EngineTop(design),
-            "video path": VideoTop(design.width, design.height, mode)}
+            "video path": (SDRAMVideoTop(design, mode) if sdram else
+                           VideoTop(design.width, design.height, mode))}
     parts = {}
     for label, top in tops.items():
         t0 = time.perf_counter()
@@ -194,8 +258,11 @@ def simulator_parts(design, mode, engine="cxxrtl", times=None):
             times.setdefault(label, {})["convert"] = round(time.perf_counter() - t0, 1)
     if engine == "cxxrtl":
         parts["ray tracer.cc"] = ENGINE_DRIVER % {"pixels": n, "limit": 64 * n * 16 + 200_000}
-        parts["video path.cc"] = VIDEO_DRIVER % {"pixels": n,
-                                                 "total": mode.h_total * mode.v_total}
+        total = mode.h_total * mode.v_total
+        parts["video path.cc"] = (SDRAM_VIDEO_DRIVER % {
+            "pixels": n, "total": total, "ratio": tops["video path"].clock_ratio,
+            "limit": 8 * n + 16 * total + 1_000_000} if sdram else
+            VIDEO_DRIVER % {"pixels": n, "total": total})
         parts["cxxrtl.ys"] = YOSYS_SCRIPT
         parts["c++ options"] = CXX_OPT
     else:
@@ -225,6 +292,7 @@ def simulate_cxxrtl(design, mode, rebuild=False, parts=None, built=None):
         r = subprocess.run([vid, fbp, dvp], capture_output=True, text=True)
         if r.returncode != 0:
             raise CremaError(f"cxxrtl video simulation failed: {r.stderr.strip()}")
+        video_cycles = int(r.stdout.split()[0])
         dt = time.perf_counter() - t0
         fb = np.fromfile(fbp, np.uint16).astype(np.int64)
         rec = np.fromfile(dvp, np.uint16).reshape(-1, 5)
@@ -233,6 +301,7 @@ def simulate_cxxrtl(design, mode, rebuild=False, parts=None, built=None):
                 "lit": raw[4 * n:5 * n].astype(bool), "seen": raw[5 * n:].astype(np.int64)}
     return fb, hits, [tuple(int(v) for v in row) for row in rec], {
         "frame_cycles": frame_cycles, "sim_seconds": dt, "engine_seconds": t_engine,
+        **({"video_cycles": video_cycles} if design.frame_in == "sdram" else {}),
         "total_cycles": frame_cycles + n + total, "built": built}
 
 

@@ -31,6 +31,7 @@ from crema_hw.errors import CremaError, progress, run_cli
 from crema_hw.frames import add_frame_args, check_frame_args, write_frame
 from crema_hw.gateware.video import MODE_640x480_60
 from crema_hw.plan import clean_commit, plan_key, tool_versions, write_record
+from crema_hw.resources import FRAME_PLACES, place_frame
 from crema_hw.scene import load_scene
 
 from .cxxrtl import CXX_OPT, simulate_cxxrtl, simulator_parts
@@ -181,6 +182,11 @@ def main(argv=None):
                         "--scene-in: rom (block RAM) or flash (read at boot from a "
                         "simulated SPI flash that holds the image at its offset) "
                         "(default rom)")
+    p.add_argument("--frame-in", choices=FRAME_PLACES, default=None,
+                   help="where the machine keeps its frame, as the build's --frame-in: "
+                        "bram (block RAM) or sdram (two frames in a simulated SDRAM, "
+                        "shown row by row through its line buffer; cxxrtl only) (default: "
+                        "block RAM where the design's block RAM fits the 85F with it)")
     p.add_argument("--record", metavar="FILE.json",
                    help="also write what was simulated and how long each step took, with "
                         "its build-plan key and the commit, to this record (only from a clean "
@@ -205,7 +211,12 @@ def main(argv=None):
                  "grid); consider --engine cxxrtl or a smaller --width/--height")
     design = choose_design(fs, argparse.Namespace(macs=args.macs, variant="85F",
                                                   engine=args.geometry, units=args.units,
-                                                  scene_in=args.scene_in), None)
+                                                  scene_in=args.scene_in,
+                                                  frame_in=args.frame_in), None)
+    if design.frame_in == "sdram" and args.engine != "cxxrtl":
+        raise CremaError("a frame in the SDRAM is simulated by --engine cxxrtl only (the "
+                         "SDRAM's timing rules are checked in pysim by tests/test_sdram_path.py)")
+    progress(place_frame(design, "85F", args.frame_in)[1])
     t_design = time.perf_counter() - t_start
     mode, built = default_mode(design, args.engine), {}
     parts = simulator_parts(design, mode, args.engine, built)
@@ -239,8 +250,9 @@ def main(argv=None):
           f"{st['frame_cycles']} cycles ({st['frame_cycles'] / n:.2f} cycles/ray including "
           f"load and setup; {engine})")
     sim_cycles = st.get("total_cycles", st["frame_cycles"])
+    through = (", shown from the SDRAM after the swap" if design.frame_in == "sdram" else "")
     print(f"simulator: {st['sim_seconds']:.1f} s, {sim_cycles / st['sim_seconds'] / 1e3:.1f} k "
-          f"cycles/s; DVI output decoded ({res['mode'].name}) equals the frame buffer "
+          f"cycles/s; DVI output decoded ({res['mode'].name}{through}) equals the frame buffer "
           f"-> {args.out}")
     print(f"golden model: equal ({cmp['pixels_compared']} pixels, triangle ids and lit flags "
           f"compared)")

@@ -14,11 +14,13 @@ from crema_hw.gateware.framebuffer import FrameBuffer
 from crema_hw.gateware.sdramfb import SDRAMFrameBuffer
 from crema_hw.gateware.video import MODE_640x480_60, VideoMode, VideoPipeline, frame_placement
 from crema_hw.model import tmds_decode
-from crema_hw.system import RayTracer
+from crema_hw.system import DEFAULT_RAY_MHZ, RayTracer
 
 from .flashchip import FlashChip
+from .sdramchip import SDRAMChip
 
-__all__ = ["EngineTop", "VideoTop", "capture_mode", "decode_dvi"]
+__all__ = ["EngineTop", "VideoTop", "SDRAMPathTop", "SDRAMVideoTop", "capture_mode",
+           "decode_dvi"]
 
 
 def capture_mode(width, height):
@@ -54,6 +56,9 @@ class EngineTop(wiring.Component):
         m = Module()
         m.domains += self.cd_sync
         m.submodules.engine = eng = self.engine
+        if eng.double_buffered:
+            # (the frame is taken from the writes; the SDRAM's path is the video top's)
+            m.d.comb += eng.fb_ready.eq(1)
         if self.design.scene_in == "flash":
             # the board's configuration flash, the image at its offset
             m.submodules.flash = chip = FlashChip(self.design.words, FLASH_SCENE_OFFSET)
@@ -173,6 +178,64 @@ class SDRAMPathTop(wiring.Component):
         wiring.connect(m, eng.pixels, fb.write)
         m.d.comb += [fb.frame_done.eq(eng.frame_done), eng.fb_ready.eq(fb.ready),
                      eng.swapped.eq(fb.swapped)]
+        wiring.connect(m, video.line, fb.line)
+        m.d.comb += [fb.line_strobe.eq(video.line_strobe), fb.line_row.eq(video.line_row),
+                     fb.vblank.eq(video.vblank)]
+        m.d.comb += [self.lane0.eq(video.lanes[0]), self.lane1.eq(video.lanes[1]),
+                     self.lane2.eq(video.lanes[2]), self.de.eq(video.de),
+                     self.vx.eq(video.x), self.vy.eq(video.y)]
+        return m
+
+
+class SDRAMVideoTop(wiring.Component):
+    """Simulation top of the video path of a design with its frame in the SDRAM (for
+    CXXRTL): the :class:`SDRAMFrameBuffer` with its controller in the ray clock (``sync``,
+    as on the board) on a gateware part (:class:`~sim.sdramchip.SDRAMChip`), and the
+    board's :class:`VideoPipeline` reading it row by row in the pixel clock (``pixel``).
+    The frame buffer's writes, ``frame_done``, ``ready``, ``swapped`` and ``overflow``
+    and the DVI lanes (with where their symbols came from) are ports; the ray clock is
+    :attr:`clock_ratio` pixel clocks (the simulation's driver ticks them together)."""
+
+    def __init__(self, design, mode=MODE_640x480_60, *, sdram_mhz=DEFAULT_RAY_MHZ):
+        w, h = design.width, design.height
+        self.width, self.height, self.mode = w, h, mode
+        ratio = sdram_mhz / mode.pixel_mhz
+        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+            raise ValueError(f"the ray clock ({sdram_mhz} MHz) must be a whole multiple of "
+                             f"the pixel clock ({mode.pixel_mhz} MHz) in this simulation")
+        self.clock_ratio = round(ratio)
+        self.fb = SDRAMFrameBuffer(w, h, clock_mhz=sdram_mhz, write_domain="sync",
+                                   read_domain="pixel")
+        self.chip = SDRAMChip(self.fb.ctrl, 2 << self.fb.addr_width)
+        self.video = VideoPipeline(mode, frame=(w, h), line_buffer=True)
+        self.cd_sync, self.cd_pixel = ClockDomain("sync"), ClockDomain("pixel")
+        super().__init__({
+            "we": In(1), "waddr": In(self.fb.addr_width), "wdata": In(16),
+            "frame_done": In(1), "ready": Out(1), "swapped": Out(1), "overflow": Out(1),
+            "lane0": Out(10), "lane1": Out(10), "lane2": Out(10), "de": Out(1),
+            "vx": Out(range(mode.h_total)), "vy": Out(range(mode.v_total))})
+
+    @property
+    def ports(self):
+        return [self.we, self.waddr, self.wdata, self.frame_done, self.ready, self.swapped,
+                self.overflow, self.lane0, self.lane1, self.lane2, self.de, self.vx, self.vy,
+                self.cd_sync.clk, self.cd_sync.rst, self.cd_pixel.clk, self.cd_pixel.rst]
+
+    def elaborate(self, platform):
+        m = Module()
+        m.domains += [self.cd_sync, self.cd_pixel]
+        on_ray_clock = DomainRenamer({"sdram": "sync"})
+        m.submodules.fb = fb = on_ray_clock(self.fb)
+        m.submodules.chip = self.chip             # (its domain sync, the ray clock)
+        m.submodules.video = video = DomainRenamer("pixel")(self.video)
+        c = self.fb.ctrl
+        m.d.comb += [getattr(self.chip, n).eq(getattr(c, n)) for n in
+                     ("cs_n", "ras_n", "cas_n", "we_n", "ba", "a", "dqm", "dq_o")]
+        m.d.comb += c.dq_i.eq(self.chip.dq_i)
+        m.d.comb += [fb.write.en.eq(self.we), fb.write.addr.eq(self.waddr),
+                     fb.write.data.eq(self.wdata), fb.frame_done.eq(self.frame_done),
+                     self.ready.eq(fb.ready), self.swapped.eq(fb.swapped),
+                     self.overflow.eq(fb.overflow)]
         wiring.connect(m, video.line, fb.line)
         m.d.comb += [fb.line_strobe.eq(video.line_strobe), fb.line_row.eq(video.line_row),
                      fb.vblank.eq(video.vblank)]

@@ -6,12 +6,14 @@ import dataclasses
 import random
 
 import pytest
+from amaranth import Module
 from amaranth.sim import Simulator
 from hypothesis import given, settings, strategies as st
 
 from crema_hw.gateware.sdram import SDRAMController
 from crema_hw.sdram_timing import AS4C32M16SB_7, ULX3S_SDRAM
 from sim.sdram import SDRAMModel, SDRAMViolation
+from sim.sdramchip import SDRAMChip
 
 POWER_UP_NS = 2_000        # 2 us instead of 200 (one test keeps the part's own)
 
@@ -32,10 +34,12 @@ def reference_bursts(ops, burst_length):
 
 
 def run_ops(dut, ops, *, model_timing=None, idle_after=0, power_up_ns=POWER_UP_NS,
-            strict=True):
+            strict=True, chip=False):
     """Run ``ops`` (("write", addr, words, masks) or ("read", addr)) through ``dut`` on a
-    model of ``model_timing`` (default: the controller's own part); returns
-    ``(read bursts, model, clock of each op's handshake, clocks run)``."""
+    model of ``model_timing`` (default: the controller's own part), or with ``chip`` on
+    the gateware part of the CXXRTL simulations (:class:`sim.sdramchip.SDRAMChip`, the
+    model then idle); returns ``(read bursts, model, clock of each op's handshake, clocks
+    run)``."""
     sdram = SDRAMModel(model_timing or dut.timing, clock_mhz=dut.clock_mhz,
                        power_up_ns=power_up_ns, strict=strict)
     reads, taken, total = [], [], [0]
@@ -79,12 +83,21 @@ def run_ops(dut, ops, *, model_timing=None, idle_after=0, power_up_ns=POWER_UP_N
             await ctx.tick()
             t += 1
         total[0] = t
-    sim = Simulator(dut)
+    if chip:
+        top = Module()
+        top.submodules.dut = dut
+        top.submodules.chip = part = SDRAMChip(dut, 1 << 16)
+        top.d.comb += [getattr(part, n).eq(getattr(dut, n)) for n in
+                       ("cs_n", "ras_n", "cas_n", "we_n", "ba", "a", "dqm", "dq_o")]
+        top.d.comb += dut.dq_i.eq(part.dq_i)
+    sim = Simulator(top if chip else dut)
     sim.add_clock(1e-6 / dut.clock_mhz)
     sim.add_testbench(bench)
-    sim.add_testbench(sdram.process(dut), background=True)
+    if not chip:
+        sim.add_testbench(sdram.process(dut), background=True)
     sim.run()
-    sdram.check_refresh_rate(total[0])
+    if not chip:
+        sdram.check_refresh_rate(total[0])
     return reads, sdram, taken, total[0]
 
 
@@ -117,6 +130,22 @@ def test_random_bursts_read_back_what_the_twin_says_with_every_rule_kept(seed, b
     assert reads == reference_bursts(ops, burst_length)
     assert sdram.violations == [] and sdram.burst_length == burst_length
     assert sdram.cas_latency == (3 if clock_mhz > 100 else 2)
+
+
+@settings(max_examples=4, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), burst_length=st.sampled_from([1, 2, 8]),
+       clock_mhz=st.sampled_from([75.0, 140.0]))
+def test_the_gateware_chip_of_the_cxxrtl_simulations_answers_as_the_twin(seed, burst_length,
+                                                                         clock_mhz):
+    """The gateware SDRAM part that stands for the board's in CXXRTL (which checks no
+    rule) gives every read burst of random writes and reads the plain memory's, at CAS
+    latency 2 and 3, through the same controller."""
+    rng = random.Random(seed)
+    dut = SDRAMController(clock_mhz=clock_mhz, burst_length=burst_length,
+                          power_up_ns=POWER_UP_NS)
+    ops = random_ops(rng, 14, burst_length, 1 << 16)
+    reads, _, _, _ = run_ops(dut, ops, chip=True)
+    assert reads == reference_bursts(ops, burst_length)
 
 
 def test_back_to_back_bursts_take_the_modeled_clocks():
