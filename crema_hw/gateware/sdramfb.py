@@ -5,7 +5,7 @@ blank (the SDRAM itself: :class:`~crema_hw.gateware.sdram.SDRAMController`)."""
 from amaranth import Cat, DomainRenamer, Module, Mux, Signal
 from amaranth.lib import wiring
 from amaranth.lib.cdc import FFSynchronizer
-from amaranth.lib.fifo import AsyncFIFO
+from amaranth.lib.fifo import AsyncFIFOBuffered
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
@@ -139,10 +139,13 @@ class SDRAMFrameBuffer(wiring.Component):
         m.submodules.ready_ff = FFSynchronizer(ctrl.init_done, self.ready, o_domain=wd)
 
         # ---------------------------------------------------------------- the writes
-        # a FIFO entry: pixel address, word, and the flag "frame done" (after its pixels)
-        m.submodules.wfifo = fifo = AsyncFIFO(width=aw + PIXEL_BITS + 2,
-                                              depth=self.fifo_depth, r_domain="sdram",
-                                              w_domain=wd)
+        # a FIFO entry: pixel address, word, and the flag "frame done" (after its pixels);
+        # its head in a register (the block RAM's 5.6 ns clock-to-out, then the gathering's
+        # decision back to the FIFO's read pointer, was the 640x480 knot's critical path:
+        # 62.8 MHz; the register adds an entry, and a clock to an empty FIFO's latency)
+        m.submodules.wfifo = fifo = AsyncFIFOBuffered(width=aw + PIXEL_BITS + 2,
+                                                      depth=self.fifo_depth, r_domain="sdram",
+                                                      w_domain=wd)
         m.d.comb += [fifo.w_data.eq(Cat(self.write.addr, self.write.data, self.write.en,
                                         self.frame_done)),
                      fifo.w_en.eq(self.write.en | self.frame_done)]
