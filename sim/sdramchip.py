@@ -19,8 +19,9 @@ class SDRAMChip(wiring.Component):
 
     ACTIVE opens the bank's row; READ and WRITE take the burst's first column from ``a``
     (auto precharge ignored: the row is reopened by the next ACTIVE). A READ's word ``k``
-    is on ``dq_i`` in the clock before the controller's edge ``CL + k`` after the command
-    (the controller's ``read_delay`` 0); a WRITE takes a word a clock from ``dq_o``, the
+    is on ``dq_i`` in the clock before the controller's edge ``CL + k + delay`` after the
+    command (``delay``: the board's input path, the controller's ``read_delay``); a WRITE
+    takes a word a clock from ``dq_o``, the
     bytes whose ``dqm`` bit is clear. A word address is the controller's: column, bank,
     then row.
 
@@ -31,8 +32,11 @@ class SDRAMChip(wiring.Component):
     dq_i : Out(16)
     """
 
-    def __init__(self, ctrl, depth):
+    def __init__(self, ctrl, depth, *, delay=0):
         t = ctrl.timing
+        if not (isinstance(delay, int) and delay >= 0):
+            raise ValueError(f"delay must be 0 or more clocks, not {delay!r}")
+        self.delay = delay
         if depth < 1 or depth > t.words:
             raise ValueError(f"an SDRAM chip of 1 to {t.words} words, not {depth}")
         self.ctrl, self.depth = ctrl, depth
@@ -80,8 +84,9 @@ class SDRAMChip(wiring.Component):
         with m.If(beat & is_write):
             m.d.comb += wr.en.eq(~self.dqm)
         # read data: the memory's word one clock after the beat, then CL - 1 clocks more
+        # and the board's path
         data = rd.data
-        for k in range(self.cas_latency - 1):
+        for k in range(self.cas_latency - 1 + self.delay):
             stage = Signal.like(self.dq_i, name=f"cl{k}")
             m.d.sync += stage.eq(data)
             data = stage

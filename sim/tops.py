@@ -8,12 +8,15 @@ from amaranth import ClockDomain, DomainRenamer, Module
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
+from boards.sdram import plan_sdram_io
+from boards.ulx3s import plan_clocks
 from crema_hw.errors import CremaError
 from crema_hw.gateware.flashloader import FLASH_SCENE_OFFSET
 from crema_hw.gateware.framebuffer import FrameBuffer
 from crema_hw.gateware.sdramfb import SDRAMFrameBuffer
 from crema_hw.gateware.video import MODE_640x480_60, VideoMode, VideoPipeline, frame_placement
 from crema_hw.model import tmds_decode
+from crema_hw.sdram_timing import ULX3S_SDRAM
 from crema_hw.system import DEFAULT_RAY_MHZ, RayTracer
 
 from .flashchip import FlashChip
@@ -191,7 +194,9 @@ class SDRAMVideoTop(wiring.Component):
     """Simulation top of the video path of a design with its frame in the SDRAM (for
     CXXRTL): the :class:`SDRAMFrameBuffer` with its controller in the ray clock (``sync``,
     as on the board) on a gateware part (:class:`~sim.sdramchip.SDRAMChip`), and the
-    board's :class:`VideoPipeline` reading it row by row in the pixel clock (``pixel``).
+    board's :class:`VideoPipeline` reading it row by row in the pixel clock (``pixel``);
+    the read data comes back the board's :attr:`read_delay` clocks late, as the board's
+    clocking plans it (:func:`boards.sdram.plan_sdram_io`).
     The frame buffer's writes, ``frame_done``, ``ready``, ``swapped`` and ``overflow``
     and the DVI lanes (with where their symbols came from) are ports; the ray clock is
     :attr:`clock_ratio` pixel clocks (the simulation's driver ticks them together)."""
@@ -204,9 +209,12 @@ class SDRAMVideoTop(wiring.Component):
             raise ValueError(f"the ray clock ({sdram_mhz} MHz) must be a whole multiple of "
                              f"the pixel clock ({mode.pixel_mhz} MHz) in this simulation")
         self.clock_ratio = round(ratio)
+        # the read path's clocks as the board's clocking plan has them
+        vco = plan_clocks(sdram_mhz, mode, sdram=True).f_vco
+        self.read_delay = plan_sdram_io(ULX3S_SDRAM, sdram_mhz, vco).read_delay
         self.fb = SDRAMFrameBuffer(w, h, clock_mhz=sdram_mhz, write_domain="sync",
-                                   read_domain="pixel")
-        self.chip = SDRAMChip(self.fb.ctrl, 2 << self.fb.addr_width)
+                                   read_domain="pixel", read_delay=self.read_delay)
+        self.chip = SDRAMChip(self.fb.ctrl, 2 << self.fb.addr_width, delay=self.read_delay)
         self.video = VideoPipeline(mode, frame=(w, h), line_buffer=True)
         self.cd_sync, self.cd_pixel = ClockDomain("sync"), ClockDomain("pixel")
         super().__init__({

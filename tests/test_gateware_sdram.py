@@ -86,7 +86,7 @@ def run_ops(dut, ops, *, model_timing=None, idle_after=0, power_up_ns=POWER_UP_N
     if chip:
         top = Module()
         top.submodules.dut = dut
-        top.submodules.chip = part = SDRAMChip(dut, 1 << 16)
+        top.submodules.chip = part = SDRAMChip(dut, 1 << 16, delay=dut.read_delay)
         top.d.comb += [getattr(part, n).eq(getattr(dut, n)) for n in
                        ("cs_n", "ras_n", "cas_n", "we_n", "ba", "a", "dqm", "dq_o")]
         top.d.comb += dut.dq_i.eq(part.dq_i)
@@ -134,15 +134,16 @@ def test_random_bursts_read_back_what_the_twin_says_with_every_rule_kept(seed, b
 
 @settings(max_examples=4, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), burst_length=st.sampled_from([1, 2, 8]),
-       clock_mhz=st.sampled_from([75.0, 140.0]))
+       clock_mhz=st.sampled_from([75.0, 140.0]), read_delay=st.sampled_from([0, 2]))
 def test_the_gateware_chip_of_the_cxxrtl_simulations_answers_as_the_twin(seed, burst_length,
-                                                                         clock_mhz):
+                                                                         clock_mhz, read_delay):
     """The gateware SDRAM part that stands for the board's in CXXRTL (which checks no
     rule) gives every read burst of random writes and reads the plain memory's, at CAS
-    latency 2 and 3, through the same controller."""
+    latency 2 and 3, through the same controller, with and without the board's read
+    delay on both sides."""
     rng = random.Random(seed)
     dut = SDRAMController(clock_mhz=clock_mhz, burst_length=burst_length,
-                          power_up_ns=POWER_UP_NS)
+                          power_up_ns=POWER_UP_NS, read_delay=read_delay)
     ops = random_ops(rng, 14, burst_length, 1 << 16)
     reads, _, _, _ = run_ops(dut, ops, chip=True)
     assert reads == reference_bursts(ops, burst_length)
