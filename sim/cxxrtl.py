@@ -302,7 +302,8 @@ def simulate_cxxrtl(design, mode, rebuild=False, parts=None, built=None):
     return fb, hits, [tuple(int(v) for v in row) for row in rec], {
         "frame_cycles": frame_cycles, "sim_seconds": dt, "engine_seconds": t_engine,
         **({"video_cycles": video_cycles} if design.frame_in == "sdram" else {}),
-        "total_cycles": frame_cycles + n + total, "built": built}
+        "total_cycles": frame_cycles + (video_cycles if design.frame_in == "sdram"
+                                        else n + total), "built": built}
 
 
 # --------------------------------------------------------------------------- frame

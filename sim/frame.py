@@ -303,6 +303,8 @@ def simulation_record(args, words, design, res, measured, t_design, t_total, cmp
         "scene": args.scene or "embedded default",
         "scene_triangles": int(design.qscene.n_used), "slots": design.config.n_slots,
         "geometry": design.engine, "units": design.units, "shadows": bool(design.shadows),
+        **({"frame_in": "sdram", "video_cycles": st["video_cycles"]}
+           if design.frame_in == "sdram" else {}),
         "width": design.width,
         "height": design.height, "rays": n, "frame_cycles": st["frame_cycles"],
         "simulated_cycles": cycles, "modeled_frame_clocks": design.frame_clocks,

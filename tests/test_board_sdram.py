@@ -153,12 +153,14 @@ def test_sim_frame_shows_a_frame_through_the_sdram_equal_to_the_model(tmp_path):
     """``sim.frame --frame-in sdram`` in CXXRTL: the ray tracer's frame written into the
     SDRAM frame buffer (on the gateware part), swapped at vertical blank and shown row
     by row through the line buffer; the DVI output decodes to the frame buffer, which
-    equals the golden model."""
+    equals the golden model. The frame is 640 wide, the screen's width, whose two-row line
+    buffer (1,280 words) is not a power of two deep: between rows its write address must
+    stay inside it (CXXRTL checks every clock; this case found that it did not)."""
     out = tmp_path / "f.png"
-    r = run("sim.frame", TORUS, "--width", "32", "--height", "16", "--frame-in", "sdram",
+    r = run("sim.frame", TORUS, "--width", "640", "--height", "16", "--frame-in", "sdram",
             "--out", str(out), cwd=HERE, timeout=1800)
     assert r.returncode == 0, r.stderr
-    assert "[frame] the 32x16 frame in the SDRAM" in r.stderr
+    assert "[frame] the 640x16 frame in the SDRAM" in r.stderr
     assert "golden model: equal" in r.stdout and "equals the frame buffer" in r.stdout
     assert out.exists()
 

@@ -200,7 +200,9 @@ class SDRAMFrameBuffer(wiring.Component):
         bursts_left = Signal(range(W // BL + 1))
         words_got = Signal(range(W + 1))
         next_burst = Signal(range(W // BL + 1))
-        m.d.comb += [lw.addr.eq(fetch_row[0] * W + words_got),
+        # (the address stays inside the buffer between rows too, where the count is at the
+        # row's end: CXXRTL checks a write port's address on every clock, enabled or not)
+        m.d.comb += [lw.addr.eq(Mux(ctrl.rvalid, fetch_row[0] * W + words_got, 0)),
                      lw.data.eq(ctrl.rdata), lw.en.eq(ctrl.rvalid)]
         with m.If(ctrl.rvalid):
             m.d.sdram += words_got.eq(words_got + 1)
