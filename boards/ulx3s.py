@@ -21,7 +21,7 @@ from amaranth.lib import io, wiring
 
 from crema_hw.flow import DEVICE_RESOURCES
 from crema_hw.gateware.framebuffer import FrameBuffer
-from crema_hw.gateware.sdramfb import SDRAMFrameBuffer
+from crema_hw.gateware.sdramfb import SDRAMFrameBuffer, hold_margin_for, write_fifo_depth_for
 from crema_hw.gateware.video import DVIPHY, MODE_640x480_60, VideoPipeline
 from crema_hw.sdram_timing import ULX3S_SDRAM
 from .pll import ECP5PLL, plan_pll
@@ -140,12 +140,14 @@ class ULX3STop(Elaboratable):
         m.domains.sdram = ClockDomain("sdram")
         m.d.comb += [ClockSignal("sdram").eq(ClockSignal("sync")),
                      ResetSignal("sdram").eq(ResetSignal("sync"))]
+        margin = hold_margin_for(d.units)
         m.submodules.fb = fb = SDRAMFrameBuffer(
             d.width, d.height, clock_mhz=self.plan.outputs[2],
-            read_delay=self.sdram_io.read_delay, write_domain="sync", read_domain="pixel")
+            read_delay=self.sdram_io.read_delay, write_domain="sync", read_domain="pixel",
+            fifo_depth=write_fifo_depth_for(margin), hold_margin=margin)
         wiring.connect(m, eng.pixels, fb.write)
         m.d.comb += [fb.frame_done.eq(eng.frame_done), eng.fb_ready.eq(fb.ready),
-                     eng.swapped.eq(fb.swapped)]
+                     eng.swapped.eq(fb.swapped), eng.hold.eq(fb.hold)]
         wiring.connect(m, video.line, fb.line)
         m.d.comb += [fb.line_strobe.eq(video.line_strobe), fb.line_row.eq(video.line_row),
                      fb.vblank.eq(video.vblank)]

@@ -19,7 +19,7 @@ from .gateware.streamtiming import E4_STRIDE, E_COLUMN_STRIDE
 from .gateware.mac import MAC
 from .gateware.rayunit import CLOCKS_PER_SLOT, RayUnit
 from .gateware.selector import plan_limbs
-from .gateware.sdramfb import WRITE_FIFO_DEPTH
+from .gateware.sdramfb import hold_margin_for, write_fifo_depth_for
 from .gateware.shadowcull import ShadowCull
 from .gateware.records import PIXEL_BITS
 from .gateware.raygen import tag_width
@@ -77,7 +77,8 @@ def frame_ebr(design):
     of two rows."""
     if getattr(design, "frame_in", "bram") == "sdram":
         entry = tag_width(design.width * design.height) + PIXEL_BITS + 2
-        return ebr_blocks(WRITE_FIFO_DEPTH, entry) + ebr_blocks(2 * design.width, PIXEL_BITS)
+        fifo = write_fifo_depth_for(hold_margin_for(design.units))
+        return ebr_blocks(fifo, entry) + ebr_blocks(2 * design.width, PIXEL_BITS)
     return math.ceil(design.width * design.height / 1024)
 
 

@@ -60,6 +60,10 @@ class RayTracer(wiring.Component):
         frame buffer takes writes; the frame just done is now shown and the next may be
         written. The first frame waits for ``fb_ready``, each next one for ``swapped``,
         and the error screen is followed by ``frame_done`` so that it is shown.
+    hold : In(1)
+        (``double_buffered``) the frame buffer takes no more pixels for now: no ray goes
+        into the engine while it is high, so at most the rays already in it
+        (``sdramfb.hold_margin_for``) are still written.
     flash : Out(FlashPinsSignature)
         (a design with its scene in flash, ``design.scene_in``) the flash's pins; the
         flash clock is at most :data:`~crema_hw.gateware.flashloader.READ_MHZ` at
@@ -80,7 +84,7 @@ class RayTracer(wiring.Component):
                    "eye_offset": Out(vec3(signed(w.coord))),
                    "light_offset": Out(vec3(signed(w.coord))), "mode": Out(2)}
         if self.double_buffered:
-            members.update({"fb_ready": In(1), "swapped": In(1)})
+            members.update({"fb_ready": In(1), "swapped": In(1), "hold": In(1)})
         if d.scene_in == "flash":
             self.loader = FlashSceneLoader(
                 len(d.words), d.config.n_slots, w.coord, tag=d.tag,
@@ -121,7 +125,13 @@ class RayTracer(wiring.Component):
         # the rays through a register slice: the engine's ready and the generator's
         # valid meet at flip-flops, not in a path across the die
         m.submodules.ray_slice = ray_slice = StreamRegister(rg.rays.payload.shape())
-        wiring.connect(m, rg.rays, ray_slice.i)
+        if self.double_buffered:
+            # the frame buffer's hold stops the rays (the hits cannot be stalled)
+            m.d.comb += [ray_slice.i.payload.eq(rg.rays.payload),
+                         ray_slice.i.valid.eq(rg.rays.valid & ~self.hold),
+                         rg.rays.ready.eq(ray_slice.i.ready & ~self.hold)]
+        else:
+            wiring.connect(m, rg.rays, ray_slice.i)
         wiring.connect(m, ray_slice.o, grid.rays)
         wiring.connect(m, grid.hits, sh.hits)
         wiring.connect(m, ld.shading, sh.params)

@@ -140,14 +140,17 @@ int main(int argc, char **argv) {
     for (int i = 0; i < 4 * ratio; i++) tick();
     top.p_rst.set<bool>(false); top.p_pixel__rst.set<bool>(false); top.step();
     while (!top.p_ready.get<bool>()) { tick(); if (ticks > limit) return 5; }
-    // the frame at a pixel every 4 ray clocks, as a ray tracer writes (at most one a
-    // ray unit's slot time), then frame_done behind it
-    for (long i = 0; i < pixels; i++) {
-        top.p_we.set<bool>(true); top.p_waddr.set<uint32_t>(i); top.p_wdata.set<uint16_t>(buf[i]);
+    // the frame a pixel a ray clock, as fast as a ray tracer could write (a tile
+    // culled empty), but none while the frame buffer holds; then frame_done behind it
+    for (long i = 0; i < pixels;) {
+        bool hold = top.p_hold.get<bool>();
+        top.p_we.set<bool>(!hold);
+        top.p_waddr.set<uint32_t>(i); top.p_wdata.set<uint16_t>(buf[i]);
         tick();
-        top.p_we.set<bool>(false);
-        for (int k = 0; k < 3; k++) tick();
+        if (!hold) i++;
+        if (ticks > limit) return 8;
     }
+    top.p_we.set<bool>(false);
     top.p_frame__done.set<bool>(true); tick(); top.p_frame__done.set<bool>(false);
     bool swapped = false;
     while (!swapped) { swapped = top.p_swapped.get<bool>(); tick(); if (ticks > limit) return 6; }

@@ -13,7 +13,7 @@ from boards.ulx3s import plan_clocks
 from crema_hw.errors import CremaError
 from crema_hw.gateware.flashloader import FLASH_SCENE_OFFSET
 from crema_hw.gateware.framebuffer import FrameBuffer
-from crema_hw.gateware.sdramfb import SDRAMFrameBuffer
+from crema_hw.gateware.sdramfb import SDRAMFrameBuffer, hold_margin_for, write_fifo_depth_for
 from crema_hw.gateware.video import MODE_640x480_60, VideoMode, VideoPipeline, frame_placement
 from crema_hw.model import tmds_decode
 from crema_hw.sdram_timing import ULX3S_SDRAM
@@ -61,7 +61,7 @@ class EngineTop(wiring.Component):
         m.submodules.engine = eng = self.engine
         if eng.double_buffered:
             # (the frame is taken from the writes; the SDRAM's path is the video top's)
-            m.d.comb += eng.fb_ready.eq(1)
+            m.d.comb += [eng.fb_ready.eq(1), eng.hold.eq(0)]
         if self.design.scene_in == "flash":
             # the board's configuration flash, the image at its offset
             m.submodules.flash = chip = FlashChip(self.design.words, FLASH_SCENE_OFFSET)
@@ -160,9 +160,11 @@ class SDRAMPathTop(wiring.Component):
     def __init__(self, design, mode, *, sdram_mhz=100.0, power_up_ns=None):
         self.design, self.mode = design, mode
         self.engine = RayTracer(design, double_buffered=True)
+        margin = hold_margin_for(design.units)
         self.fb = SDRAMFrameBuffer(design.width, design.height, clock_mhz=sdram_mhz,
                                    power_up_ns=power_up_ns, write_domain="sync",
-                                   read_domain="pixel")
+                                   read_domain="pixel", hold_margin=margin,
+                                   fifo_depth=write_fifo_depth_for(margin))
         self.video = VideoPipeline(mode, frame=(design.width, design.height), line_buffer=True)
         super().__init__({"lane0": Out(10), "lane1": Out(10), "lane2": Out(10), "de": Out(1),
                           "vx": Out(range(mode.h_total)), "vy": Out(range(mode.v_total))})
@@ -180,7 +182,7 @@ class SDRAMPathTop(wiring.Component):
                          chip.copi.eq(eng.flash.copi), eng.flash.cipo.eq(chip.cipo)]
         wiring.connect(m, eng.pixels, fb.write)
         m.d.comb += [fb.frame_done.eq(eng.frame_done), eng.fb_ready.eq(fb.ready),
-                     eng.swapped.eq(fb.swapped)]
+                     eng.swapped.eq(fb.swapped), eng.hold.eq(fb.hold)]
         wiring.connect(m, video.line, fb.line)
         m.d.comb += [fb.line_strobe.eq(video.line_strobe), fb.line_row.eq(video.line_row),
                      fb.vblank.eq(video.vblank)]
@@ -212,21 +214,24 @@ class SDRAMVideoTop(wiring.Component):
         # the read path's clocks as the board's clocking plan has them
         vco = plan_clocks(sdram_mhz, mode, sdram=True).f_vco
         self.read_delay = plan_sdram_io(ULX3S_SDRAM, sdram_mhz, vco).read_delay
+        margin = hold_margin_for(design.units)
         self.fb = SDRAMFrameBuffer(w, h, clock_mhz=sdram_mhz, write_domain="sync",
-                                   read_domain="pixel", read_delay=self.read_delay)
+                                   read_domain="pixel", read_delay=self.read_delay,
+                                   hold_margin=margin, fifo_depth=write_fifo_depth_for(margin))
         self.chip = SDRAMChip(self.fb.ctrl, 2 << self.fb.addr_width, delay=self.read_delay)
         self.video = VideoPipeline(mode, frame=(w, h), line_buffer=True)
         self.cd_sync, self.cd_pixel = ClockDomain("sync"), ClockDomain("pixel")
         super().__init__({
             "we": In(1), "waddr": In(self.fb.addr_width), "wdata": In(16),
             "frame_done": In(1), "ready": Out(1), "swapped": Out(1), "overflow": Out(1),
+            "hold": Out(1),
             "lane0": Out(10), "lane1": Out(10), "lane2": Out(10), "de": Out(1),
             "vx": Out(range(mode.h_total)), "vy": Out(range(mode.v_total))})
 
     @property
     def ports(self):
         return [self.we, self.waddr, self.wdata, self.frame_done, self.ready, self.swapped,
-                self.overflow, self.lane0, self.lane1, self.lane2, self.de, self.vx, self.vy,
+                self.overflow, self.hold, self.lane0, self.lane1, self.lane2, self.de, self.vx, self.vy,
                 self.cd_sync.clk, self.cd_sync.rst, self.cd_pixel.clk, self.cd_pixel.rst]
 
     def elaborate(self, platform):
@@ -243,7 +248,7 @@ class SDRAMVideoTop(wiring.Component):
         m.d.comb += [fb.write.en.eq(self.we), fb.write.addr.eq(self.waddr),
                      fb.write.data.eq(self.wdata), fb.frame_done.eq(self.frame_done),
                      self.ready.eq(fb.ready), self.swapped.eq(fb.swapped),
-                     self.overflow.eq(fb.overflow)]
+                     self.overflow.eq(fb.overflow), self.hold.eq(fb.hold)]
         wiring.connect(m, video.line, fb.line)
         m.d.comb += [fb.line_strobe.eq(video.line_strobe), fb.line_row.eq(video.line_row),
                      fb.vblank.eq(video.vblank)]

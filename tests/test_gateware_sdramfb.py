@@ -39,7 +39,7 @@ def frame_of(seed):
 
 
 def run(top, fb, frames, *, writer_order, video_frames, line_clocks=300, flood=False,
-        swap_wait=200_000):
+        swap_wait=200_000, obey_hold=False):
     """Write ``frames`` one after another (each after ``swapped``), while the video shows
     ``video_frames`` frames; returns what the video saw, frame by frame, and the model."""
     sdram = SDRAMModel(fb.ctrl.timing, clock_mhz=100.0, power_up_ns=2_000)
@@ -48,6 +48,9 @@ def run(top, fb, frames, *, writer_order, video_frames, line_clocks=300, flood=F
     async def writer(ctx):
         for k, frame in enumerate(frames):
             for a in writer_order(k):
+                while obey_hold and ctx.get(fb.hold):
+                    done["held"] = done.get("held", 0) + 1
+                    await ctx.tick()
                 ctx.set(fb.write.addr, a)
                 ctx.set(fb.write.data, frame[a])
                 ctx.set(fb.write.en, 1)
@@ -126,6 +129,25 @@ def test_a_flood_of_writes_faster_than_the_sdram_is_flagged_as_overflow():
     seen, sdram, done = run(top, fb, [frame_of(5)], writer_order=order, video_frames=3,
                             flood=True, swap_wait=2_000)
     assert done["overflow"] and sdram.violations == []
+
+
+def test_a_writer_that_stops_on_hold_floods_without_overflow():
+    """The same flood (a pixel every clock, each its own burst), but the writer makes no
+    pixel while ``hold`` is high, as the ray tracer stops its rays: nothing is lost, the
+    frame is swapped in, and the writer was held (the flood is more than the SDRAM
+    takes)."""
+    top, fb = make()
+    rng = random.Random(4)
+    frame = frame_of(5)
+    addrs = list(range(W * H)) + [rng.randrange(W * H) for _ in range(600)]
+
+    def order(k):
+        return addrs
+    seen, sdram, done = run(top, fb, [frame], writer_order=order, video_frames=4,
+                            flood=True, obey_hold=True)
+    assert not done["overflow"] and done["writer"] and sdram.violations == []
+    assert done.get("held", 0) > 0
+    assert seen[-1] == frame
 
 
 def test_a_640_wide_row_arrives_within_a_raster_line_while_writes_flood_the_other_frame():

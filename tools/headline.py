@@ -25,16 +25,17 @@ START, END = "<!-- headline -->", "<!-- /headline -->"
 #: The build records the table shows, in order, with what each one is.
 BUILDS = (
     ("default-build.json", "default build: the knot on a ground, shadows"),
-    ("shadow-build.json", "the same on 16 ray units"),
     ("stream-1152.json", "knot alone, 16 units"),
     ("stream-1152-u16m4.json", "knot alone, 16 four-MAC units"),
-    ("stream-1152-u32m4.json", "knot alone, 32 four-MAC units"),
     ("stream-4000.json", "4,000-triangle knot, 16 units"),
     ("stream-1152-320x240.json", "knot alone at 320x240, 16 units"),
     ("stream-5600-flash.json", "5,600-triangle knot at 12 bits, scene in flash, 16 units"),
+    ("stream-bumpy1000-320x240.json", "1,000-triangle bumpy sphere at 320x240, 13/12 bits"),
+    ("stream-bumpy1000-640x480.json", "the same at 640x480, 14/13 bits, frame in SDRAM"),
+    ("stream-1152-640x480-m4.json", "knot alone at 640x480, frame in SDRAM"),
 )
 #: The simulation records the table shows.
-SIMS = ("sim-default.json", "sim-knot.json")
+SIMS = ("sim-default.json", "sim-knot640-sdram.json")
 
 
 def _load(name, results):

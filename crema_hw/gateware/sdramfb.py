@@ -14,12 +14,26 @@ from .raygen import tag_width
 from .records import PIXEL_BITS, PixelReadSignature, PixelWriteSignature
 from .sdram import SDRAMController
 
-__all__ = ["SDRAMFrameBuffer", "WRITE_FIFO_DEPTH"]
+__all__ = ["SDRAMFrameBuffer", "WRITE_FIFO_DEPTH", "hold_margin_for", "write_fifo_depth_for"]
 
 #: Pixel writes the crossing into the SDRAM's clock holds while the SDRAM is busy: a
 #: 640-pixel row's fetch (reads go first) takes about 11 us at 100 MHz, in which a ray
 #: tracer of 10 million pixels a second writes about 110.
 WRITE_FIFO_DEPTH = 256
+
+
+def hold_margin_for(units):
+    """Pixels a ray tracer may still write after the frame buffer's ``hold`` stops its
+    rays: a streaming engine's three tiles of ``units`` rays (being loaded, tested,
+    drained; a grid's rays in its pipeline are fewer), and 64 for the shader's pipeline,
+    the ray register slice and the ``hold`` register."""
+    return 3 * max(1, units) + 64
+
+
+def write_fifo_depth_for(margin):
+    """The write FIFO's depth for a ``hold`` margin: :data:`WRITE_FIFO_DEPTH`, or the power
+    of two that leaves as much room again as the margin."""
+    return max(WRITE_FIFO_DEPTH, 1 << (2 * margin - 1).bit_length())
 
 
 def _toggle_to(m, strobe, src, dst, name):
@@ -46,7 +60,9 @@ class SDRAMFrameBuffer(wiring.Component):
       one aligned burst that follow each other are gathered into one masked write burst.
       ``frame_done`` goes through the same FIFO behind the frame's last pixel: once that
       pixel is written, the next vertical blank swaps the two frames and ``swapped``
-      tells the writer it may write the next frame (into the other one).
+      tells the writer it may write the next frame (into the other one). ``hold`` asks
+      the writer to stop making pixels while the FIFO has ``hold_margin`` entries or
+      fewer free: a writer that stops within that many pixels never overflows it.
     * **Reads**: ``line_strobe`` with ``line_row`` (pixel clock) asks for frame row
       ``line_row`` in the line buffer's half ``line_row % 2``; ``line.addr`` =
       ``(row % 2) * width + x`` reads it one clock later. Ask for a row one raster line
@@ -64,13 +80,15 @@ class SDRAMFrameBuffer(wiring.Component):
     write_domain, read_domain : str
     fifo_depth : int
         Pixels the write FIFO holds (default :data:`WRITE_FIFO_DEPTH`).
+    hold_margin : int
+        Free entries below which ``hold`` is raised (default: a quarter of the FIFO).
 
     Members
     -------
     ready : Out(1)
         Write domain: the SDRAM is initialised (write only once it is).
     write : In(PixelWriteSignature)
-    frame_done : In(1), swapped : Out(1), overflow : Out(1)
+    frame_done : In(1), swapped : Out(1), overflow : Out(1), hold : Out(1)
         Write domain; ``overflow`` is sticky (a pixel lost: the FIFO was full).
     line_strobe : In(1), line_row : In(range(height)), vblank : In(1)
     line : In(PixelReadSignature)
@@ -81,7 +99,7 @@ class SDRAMFrameBuffer(wiring.Component):
 
     def __init__(self, width, height, *, clock_mhz, timing=ULX3S_SDRAM, burst_length=8,
                  power_up_ns=None, read_delay=0, write_domain="sync", read_domain="pixel",
-                 fifo_depth=WRITE_FIFO_DEPTH):
+                 fifo_depth=WRITE_FIFO_DEPTH, hold_margin=None):
         if width < 1 or height < 1:
             raise ValueError(f"frame size must be positive, not {width}x{height}")
         if width % burst_length:
@@ -91,6 +109,10 @@ class SDRAMFrameBuffer(wiring.Component):
         self.write_domain, self.read_domain = write_domain, read_domain
         self.burst_length = burst_length
         self.fifo_depth = fifo_depth
+        self.hold_margin = fifo_depth // 4 if hold_margin is None else hold_margin
+        if not 1 <= self.hold_margin < fifo_depth:
+            raise ValueError(f"hold_margin must be 1 to {fifo_depth - 1} entries, not "
+                             f"{hold_margin!r}")
         self.ctrl = SDRAMController(timing=timing, clock_mhz=clock_mhz,
                                     burst_length=burst_length, power_up_ns=power_up_ns,
                                     read_delay=read_delay)
@@ -99,7 +121,7 @@ class SDRAMFrameBuffer(wiring.Component):
         super().__init__({
             "ready": Out(1),
             "write": In(PixelWriteSignature(self.addr_width)), "frame_done": In(1),
-            "swapped": Out(1), "overflow": Out(1),
+            "swapped": Out(1), "overflow": Out(1), "hold": Out(1),
             "line_strobe": In(1), "line_row": In(range(max(2, height))), "vblank": In(1),
             "line": In(PixelReadSignature(tag_width(2 * width)))})
 
@@ -151,6 +173,8 @@ class SDRAMFrameBuffer(wiring.Component):
                      fifo.w_en.eq(self.write.en | self.frame_done)]
         with m.If((self.write.en | self.frame_done) & ~fifo.w_rdy):
             m.d[wd] += self.overflow.eq(1)
+        # (the FIFO's inner part holds fifo_depth entries, its output register one more)
+        m.d[wd] += self.hold.eq(fifo.w_level >= fifo.depth - self.hold_margin)
         e_addr = fifo.r_data[:aw]
         e_data = fifo.r_data[aw:aw + PIXEL_BITS]
         e_pix = fifo.r_data[aw + PIXEL_BITS]
