@@ -5,8 +5,10 @@ with the SDRAM's pins, and the whole path simulated in CXXRTL on the gateware pa
 import dataclasses
 import os
 
+import numpy as np
 import pytest
 from amaranth import Signal
+from amaranth.sim import Simulator
 
 from boards.pll import ECP5PLL
 from boards.sdram import ULX3S_IO, plan_sdram_io
@@ -14,6 +16,7 @@ from boards.ulx3s import ULX3STop, plan_clocks, platform_for
 from conftest import TORUS
 from crema_hw.design import design_for_scene
 from crema_hw.errors import CremaError
+from crema_hw.gateware.sdramfb import hold_margin_for
 from crema_hw.resources import check_fits, estimate, frame_ebr, place_frame
 from crema_hw.scene import load_scene
 from crema_hw.sdram_timing import ULX3S_SDRAM
@@ -171,3 +174,55 @@ def test_sim_frame_refuses_the_sdram_under_pysim(tmp_path):
                              str(tmp_path / "f.png"), cwd=HERE, timeout=300))
     assert "--engine cxxrtl only" in msg
     assert not (tmp_path / "f.png").exists()
+
+
+# ------------------------------------------------------------------ the ray tracer's hold
+
+def _frame_with_holds(design, hold_pattern, max_cycles=200_000):
+    """A double-buffered ray tracer's first frame, ``hold`` driven by ``hold_pattern(t)``;
+    returns the frame buffer and the most pixels written in one stretch of ``hold`` high
+    (from the clock after it rose)."""
+    rt = RayTracer(design, double_buffered=True)
+    fb = np.full(design.pixels, -1, np.int64)
+    worst = {"run": 0}
+
+    async def tb(ctx):
+        ctx.set(rt.fb_ready, 1)
+        held_writes, was_held = 0, False
+        for t in range(max_cycles):
+            hold = hold_pattern(t)
+            ctx.set(rt.hold, hold)
+            await ctx.delay(1e-9)
+            if ctx.get(rt.pixels.en):
+                fb[ctx.get(rt.pixels.addr)] = ctx.get(rt.pixels.data)
+                if was_held:
+                    held_writes += 1
+                    worst["run"] = max(worst["run"], held_writes)
+            if ctx.get(rt.frame_done):
+                break
+            if not hold:
+                held_writes = 0
+            was_held = bool(hold)
+            await ctx.tick()
+    sim = Simulator(rt)
+    sim.add_clock(1e-8)
+    sim.add_testbench(tb)
+    sim.run()
+    return fb, worst["run"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("engine,stretch", [("grid", 3000), ("stream", 12_000)])
+def test_the_ray_tracer_stops_its_rays_on_hold_and_draws_the_same_frame(engine, stretch):
+    """With ``hold`` high in long stretches, a double-buffered ray tracer writes at most
+    the hold margin's pixels in each (those of the rays already in the engine), and its
+    frame is the frame it draws without a hold."""
+    kw = dict(engine="stream", units=4) if engine == "stream" else {}
+    d = design_for_scene(load_scene(TORUS, width=32, height=16), **kw)
+    free, _ = _frame_with_holds(d, lambda t: 0)
+    assert (free >= 0).all()
+    # (each stretch long enough for an ungated engine to write more than the margin:
+    # checked, both fail without the hold)
+    held, run_max = _frame_with_holds(d, lambda t: (t // stretch) % 3 == 1)
+    assert (held == free).all()
+    assert 0 < run_max <= hold_margin_for(d.units)
