@@ -21,13 +21,14 @@ from amaranth.lib import io, wiring
 
 from crema_hw.flow import DEVICE_RESOURCES
 from crema_hw.gateware.framebuffer import FrameBuffer
-from crema_hw.gateware.sdramfb import SDRAMFrameBuffer, hold_margin_for, write_fifo_depth_for
+from crema_hw.gateware.sdramfb import (SDRAMFrameBuffer, connect_reader, connect_writer,
+                                       hold_margin_for)
 from crema_hw.gateware.video import DVIPHY, MODE_640x480_60, VideoPipeline
 from crema_hw.sdram_timing import ULX3S_SDRAM
 from .pll import ECP5PLL, plan_pll
 from .sdram import SDRAMPins, plan_sdram_io
 
-__all__ = ["VARIANTS", "platform_for", "ULX3STop", "plan_clocks"]
+__all__ = ["VARIANTS", "platform_for", "ULX3STop", "plan_clocks", "plan_sdram_clocks"]
 
 VARIANTS = tuple(DEVICE_RESOURCES)
 
@@ -49,6 +50,13 @@ def plan_clocks(ray_mhz, mode=MODE_640x480_60, *, sdram=False):
     return plan_pll(25.0, outs, tolerance=0.05)
 
 
+def plan_sdram_clocks(ray_mhz, mode=MODE_640x480_60):
+    """The PLL plan with the SDRAM part's clock, and the part's clocking on the ray clock
+    it gives (:func:`boards.sdram.plan_sdram_io`: phase and read delay)."""
+    plan = plan_clocks(ray_mhz, mode, sdram=True)
+    return plan, plan_sdram_io(ULX3S_SDRAM, plan.outputs[2], plan.f_vco)
+
+
 class ULX3STop(Elaboratable):
     """The whole board design: PLL, the ray tracer (``engine``, in the ``sync`` domain), the
     frame buffer between the two clocks, the :class:`VideoPipeline` in the ``pixel`` domain
@@ -66,11 +74,12 @@ class ULX3STop(Elaboratable):
         self.mode = mode
         self.engine = engine
         self.sdram = engine is not None and engine.double_buffered
-        self.plan = plan_clocks(ray_mhz, mode, sdram=self.sdram)
+        if self.sdram:
+            self.plan, self.sdram_io = plan_sdram_clocks(ray_mhz, mode)
+        else:
+            self.plan, self.sdram_io = plan_clocks(ray_mhz, mode), None
         frame = None if engine is None else (engine.design.width, engine.design.height)
         self.video = VideoPipeline(mode, frame=frame, line_buffer=self.sdram)
-        self.sdram_io = (plan_sdram_io(ULX3S_SDRAM, self.plan.outputs[2], self.plan.f_vco)
-                         if self.sdram else None)
 
     @property
     def clocks_mhz(self):
@@ -140,17 +149,12 @@ class ULX3STop(Elaboratable):
         m.domains.sdram = ClockDomain("sdram")
         m.d.comb += [ClockSignal("sdram").eq(ClockSignal("sync")),
                      ResetSignal("sdram").eq(ResetSignal("sync"))]
-        margin = hold_margin_for(d.units)
         m.submodules.fb = fb = SDRAMFrameBuffer(
             d.width, d.height, clock_mhz=self.plan.outputs[2],
             read_delay=self.sdram_io.read_delay, write_domain="sync", read_domain="pixel",
-            fifo_depth=write_fifo_depth_for(margin), hold_margin=margin)
-        wiring.connect(m, eng.pixels, fb.write)
-        m.d.comb += [fb.frame_done.eq(eng.frame_done), eng.fb_ready.eq(fb.ready),
-                     eng.swapped.eq(fb.swapped), eng.hold.eq(fb.hold)]
-        wiring.connect(m, video.line, fb.line)
-        m.d.comb += [fb.line_strobe.eq(video.line_strobe), fb.line_row.eq(video.line_row),
-                     fb.vblank.eq(video.vblank)]
+            hold_margin=hold_margin_for(d.units))
+        connect_writer(m, fb, eng)
+        connect_reader(m, fb, video)
         m.submodules.sdram_pins = SDRAMPins(fb.ctrl, platform.request("sdram", 0, dir="-"),
                                             part_clock)
 

@@ -8,15 +8,14 @@ from amaranth import ClockDomain, DomainRenamer, Module
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
-from boards.sdram import plan_sdram_io
-from boards.ulx3s import plan_clocks
+from boards.ulx3s import plan_sdram_clocks
 from crema_hw.errors import CremaError
 from crema_hw.gateware.flashloader import FLASH_SCENE_OFFSET
 from crema_hw.gateware.framebuffer import FrameBuffer
-from crema_hw.gateware.sdramfb import SDRAMFrameBuffer, hold_margin_for, write_fifo_depth_for
+from crema_hw.gateware.sdramfb import (SDRAMFrameBuffer, connect_reader, connect_writer,
+                                       hold_margin_for)
 from crema_hw.gateware.video import MODE_640x480_60, VideoMode, VideoPipeline, frame_placement
 from crema_hw.model import tmds_decode
-from crema_hw.sdram_timing import ULX3S_SDRAM
 from crema_hw.system import DEFAULT_RAY_MHZ, RayTracer
 
 from .flashchip import FlashChip
@@ -109,10 +108,15 @@ class VideoTop(wiring.Component):
         m.d.comb += [fb.write.en.eq(self.we), fb.write.addr.eq(self.waddr),
                      fb.write.data.eq(self.wdata)]
         wiring.connect(m, video.fb, fb.read)
-        m.d.comb += [self.lane0.eq(video.lanes[0]), self.lane1.eq(video.lanes[1]),
-                     self.lane2.eq(video.lanes[2]), self.de.eq(video.de), self.vx.eq(video.x),
-                     self.vy.eq(video.y)]
+        _show(m, self, video)
         return m
+
+
+def _show(m, top, video):
+    """A video top's ports: the DVI lanes, and where their symbols came from."""
+    m.d.comb += [top.lane0.eq(video.lanes[0]), top.lane1.eq(video.lanes[1]),
+                 top.lane2.eq(video.lanes[2]), top.de.eq(video.de), top.vx.eq(video.x),
+                 top.vy.eq(video.y)]
 
 
 def decode_dvi(lanes, design, mode):
@@ -160,11 +164,9 @@ class SDRAMPathTop(wiring.Component):
     def __init__(self, design, mode, *, sdram_mhz=100.0, power_up_ns=None):
         self.design, self.mode = design, mode
         self.engine = RayTracer(design, double_buffered=True)
-        margin = hold_margin_for(design.units)
         self.fb = SDRAMFrameBuffer(design.width, design.height, clock_mhz=sdram_mhz,
                                    power_up_ns=power_up_ns, write_domain="sync",
-                                   read_domain="pixel", hold_margin=margin,
-                                   fifo_depth=write_fifo_depth_for(margin))
+                                   read_domain="pixel", hold_margin=hold_margin_for(design.units))
         self.video = VideoPipeline(mode, frame=(design.width, design.height), line_buffer=True)
         super().__init__({"lane0": Out(10), "lane1": Out(10), "lane2": Out(10), "de": Out(1),
                           "vx": Out(range(mode.h_total)), "vy": Out(range(mode.v_total))})
@@ -180,15 +182,9 @@ class SDRAMPathTop(wiring.Component):
             m.submodules.flash = chip = FlashChip(self.design.words, FLASH_SCENE_OFFSET)
             m.d.comb += [chip.cs.eq(eng.flash.cs), chip.sck.eq(eng.flash.sck),
                          chip.copi.eq(eng.flash.copi), eng.flash.cipo.eq(chip.cipo)]
-        wiring.connect(m, eng.pixels, fb.write)
-        m.d.comb += [fb.frame_done.eq(eng.frame_done), eng.fb_ready.eq(fb.ready),
-                     eng.swapped.eq(fb.swapped), eng.hold.eq(fb.hold)]
-        wiring.connect(m, video.line, fb.line)
-        m.d.comb += [fb.line_strobe.eq(video.line_strobe), fb.line_row.eq(video.line_row),
-                     fb.vblank.eq(video.vblank)]
-        m.d.comb += [self.lane0.eq(video.lanes[0]), self.lane1.eq(video.lanes[1]),
-                     self.lane2.eq(video.lanes[2]), self.de.eq(video.de),
-                     self.vx.eq(video.x), self.vy.eq(video.y)]
+        connect_writer(m, fb, eng)
+        connect_reader(m, fb, video)
+        _show(m, self, video)
         return m
 
 
@@ -212,12 +208,10 @@ class SDRAMVideoTop(wiring.Component):
                              f"the pixel clock ({mode.pixel_mhz} MHz) in this simulation")
         self.clock_ratio = round(ratio)
         # the read path's clocks as the board's clocking plan has them
-        vco = plan_clocks(sdram_mhz, mode, sdram=True).f_vco
-        self.read_delay = plan_sdram_io(ULX3S_SDRAM, sdram_mhz, vco).read_delay
-        margin = hold_margin_for(design.units)
+        self.read_delay = plan_sdram_clocks(sdram_mhz, mode)[1].read_delay
         self.fb = SDRAMFrameBuffer(w, h, clock_mhz=sdram_mhz, write_domain="sync",
                                    read_domain="pixel", read_delay=self.read_delay,
-                                   hold_margin=margin, fifo_depth=write_fifo_depth_for(margin))
+                                   hold_margin=hold_margin_for(design.units))
         self.chip = SDRAMChip(self.fb.ctrl, 2 << self.fb.addr_width, delay=self.read_delay)
         self.video = VideoPipeline(mode, frame=(w, h), line_buffer=True)
         self.cd_sync, self.cd_pixel = ClockDomain("sync"), ClockDomain("pixel")
@@ -249,10 +243,6 @@ class SDRAMVideoTop(wiring.Component):
                      fb.write.data.eq(self.wdata), fb.frame_done.eq(self.frame_done),
                      self.ready.eq(fb.ready), self.swapped.eq(fb.swapped),
                      self.overflow.eq(fb.overflow), self.hold.eq(fb.hold)]
-        wiring.connect(m, video.line, fb.line)
-        m.d.comb += [fb.line_strobe.eq(video.line_strobe), fb.line_row.eq(video.line_row),
-                     fb.vblank.eq(video.vblank)]
-        m.d.comb += [self.lane0.eq(video.lanes[0]), self.lane1.eq(video.lanes[1]),
-                     self.lane2.eq(video.lanes[2]), self.de.eq(video.de),
-                     self.vx.eq(video.x), self.vy.eq(video.y)]
+        connect_reader(m, fb, video)
+        _show(m, self, video)
         return m

@@ -14,7 +14,8 @@ from .raygen import tag_width
 from .records import PIXEL_BITS, PixelReadSignature, PixelWriteSignature
 from .sdram import SDRAMController
 
-__all__ = ["SDRAMFrameBuffer", "WRITE_FIFO_DEPTH", "hold_margin_for", "write_fifo_depth_for"]
+__all__ = ["SDRAMFrameBuffer", "WRITE_FIFO_DEPTH", "hold_margin_for", "write_fifo_depth_for",
+           "connect_writer", "connect_reader"]
 
 #: Pixel writes the crossing into the SDRAM's clock holds while the SDRAM is busy: a
 #: 640-pixel row's fetch (reads go first) takes about 11 us at 100 MHz, in which a ray
@@ -51,6 +52,23 @@ def _toggle_to(m, strobe, src, dst, name):
     return pulse
 
 
+def connect_writer(m, fb, rt):
+    """Join a double-buffered :class:`~crema_hw.system.RayTracer` ``rt`` to ``fb``: its
+    pixels and ``frame_done`` in, ``ready``, ``swapped`` and ``hold`` back."""
+    wiring.connect(m, rt.pixels, fb.write)
+    m.d.comb += [fb.frame_done.eq(rt.frame_done), rt.fb_ready.eq(fb.ready),
+                 rt.swapped.eq(fb.swapped), rt.hold.eq(fb.hold)]
+
+
+def connect_reader(m, fb, video):
+    """Join a :class:`~crema_hw.gateware.video.VideoPipeline` with a line buffer
+    (``line_buffer=True``) to ``fb``: its row requests and ``vblank`` in, the line buffer's
+    read port out."""
+    wiring.connect(m, video.line, fb.line)
+    m.d.comb += [fb.line_strobe.eq(video.line_strobe), fb.line_row.eq(video.line_row),
+                 fb.vblank.eq(video.vblank)]
+
+
 class SDRAMFrameBuffer(wiring.Component):
     """Two ``width`` x ``height`` frames of RGB565 words in SDRAM, written in the ray
     tracer's clock and read in the pixel clock.
@@ -79,9 +97,11 @@ class SDRAMFrameBuffer(wiring.Component):
         As :class:`~crema_hw.gateware.sdram.SDRAMController`.
     write_domain, read_domain : str
     fifo_depth : int
-        Pixels the write FIFO holds (default :data:`WRITE_FIFO_DEPTH`).
+        Pixels the write FIFO holds (default: :func:`write_fifo_depth_for` the hold
+        margin, :data:`WRITE_FIFO_DEPTH` without one).
     hold_margin : int
-        Free entries below which ``hold`` is raised (default: a quarter of the FIFO).
+        Free entries below which ``hold`` is raised (default: a quarter of the FIFO;
+        :func:`hold_margin_for` a ray tracer's units).
 
     Members
     -------
@@ -99,7 +119,7 @@ class SDRAMFrameBuffer(wiring.Component):
 
     def __init__(self, width, height, *, clock_mhz, timing=ULX3S_SDRAM, burst_length=8,
                  power_up_ns=None, read_delay=0, write_domain="sync", read_domain="pixel",
-                 fifo_depth=WRITE_FIFO_DEPTH, hold_margin=None):
+                 fifo_depth=None, hold_margin=None):
         if width < 1 or height < 1:
             raise ValueError(f"frame size must be positive, not {width}x{height}")
         if width % burst_length:
@@ -108,6 +128,9 @@ class SDRAMFrameBuffer(wiring.Component):
         self.width, self.height = width, height
         self.write_domain, self.read_domain = write_domain, read_domain
         self.burst_length = burst_length
+        if fifo_depth is None:
+            fifo_depth = (WRITE_FIFO_DEPTH if hold_margin is None
+                          else write_fifo_depth_for(hold_margin))
         self.fifo_depth = fifo_depth
         self.hold_margin = fifo_depth // 4 if hold_margin is None else hold_margin
         if not 1 <= self.hold_margin < fifo_depth:
