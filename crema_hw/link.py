@@ -6,7 +6,7 @@ A frame is SLIP-framed (RFC 1055: ``END`` = 0xC0 before and after, ``END`` and `
 body escaped) around ``kind, seq, payload, crc32`` (the CRC-32 of kind, seq and payload,
 little-endian). The host sends one frame and waits for the board's ``ACK`` or ``NAK``
 with the same ``seq``; a bad CRC, a frame cut short or a lost reply is a retry after a
-timeout. The board keeps the scene it shows until a ``COMMIT`` whose whole image passes
+timeout. The board stages the image in its flash and keeps the scene it shows until a ``COMMIT`` whose whole image passes
 the same check as a ROM at load (magic, version, the design's format tag, the CRC-32 of
 every word: :func:`crema_hw.rom.rom_error`); a bad image is refused and the old scene
 stays.
@@ -23,17 +23,23 @@ import zlib
 from .rom import rom_error
 from .spec import ROM_OK
 
-__all__ = ["END", "ESC", "HELLO", "DATA", "COMMIT", "POSE", "ACK", "NAK", "MAX_PAYLOAD",
+__all__ = ["LINK_BAUD", "END", "ESC", "HELLO", "DATA", "COMMIT", "POSE", "ACK", "NAK", "MAX_PAYLOAD",
            "encode_frame", "FrameDecoder", "LinkBoard", "upload_seconds", "NAK_REASONS"]
 
 END, ESC, ESC_END, ESC_ESC = 0xC0, 0xDB, 0xDC, 0xDD
 HELLO, DATA, COMMIT, POSE = 0x01, 0x02, 0x03, 0x04
 ACK, NAK = 0x81, 0x82
+#: The line's rate (the FTDI's 3 Mbaud: 25 clocks a bit at 75 MHz).
+LINK_BAUD = 3_000_000
 #: Image bytes a DATA frame carries at most.
 MAX_PAYLOAD = 1024
+#: The flash's page (a DATA chunk starts on one) and sector (erased by its first chunk).
+PAGE, SECTOR = 256, 4096
 #: NAK reason codes.
-NAK_REASONS = {1: "unknown kind", 2: "data beyond the design's image", 3: "bad image",
-               4: "short frame"}
+NAK_UNKNOWN, NAK_BEYOND, NAK_BAD_IMAGE, NAK_SHORT, NAK_UNALIGNED = 1, 2, 3, 4, 5
+NAK_REASONS = {NAK_UNKNOWN: "unknown kind", NAK_BEYOND: "data beyond the design's image",
+               NAK_BAD_IMAGE: "bad image", NAK_SHORT: "short frame",
+               NAK_UNALIGNED: "data not on a 256-byte page"}
 
 
 def _crc(body):
@@ -97,14 +103,16 @@ class FrameDecoder:
 
 
 class LinkBoard:
-    """The board's side of the link (twin of the gateware to come): a staging image of
-    ``words`` words for the design of format ``tag``; ``receive(data)`` returns the reply
-    bytes. :attr:`scene` is the image shown (replaced only by a good ``COMMIT``) and
-    :attr:`pose` the last pose."""
+    """The board's side of the link (twin of :class:`crema_hw.gateware.linkport.LinkPort`):
+    a staging area of ``words`` words in flash (erased at the start) for the design of
+    format ``tag``; ``receive(data)`` returns the reply bytes. A DATA chunk must start on
+    a 256-byte page; one that starts a 4 KiB sector erases it first, and the bytes are
+    programmed as flash is (ANDed in). :attr:`scene` is the image shown (replaced only by
+    a good ``COMMIT``) and :attr:`pose` the last pose."""
 
     def __init__(self, tag, words, scene=None):
         self.tag, self.words = tag, words
-        self.staging = bytearray(4 * words)
+        self.staging = bytearray(b"\xff" * (4 * words))
         self.scene = scene
         self.pose = (0, 0, 0, 0, 0, 0)
         self.decoder = FrameDecoder()
@@ -117,33 +125,45 @@ class LinkBoard:
         return out
 
     def _handle(self, kind, seq, payload):
+        def ack(extra=b""):
+            return encode_frame(ACK, seq, bytes([0]) + extra)
+
+        def nak(code):
+            return encode_frame(NAK, seq, bytes([code]))
         if kind == HELLO:
-            return encode_frame(ACK, seq, bytes([0]) + struct.pack("<II", self.tag, self.words))
+            return ack(struct.pack("<II", self.tag, self.words))
         if kind == DATA:
             if len(payload) < 4:
-                return encode_frame(NAK, seq, bytes([4]))
+                return nak(NAK_SHORT)
             offset = struct.unpack("<I", payload[:4])[0]
             chunk = payload[4:]
-            if offset + len(chunk) > len(self.staging):
-                return encode_frame(NAK, seq, bytes([2]))
-            self.staging[offset:offset + len(chunk)] = chunk
-            return encode_frame(ACK, seq, bytes([0]))
+            if offset % PAGE:
+                return nak(NAK_UNALIGNED)
+            if len(chunk) > MAX_PAYLOAD or offset + len(chunk) > len(self.staging):
+                return nak(NAK_BEYOND)
+            if chunk:
+                if offset % SECTOR == 0:
+                    self.staging[offset:offset + SECTOR] = b"\xff" * len(
+                        self.staging[offset:offset + SECTOR])
+                for i, b in enumerate(chunk):
+                    self.staging[offset + i] &= b
+            return ack()
         if kind == COMMIT:
             if len(payload) < 4:
-                return encode_frame(NAK, seq, bytes([4]))
+                return nak(NAK_SHORT)
             n = struct.unpack("<I", payload[:4])[0]
             words = list(struct.unpack(f"<{self.words}I", bytes(self.staging)))
             if n != self.words or rom_error(words, self.tag) != ROM_OK:
-                return encode_frame(NAK, seq, bytes([3]))
+                return nak(NAK_BAD_IMAGE)
             self.scene = words
             self.commits += 1
-            return encode_frame(ACK, seq, bytes([0]))
+            return ack()
         if kind == POSE:
             if len(payload) < 24:
-                return encode_frame(NAK, seq, bytes([4]))
+                return nak(NAK_SHORT)
             self.pose = struct.unpack("<6i", payload[:24])
-            return encode_frame(ACK, seq, bytes([0]))
-        return encode_frame(NAK, seq, bytes([1]))
+            return ack()
+        return nak(NAK_UNKNOWN)
 
 
 def upload_seconds(words, baud, *, reply_s=0.002):

@@ -14,11 +14,14 @@ from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
 from .gateware.flashloader import FlashPinsSignature, FlashSceneLoader, flash_half_period
+from .gateware.linkport import FLASH_STAGING_OFFSET, LinkPort
 from .gateware.loader import SceneLoader
 from .gateware.pipeline import StreamRegister
 from .gateware.raygen import RayGenerator, tag_width
 from .gateware.records import PixelWriteSignature, vec3
 from .gateware.shader import Shader
+from .gateware.uart import divisor_for
+from .link import LINK_BAUD
 from .spec import ERROR_PIXEL
 
 __all__ = ["RayTracer", "DEFAULT_RAY_MHZ"]
@@ -68,9 +71,16 @@ class RayTracer(wiring.Component):
         (a design with its scene in flash, ``design.scene_in``) the flash's pins; the
         flash clock is at most :data:`~crema_hw.gateware.flashloader.READ_MHZ` at
         ``ray_mhz``.
+    rx : In(1), tx : Out(1)
+        (a design with its scene in flash) the serial link's UART lines
+        (:class:`~crema_hw.gateware.linkport.LinkPort`, :data:`~crema_hw.link.LINK_BAUD`
+        at ``ray_mhz``, or ``uart_divisor`` clocks a bit): a scene uploaded into the
+        flash's staging area replaces the one shown at the end of a frame, and a pose
+        sets the eye and light offsets there.
     """
 
-    def __init__(self, design, *, ray_mhz=DEFAULT_RAY_MHZ, double_buffered=None):
+    def __init__(self, design, *, ray_mhz=DEFAULT_RAY_MHZ, double_buffered=None,
+                 uart_divisor=None):
         self.design = design
         # (None: as the design keeps its frame: two in the SDRAM, or one in block RAM)
         self.double_buffered = (getattr(design, "frame_in", "bram") == "sdram"
@@ -86,12 +96,18 @@ class RayTracer(wiring.Component):
         if self.double_buffered:
             members.update({"fb_ready": In(1), "swapped": In(1), "hold": In(1)})
         if d.scene_in == "flash":
+            half = flash_half_period(ray_mhz)
             self.loader = FlashSceneLoader(
                 len(d.words), d.config.n_slots, w.coord, tag=d.tag,
                 colour_table=d.colour_table, colours=d.colour_entries,
                 dark_table=d.dark_table, id_width=w.id, m_width=d.m_width, o_width=d.o_width,
-                cull_words=rows * wpr, half_period=flash_half_period(ray_mhz))
-            members["flash"] = Out(FlashPinsSignature())
+                cull_words=rows * wpr, half_period=half, staging=FLASH_STAGING_OFFSET)
+            divisor = (divisor_for(ray_mhz * 1e6, LINK_BAUD) if uart_divisor is None
+                       else uart_divisor)
+            self.link = LinkPort(d.tag, len(d.words), divisor=divisor, half_period=half,
+                                 coord_width=w.coord, staging=FLASH_STAGING_OFFSET)
+            members.update({"flash": Out(FlashPinsSignature()), "rx": In(1, init=1),
+                            "tx": Out(1, init=1)})
         else:
             self.loader = SceneLoader(d.words, d.config.n_slots, w.coord, tag=d.tag,
                                       id_width=w.id, m_width=d.m_width, o_width=d.o_width,
@@ -136,8 +152,17 @@ class RayTracer(wiring.Component):
         wiring.connect(m, grid.hits, sh.hits)
         wiring.connect(m, ld.shading, sh.params)
         wiring.connect(m, sh.colours, ld.colours)
+        link = None
         if d.scene_in == "flash":
-            wiring.connect(m, ld.flash, wiring.flipped(self.flash))
+            m.submodules.link = link = self.link
+            # the flash's pins: the loader's reads and the link's writes, one at a time
+            lf, wf = ld.flash, link.flash
+            m.d.comb += [self.flash.cs.eq(lf.cs | wf.cs), self.flash.sck.eq(lf.sck | wf.sck),
+                         self.flash.copi.eq(Mux(wf.cs, wf.copi, lf.copi)),
+                         lf.cipo.eq(self.flash.cipo), wf.cipo.eq(self.flash.cipo),
+                         link.rx.eq(self.rx), self.tx.eq(link.tx),
+                         link.flash_free.eq(~ld.reading), ld.check.eq(link.check),
+                         link.checked.eq(ld.checked), link.check_good.eq(ld.check_good)]
         # the frame buffer takes the shader's pixels, or the error screen when the ROM
         # was refused
         painting = Signal()
@@ -204,7 +229,20 @@ class RayTracer(wiring.Component):
                 m.d.comb += new[1].eq(moved[1])
                 press2 = btn[5] & ~fire2_seen if d.shadows else 0
                 m.d.sync += fire2_seen.eq(btn[5])
-                with m.If(btn[4]):
+                if link is not None:
+                    # the link first: an uploaded scene, then a pose (held in range)
+                    with m.If(link.replace):
+                        m.d.comb += [ld.replace.eq(1), link.replaced.eq(1)]
+                        m.next = "LOAD"
+                    with m.Elif(link.pose_valid):
+                        m.d.comb += link.pose_taken.eq(1)
+                        for offsets, pose in ((self.eye_offset, link.eye),
+                                              (self.light_offset, link.light)):
+                            for o, p in zip(offsets, pose):
+                                m.d.sync += o.eq(Mux(p > d.eye_range, d.eye_range,
+                                                     Mux(p < -d.eye_range, -d.eye_range, p)))
+                        m.next = "RELOAD"
+                with m.Elif(btn[4]) if link is not None else m.If(btn[4]):
                     m.d.sync += [o.eq(0) for o in self.eye_offset]
                     m.d.sync += [o.eq(0) for o in self.light_offset]
                     m.next = "RELOAD"

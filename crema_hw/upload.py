@@ -17,7 +17,7 @@ import struct
 import time
 
 from .errors import CremaError, progress, run_cli
-from .link import (ACK, COMMIT, DATA, HELLO, MAX_PAYLOAD, NAK, NAK_REASONS, POSE,
+from .link import (ACK, COMMIT, DATA, HELLO, LINK_BAUD, MAX_PAYLOAD, NAK, NAK_REASONS, POSE,
                    FrameDecoder, encode_frame)
 from .rom import header_field
 from .sidecar import read_sidecars
@@ -25,8 +25,8 @@ from .swap import fit_scene
 
 __all__ = ["SerialLink", "open_port", "upload_image", "send_pose", "main"]
 
-#: Baud rate of the FTDI's UART the gateware runs (3 Mbaud: 25 clocks a bit at 75 MHz).
-DEFAULT_BAUD = 3_000_000
+#: Baud rate of the FTDI's UART the gateware runs.
+DEFAULT_BAUD = LINK_BAUD
 
 
 def open_port(path, baud):

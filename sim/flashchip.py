@@ -67,6 +67,9 @@ class FlashChip(wiring.Component):
                 raise ValueError("the staging area overlaps the image")
         self.base = base
         self.staging = staging
+        #: The staging area's memory (``None`` without one): what a test reads back.
+        self.staging_memory = None if staging is None else Memory(
+            shape=32, depth=staging[1], init=[0xFFFFFFFF] * staging[1])
         self.erase_clocks = max(erase_clocks, SECTOR_BYTES // 4)
         self.program_clocks = program_clocks
         super().__init__({"cs": In(1), "sck": In(1), "copi": In(1), "cipo": Out(1),
@@ -121,7 +124,7 @@ class FlashChip(wiring.Component):
         """The writable area: its memory, the program's bytes into it, the erase's loop and
         the latch; returns the byte a Read at ``addr`` sees."""
         sbase, swords = self.staging
-        m.submodules.staging = st = Memory(shape=32, depth=swords, init=[0xFFFFFFFF] * swords)
+        m.submodules.staging = st = self.staging_memory
         rp = st.read_port(domain="comb")
         wp = st.write_port(granularity=8)
         rel = Signal(25)

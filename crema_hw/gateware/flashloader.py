@@ -11,7 +11,7 @@ from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
 from ..romformat import HEADER_WORDS
-from ..spec import EMPTY_SLOT, SLOT_WORDS
+from ..spec import CRC32_RESIDUE, EMPTY_SLOT, SLOT_WORDS
 from .loader import (CAMERA_FIELDS, ImageCheck, camera_registers, header_index, setup_states,
                      take_header_field)
 from .records import (CameraSignature, ColourReadSignature, SceneLoadSignature,
@@ -81,6 +81,11 @@ class FlashSceneLoader(wiring.Component):
     only the per-frame setup for the moved eye and light (:attr:`setup_cycles`), not
     another pass over the flash; after a refusal ``start`` reads the flash again.
 
+    An image uploaded over the serial link sits at ``staging``
+    (:class:`~crema_hw.gateware.linkport.LinkPort`): ``check`` passes over it judging
+    it and changing nothing else (``checked`` pulses, ``check_good`` says the verdict),
+    and ``replace`` loads it as the boot image is loaded.
+
     Parameters
     ----------
     depth : int
@@ -108,11 +113,17 @@ class FlashSceneLoader(wiring.Component):
         As :class:`~crema_hw.gateware.loader.SceneLoader`'s.
     flash : Out(FlashPinsSignature)
         The flash's pins.
+    check : In(1), checked : Out(1), check_good : Out(1)
+        Judge the image at ``staging`` (taken while idle, held until ``checked``).
+    replace : In(1)
+        Load the image at ``staging`` (while idle; ``done`` falls until it is loaded).
+    reading : Out(1)
+        The flash is being read.
     """
 
     def __init__(self, depth, n_slots, coord_width, *, tag, colour_table, colours,
                  dark_table=None, id_width=16, m_width=64, o_width=64, cull_words=0,
-                 half_period=1, offset=FLASH_SCENE_OFFSET):
+                 half_period=1, offset=FLASH_SCENE_OFFSET, staging=None):
         if n_slots < 1:
             raise ValueError(f"the grid needs at least one slot, not {n_slots!r}")
         if not 0 <= tag < 1 << 32:
@@ -133,6 +144,10 @@ class FlashSceneLoader(wiring.Component):
         self.dark_table = dark_table
         self.cull_words = cull_words
         self.offset = offset
+        self.staging = offset if staging is None else staging
+        if self.staging < 0 or self.staging + 4 * depth > 1 << 24:
+            raise ValueError(f"a staged image of {depth} words at byte {self.staging:#x} "
+                             f"does not fit the flash's 24-bit addresses")
         self.reader = SPIFlashReader(half_period=half_period, command=READ,
                                      count_width=max(1, depth.bit_length()))
         super().__init__({
@@ -144,6 +159,8 @@ class FlashSceneLoader(wiring.Component):
             "shading": Out(ShadingSignature(m_width, o_width)),
             "colours": In(ColourReadSignature(id_width)),
             "flash": Out(FlashPinsSignature()),
+            "check": In(1), "checked": Out(1), "check_good": Out(1), "replace": In(1),
+            "reading": Out(1),
         })
 
     @property
@@ -184,7 +201,9 @@ class FlashSceneLoader(wiring.Component):
         m.submodules.reader = rd = self.reader
         load = self.load
         m.d.comb += [self.flash.cs.eq(rd.cs), self.flash.sck.eq(rd.sck),
-                     self.flash.copi.eq(rd.copi), rd.cipo.eq(self.flash.cipo)]
+                     self.flash.copi.eq(rd.copi), rd.cipo.eq(self.flash.cipo),
+                     self.reading.eq(rd.busy)]
+        quiet = Signal()                            # a check pass: judge, change nothing
         word = rd.word
         index = Signal(range(self.depth + 1))       # words received
         loaded = Signal()                           # a good image is in the tables
@@ -209,6 +228,7 @@ class FlashSceneLoader(wiring.Component):
         colour_end = self.colour_table + self.n_colours
         with m.If(rd.valid):
             check.take(m, index, word, also=[index.eq(index + 1)])
+        with m.If(rd.valid & ~quiet):
             with m.If(index < HEADER_WORDS):
                 with m.Switch(index):
                     with m.Case(header_index("n_slots")):
@@ -241,19 +261,39 @@ class FlashSceneLoader(wiring.Component):
                 m.d.comb += [col_w.en.eq(1), col_w.addr.eq(col_i), col_w.data.eq(word)]
                 m.d.sync += col_i.eq(col_i + 1)
 
+        m.d.sync += self.checked.eq(0)
+
+        def read(address, state):
+            m.d.comb += [rd.start.eq(1), rd.address.eq(address), rd.count.eq(self.depth)]
+            m.d.sync += [index.eq(0), slot.eq(0), sword.eq(0), cull_i.eq(0), col_i.eq(0),
+                         *check.restart()]
+            m.next = state
+        want = Signal()                             # a start that came during a check
         with m.FSM():
             with m.State("IDLE"):
-                with m.If(self.start):
+                m.d.sync += [quiet.eq(0), want.eq(0)]
+                with m.If(self.start | want):
                     m.d.sync += self.done.eq(0)
                     with m.If(loaded):
                         m.d.sync += load.setup.eq(1)
                         m.next = "SETUP"
                     with m.Else():
-                        m.d.comb += [rd.start.eq(1), rd.address.eq(self.offset),
-                                     rd.count.eq(self.depth)]
-                        m.d.sync += [self.error.eq(0), index.eq(0), slot.eq(0), sword.eq(0),
-                                     cull_i.eq(0), col_i.eq(0), *check.restart()]
-                        m.next = "READ"
+                        m.d.sync += self.error.eq(0)
+                        read(self.offset, "READ")
+                with m.Elif(self.replace):
+                    m.d.sync += [self.done.eq(0), self.error.eq(0), loaded.eq(0)]
+                    read(self.staging, "READ")
+                with m.Elif(self.check & ~self.checked):
+                    m.d.sync += quiet.eq(1)
+                    read(self.staging, "CHECK")
+            with m.State("CHECK"):
+                with m.If(self.start):
+                    m.d.sync += [want.eq(1), self.done.eq(0)]
+                with m.If(index == self.depth):
+                    m.d.sync += [self.checked.eq(1), quiet.eq(0),
+                                 self.check_good.eq(check.format_ok & check.tag_ok
+                                                    & (check.crc == CRC32_RESIDUE))]
+                    m.next = "IDLE"
             with m.State("READ"):
                 with m.If(index == self.depth):
                     check.judge(m, self.error, "IDLE",
