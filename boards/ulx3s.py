@@ -133,6 +133,7 @@ class ULX3STop(Elaboratable):
                          leds[7].eq(eng.error != 0)]
             if d.scene_in == "flash":
                 self._flash(m, platform, eng.flash)
+                self._uart(m, platform, eng)
             names = (("button_up", 0), ("button_down", 0), ("button_left", 0),
                      ("button_right", 0), ("button_fire", 0), ("button_fire", 1))
             for i, (name, number) in enumerate(names):
@@ -157,6 +158,15 @@ class ULX3STop(Elaboratable):
         connect_reader(m, fb, video)
         m.submodules.sdram_pins = SDRAMPins(fb.ctrl, platform.request("sdram", 0, dir="-"),
                                             part_clock)
+
+    @staticmethod
+    def _uart(m, platform, eng):
+        """The serial link's lines on the FTDI's UART (``uart`` resource): ``rx`` from the
+        host into the ray tracer's synchronising flip-flops, ``tx`` back."""
+        uart = platform.request("uart", 0, dir={k: "-" for k in ("rx", "tx", "rts", "dtr")})
+        m.submodules.uart_rx = rx = io.Buffer("i", uart.rx)
+        m.submodules.uart_tx = tx = io.Buffer("o", uart.tx)
+        m.d.comb += [eng.rx.eq(rx.i), tx.o.eq(eng.tx)]
 
     @staticmethod
     def _flash(m, platform, pins):

@@ -23,7 +23,7 @@ import zlib
 from .rom import rom_error
 from .spec import ROM_OK
 
-__all__ = ["LINK_BAUD", "END", "ESC", "HELLO", "DATA", "COMMIT", "POSE", "ACK", "NAK", "MAX_PAYLOAD",
+__all__ = ["LINK_BAUD", "END", "ESC", "HELLO", "DATA", "COMMIT", "POSE", "ACK", "NAK", "MAX_PAYLOAD", "PAGE", "SECTOR",
            "encode_frame", "FrameDecoder", "LinkBoard", "upload_seconds", "NAK_REASONS"]
 
 END, ESC, ESC_END, ESC_ESC = 0xC0, 0xDB, 0xDC, 0xDD
@@ -166,12 +166,18 @@ class LinkBoard:
         return nak(NAK_UNKNOWN)
 
 
-def upload_seconds(words, baud, *, reply_s=0.002):
+def upload_seconds(words, baud, *, reply_s=0.002, erase_s=0.045, program_s=0.0004,
+                   check_s=None):
     """Modeled time to upload an image of ``words`` words: every frame's bytes (escapes
     counted for bytes uniform at random: 2 in 256 of them are doubled) at ten bits a byte,
-    and a reply's turnaround ``reply_s`` per frame (the FTDI's USB latency; 2 ms assumed,
-    the driver's latency timer set to 1 ms)."""
+    a reply's turnaround ``reply_s`` per frame (the FTDI's USB latency; 2 ms assumed, the
+    driver's latency timer set to 1 ms), the board's flash writes (a sector erase
+    ``erase_s`` per 4 KiB, a page program ``program_s`` per 256 bytes: the W25Q128JV's
+    typical figures) and the check pass over the staged image (``check_s``; default 64
+    clocks a word at 75 MHz, the flash loader's rate)."""
     nbytes = 4 * words
     frames = -(-nbytes // MAX_PAYLOAD) + 2                    # DATA..., HELLO, COMMIT
     wire = nbytes * (1 + 2 / 256) + frames * (2 + 2 + 4 + 4) + frames * 12  # + the ACKs
-    return wire * 10 / baud + frames * reply_s
+    flash = -(-nbytes // SECTOR) * erase_s + -(-nbytes // PAGE) * program_s
+    check = 64 * words / 75e6 if check_s is None else check_s
+    return wire * 10 / baud + frames * reply_s + flash + check

@@ -4,11 +4,10 @@
 scene's image for the design the board runs (the build's ``top.design.json`` beside its
 bitstream, as ``tools.rom --swap`` does), and sends it over the link of
 :mod:`crema_hw.link`: every frame acknowledged, retried on a bad or lost reply; the board
-checks the whole image before it replaces the scene it shows. ``--pose EX EY EZ [LX LY
-LZ]`` moves the eye (and the light) instead, in grid units from the scene's own.
-
-The board's side of the link is not yet in the gateware: today the tool talks to the
-link's twin (:class:`crema_hw.link.LinkBoard`), as the tests do through a pseudo-terminal.
+(:class:`crema_hw.gateware.linkport.LinkPort`, in every design built with ``--scene-in
+flash``) stages it in its flash and checks the whole image before it replaces the scene
+it shows. ``--pose EX EY EZ [LX LY LZ]`` moves the eye (and the light) instead, in grid
+units from the scene's own.
 """
 
 import argparse
@@ -18,7 +17,7 @@ import time
 
 from .errors import CremaError, progress, run_cli
 from .link import (ACK, COMMIT, DATA, HELLO, LINK_BAUD, MAX_PAYLOAD, NAK, NAK_REASONS, POSE,
-                   FrameDecoder, encode_frame)
+                   SECTOR, FrameDecoder, encode_frame)
 from .rom import header_field
 from .sidecar import read_sidecars
 from .swap import fit_scene
@@ -27,6 +26,9 @@ __all__ = ["SerialLink", "open_port", "upload_image", "send_pose", "main"]
 
 #: Baud rate of the FTDI's UART the gateware runs.
 DEFAULT_BAUD = LINK_BAUD
+#: Seconds a sector erase may take on the ULX3S's flash parts (W25Q128JV: 400 ms at most,
+#: 45 typical), added to the wait for a chunk that starts a sector.
+ERASE_S = 0.4
 
 
 def open_port(path, baud):
@@ -57,6 +59,8 @@ class SerialLink:
     seconds without a good reply."""
 
     def __init__(self, fd, *, timeout=0.25, retries=8):
+        if timeout <= 0:
+            raise CremaError(f"--timeout must be positive, not {timeout:g}")
         self.fd, self.timeout, self.retries = fd, timeout, retries
         self.decoder = FrameDecoder()
         self.seq = 0
@@ -79,7 +83,9 @@ class SerialLink:
                 if rseq == seq and kind in (ACK, NAK):
                     return kind, payload
 
-    def request(self, kind, payload=b""):
+    def request(self, kind, payload=b"", *, timeout=None):
+        """``timeout``: this frame's wait for its reply (default the link's)."""
+        timeout = self.timeout if timeout is None else timeout
         self.seq = (self.seq + 1) & 0xFF
         frame = encode_frame(kind, self.seq, payload)
         for attempt in range(self.retries + 1):
@@ -92,7 +98,7 @@ class SerialLink:
                     view = view[n:]
                 except BlockingIOError:
                     time.sleep(0.0005)
-            reply = self._read_reply(self.seq, time.monotonic() + self.timeout)
+            reply = self._read_reply(self.seq, time.monotonic() + timeout)
             if reply is None:
                 continue
             rkind, rpayload = reply
@@ -121,7 +127,9 @@ def upload_image(link, words, tag, *, show=progress):
         raise CremaError(f"the board takes {bwords} words, the image has {len(words)}")
     data = struct.pack(f"<{len(words)}I", *words)
     for off in range(0, len(data), MAX_PAYLOAD):
-        link.request(DATA, struct.pack("<I", off) + data[off:off + MAX_PAYLOAD])
+        # a chunk that starts a flash sector waits for its erase too
+        wait = link.timeout + (ERASE_S if off % SECTOR == 0 else 0)
+        link.request(DATA, struct.pack("<I", off) + data[off:off + MAX_PAYLOAD], timeout=wait)
         if show and (off // MAX_PAYLOAD) % 32 == 31:
             show(f"[upload] {off + MAX_PAYLOAD:,} of {len(data):,} bytes")
     link.request(COMMIT, struct.pack("<I", len(words)))
@@ -146,15 +154,21 @@ def main(argv=None):
                    help="eye offset EX EY EZ, then optionally the light's LX LY LZ, in grid "
                         "units, instead of a scene")
     p.add_argument("--retries", type=int, default=8, help="tries after a lost reply (8)")
+    p.add_argument("--timeout", type=float, default=0.25,
+                   help="seconds to wait for a reply before a retry (0.25; a chunk that "
+                        f"starts a flash sector waits {ERASE_S:g} s more for its erase)")
     args = p.parse_args(argv)
     if args.retries < 0:
         raise CremaError(f"--retries must be 0 or more, not {args.retries}")
+    if args.timeout <= 0:
+        raise CremaError(f"--timeout must be positive, not {args.timeout:g}")
     if args.pose is not None:
         if args.scene is not None:
             raise CremaError("give a SCENE or --pose, not both")
         if len(args.pose) not in (3, 6):
             raise CremaError(f"--pose takes 3 or 6 numbers, not {len(args.pose)}")
-        link = SerialLink(open_port(args.port, args.baud), retries=args.retries)
+        link = SerialLink(open_port(args.port, args.baud), retries=args.retries,
+                          timeout=args.timeout)
         send_pose(link, args.pose[:3], args.pose[3:] or (0, 0, 0))
         print(f"pose sent ({link.resent} frames resent)")
         return 0
@@ -163,9 +177,14 @@ def main(argv=None):
     if not os.path.exists(args.bit):
         raise CremaError(f"--bit {args.bit}: not found")
     built, _ = read_sidecars(args.bit)
+    if built.scene_in != "flash":
+        raise CremaError(f"--bit {args.bit}: that build keeps its scene in block RAM and has "
+                         f"no serial link; uploads need a build with --scene-in flash (or "
+                         f"swap the scene in: python -m tools.rom --swap)")
     words, design = fit_scene(built, args.scene)
     tag = header_field(words, "format_tag")
-    link = SerialLink(open_port(args.port, args.baud), retries=args.retries)
+    link = SerialLink(open_port(args.port, args.baud), retries=args.retries,
+                      timeout=args.timeout)
     seconds = upload_image(link, words, tag)
     print(f"{design.qscene.summary()}")
     print(f"uploaded {len(words):,} words in {seconds:.2f} s ({link.resent} frames resent)")

@@ -36,7 +36,7 @@ class FlashChip(wiring.Component):
         Byte address of the first word (a multiple of 4).
     staging : (int, int) or None
         A writable area: its byte address (a multiple of 4 KiB) and words, erased at
-        the start. Sector Erase and Page Program (after Write Enable) change it; they
+        the start but for the words ``staged``. Sector Erase and Page Program (after Write Enable) change it; they
         are busy ``erase_clocks`` (at least a clock a word of the sector) and
         ``program_clocks``.
 
@@ -50,7 +50,7 @@ class FlashChip(wiring.Component):
         command other than Read Status while busy, or a program cut off inside a byte.
     """
 
-    def __init__(self, words, base=0, *, staging=None, erase_clocks=1024,
+    def __init__(self, words, base=0, *, staging=None, staged=None, erase_clocks=1024,
                  program_clocks=64):
         if base % 4 or not 0 <= base < 1 << 24:
             raise ValueError(f"base must be a 24-bit byte address, a multiple of 4, not "
@@ -68,8 +68,13 @@ class FlashChip(wiring.Component):
         self.base = base
         self.staging = staging
         #: The staging area's memory (``None`` without one): what a test reads back.
+        # (``staged``: words already in it, the rest erased)
+        staged = [int(w) & 0xFFFFFFFF for w in (staged or [])]
+        if staging is not None and len(staged) > staging[1]:
+            raise ValueError("the staged words do not fit the staging area")
         self.staging_memory = None if staging is None else Memory(
-            shape=32, depth=staging[1], init=[0xFFFFFFFF] * staging[1])
+            shape=32, depth=staging[1],
+            init=staged + [0xFFFFFFFF] * (staging[1] - len(staged)))
         self.erase_clocks = max(erase_clocks, SECTOR_BYTES // 4)
         self.program_clocks = program_clocks
         super().__init__({"cs": In(1), "sck": In(1), "copi": In(1), "cipo": Out(1),

@@ -15,6 +15,7 @@ from crema_hw.gateware.flashloader import (FLASH_SCENE_OFFSET, FlashSceneLoader,
 from crema_hw.gateware.loader import CAMERA_FIELDS, SceneLoader
 from crema_hw.gateware.spiflash import READ, SPIFlashReader, read_words
 from crema_hw.rom import rom_error
+from crema_hw.romformat import HEADER_WORDS
 from crema_hw.scene import load_scene
 from crema_hw.spec import ROM_BAD_FORMAT, ROM_CORRUPT, ROM_OK, ROM_OTHER_DESIGN
 from sim.flashchip import FlashChip
@@ -230,3 +231,95 @@ def test_flash_loader_parameters_are_checked():
     with pytest.raises(ValueError, match="24-bit addresses"):
         FlashSceneLoader(100, 2, 10, tag=1, colour_table=50, colours=20, offset=(1 << 24) - 8)
     assert CAMERA_FIELDS          # the header fields both loaders take
+
+
+def _restaged(d):
+    """Another image for design ``d``: its first colour changed, the CRC made anew."""
+    import struct
+    import zlib
+    words = list(d.words[:-1])
+    words[d.colour_table] ^= 0x1F
+    return words + [zlib.crc32(struct.pack(f"<{len(words)}I", *words))]
+
+
+@pytest.mark.parametrize("good", [True, False])
+def test_a_check_pass_judges_the_staged_image_and_changes_nothing_then_replace_loads_it(
+        tmp_path, good):
+    """The link's check (``check``) of an image staged at ``staging``: ``checked`` with
+    the twin's verdict, no load-bus write, the colours and camera kept, and a start that
+    came during the pass kept for after it; then ``replace`` loads the staged image as a
+    boot would (the same load-bus words and colours as a loader that boots from it)."""
+    grid, _ = _designs(tmp_path)
+    staged = _restaged(grid)
+    if not good:
+        staged[HEADER_WORDS + 3] ^= 1 << 9
+    staging = 0x400000
+    w = grid.config.widths
+    rows, wpr, _, _ = grid.cull_shape
+    ld = FlashSceneLoader(len(grid.words), grid.config.n_slots, w.coord, tag=grid.tag,
+                          colour_table=grid.colour_table, colours=grid.colour_entries,
+                          id_width=w.id, m_width=grid.m_width, o_width=grid.o_width,
+                          cull_words=rows * wpr, half_period=1, staging=staging)
+    m = Module()
+    m.submodules.ld = ld
+    m.submodules.chip = chip = FlashChip(grid.words, FLASH_SCENE_OFFSET,
+                                         staging=(staging, len(staged)), staged=staged)
+    m.d.comb += [chip.cs.eq(ld.flash.cs), chip.sck.eq(ld.flash.sck),
+                 chip.copi.eq(ld.flash.copi), ld.flash.cipo.eq(chip.cipo)]
+    out = {"writes": 0, "after": []}
+
+    async def colour(ctx, tid):
+        ctx.set(ld.colours.addr, tid)
+        for _ in range(ld.colour_latency):
+            await ctx.tick()
+        return ctx.get(ld.colours.data)
+
+    async def until(ctx, sig, limit=400_000, record=None):
+        for _ in range(limit):
+            await ctx.tick()
+            if record is not None and ctx.get(ld.load.en):
+                record.append((ctx.get(ld.load.slot), ctx.get(ld.load.word),
+                               ctx.get(ld.load.data)))
+            if ctx.get(sig):
+                return
+        raise AssertionError(f"{sig.name} never rose")
+
+    async def tb(ctx):
+        ctx.set(ld.start, 1)
+        await ctx.tick()
+        ctx.set(ld.start, 0)
+        await until(ctx, ld.done)
+        before = await colour(ctx, 0)
+        camera = {k: ctx.get(getattr(ld.camera, k)) for k in ("d0", "du", "dv")}
+        ctx.set(ld.check, 1)
+        await ctx.tick()
+        for _ in range(200):                 # a start (a camera move) during the pass
+            await ctx.tick()
+        ctx.set(ld.start, 1)
+        await ctx.tick()
+        ctx.set(ld.start, 0)
+        writes = []
+        await until(ctx, ld.checked, record=writes)
+        out["good"] = ctx.get(ld.check_good)
+        ctx.set(ld.check, 0)
+        out["writes"] = len(writes)
+        await until(ctx, ld.done)                # the start's setup, after the pass
+        out["kept"] = (await colour(ctx, 0)) == before and camera == {
+            k: ctx.get(getattr(ld.camera, k)) for k in ("d0", "du", "dv")}
+        if out["good"]:
+            ctx.set(ld.replace, 1)
+            await ctx.tick()
+            ctx.set(ld.replace, 0)
+            await until(ctx, ld.done, record=out["after"])
+            out["error"] = ctx.get(ld.error)
+            out["colour"] = await colour(ctx, 0)
+    sim = Simulator(m)
+    sim.add_clock(1e-8)
+    sim.add_testbench(tb)
+    sim.run()
+    assert out["good"] == (rom_error(staged, grid.tag) == ROM_OK) == good
+    assert out["writes"] == 0 and out["kept"]
+    if good:
+        booted = run_loader(flash_loader(grid), staged, starts=1)
+        assert out["after"] == booted["writes"] and out["error"] == 0
+        assert out["colour"] == staged[grid.colour_table]

@@ -80,7 +80,7 @@ class LossyBoard(threading.Thread):
 
 
 def built_torus(tmp_path):
-    d = design_for_scene(load_scene(TORUS, width=16, height=8))
+    d = design_for_scene(load_scene(TORUS, width=16, height=8), scene_in="flash")
     bit = tmp_path / "top.bit"
     bit.write_bytes(b"")
     write_sidecars(str(bit), BuiltDesign.from_design(d), d.words)
@@ -137,8 +137,9 @@ def test_a_bad_image_is_refused_and_the_old_scene_stays(tmp_path):
 
 def test_upload_time_modeled_for_1000_and_4000_triangles(tmp_path):
     """The modeled upload at 3 Mbaud of the images of closed meshes of 1,000 and 4,000
-    triangles (their streaming designs' ROM words), replies 2 ms each: under a second
-    for either."""
+    triangles (their streaming designs' ROM words), replies 2 ms each, the flash's
+    erases and programs at their typical times: under a second for 1,000 triangles, the
+    4,000 about four times as long (the erases dominate)."""
     from crema_hw.meshes import bumpy_sphere
     times = {}
     for n in (1000, 4000):
@@ -146,15 +147,22 @@ def test_upload_time_modeled_for_1000_and_4000_triangles(tmp_path):
         bumpy_sphere(seed=0, bumpiness=0.2, triangles=n).export(p)
         d = design_for_scene(load_scene(str(p)), engine="stream")
         times[n] = upload_seconds(len(d.words), 3_000_000)
-    assert 0.1 < times[1000] < 0.3 and 0.5 < times[4000] < 1.0
+    assert 0.3 < times[1000] < 1.0 and 1.5 < times[4000] < 3.5
     assert times[4000] > 3 * times[1000]
 
 
 def test_upload_cli_errors_are_one_line(tmp_path):
+    d = design_for_scene(load_scene(TORUS, width=16, height=8))
+    rom_bit = tmp_path / "rom.bit"
+    rom_bit.write_bytes(b"")
+    write_sidecars(str(rom_bit), BuiltDesign.from_design(d), d.words)
     for args, msg in ((["--port", "/nonexistent/tty", "--pose", "1", "2", "3"], "cannot be opened"),
                       (["--port", "/dev/null", "--pose", "1", "2"], "3 or 6 numbers"),
                       (["--port", "/dev/null", TORUS], "needs a SCENE and the --bit"),
-                      (["--port", "/dev/null", TORUS, "--bit", str(tmp_path / "no.bit")], "not found")):
+                      (["--port", "/dev/null", TORUS, "--bit", str(tmp_path / "no.bit")], "not found"),
+                      (["--port", "/dev/null", TORUS, "--bit", str(rom_bit)], "block RAM"),
+                      (["--port", "/dev/null", "--pose", "1", "2", "3", "--timeout", "0"],
+                       "--timeout must be positive")):
         r = subprocess.run([sys.executable, "-m", "crema_hw.upload", *args],
                            capture_output=True, text=True)
         assert r.returncode != 0 and "Traceback" not in r.stderr, r.stderr
