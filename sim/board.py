@@ -4,9 +4,17 @@ serial link's UART bridged to a terminal at the board's own rate (25 clocks a bi
 typical busy times; the host's tools talk to the terminal's other side as to a ULX3S on
 ``/dev/ttyUSB0`` (``tests/test_upload_board.py``). :func:`board_simulator` compiles it,
 :func:`run_board` runs it until the host hangs up.
+
+``python -m sim.board [SCENE] --out DIR`` runs one for a user: it prints the terminal to
+give ``python -m crema_hw.upload --port``, runs until a host has connected and hung up
+(or ``--frames``), and writes each new picture the board drew as a PNG. Its line runs at
+4 clocks a bit and its flash is busy briefly, as the simulator is slow (a few thousand
+clocks a second); the host's tools cannot tell.
 """
 
+import argparse
 import os
+import pty
 import subprocess
 import tempfile
 
@@ -16,18 +24,22 @@ from amaranth.back import rtlil
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
-from crema_hw.errors import CremaError
+from crema_hw.design import design_for_scene
+from crema_hw.errors import CremaError, progress, run_cli
+from crema_hw.frames import write_png
 from crema_hw.gateware.flashloader import FLASH_SCENE_OFFSET
 from crema_hw.gateware.linkport import FLASH_STAGING_OFFSET
 from crema_hw.gateware.uart import divisor_for
 from crema_hw.link import LINK_BAUD
+from crema_hw.model import unpack_pixel
+from crema_hw.scene import load_scene
 from crema_hw.system import DEFAULT_RAY_MHZ, RayTracer
 
 from .cxxrtl import build_cxxrtl
 from .flashchip import FlashChip
 
-__all__ = ["BoardTop", "BOARD_DRIVER", "board_simulator", "run_board", "ERASE_CLOCKS",
-           "PROGRAM_CLOCKS"]
+__all__ = ["BoardTop", "BOARD_DRIVER", "board_simulator", "run_board", "main",
+           "ERASE_CLOCKS", "PROGRAM_CLOCKS"]
 
 #: The flash's busy times at the ray clock: the W25Q128JV's typical sector erase (45 ms)
 #: and page program (0.4 ms) at 75 MHz.
@@ -79,7 +91,8 @@ class BoardTop(wiring.Component):
 
 
 #: The board's driver: the UART bridged to file descriptor argv[1] (a terminal's master
-#: side), each frame appended to argv[2]; after the far side hangs up, argv[3] frames more.
+#: side), each frame appended to argv[2]; once the far side has sent a byte and hung up,
+#: argv[3] frames more; at most argv[4] clocks and argv[5] frames (0: no limit).
 BOARD_DRIVER = r"""
 #include <cstdio>
 #include <cstdint>
@@ -96,7 +109,7 @@ int main(int argc, char **argv) {
     const long pixels = %(pixels)d, divisor = %(divisor)d;
     int fd = atoi(argv[1]);
     FILE *out = fopen(argv[2], "wb");
-    long after = atol(argv[3]), limit = atol(argv[4]);
+    long after = atol(argv[3]), limit = atol(argv[4]), max_frames = atol(argv[5]);
     fcntl(fd, F_SETFL, fcntl(fd, F_GETFL) | O_NONBLOCK);
     std::vector<uint16_t> buf(pixels, 0);
     std::deque<uint8_t> inq;
@@ -107,13 +120,13 @@ int main(int argc, char **argv) {
     top.p_rst.set<bool>(false); top.p_clk.set<bool>(false); top.step();
     long cycles = 0, frames = 0, left = -1, rx_t = 0, tx_t = 0;
     int rx_byte = -1, tx_byte = 0;
-    bool hung_up = false;
+    bool hung_up = false, connected = false;
     while (true) {
         if (!hung_up && cycles %% 256 == 0) {
             uint8_t tmp[4096];
             ssize_t n = read(fd, tmp, sizeof tmp);
-            if (n > 0) inq.insert(inq.end(), tmp, tmp + n);
-            else if (n == 0 || (errno != EAGAIN && errno != EWOULDBLOCK)) {
+            if (n > 0) { inq.insert(inq.end(), tmp, tmp + n); connected = true; }
+            else if (connected && (n == 0 || (errno != EAGAIN && errno != EWOULDBLOCK))) {
                 hung_up = true; left = after;
             }
         }
@@ -153,6 +166,7 @@ int main(int argc, char **argv) {
             fflush(out);
             frames++;
             if (left > 0 && --left == 0) break;
+            if (max_frames > 0 && frames >= max_frames) break;
         }
         if (cycles > limit) { fprintf(stderr, "the board ran %%ld cycles\n", cycles); return 3; }
     }
@@ -173,15 +187,17 @@ def board_simulator(design, *, divisor=None, erase_clocks=ERASE_CLOCKS,
     return build_cxxrtl(il, BOARD_DRIVER % {"pixels": n, "divisor": top.divisor}, "board")
 
 
-def run_board(exe, design, master_fd, *, frames_after=3, limit=2_000_000_000):
-    """Runs the board simulator ``exe`` on terminal ``master_fd`` until the far side hangs
-    up and ``frames_after`` more frames are done; returns ``(frames, stats)``: each frame
-    as ``(clock it was done, pixels)``; the clocks, the frames and the flash's
-    ``violation``."""
+def run_board(exe, design, master_fd, *, frames_after=3, limit=2_000_000_000,
+              max_frames=0):
+    """Runs the board simulator ``exe`` on terminal ``master_fd`` until the far side, having
+    sent something, hangs up and ``frames_after`` more frames are done (or ``max_frames``
+    in all); returns ``(frames, stats)``: each frame as ``(clock it was done, pixels)``;
+    the clocks, the frames and the flash's ``violation``."""
     n = design.width * design.height
     with tempfile.TemporaryDirectory() as tmp:
         path = os.path.join(tmp, "frames.bin")
-        r = subprocess.run([exe, str(master_fd), path, str(frames_after), str(limit)],
+        r = subprocess.run([exe, str(master_fd), path, str(frames_after), str(limit),
+                            str(max_frames)],
                            pass_fds=(master_fd,), capture_output=True, text=True)
         if r.returncode != 0:
             raise CremaError(f"the simulated board failed: {r.stderr.strip()}")
@@ -193,3 +209,41 @@ def run_board(exe, design, master_fd, *, frames_after=3, limit=2_000_000_000):
               for i in range(0, len(raw), rec)]
     cycles, count, violation = (int(v) for v in r.stdout.split())
     return frames, {"cycles": cycles, "frames": count, "violation": violation}
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(prog="python -m sim.board",
+                                description="A simulated board (CXXRTL) on a pseudo-terminal "
+                                            "for python -m crema_hw.upload.")
+    p.add_argument("scene", nargs="?", help="scene TOML or mesh (default: the embedded one)")
+    p.add_argument("--out", default="board-frames",
+                   help="directory for a PNG of each new picture (default board-frames)")
+    p.add_argument("--frames", type=int, default=0,
+                   help="stop after this many frames (default: when the host hangs up)")
+    args = p.parse_args(argv)
+    if args.frames < 0:
+        raise CremaError(f"--frames must be 0 or more, not {args.frames}")
+    if os.path.exists(args.out) and not os.path.isdir(args.out):
+        raise CremaError(f"--out {args.out}: not a directory")
+    design = design_for_scene(load_scene(args.scene), scene_in="flash")
+    exe = board_simulator(design, divisor=4, erase_clocks=4000, program_clocks=500)
+    master, slave = pty.openpty()
+    tty = os.ttyname(slave)
+    os.close(slave)
+    progress(f"[board] running; its serial port is {tty}: python -m crema_hw.upload SCENE "
+             f"--bit BUILD/top.bit --port {tty} (BUILD of this scene with --scene-in flash)")
+    frames, stats = run_board(exe, design, master, max_frames=args.frames)
+    os.makedirs(args.out, exist_ok=True)
+    last, written = None, 0
+    for k, (clock, px) in enumerate(frames):
+        if last is None or not np.array_equal(px, last):
+            write_png(os.path.join(args.out, f"frame{k:05d}.png"), unpack_pixel(px))
+            written += 1
+        last = px
+    print(f"{stats['frames']} frames in {stats['cycles']:,} clocks; {written} pictures in "
+          f"{args.out}/")
+    return 0
+
+
+if __name__ == "__main__":
+    run_cli(main)

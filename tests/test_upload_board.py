@@ -115,3 +115,43 @@ def test_the_upload_tool_replaces_the_scene_of_the_cxxrtl_board(tmp_path):
     assert len(pictures) == 3
     for got, w in zip(pictures, want):
         assert np.array_equal(got, w)
+
+
+def small_torus(tmp_path):
+    """The torus scene at 16x8 (its mesh by absolute path)."""
+    mesh = os.path.join(os.path.dirname(TORUS), "torus.obj")
+    text = (open(TORUS).read().replace('path = "torus.obj"', f'path = "{mesh}"')
+            .replace("width = 256", f"width = {W}").replace("height = 128", f"height = {H}"))
+    p = tmp_path / "small.toml"
+    p.write_text(text)
+    return str(p)
+
+
+@pytest.mark.slow
+def test_the_simulated_board_cli_draws_the_scene_it_boots(tmp_path):
+    """``python -m sim.board SCENE --frames 2`` with no host: one picture, the golden
+    model's of the scene it booted from its flash."""
+    from crema_hw.model import unpack_pixel
+    from PIL import Image
+    scene = small_torus(tmp_path)
+    out = tmp_path / "frames"
+    r = subprocess.run([sys.executable, "-m", "sim.board", scene, "--frames", "2", "--out",
+                        str(out)], capture_output=True, text=True, timeout=1200)
+    assert r.returncode == 0, r.stderr
+    assert "its serial port is /dev/pts/" in r.stderr and "2 frames" in r.stdout
+    pngs = sorted(out.iterdir())
+    assert len(pngs) == 1
+    d = design_for_scene(load_scene(scene), scene_in="flash")
+    want = unpack_pixel(model.render(d.qscene).pixels)
+    assert np.array_equal(np.asarray(Image.open(pngs[0]).convert("RGB")), want)
+
+
+def test_the_simulated_board_cli_refuses_bad_input_in_one_line(tmp_path):
+    (tmp_path / "file").write_text("")
+    for args, msg in ((["--frames", "-1"], "--frames must be 0 or more"),
+                      (["--out", str(tmp_path / "file")], "not a directory")):
+        r = subprocess.run([sys.executable, "-m", "sim.board", *args], capture_output=True,
+                           text=True, timeout=120)
+        assert r.returncode != 0 and "Traceback" not in r.stderr, r.stderr
+        lines = r.stderr.strip().splitlines()
+        assert len(lines) == 1 and msg in lines[0], r.stderr
