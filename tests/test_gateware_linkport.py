@@ -31,7 +31,7 @@ def image(words, rng, tag=TAG):
     return body + [zlib.crc32(struct.pack(f"<{len(body)}I", *body))]
 
 
-def run_port(words, frames, *, gap_clocks=200):
+def run_port(words, frames, *, gap_clocks=200, gaps=None):
     """Each frame of ``frames`` (line bytes) into a LinkPort's UART in turn, each after the
     previous reply has gone out (or ``gap_clocks`` of silence); returns the reply bytes,
     the staged words, the commits and the poses seen (``pose_valid``, taken at once)."""
@@ -69,13 +69,13 @@ def run_port(words, frames, *, gap_clocks=200):
 
     async def line(ctx):                   # the host's bytes onto rx, the replies off tx
         ctx.set(port.rx, 1)
-        for frame in frames:
+        for k, frame in enumerate(frames):
             for b in uart_bits(frame):
                 ctx.set(port.rx, b)
                 await ctx.tick().repeat(DIV)
             ctx.set(port.rx, 1)
             quiet = 0
-            while quiet < gap_clocks:
+            while quiet < (gap_clocks if gaps is None else gaps[k]):
                 await ctx.tick()
                 quiet = 0 if ctx.get(port.tx) == 0 or ctx.get(port.writer.busy) else quiet + 1
 
@@ -157,3 +157,16 @@ def test_refusals_equal_the_twins_and_leave_the_scene():
     assert (0x82, 20, b"\x03") in kinds and (0x82, 40, b"\x03") in kinds
     assert 9 not in [s for _, s, _ in kinds]              # the damaged frame: no reply
     assert seen["commits"] == 1 and board.commits == 1 and board.scene == good
+
+
+def test_a_frame_that_comes_during_a_write_is_dropped_and_the_reply_keeps_its_number():
+    """A HELLO (sequence 77) sent while a DATA chunk (sequence 5) is being programmed:
+    the HELLO is dropped unanswered (its first bytes came while the port was busy), and
+    the DATA's ACK still carries 5, not the number of the frame that came after it."""
+    words = 200
+    img = image(words, random.Random(9))
+    data = struct.pack(f"<{words}I", *img)
+    frames = [encode_frame(DATA, 5, struct.pack("<I", 0) + data[:MAX_PAYLOAD]),
+              encode_frame(HELLO, 77)]
+    hw, _ = run_port(words, frames, gaps=[0, 200])
+    assert decoded(hw) == [(0x81, 5, b"\x00")]

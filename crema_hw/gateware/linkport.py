@@ -153,8 +153,13 @@ class LinkPort(wiring.Component):
         sending = Signal()
         self._transmit(m, utx, r_seq, r_kind, r_code, r_long, send, sending)
 
-        def reply(kind_, code, long=False):
-            m.d.sync += [r_kind.eq(kind_), r_seq.eq(seq), r_code.eq(code), r_long.eq(long)]
+        # the sequence number of the frame being acted on (``seq`` follows every frame
+        # that comes, even one dropped while a write runs)
+        taken_seq = Signal(8)
+
+        def reply(kind_, code, long=False, now=False):
+            m.d.sync += [r_kind.eq(kind_), r_seq.eq(seq if now else taken_seq),
+                         r_code.eq(code), r_long.eq(long)]
             m.d.comb += send.eq(1)
 
         # ------------------------------------------------ writes: sectors and pages
@@ -181,38 +186,39 @@ class LinkPort(wiring.Component):
                 # (a waiting pose does not stop frames: a newer one replaces it)
                 m.d.comb += idle.eq(~sending & ~self.replace)
                 with m.If(dec.end & dec.good & clean & idle):
+                    m.d.sync += taken_seq.eq(seq)
                     with m.Switch(kind):
                         with m.Case(HELLO):
-                            reply(ACK, 0, long=True)
+                            reply(ACK, 0, long=True, now=True)
                         with m.Case(DATA):
                             with m.If(length < 10):
-                                reply(NAK, NAK_SHORT)
+                                reply(NAK, NAK_SHORT, now=True)
                             with m.Elif(field[:8] != 0):
-                                reply(NAK, NAK_UNALIGNED)
+                                reply(NAK, NAK_UNALIGNED, now=True)
                             with m.Elif((payload - 4 > MAX_PAYLOAD) | (
                                     field + payload - 4 > self.image_bytes)):
-                                reply(NAK, NAK_BEYOND)
+                                reply(NAK, NAK_BEYOND, now=True)
                             with m.Elif(length == 10):
-                                reply(ACK, 0)
+                                reply(ACK, 0, now=True)
                             with m.Else():
                                 m.d.sync += [chunk.eq(payload - 4), page.eq(0), offset.eq(field),
                                              pages.eq((payload - 4 + PAGE_BYTES - 1) >> 8)]
                                 m.next = "WAIT_FLASH"
                         with m.Case(COMMIT):
                             with m.If(length < 10):
-                                reply(NAK, NAK_SHORT)
+                                reply(NAK, NAK_SHORT, now=True)
                             with m.Elif(field != self.words):
-                                reply(NAK, NAK_BAD_IMAGE)
+                                reply(NAK, NAK_BAD_IMAGE, now=True)
                             with m.Else():
                                 m.next = "CHECK"
                         with m.Case(POSE):
                             with m.If(length < 30):
-                                reply(NAK, NAK_SHORT)
+                                reply(NAK, NAK_SHORT, now=True)
                             with m.Else():
                                 m.d.sync += [self.pose_valid.eq(1), held.eq(pose)]
-                                reply(ACK, 0)
+                                reply(ACK, 0, now=True)
                         with m.Default():
-                            reply(NAK, NAK_UNKNOWN)
+                            reply(NAK, NAK_UNKNOWN, now=True)
             with m.State("WAIT_FLASH"):
                 with m.If(self.flash_free & ~wr.busy):
                     m.d.comb += wr.start.eq(1)
