@@ -20,6 +20,7 @@ and for ``HELLO`` the tag u32 and the words u32), ``NAK`` (a reason code).
 import struct
 import zlib
 
+from .gateware.flashwriter import PAGE_BYTES, SECTOR_BYTES, erase_twin, program_twin
 from .rom import rom_error
 from .spec import ROM_OK
 
@@ -34,7 +35,7 @@ LINK_BAUD = 3_000_000
 #: Image bytes a DATA frame carries at most.
 MAX_PAYLOAD = 1024
 #: The flash's page (a DATA chunk starts on one) and sector (erased by its first chunk).
-PAGE, SECTOR = 256, 4096
+PAGE, SECTOR = PAGE_BYTES, SECTOR_BYTES
 #: NAK reason codes.
 NAK_UNKNOWN, NAK_BEYOND, NAK_BAD_IMAGE, NAK_SHORT, NAK_UNALIGNED = 1, 2, 3, 4, 5
 NAK_REASONS = {NAK_UNKNOWN: "unknown kind", NAK_BEYOND: "data beyond the design's image",
@@ -143,10 +144,9 @@ class LinkBoard:
                 return nak(NAK_BEYOND)
             if chunk:
                 if offset % SECTOR == 0:
-                    self.staging[offset:offset + SECTOR] = b"\xff" * len(
-                        self.staging[offset:offset + SECTOR])
-                for i, b in enumerate(chunk):
-                    self.staging[offset + i] &= b
+                    erase_twin(self.staging, offset)
+                for p in range(0, len(chunk), PAGE):
+                    program_twin(self.staging, offset + p, chunk[p:p + PAGE])
             return ack()
         if kind == COMMIT:
             if len(payload) < 4:

@@ -186,6 +186,9 @@ class RayTracer(wiring.Component):
         m.d.sync += [btn_pins.eq(self.buttons), btn.eq(btn_pins)]
         fire2_seen = Signal()       # the second fire button's level at the last frame end
         step = max(1, d.eye_range // 16)
+
+        def in_box(v):              # an offset held inside the camera box
+            return Mux(v > d.eye_range, d.eye_range, Mux(v < -d.eye_range, -d.eye_range, v))
         with m.FSM():
             with m.State("BOOT"):
                 m.d.comb += ld.start.eq(1)
@@ -224,8 +227,7 @@ class RayTracer(wiring.Component):
                 # x: left/right, z: down/up
                 for c, (minus, plus) in ((0, (2, 3)), (2, (1, 0))):
                     nxt = moved[c] + Mux(btn[plus], step, 0) - Mux(btn[minus], step, 0)
-                    m.d.comb += new[c].eq(Mux(nxt > d.eye_range, d.eye_range,
-                                              Mux(nxt < -d.eye_range, -d.eye_range, nxt)))
+                    m.d.comb += new[c].eq(in_box(nxt))
                 m.d.comb += new[1].eq(moved[1])
                 press2 = btn[5] & ~fire2_seen if d.shadows else 0
                 m.d.sync += fire2_seen.eq(btn[5])
@@ -239,8 +241,7 @@ class RayTracer(wiring.Component):
                         for offsets, pose in ((self.eye_offset, link.eye),
                                               (self.light_offset, link.light)):
                             for o, p in zip(offsets, pose):
-                                m.d.sync += o.eq(Mux(p > d.eye_range, d.eye_range,
-                                                     Mux(p < -d.eye_range, -d.eye_range, p)))
+                                m.d.sync += o.eq(in_box(p))
                         m.next = "RELOAD"
                 with m.Elif(btn[4]) if link is not None else m.If(btn[4]):
                     m.d.sync += [o.eq(0) for o in self.eye_offset]

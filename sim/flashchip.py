@@ -101,13 +101,13 @@ class FlashChip(wiring.Component):
         wel = Signal()
         busy = Signal(range(self.erase_clocks + self.program_clocks + 1))
         status = Cat(busy != 0, wel, 0, 0, 0, 0, 0, 0)
+        rise = self.cs & self.sck & ~prev_sck
+        fall = self.cs & ~self.sck & prev_sck
         if self.staging is not None:
-            byte = self._staging(m, addr, byte, cmd, rising, bit, wel, busy)
+            byte = self._staging(m, addr, byte, cmd, rising, rise, wel, busy)
         data = Signal()
         m.d.comb += data.eq(Mux(cmd == READ_STATUS, status[::-1].bit_select(bit, 1),
                                 (cmd != READ) | byte[::-1].bit_select(bit, 1)))
-        rise = self.cs & self.sck & ~prev_sck
-        fall = self.cs & ~self.sck & prev_sck
         with m.If(~self.cs):
             m.d.sync += [rising.eq(0), self.cipo.eq(1)]
         with m.Elif(rise):                          # rising edge: take copi
@@ -125,7 +125,7 @@ class FlashChip(wiring.Component):
                 m.d.sync += addr.eq(addr + 1)
         return m
 
-    def _staging(self, m, addr, byte_boot, cmd, rising, bit, wel, busy):
+    def _staging(self, m, addr, byte_boot, cmd, rising, rise, wel, busy):
         """The writable area: its memory, the program's bytes into it, the erase's loop and
         the latch; returns the byte a Read at ``addr`` sees."""
         sbase, swords = self.staging
@@ -139,9 +139,7 @@ class FlashChip(wiring.Component):
         byte = Signal(8)
         m.d.comb += byte.eq(Mux(inside, rp.data.word_select(rel[:2], 8), byte_boot))
         prev_cs = Signal()
-        prev_sck = Signal()
-        m.d.sync += [prev_cs.eq(self.cs), prev_sck.eq(self.sck)]
-        rise = self.cs & self.sck & ~prev_sck
+        m.d.sync += prev_cs.eq(self.cs)
         pbyte = Signal(8)                     # a program's byte coming in
         pbit = Signal(3)
         nbits_ok = Signal()                   # the program so far ends on a byte

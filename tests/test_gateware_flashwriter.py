@@ -14,6 +14,27 @@ from sim.spiflash import SPIFlashModel, SPIFlashViolation
 SIZE = 2 * SECTOR_BYTES
 
 
+async def write_op(ctx, wr, op, limit=100_000):
+    """Drive writer ``wr`` through ``("erase", address)`` or ``("program", address, data)``,
+    the page's bytes given a clock after their index (as a memory's read port); returns
+    the clocks it took."""
+    data = op[2] if op[0] == "program" else b"\0"
+    ctx.set(wr.program, op[0] == "program")
+    ctx.set(wr.address, op[1])
+    ctx.set(wr.length, len(data))
+    ctx.set(wr.start, 1)
+    await ctx.tick()
+    ctx.set(wr.start, 0)
+    t = 0
+    while not ctx.get(wr.done):
+        ctx.set(wr.data, data[ctx.get(wr.index) % len(data)])
+        await ctx.tick()
+        t += 1
+        assert t < limit, f"the writer never finished {op[0]}"
+    assert not ctx.get(wr.busy)
+    return t
+
+
 def run_ops(ops, image, *, half_period=1, clock_ns=13.3, erase_clocks=300,
             program_clocks=90, strict=True):
     """Each op ``("erase", address)`` or ``("program", address, data)`` in turn on the
@@ -25,22 +46,7 @@ def run_ops(ops, image, *, half_period=1, clock_ns=13.3, erase_clocks=300,
 
     async def bench(ctx):
         for op in ops:
-            data = op[2] if op[0] == "program" else b"\0"
-            ctx.set(dut.program, op[0] == "program")
-            ctx.set(dut.address, op[1])
-            ctx.set(dut.length, len(data))
-            ctx.set(dut.start, 1)
-            await ctx.tick()
-            ctx.set(dut.start, 0)
-            t = 0
-            while not ctx.get(dut.done):
-                # the page's byte a clock after its index, as a memory's read port
-                ctx.set(dut.data, data[ctx.get(dut.index) % len(data)])
-                await ctx.tick()
-                t += 1
-                assert t < 100_000, "the writer never finished"
-            assert not ctx.get(dut.busy)
-            took.append(t)
+            took.append(await write_op(ctx, dut, op))
     sim = Simulator(dut)
     sim.add_clock(clock_ns * 1e-9)
     sim.add_testbench(bench)
@@ -141,25 +147,12 @@ def test_the_gateware_flash_takes_the_writes_as_the_checking_model_does():
     m.submodules.wr = wr = SPIFlashWriter(half_period=1)
     m.submodules.rd = rd = SPIFlashReader(half_period=1, count_width=9)
     m.d.comb += [chip.cs.eq(wr.cs | rd.cs), chip.sck.eq(wr.sck | rd.sck),
-                 chip.copi.eq(Mux_or(wr, rd)), wr.cipo.eq(chip.cipo), rd.cipo.eq(chip.cipo)]
+                 chip.copi.eq(shared_copi(wr, rd)), wr.cipo.eq(chip.cipo), rd.cipo.eq(chip.cipo)]
     got = {}
 
     async def bench(ctx):
         for op in ops:
-            data = op[2] if op[0] == "program" else b"\0"
-            ctx.set(wr.program, op[0] == "program")
-            ctx.set(wr.address, op[1])
-            ctx.set(wr.length, len(data))
-            ctx.set(wr.start, 1)
-            await ctx.tick()
-            ctx.set(wr.start, 0)
-            for _ in range(20_000):
-                ctx.set(wr.data, data[ctx.get(wr.index) % len(data)])
-                await ctx.tick()
-                if ctx.get(wr.done):
-                    break
-            else:
-                raise AssertionError(f"the writer never finished {op[0]}")
+            await write_op(ctx, wr, op, limit=20_000)
         for name, address, count in (("staging", staging, 256), ("boot", base, 8)):
             while ctx.get(rd.busy):
                 await ctx.tick()
@@ -181,17 +174,12 @@ def test_the_gateware_flash_takes_the_writes_as_the_checking_model_does():
     sim.add_clock(13.3e-9)
     sim.add_testbench(bench)
     sim.run()
-    image = bytearray(b"\xff" * SECTOR_BYTES)
-    for op in ops:
-        if op[0] == "erase":
-            erase_twin(image, op[1] - staging)
-        else:
-            program_twin(image, op[1] - staging, op[2])
+    image = twin([(op[0], op[1] - staging, *op[2:]) for op in ops], b"\xff" * SECTOR_BYTES)
     assert got["staging"] == read_words(bytes(image), 0, 256)
     assert got["boot"] == boot
     assert got["violation"] == 0
 
 
-def Mux_or(wr, rd):
+def shared_copi(wr, rd):
     """The shared data line: the one selected drives it."""
     return (wr.copi & wr.cs) | (rd.copi & rd.cs)

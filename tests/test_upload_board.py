@@ -35,16 +35,24 @@ W, H = 16, 8
 POSE_X = 3                                # the pose: the eye this far along +x (grid)
 
 
-def other_scene(tmp_path):
-    """The torus in other colours under another light: an image for the same design."""
-    text = open(TORUS).read()
+def torus_variant(tmp_path, name, changes):
+    """The torus scene with each ``(old, new)`` of ``changes`` made (its mesh by absolute
+    path), written as ``name``.toml."""
     mesh = os.path.join(os.path.dirname(TORUS), "torus.obj")
-    text = (text.replace('path = "torus.obj"', f'path = "{mesh}"')
-            .replace("[[230, 90, 60], [240, 190, 70]]", "[[60, 200, 90], [40, 80, 230]]")
-            .replace("direction = [-0.4, -0.6, 1.0]", "direction = [0.7, -0.2, 1.0]"))
-    p = tmp_path / "green.toml"
+    text = open(TORUS).read().replace('path = "torus.obj"', f'path = "{mesh}"')
+    for old, new in changes:
+        assert old in text, old
+        text = text.replace(old, new)
+    p = tmp_path / f"{name}.toml"
     p.write_text(text)
     return str(p)
+
+
+def other_scene(tmp_path):
+    """The torus in other colours under another light: an image for the same design."""
+    return torus_variant(tmp_path, "green", [
+        ("[[230, 90, 60], [240, 190, 70]]", "[[60, 200, 90], [40, 80, 230]]"),
+        ("direction = [-0.4, -0.6, 1.0]", "direction = [0.7, -0.2, 1.0]")])
 
 
 def test_the_board_top_of_a_flash_design_wires_the_link_to_the_ftdi_uart():
@@ -118,13 +126,9 @@ def test_the_upload_tool_replaces_the_scene_of_the_cxxrtl_board(tmp_path):
 
 
 def small_torus(tmp_path):
-    """The torus scene at 16x8 (its mesh by absolute path)."""
-    mesh = os.path.join(os.path.dirname(TORUS), "torus.obj")
-    text = (open(TORUS).read().replace('path = "torus.obj"', f'path = "{mesh}"')
-            .replace("width = 256", f"width = {W}").replace("height = 128", f"height = {H}"))
-    p = tmp_path / "small.toml"
-    p.write_text(text)
-    return str(p)
+    """The torus scene at 16x8."""
+    return torus_variant(tmp_path, "small", [("width = 256", f"width = {W}"),
+                                             ("height = 128", f"height = {H}")])
 
 
 @pytest.mark.slow

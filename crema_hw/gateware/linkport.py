@@ -13,7 +13,7 @@ from ..link import (ACK, COMMIT, DATA, END, ESC, ESC_END, ESC_ESC, HELLO, MAX_PA
 from .flashloader import FlashPinsSignature
 from .flashwriter import PAGE_BYTES, SECTOR_BYTES, SPIFlashWriter
 from .records import vec3
-from .slip import SLIPDecoder
+from .slip import SLIPDecoder, crc32_byte_logic
 from .uart import UARTReceiver, UARTTransmitter
 
 __all__ = ["LinkPort", "FLASH_STAGING_OFFSET"]
@@ -25,17 +25,6 @@ FLASH_STAGING_OFFSET = 0x400000
 
 #: Body bytes of the longest frame the board takes: kind, sequence, offset, payload, CRC.
 MAX_BODY = 2 + 4 + MAX_PAYLOAD + 4
-
-
-def _crc_step(m, value, byte, name):
-    """One byte into a reflected CRC-32 register (:func:`crc32_byte`), unrolled."""
-    c = Signal(32, name=f"{name}_in")
-    m.d.comb += c.eq(value ^ byte)
-    for i in range(8):
-        n = Signal(32, name=f"{name}_{i}")
-        m.d.comb += n.eq((c >> 1) ^ (c[0].replicate(32) & 0xEDB88320))
-        c = n
-    return c
 
 
 class LinkPort(wiring.Component):
@@ -301,7 +290,8 @@ class LinkPort(wiring.Component):
                     with m.Else():
                         m.d.sync += [escape.eq(0), at.eq(at + 1)]
                         with m.If(at < n_body):
-                            m.d.sync += crc.eq(_crc_step(m, crc, byte, "reply_crc"))
+                            m.d.sync += crc.eq(crc32_byte_logic(
+                                m, crc, byte, in_name="reply_crc_in", step_name="reply_crc_"))
                         with m.If(at == n_body + 3):
                             m.next = "CLOSE"
             with m.State("CLOSE"):

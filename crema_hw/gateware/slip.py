@@ -8,7 +8,7 @@ from amaranth.lib.wiring import In, Out
 
 from ..link import END, ESC, ESC_END, ESC_ESC
 
-__all__ = ["SLIPDecoder", "crc32_byte", "CRC32_BYTE_RESIDUE"]
+__all__ = ["SLIPDecoder", "crc32_byte", "crc32_byte_logic", "CRC32_BYTE_RESIDUE"]
 
 #: The CRC-32 register (reflected, from all ones, no final XOR) after a body followed by
 #: its own CRC-32, little-endian: the same for every body.
@@ -22,6 +22,19 @@ def crc32_byte(crc, byte):
     for _ in range(8):
         crc = (crc >> 1) ^ (0xEDB88320 if crc & 1 else 0)
     return crc
+
+
+def crc32_byte_logic(m, value, byte, *, in_name="crc_in", step_name="crc_step"):
+    """``byte`` into the CRC-32 register ``value`` as logic (twin: :func:`crc32_byte`):
+    eight XOR-shift steps unrolled, a signal a step (``in_name``, then ``step_name`` and
+    the step's number) so that the tree stays linear; returns the next register."""
+    c = Signal(32, name=in_name)
+    m.d.comb += c.eq(value ^ byte)
+    for i in range(8):
+        n = Signal(32, name=f"{step_name}{i}")
+        m.d.comb += n.eq((c >> 1) ^ (c[0].replicate(32) & 0xEDB88320))
+        c = n
+    return c
 
 
 class SLIPDecoder(wiring.Component):
@@ -53,14 +66,6 @@ class SLIPDecoder(wiring.Component):
         escaped = Signal()
         spoilt = Signal()
 
-        def crc_next(value, byte):        # one byte, unrolled: eight XOR-shift steps
-            c = Signal(32, name="crc_in")
-            m.d.comb += c.eq(value ^ byte)
-            for i in range(8):            # (a signal a step: the tree stays linear)
-                n = Signal(32, name=f"crc_step{i}")
-                m.d.comb += n.eq((c >> 1) ^ (c[0].replicate(32) & 0xEDB88320))
-                c = n
-            return c
         m.d.sync += [self.valid.eq(0), self.end.eq(0)]
         with m.If(self.byte_valid):
             b = self.byte
@@ -86,7 +91,7 @@ class SLIPDecoder(wiring.Component):
                 m.d.comb += [out.eq(b), take.eq(1)]
             with m.If(take):
                 m.d.sync += [self.data.eq(out), self.valid.eq(1), self.index.eq(count),
-                             crc.eq(crc_next(crc, out))]
+                             crc.eq(crc32_byte_logic(m, crc, out))]
                 with m.If(count != self.max_index):
                     m.d.sync += count.eq(count + 1)
         return m
